@@ -1,0 +1,83 @@
+"""An expert's full description: what expert.yaml holds and what rebuilds the module."""
+from dataclasses import asdict, dataclass, field
+from typing import Dict, List, Optional
+
+from .schedule import ScheduleConfig
+
+MODALITIES = ("state", "rgb", "depth", "pointcloud")
+
+# Default cameras per modality: an RGB expert looks through the front and wrist cameras; a depth
+# expert unprojects the front camera; a point-cloud expert fuses the two static cameras.
+DEFAULT_CAMERAS = {"state": [], "rgb": ["front", "wrist"], "depth": ["front"],
+                   "pointcloud": ["front", "side"]}
+
+
+@dataclass
+class UnetConfig:
+    diffusion_step_embed_dim: int = 64
+    down_dims: List[int] = field(default_factory=lambda: [48, 96, 192])
+    kernel_size: int = 5
+    n_groups: int = 8
+    cond_predict_scale: bool = True
+
+
+@dataclass
+class RgbConfig:
+    image_height: int = 84  # the size the server resizes each camera's image to
+    image_width: int = 84
+    crop_height: int = 76   # random crop in training, centre crop at inference
+    crop_width: int = 76
+    backbone_widths: List[int] = field(default_factory=lambda: [16, 32, 64])
+    num_kp: int = 32
+    feature_dim: int = 64
+
+
+@dataclass
+class PointCloudConfig:
+    num_points: int = 512
+    bounds_min: List[float] = field(default_factory=lambda: [-0.5, -0.5, 0.005])
+    bounds_max: List[float] = field(default_factory=lambda: [0.5, 0.5, 0.6])
+    pointnet_channels: List[int] = field(default_factory=lambda: [64, 128, 256])
+    feature_dim: int = 64
+
+
+@dataclass
+class LowDimConfig:
+    proprio_keys: List[str] = field(default_factory=lambda: ["eef_pos", "gripper"])
+    use_proprio: bool = True
+    extra_keys: List[str] = field(default_factory=list)  # request `extra` tensors, e.g. "object"
+    mlp_sizes: List[int] = field(default_factory=lambda: [64, 64])
+
+
+@dataclass
+class ExpertConfig:
+    modality: str = "state"
+    cameras: List[str] = field(default_factory=list)
+    action_dim: int = 4
+    proprio_dim: int = 4
+    extra_dims: Dict[str, int] = field(default_factory=dict)
+    horizon: int = 16
+    n_obs_steps: int = 2
+    n_action_steps: int = 8
+    dt: float = 0.1
+    unet: UnetConfig = field(default_factory=UnetConfig)
+    rgb: RgbConfig = field(default_factory=RgbConfig)
+    pointcloud: PointCloudConfig = field(default_factory=PointCloudConfig)
+    lowdim: LowDimConfig = field(default_factory=LowDimConfig)
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    # {"action": {"min": [...], "max": [...]}, "proprio": {...}, "extra": {key: {...}}}
+    normalization: Optional[dict] = None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict) -> "ExpertConfig":
+        d = dict(d)
+        sub = {"unet": UnetConfig, "rgb": RgbConfig, "pointcloud": PointCloudConfig,
+               "lowdim": LowDimConfig, "schedule": ScheduleConfig}
+        for k, cls in sub.items():
+            if k in d and isinstance(d[k], dict):
+                d[k] = cls(**d[k])
+        known = ExpertConfig.__dataclass_fields__
+        return ExpertConfig(**{k: v for k, v in d.items() if k in known})

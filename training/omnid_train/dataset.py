@@ -1,0 +1,127 @@
+"""Demonstrations in robomimic's HDF5 layout, preloaded into memory, sampled as Diffusion Policy does.
+
+Layout (as omnid-sim writes it):
+    data/demo_<i>/actions             (T, action_dim) float
+    data/demo_<i>/obs/eef_pos         (T, 3)
+    data/demo_<i>/obs/gripper         (T, 1)
+    data/demo_<i>/obs/<cam>_rgb       (T, H, W, 3) uint8
+    data/demo_<i>/obs/<cam>_depth     (T, H, W) float32 metres, 0 = no return
+    <cam>_intrinsics (fx, fy, cx, cy) and <cam>_extrinsics (4x4 world-from-camera): a per-step
+    dataset under obs/ if present (wrist cameras move), else an attribute of the demo group, else
+    an attribute of `data`.
+"""
+import re
+from typing import Dict, List, Optional
+
+import h5py
+import numpy as np
+import torch
+
+from .config import ExpertConfig
+from .pointcloud import depth_to_pointcloud_batch
+
+
+def demo_names(f: h5py.File) -> List[str]:
+    names = [k for k in f["data"].keys() if re.fullmatch(r"demo_\d+", k)]
+    return sorted(names, key=lambda k: int(k.split("_")[1]))
+
+
+def camera_param(f: h5py.File, demo: str, key: str, length: int, shape) -> np.ndarray:
+    """A camera parameter per step, (length,) + shape, from the most specific place it is stored."""
+    g = f["data"][demo]
+    if "obs" in g and key in g["obs"]:
+        a = np.asarray(g["obs"][key], dtype=np.float64)
+        return a.reshape((length,) + tuple(shape))
+    for holder in (g, f["data"]):
+        if key in holder.attrs:
+            a = np.asarray(holder.attrs[key], dtype=np.float64).reshape(shape)
+            return np.broadcast_to(a, (length,) + tuple(shape))
+    raise KeyError(f"{demo}: no {key} (obs dataset, demo attribute or data attribute)")
+
+
+def lowdim_keys_in(path: str) -> List[str]:
+    """Low-dimensional obs keys of the first demo (2-D float datasets), sorted."""
+    with h5py.File(path, "r") as f:
+        obs = f["data"][demo_names(f)[0]]["obs"]
+        return sorted(k for k in obs.keys()
+                      if obs[k].ndim <= 2 and not k.endswith(("_intrinsics", "_extrinsics")))
+
+
+class SequenceDataset:
+    """All demos in memory as flat arrays; sample i is a horizon window of global frame indices.
+
+    Windows follow Diffusion Policy's SequenceSampler: per episode of length L, starts run from
+    -pad_before to L - horizon + pad_after (pad_before = n_obs_steps - 1, pad_after =
+    n_action_steps - 1); frames outside the episode repeat its first or last frame.
+    """
+
+    def __init__(self, path: str, cfg: ExpertConfig, max_demos: Optional[int] = None):
+        self.cfg = cfg
+        arrays: Dict[str, list] = {"actions": [], "proprio": []}
+        for k in cfg.lowdim.extra_keys:
+            arrays[k] = []
+        for cam in cfg.cameras if cfg.modality == "rgb" else []:
+            arrays[f"{cam}_rgb"] = []
+        if cfg.modality in ("depth", "pointcloud"):
+            arrays["pointcloud"] = []
+        lengths = []
+        with h5py.File(path, "r") as f:
+            names = demo_names(f)[:max_demos]
+            if not names:
+                raise ValueError(f"{path}: no data/demo_<i> groups")
+            for name in names:
+                g = f["data"][name]
+                actions = np.asarray(g["actions"], dtype=np.float32)
+                n = actions.shape[0]
+                lengths.append(n)
+                arrays["actions"].append(actions)
+                arrays["proprio"].append(np.concatenate(
+                    [np.asarray(g["obs"][k], dtype=np.float32).reshape(n, -1)
+                     for k in cfg.lowdim.proprio_keys], axis=1))
+                for k in cfg.lowdim.extra_keys:
+                    arrays[k].append(np.asarray(g["obs"][k], dtype=np.float32).reshape(n, -1))
+                if cfg.modality == "rgb":
+                    for cam in cfg.cameras:
+                        img = np.asarray(g["obs"][f"{cam}_rgb"], dtype=np.uint8)
+                        want = (cfg.rgb.image_height, cfg.rgb.image_width, 3)
+                        if img.shape[1:] != want:
+                            raise ValueError(f"{name}/obs/{cam}_rgb: expected {want} images, got {img.shape[1:]}")
+                        arrays[f"{cam}_rgb"].append(img)
+                if cfg.modality in ("depth", "pointcloud"):
+                    p = cfg.pointcloud
+                    depths = [np.asarray(g["obs"][f"{cam}_depth"], dtype=np.float32) for cam in cfg.cameras]
+                    intr = [camera_param(f, name, f"{cam}_intrinsics", n, (4,)) for cam in cfg.cameras]
+                    extr = [camera_param(f, name, f"{cam}_extrinsics", n, (4, 4)) for cam in cfg.cameras]
+                    arrays["pointcloud"].append(depth_to_pointcloud_batch(
+                        depths, intr, extr, p.bounds_min, p.bounds_max, p.num_points))
+        self.data = {k: np.concatenate(v, axis=0) for k, v in arrays.items()}
+        self.episode_lengths = lengths
+        self.windows = self._windows(lengths)
+
+    def _windows(self, lengths: List[int]) -> np.ndarray:
+        c = self.cfg
+        pad_before, pad_after = c.n_obs_steps - 1, c.n_action_steps - 1
+        rows = []
+        start = 0
+        ar = np.arange(c.horizon)
+        for n in lengths:
+            for idx in range(-pad_before, n - c.horizon + pad_after + 1):
+                rows.append(start + np.clip(idx + ar, 0, n - 1))
+            start += n
+        return np.stack(rows).astype(np.int64)
+
+    def __len__(self):
+        return len(self.windows)
+
+    def normalization(self) -> dict:
+        from .normalize import stats
+        norm = {"action": stats(self.data["actions"]), "proprio": stats(self.data["proprio"]),
+                "extra": {k: stats(self.data[k]) for k in self.cfg.lowdim.extra_keys}}
+        return norm
+
+    def batch(self, ids: np.ndarray):
+        """-> (obs dict of (B, n_obs_steps, ...) tensors, actions (B, horizon, action_dim))."""
+        frames = self.windows[ids]
+        obs_frames = frames[:, :self.cfg.n_obs_steps]
+        obs = {k: torch.from_numpy(v[obs_frames]) for k, v in self.data.items() if k != "actions"}
+        return obs, torch.from_numpy(self.data["actions"][frames])

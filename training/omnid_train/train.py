@@ -1,0 +1,295 @@
+"""Train one native expert on demonstrations and export it.
+
+    PYTHONPATH=training python3 -m omnid_train --data demos.hdf5 --modality rgb --out DIR
+
+DIR receives: train_log.csv (step, loss, lr, ema_decay, elapsed_s), loss.png, checkpoint.pt (the
+latest; --resume continues from it with optimizer, LR schedule, EMA and RNG state), and the
+exported expert (expert.yaml + weights.safetensors, EMA weights), plus eval.json.
+"""
+import argparse
+import csv
+import json
+import math
+import os
+import random
+import time
+
+import numpy as np
+import torch
+
+from .config import DEFAULT_CAMERAS, MODALITIES, ExpertConfig
+from .dataset import SequenceDataset, lowdim_keys_in
+from .ema import EMAModel
+from .export import save_expert
+from .policy import DiffusionPolicy
+
+# Steps and batch size per modality that fit 90 minutes on 2 CPU cores (docs/training.md, timings).
+DEFAULT_STEPS = {"state": 20000, "rgb": 3000, "depth": 8000, "pointcloud": 8000}
+DEFAULT_BATCH = {"state": 256, "rgb": 64, "depth": 64, "pointcloud": 64}
+CHECKPOINT = "checkpoint.pt"
+LOG = "train_log.csv"
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(prog="omnid_train", description="Train one native diffusion-policy expert.")
+    ap.add_argument("--data", required=True, help="robomimic-layout HDF5 file")
+    ap.add_argument("--modality", choices=MODALITIES, required=True)
+    ap.add_argument("--cameras", default=None, help="comma-separated; default per modality")
+    ap.add_argument("--out", required=True, help="output folder")
+    ap.add_argument("--steps", type=int, default=None, help="optimizer steps (default per modality)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.pt")
+    ap.add_argument("--batch-size", type=int, default=None)
+    ap.add_argument("--lr", type=float, default=1e-4)
+    ap.add_argument("--weight-decay", type=float, default=1e-6)
+    ap.add_argument("--warmup-steps", type=int, default=500, help="capped at 10%% of --steps")
+    ap.add_argument("--ema-power", type=float, default=0.75)
+    ap.add_argument("--horizon", type=int, default=16)
+    ap.add_argument("--n-obs-steps", type=int, default=2)
+    ap.add_argument("--n-action-steps", type=int, default=8)
+    ap.add_argument("--dt", type=float, default=0.1)
+    ap.add_argument("--down-dims", default=None, help="U-Net widths, e.g. 48,96,192")
+    ap.add_argument("--kernel-size", type=int, default=None)
+    ap.add_argument("--step-embed-dim", type=int, default=None)
+    ap.add_argument("--num-points", type=int, default=None)
+    ap.add_argument("--bounds", default=None, help="xmin,ymin,zmin,xmax,ymax,zmax (metres, world)")
+    ap.add_argument("--extra-keys", default=None,
+                    help="low-dim obs keys beyond proprio; default: all others for state, none otherwise")
+    ap.add_argument("--no-proprio", action="store_true", help="vision only (rgb/depth/pointcloud)")
+    ap.add_argument("--max-demos", type=int, default=None)
+    ap.add_argument("--log-every", type=int, default=10)
+    ap.add_argument("--ckpt-every", type=int, default=500)
+    ap.add_argument("--eval-samples", type=int, default=32, help="windows sampled for eval.json (0: none)")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--no-progress", action="store_true")
+    return ap.parse_args(argv)
+
+
+def build_config(a, data_path: str) -> ExpertConfig:
+    cfg = ExpertConfig(modality=a.modality, horizon=a.horizon, n_obs_steps=a.n_obs_steps,
+                       n_action_steps=a.n_action_steps, dt=a.dt)
+    cfg.cameras = ([c for c in a.cameras.split(",") if c] if a.cameras is not None
+                   else list(DEFAULT_CAMERAS[a.modality]))
+    if a.modality != "state" and not cfg.cameras:
+        raise SystemExit(f"--modality {a.modality} needs --cameras")
+    if a.down_dims:
+        cfg.unet.down_dims = [int(x) for x in a.down_dims.split(",")]
+    if a.kernel_size:
+        cfg.unet.kernel_size = a.kernel_size
+    if a.step_embed_dim:
+        cfg.unet.diffusion_step_embed_dim = a.step_embed_dim
+    if a.num_points:
+        cfg.pointcloud.num_points = a.num_points
+    if a.bounds:
+        b = [float(x) for x in a.bounds.split(",")]
+        cfg.pointcloud.bounds_min, cfg.pointcloud.bounds_max = b[:3], b[3:]
+    keys = lowdim_keys_in(data_path)
+    proprio = cfg.lowdim.proprio_keys
+    missing = [k for k in proprio if k not in keys]
+    if missing:
+        raise SystemExit(f"{data_path}: obs lacks proprio keys {missing}")
+    if a.extra_keys is not None:
+        cfg.lowdim.extra_keys = [k for k in a.extra_keys.split(",") if k]
+    elif a.modality == "state":
+        cfg.lowdim.extra_keys = [k for k in keys if k not in proprio]
+    cfg.lowdim.use_proprio = not a.no_proprio
+    if a.modality == "state" and not cfg.lowdim.use_proprio and not cfg.lowdim.extra_keys:
+        raise SystemExit("a state expert needs proprio or --extra-keys")
+    return cfg
+
+
+def cosine_with_warmup(warmup: int, total: int):
+    """diffusers' get_cosine_schedule_with_warmup (num_cycles 0.5) as a LambdaLR factor."""
+    def f(step):
+        if step < warmup:
+            return step / max(1, warmup)
+        progress = (step - warmup) / max(1, total - warmup)
+        return max(0.0, 0.5 * (1.0 + math.cos(math.pi * progress)))
+    return f
+
+
+def plot_losses(csv_path: str, png_path: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    steps, losses = [], []
+    with open(csv_path) as f:
+        for row in csv.DictReader(f):
+            steps.append(int(row["step"]))
+            losses.append(float(row["loss"]))
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(steps, losses, lw=1)
+    ax.set_xlabel("step")
+    ax.set_ylabel("epsilon MSE")
+    ax.set_yscale("log")
+    ax.grid(True, alpha=0.3)
+    ax.set_title(os.path.basename(os.path.dirname(os.path.abspath(png_path))))
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=100)
+    plt.close(fig)
+
+
+def evaluate(model: DiffusionPolicy, ds: SequenceDataset, n: int, seed: int) -> dict:
+    """Sampled chunk vs demonstrated chunk on n training windows, normalized action space."""
+    rng = np.random.default_rng(seed + 7)
+    ids = rng.integers(0, len(ds), n)
+    obs, actions = ds.batch(ids)
+    gen = torch.Generator().manual_seed(seed + 7)
+    model.eval()
+    pred = model.sample(obs, gen)
+    err = (model.normalize_action(pred) - model.normalize_action(actions)) ** 2
+    k = model.cfg.n_action_steps
+    start = model.cfg.n_obs_steps - 1
+    return {"samples": n, "mse_horizon": float(err.mean()),
+            "mse_executed": float(err[:, start:start + k].mean())}
+
+
+def rng_state(gen: torch.Generator, np_rng: np.random.Generator) -> dict:
+    return {"torch_gen": gen.get_state(), "torch_global": torch.get_rng_state(),
+            "numpy": np_rng.bit_generator.state, "python": random.getstate()}
+
+
+def set_rng_state(d: dict, gen: torch.Generator, np_rng: np.random.Generator) -> None:
+    gen.set_state(d["torch_gen"])
+    torch.set_rng_state(d["torch_global"])
+    np_rng.bit_generator.state = d["numpy"]
+    random.setstate(d["python"])
+
+
+def save_checkpoint(path: str, payload: dict) -> None:
+    tmp = path + ".tmp"
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def trim_log(csv_path: str, last_step: int) -> None:
+    """Drop log rows written after the checkpoint being resumed."""
+    if not os.path.exists(csv_path):
+        return
+    with open(csv_path) as f:
+        rows = list(csv.reader(f))
+    keep = [rows[0]] + [r for r in rows[1:] if int(r[0]) <= last_step]
+    with open(csv_path, "w", newline="") as f:
+        csv.writer(f).writerows(keep)
+
+
+def main(argv=None) -> dict:
+    a = parse_args(argv)
+    torch.set_num_threads(max(1, a.threads))
+    os.makedirs(a.out, exist_ok=True)
+    ckpt_path = os.path.join(a.out, CHECKPOINT)
+    log_path = os.path.join(a.out, LOG)
+    ckpt = None
+    if a.resume:
+        if not os.path.exists(ckpt_path):
+            raise SystemExit(f"--resume: no {ckpt_path}")
+        ckpt = torch.load(ckpt_path, map_location="cpu")
+        cfg = ExpertConfig.from_dict(ckpt["config"])
+        saved = ckpt["args"]
+        total_steps = a.steps if a.steps is not None else saved["total_steps"]
+        batch_size, seed = saved["batch_size"], saved["seed"]
+        lr, wd, warmup, ema_power = saved["lr"], saved["weight_decay"], saved["warmup"], saved["ema_power"]
+    else:
+        cfg = build_config(a, a.data)
+        total_steps = a.steps if a.steps is not None else DEFAULT_STEPS[a.modality]
+        batch_size = a.batch_size or DEFAULT_BATCH[a.modality]
+        seed, lr, wd, ema_power = a.seed, a.lr, a.weight_decay, a.ema_power
+        warmup = min(a.warmup_steps, total_steps // 10)
+
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    t0 = time.time()
+    ds = SequenceDataset(a.data, cfg, max_demos=a.max_demos)
+    if cfg.normalization is None:
+        cfg.normalization = ds.normalization()
+        cfg.action_dim = ds.data["actions"].shape[1]
+        cfg.proprio_dim = ds.data["proprio"].shape[1]
+        cfg.extra_dims = {k: int(ds.data[k].shape[1]) for k in cfg.lowdim.extra_keys}
+    load_s = time.time() - t0
+
+    model = DiffusionPolicy(cfg)
+    ema = EMAModel(model, power=ema_power)
+    opt = torch.optim.AdamW(model.parameters(), lr=lr, betas=(0.95, 0.999), eps=1e-8, weight_decay=wd)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine_with_warmup(warmup, total_steps))
+    gen = torch.Generator().manual_seed(seed + 1)
+    np_rng = np.random.default_rng(seed)
+    step = 0
+    elapsed_before = 0.0
+    if ckpt is not None:
+        model.load_state_dict(ckpt["model"])
+        ema.load_state_dict(ckpt["ema"])
+        opt.load_state_dict(ckpt["optimizer"])
+        sched.load_state_dict(ckpt["lr_scheduler"])
+        set_rng_state(ckpt["rng"], gen, np_rng)
+        step = ckpt["step"]
+        elapsed_before = ckpt.get("elapsed_s", 0.0)
+        trim_log(log_path, step)
+    elif os.path.exists(log_path):
+        os.remove(log_path)
+
+    run_args = {"total_steps": total_steps, "batch_size": batch_size, "seed": seed, "lr": lr,
+                "weight_decay": wd, "warmup": warmup, "ema_power": ema_power}
+    n_params = sum(p.numel() for p in model.parameters())
+    new_log = not os.path.exists(log_path)
+    log_f = open(log_path, "a", newline="")
+    log = csv.writer(log_f)
+    if new_log:
+        log.writerow(["step", "loss", "lr", "ema_decay", "elapsed_s"])
+
+    def checkpoint():
+        save_checkpoint(ckpt_path, {
+            "step": step, "model": model.state_dict(), "ema": ema.state_dict(),
+            "optimizer": opt.state_dict(), "lr_scheduler": sched.state_dict(),
+            "rng": rng_state(gen, np_rng), "config": cfg.to_dict(), "args": run_args,
+            "elapsed_s": elapsed_before + time.time() - t_start})
+
+    bar = None
+    if not a.no_progress:
+        from tqdm import tqdm
+        bar = tqdm(total=total_steps, initial=step, desc=f"{cfg.modality}", dynamic_ncols=True)
+    t_start = time.time()
+    model.train()
+    window = []
+    while step < total_steps:
+        ids = np_rng.integers(0, len(ds), batch_size)
+        obs, actions = ds.batch(ids)
+        loss = model.loss(obs, actions, gen)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        ema.step(model)
+        step += 1
+        window.append(loss.item())
+        if step % a.log_every == 0 or step == total_steps:
+            log.writerow([step, f"{np.mean(window):.6g}", f"{sched.get_last_lr()[0]:.6g}",
+                          f"{ema.decay:.6g}", f"{elapsed_before + time.time() - t_start:.2f}"])
+            log_f.flush()
+            window = []
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(loss=f"{loss.item():.4f}")
+        if step % a.ckpt_every == 0 and step < total_steps:
+            checkpoint()
+    if bar is not None:
+        bar.close()
+    log_f.close()
+    train_s = time.time() - t_start
+    checkpoint()
+    plot_losses(log_path, os.path.join(a.out, "loss.png"))
+
+    ema_model = ema.averaged_model
+    ema_model.set_normalization(cfg.normalization)
+    training = {"steps": step, "batch_size": batch_size, "seed": seed, "lr": lr, "warmup_steps": warmup,
+                "ema_power": ema_power, "dataset": os.path.basename(a.data), "episodes": len(ds.episode_lengths),
+                "windows": len(ds), "parameters": n_params}
+    save_expert(ema_model, a.out, training)
+    summary = {"steps": step, "parameters": n_params, "load_s": round(load_s, 2),
+               "train_s_this_run": round(train_s, 2)}
+    if a.eval_samples > 0:
+        summary["eval"] = evaluate(ema_model, ds, a.eval_samples, seed)
+    with open(os.path.join(a.out, "eval.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    print(json.dumps(summary))
+    return summary
