@@ -1,0 +1,46 @@
+# omnid-sim: the MuJoCo tabletop client (tasks, offscreen RGB-D cameras, variants, scripted
+# demonstrations to robomimic HDF5, closed-loop rollouts).
+find_package(mujoco REQUIRED)
+find_package(HDF5 REQUIRED COMPONENTS C)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+find_package(nlohmann_json REQUIRED)
+find_package(Threads REQUIRED)
+find_path(OSMESA_INCLUDE_DIR GL/osmesa.h REQUIRED)
+find_library(OSMESA_LIBRARY OSMesa REQUIRED)
+
+add_library(omnid_sim STATIC
+  src/task.cc
+  src/renderer.cc
+  src/env.cc
+  src/scripted_expert.cc
+  src/rollout.cc
+  src/stats.cc
+  src/progress.cc
+  src/robomimic_writer.cc
+  src/pictures.cc
+)
+target_include_directories(omnid_sim PUBLIC include)
+target_include_directories(omnid_sim SYSTEM PRIVATE ${OSMESA_INCLUDE_DIR} ${HDF5_C_INCLUDE_DIRS} ${HDF5_INCLUDE_DIRS})
+target_link_libraries(omnid_sim
+  PUBLIC mujoco::mujoco Threads::Threads ${OpenCV_LIBS} nlohmann_json::nlohmann_json
+  PRIVATE ${OSMESA_LIBRARY} ${HDF5_C_LIBRARIES})
+target_compile_definitions(omnid_sim PRIVATE ${HDF5_C_DEFINITIONS})
+omnid_warnings(omnid_sim)
+
+add_executable(omnid-sim src/main.cc)
+target_link_libraries(omnid-sim PRIVATE omnid_sim)
+omnid_warnings(omnid-sim)
+install(TARGETS omnid-sim RUNTIME DESTINATION bin)
+
+if(OMNID_BUILD_TESTS)
+  set(_sim_tests ${CMAKE_CURRENT_SOURCE_DIR}/../../tests/sim)
+  add_executable(omnid_sim_tests
+    ${_sim_tests}/renderer_test.cc
+    ${_sim_tests}/env_test.cc
+    ${_sim_tests}/rollout_test.cc
+    ${_sim_tests}/stats_test.cc
+  )
+  target_link_libraries(omnid_sim_tests PRIVATE omnid_sim GTest::gtest_main)
+  omnid_warnings(omnid_sim_tests)
+  gtest_discover_tests(omnid_sim_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS sim)
+endif()

@@ -1,0 +1,100 @@
+// TabletopEnv: one MuJoCo tabletop task with a Cartesian two-finger gripper, reset from a seed,
+// stepped at 10 Hz with absolute position targets, observed through cameras and proprioception.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <random>
+#include <string>
+#include <vector>
+
+#include <mujoco/mujoco.h>
+
+#include "omnid/sim/action_source.h"
+#include "omnid/sim/observation.h"
+#include "omnid/sim/renderer.h"
+#include "omnid/sim/task.h"
+
+namespace omnid::sim {
+
+struct EnvConfig {
+  TaskKind task = TaskKind::kLift;
+  Variant variant = Variant::kNominal;
+  int image_width = 84;
+  int image_height = 84;
+  std::vector<std::string> cameras = {"front", "side", "wrist"};
+};
+
+/// Thread contract: an environment is used from one thread; its renderer is created lazily on
+/// the first Observe(true) and is bound to that thread.
+class TabletopEnv {
+ public:
+  static std::unique_ptr<TabletopEnv> Create(const EnvConfig& config, std::string* error);
+  ~TabletopEnv();
+  TabletopEnv(const TabletopEnv&) = delete;
+  TabletopEnv& operator=(const TabletopEnv&) = delete;
+
+  /// Places objects and draws the variant's parameters from `seed`; the same seed gives the same
+  /// state bit for bit.
+  void Reset(std::uint64_t seed);
+  /// Applies one action for one control step (kSubsteps physics steps).
+  void Step(const Action& action);
+  /// The frame at the current state. Rendering is skipped when with_images is false.
+  /// Fails (throws std::runtime_error) only when rendering was asked and no GL context exists.
+  ObservationFrame Observe(bool with_images);
+
+  bool Success() const;
+  int step_count() const { return step_; }
+  int max_steps() const { return MaxSteps(config_.task); }
+  const EnvConfig& config() const { return config_; }
+
+  /// Flattened simulator state (time, qpos, qvel), robomimic's "states".
+  std::vector<double> State() const;
+
+  // For tests and hand-made scenes: set a free object's pose (zero velocity), the gripper's grip
+  // point and opening, then call Forward().
+  void SetObjectPose(const std::string& object, const std::array<double, 3>& pos,
+                     const std::array<double, 4>& quat = {1, 0, 0, 0});
+  void SetGripper(const std::array<double, 3>& pos, double opening);
+  void Forward();
+  /// Runs physics with the current controls for `seconds` (settling hand-made scenes).
+  void Settle(double seconds);
+
+  const mjModel* model() const { return model_; }
+  mjData* data() { return data_; }
+  /// Push task: the target region's centre (x, y) in this episode.
+  std::array<double, 2> push_target() const { return push_target_; }
+
+ private:
+  explicit TabletopEnv(const EnvConfig& config) : config_(config) {}
+  void CaptureNominal();
+  void ApplyVariant(std::mt19937_64& rng);
+  void PlaceObjects(std::mt19937_64& rng);
+  void ApplyDepthNoise(CameraView* view);
+  bool InContact(int geom_a_body, int geom_b_body) const;
+  std::array<double, 3> BodyPos(int body) const;
+
+  EnvConfig config_;
+  mjModel* model_ = nullptr;
+  mjData* data_ = nullptr;
+  mjModel* nominal_ = nullptr;  // untouched copy; variants start from it at every reset
+  std::unique_ptr<OffscreenRenderer> renderer_;
+  int step_ = 0;
+  std::uint64_t seed_ = 0;
+  std::mt19937_64 noise_rng_;
+  std::array<double, 2> push_target_{};
+
+  // ids resolved once
+  int jnt_gx_ = -1, jnt_fl_ = -1, jnt_fr_ = -1;
+  int act_x_ = -1, act_fl_ = -1, act_fr_ = -1;
+  int site_grip_ = -1;
+  int body_finger_l_ = -1, body_finger_r_ = -1;
+  std::vector<int> object_bodies_;  // TaskObjects order
+  std::vector<int> distractor_bodies_;
+  std::vector<int> camera_ids_;
+  int body_table_ = -1;
+  int target_geom_ = -1;
+};
+
+}  // namespace omnid::sim

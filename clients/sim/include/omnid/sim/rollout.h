@@ -1,0 +1,76 @@
+// The closed-loop rollout: environments stepped with actions from an ActionSource, with
+// observation history, chunk execution, temporal ensembling and early chunk requests, K at once.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "omnid/sim/action_source.h"
+#include "omnid/sim/env.h"
+
+namespace omnid::sim {
+
+struct RolloutOptions {
+  int episodes = 10;
+  std::uint64_t seed = 0;  ///< episode i resets from seed + i
+  int parallel = 1;        ///< environments (threads) at once
+  int n_obs_steps = 1;     ///< frames of history given to the source
+  /// Actions executed from each chunk before asking again; 0 = the chunk's own n_action_steps
+  /// (all of it when that is 0 too).
+  int n_action_steps = 0;
+  /// ACT-style temporal ensembling: ask every step and average all chunks' predictions for the
+  /// step with weights exp(-k * i), i = 0 for the oldest. Negative = off.
+  double temporal_ensemble_k = -1;
+  /// Ask for the next chunk (on a helper thread) when this many actions of the current one are
+  /// left; the new chunk's actions for steps already taken are skipped. 0 = off.
+  int early_request = 0;
+  /// Stop starting new episodes once this many have succeeded (0 = run all `episodes`).
+  int stop_after_successes = 0;
+  bool progress = true;  ///< text progress bar on stderr
+};
+
+struct EpisodeResult {
+  int index = 0;
+  std::uint64_t seed = 0;
+  bool success = false;
+  int length = 0;              ///< control steps taken
+  std::string error;           ///< set when the source or renderer failed
+  std::vector<double> latency_ms;  ///< one entry per ActionSource::next call
+};
+
+/// Sees every step of the episodes it asks for. Called from worker threads, possibly
+/// concurrently for different episodes: implementations synchronize themselves.
+class EpisodeObserver {
+ public:
+  virtual ~EpisodeObserver() = default;
+  /// Whether this episode's frames should carry images (rendering costs ~ms per camera).
+  virtual bool WantsImages(int episode) const = 0;
+  /// Before the episode's first step.
+  virtual void OnBegin(int episode, const TabletopEnv& env) {}
+  /// The frame observed before `action` was applied, and (for recording) the simulator state.
+  virtual void OnStep(int episode, const ObservationFrame& frame, const Action& action,
+                      const TabletopEnv& env) = 0;
+  virtual void OnEnd(int episode, const EpisodeResult& result) = 0;
+};
+
+struct RolloutSummary {
+  std::vector<EpisodeResult> episodes;  ///< in index order
+  int successes = 0;
+  double success_rate = 0, wilson_low = 0, wilson_high = 0;
+  double mean_length = 0;
+  double latency_p50_ms = 0, latency_p95_ms = 0, latency_p99_ms = 0;
+  int requests = 0;
+  int failed_with_error = 0;
+};
+
+/// Runs the episodes; throws std::runtime_error when an environment cannot be created.
+RolloutSummary RunRollouts(const EnvConfig& env_config, const ActionSourceFactory& make_source,
+                           const RolloutOptions& options, EpisodeObserver* observer = nullptr);
+
+/// Runs one episode in an existing environment (the loop body of RunRollouts).
+EpisodeResult RunEpisode(TabletopEnv& env, ActionSource& source, const RolloutOptions& options,
+                         int index, std::uint64_t seed, EpisodeObserver* observer);
+
+}  // namespace omnid::sim

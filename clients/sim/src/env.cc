@@ -1,0 +1,448 @@
+#include "omnid/sim/env.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <mutex>
+#include <stdexcept>
+
+#include "omnid/sim/seeding.h"
+
+namespace omnid::sim {
+namespace {
+
+// MuJoCo's XML compiler keeps global state; compile one model at a time.
+std::mutex& CompileMutex() {
+  static std::mutex m;
+  return m;
+}
+
+double Uniform(std::mt19937_64& rng, double lo, double hi) {
+  return std::uniform_real_distribution<double>(lo, hi)(rng);
+}
+
+std::array<double, 4> YawQuat(double yaw) { return {std::cos(yaw / 2), 0, 0, std::sin(yaw / 2)}; }
+
+std::array<double, 3> RandomUnit(std::mt19937_64& rng) {
+  std::normal_distribution<double> n(0, 1);
+  std::array<double, 3> v{n(rng), n(rng), n(rng)};
+  const double len = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + 1e-12;
+  for (double& c : v) c /= len;
+  return v;
+}
+
+// Hue rotation and value scale of an RGB colour (HSV round trip).
+void ShiftColour(float* rgb, double hue_shift_deg, double sat_scale, double val_scale) {
+  const double r = rgb[0], g = rgb[1], b = rgb[2];
+  const double mx = std::max({r, g, b}), mn = std::min({r, g, b}), c = mx - mn;
+  double h = 0;
+  if (c > 1e-9) {
+    if (mx == r) h = std::fmod((g - b) / c + 6.0, 6.0);
+    else if (mx == g) h = (b - r) / c + 2.0;
+    else h = (r - g) / c + 4.0;
+  }
+  h = std::fmod(h * 60.0 + hue_shift_deg + 720.0, 360.0);
+  const double s = std::clamp((mx > 0 ? c / mx : 0) * sat_scale, 0.0, 1.0);
+  const double v = std::clamp(mx * val_scale, 0.0, 1.0);
+  const double cc = v * s, hp = h / 60.0, xx = cc * (1 - std::fabs(std::fmod(hp, 2.0) - 1));
+  double rr = 0, gg = 0, bb = 0;
+  if (hp < 1) { rr = cc; gg = xx; }
+  else if (hp < 2) { rr = xx; gg = cc; }
+  else if (hp < 3) { gg = cc; bb = xx; }
+  else if (hp < 4) { gg = xx; bb = cc; }
+  else if (hp < 5) { rr = xx; bb = cc; }
+  else { rr = cc; bb = xx; }
+  const double m = v - cc;
+  rgb[0] = static_cast<float>(rr + m);
+  rgb[1] = static_cast<float>(gg + m);
+  rgb[2] = static_cast<float>(bb + m);
+}
+
+}  // namespace
+
+std::unique_ptr<TabletopEnv> TabletopEnv::Create(const EnvConfig& config, std::string* error) {
+  std::unique_ptr<TabletopEnv> env(new TabletopEnv(config));
+  const std::string xml = BuildMjcf(config.task, config.variant,
+                                    std::max(config.image_width, config.image_height));
+  {
+    std::lock_guard<std::mutex> lock(CompileMutex());
+    mjVFS vfs;
+    mj_defaultVFS(&vfs);
+    const char* kName = "omnid_task.xml";
+    mj_makeEmptyFileVFS(&vfs, kName, static_cast<int>(xml.size()));
+    const int index = mj_findFileVFS(&vfs, kName);
+    std::memcpy(vfs.filedata[index], xml.data(), xml.size());
+    char err[1024] = {0};
+    env->model_ = mj_loadXML(kName, &vfs, err, sizeof(err));
+    mj_deleteVFS(&vfs);
+    if (!env->model_) {
+      *error = std::string("MJCF compile failed: ") + err;
+      return nullptr;
+    }
+  }
+  mjModel* m = env->model_;
+  env->nominal_ = mj_copyModel(nullptr, m);
+  env->data_ = mj_makeData(m);
+  auto id = [&](int type, const std::string& name) {
+    const int i = mj_name2id(m, type, name.c_str());
+    if (i < 0) *error = "model lacks " + name;
+    return i;
+  };
+  env->jnt_gx_ = id(mjOBJ_JOINT, "gx");
+  env->jnt_fl_ = id(mjOBJ_JOINT, "fl");
+  env->jnt_fr_ = id(mjOBJ_JOINT, "fr");
+  env->act_x_ = id(mjOBJ_ACTUATOR, "ax");
+  env->act_fl_ = id(mjOBJ_ACTUATOR, "afl");
+  env->act_fr_ = id(mjOBJ_ACTUATOR, "afr");
+  env->site_grip_ = id(mjOBJ_SITE, "grip");
+  env->body_finger_l_ = id(mjOBJ_BODY, "finger_left");
+  env->body_finger_r_ = id(mjOBJ_BODY, "finger_right");
+  env->body_table_ = id(mjOBJ_BODY, "table");
+  for (const auto& o : TaskObjects(config.task)) env->object_bodies_.push_back(id(mjOBJ_BODY, o));
+  if (config.variant == Variant::kDistractors)
+    for (int i = 0; i < kNumDistractors; ++i)
+      env->distractor_bodies_.push_back(id(mjOBJ_BODY, "distractor" + std::to_string(i)));
+  if (config.task == TaskKind::kPush) env->target_geom_ = id(mjOBJ_GEOM, "target");
+  for (const auto& c : config.cameras) env->camera_ids_.push_back(id(mjOBJ_CAMERA, c));
+  if (!error->empty()) return nullptr;
+  env->Reset(0);
+  return env;
+}
+
+TabletopEnv::~TabletopEnv() {
+  renderer_.reset();
+  if (data_) mj_deleteData(data_);
+  if (model_) mj_deleteModel(model_);
+  if (nominal_) mj_deleteModel(nominal_);
+}
+
+void TabletopEnv::Reset(std::uint64_t seed) {
+  seed_ = seed;
+  step_ = 0;
+  mj_copyModel(model_, nominal_);  // variants start from the nominal model every episode
+  mj_resetData(model_, data_);
+  std::mt19937_64 layout(SeedFor(seed, SeedStream::kLayout));
+  std::mt19937_64 look(SeedFor(seed, SeedStream::kVariant));
+  noise_rng_.seed(SeedFor(seed, SeedStream::kSensorNoise));
+  PlaceObjects(layout);
+  ApplyVariant(look);
+  mj_forward(model_, data_);
+}
+
+void TabletopEnv::PlaceObjects(std::mt19937_64& rng) {
+  const double pi = M_PI;
+  auto place = [&](int body, double x, double y, double yaw) {
+    const int adr = model_->jnt_qposadr[model_->body_jntadr[body]];
+    mjtNum* q = data_->qpos + adr;
+    q[0] = x;
+    q[1] = y;
+    q[2] = kCubeHalf;
+    const auto quat = YawQuat(yaw);
+    std::copy(quat.begin(), quat.end(), q + 3);
+  };
+  const auto yaw = [&] { return Uniform(rng, -pi / 12, pi / 12); };
+  switch (config_.task) {
+    case TaskKind::kLift: {
+      const double x = Uniform(rng, -0.1, 0.1), y = Uniform(rng, -0.1, 0.1);
+      place(object_bodies_[0], x, y, yaw());
+      break;
+    }
+    case TaskKind::kStack: {
+      double x0, y0, x1, y1;
+      do {
+        x0 = Uniform(rng, -0.1, 0.1);
+        y0 = Uniform(rng, -0.1, 0.1);
+        x1 = Uniform(rng, -0.1, 0.1);
+        y1 = Uniform(rng, -0.1, 0.1);
+      } while (std::hypot(x0 - x1, y0 - y1) < 0.1);
+      place(object_bodies_[0], x0, y0, yaw());
+      place(object_bodies_[1], x1, y1, yaw());
+      break;
+    }
+    case TaskKind::kPush: {
+      double x, y, tx, ty;
+      do {
+        x = Uniform(rng, -0.1, 0.1);
+        y = Uniform(rng, -0.1, 0.1);
+        const double angle = Uniform(rng, -pi, pi), dist = Uniform(rng, 0.08, 0.14);
+        tx = x + dist * std::cos(angle);
+        ty = y + dist * std::sin(angle);
+      } while (std::fabs(tx) > 0.14 || std::fabs(ty) > 0.14);
+      place(object_bodies_[0], x, y, yaw());
+      push_target_ = {tx, ty};
+      const int mocap = model_->body_mocapid[mj_name2id(model_, mjOBJ_BODY, "target")];
+      data_->mocap_pos[3 * mocap + 0] = tx;
+      data_->mocap_pos[3 * mocap + 1] = ty;
+      break;
+    }
+  }
+  // Gripper starts open, hovering near the centre.
+  SetGripper({Uniform(rng, -0.03, 0.03), Uniform(rng, -0.03, 0.03), Uniform(rng, 0.2, 0.24)},
+             2 * kFingerTravel);
+}
+
+void TabletopEnv::ApplyVariant(std::mt19937_64& rng) {
+  mjModel* m = model_;
+  switch (config_.variant) {
+    case Variant::kNominal:
+    case Variant::kDepthNoise:  // applied to images in Observe
+      break;
+    case Variant::kBackground: {
+      const int table_geom = mj_name2id(m, mjOBJ_GEOM, "table");
+      const int floor_geom = mj_name2id(m, mjOBJ_GEOM, "floor");
+      const auto pick = [&](int geom, const std::string& prefix) {
+        const int k = std::uniform_int_distribution<int>(0, 3)(rng);
+        const int mat = mj_name2id(m, mjOBJ_MATERIAL, (prefix + std::to_string(k)).c_str());
+        m->geom_matid[geom] = mat;
+        for (int c = 0; c < 3; ++c) m->mat_rgba[4 * mat + c] = static_cast<float>(Uniform(rng, 0.55, 1.0));
+      };
+      pick(table_geom, "table_alt");
+      pick(floor_geom, "floor_alt");
+      break;
+    }
+    case Variant::kLighting: {
+      const int key = mj_name2id(m, mjOBJ_LIGHT, "key");
+      const int fill = mj_name2id(m, mjOBJ_LIGHT, "fill");
+      const double azimuth = Uniform(rng, -M_PI, M_PI), elevation = Uniform(rng, 0.75, 1.45);
+      const double dir[3] = {-std::cos(elevation) * std::cos(azimuth),
+                             -std::cos(elevation) * std::sin(azimuth), -std::sin(elevation)};
+      for (int c = 0; c < 3; ++c) {
+        m->light_dir[3 * key + c] = m->light_dir0[3 * key + c] = dir[c];
+        m->light_pos[3 * key + c] = m->light_pos0[3 * key + c] = -1.7 * dir[c];
+      }
+      const double intensity = Uniform(rng, 0.2, 1.0);
+      for (int c = 0; c < 3; ++c) {
+        m->light_diffuse[3 * key + c] = static_cast<float>(intensity * Uniform(rng, 0.7, 1.2));
+        m->light_diffuse[3 * fill + c] = static_cast<float>(Uniform(rng, 0.0, 0.4));
+      }
+      const float ambient = static_cast<float>(Uniform(rng, 0.05, 0.45));
+      const float diffuse = static_cast<float>(Uniform(rng, 0.1, 0.5));
+      for (int c = 0; c < 3; ++c) {
+        m->vis.headlight.ambient[c] = ambient;
+        m->vis.headlight.diffuse[c] = diffuse;
+      }
+      break;
+    }
+    case Variant::kCameraShift: {
+      for (int cam = 0; cam < m->ncam; ++cam) {
+        const bool wrist = std::string(mj_id2name(m, mjOBJ_CAMERA, cam)) == "wrist";
+        const double shift = wrist ? Uniform(rng, 0.005, 0.01) : Uniform(rng, 0.01, 0.03);
+        const double angle = (wrist ? Uniform(rng, 1.0, 2.0) : Uniform(rng, 1.5, 4.0)) * M_PI / 180;
+        const auto dp = RandomUnit(rng);
+        const auto axis = RandomUnit(rng);
+        for (int c = 0; c < 3; ++c) m->cam_pos[3 * cam + c] += shift * dp[c];
+        const mjtNum dq[4] = {std::cos(angle / 2), std::sin(angle / 2) * axis[0],
+                              std::sin(angle / 2) * axis[1], std::sin(angle / 2) * axis[2]};
+        mjtNum q[4];
+        mju_mulQuat(q, m->cam_quat + 4 * cam, dq);
+        mju_normalize4(q);
+        std::copy(q, q + 4, m->cam_quat + 4 * cam);
+      }
+      break;
+    }
+    case Variant::kDistractors: {
+      std::vector<std::array<double, 2>> taken;
+      for (int b : object_bodies_) {
+        const int adr = m->jnt_qposadr[m->body_jntadr[b]];
+        taken.push_back({data_->qpos[adr], data_->qpos[adr + 1]});
+      }
+      if (config_.task == TaskKind::kPush) taken.push_back(push_target_);
+      const size_t n_task = taken.size();
+      for (int b : distractor_bodies_) {
+        double x = 0, y = 0;
+        for (int attempt = 0; attempt < 200; ++attempt) {
+          x = Uniform(rng, -0.2, 0.2);
+          y = Uniform(rng, -0.2, 0.2);
+          bool ok = true;
+          for (size_t i = 0; i < taken.size(); ++i)
+            ok = ok && std::hypot(x - taken[i][0], y - taken[i][1]) >= (i < n_task ? 0.1 : 0.06);
+          if (ok) break;
+        }
+        taken.push_back({x, y});
+        const int adr = m->jnt_qposadr[m->body_jntadr[b]];
+        const int geom = m->body_geomadr[b];
+        // Resting height: the geom's half extent along world z (the capsule lies on its side).
+        const mjtNum* size = m->geom_size + 3 * geom;
+        double zrest = size[2];
+        if (m->geom_type[geom] == mjGEOM_SPHERE || m->geom_type[geom] == mjGEOM_CAPSULE) zrest = size[0];
+        if (m->geom_type[geom] == mjGEOM_CYLINDER) zrest = size[1];
+        data_->qpos[adr] = x;
+        data_->qpos[adr + 1] = y;
+        data_->qpos[adr + 2] = zrest + 0.001;
+        const auto quat = YawQuat(Uniform(rng, -M_PI, M_PI));
+        std::copy(quat.begin(), quat.end(), data_->qpos + adr + 3);
+        float* rgba = m->geom_rgba + 4 * geom;
+        ShiftColour(rgba, Uniform(rng, -180, 180), Uniform(rng, 0.7, 1.2), Uniform(rng, 0.7, 1.2));
+      }
+      break;
+    }
+    case Variant::kObjectColor: {
+      for (int b : object_bodies_) {
+        const int geom = m->body_geomadr[b];
+        const double sign = std::uniform_int_distribution<int>(0, 1)(rng) ? 1.0 : -1.0;
+        ShiftColour(m->geom_rgba + 4 * geom, sign * Uniform(rng, 25, 70), Uniform(rng, 0.6, 1.0),
+                    Uniform(rng, 0.6, 1.15));
+      }
+      break;
+    }
+  }
+}
+
+void TabletopEnv::Step(const Action& action) {
+  const double x = std::clamp<double>(action[0], -0.25, 0.25);
+  const double y = std::clamp<double>(action[1], -0.25, 0.25);
+  const double z = std::clamp<double>(action[2], 0.0, 0.4);
+  const double g = std::isfinite(action[3]) ? std::clamp<double>(action[3], -1, 1) : -1.0;
+  data_->ctrl[act_x_ + 0] = std::isfinite(x) ? x : data_->ctrl[act_x_ + 0];
+  data_->ctrl[act_x_ + 1] = std::isfinite(y) ? y : data_->ctrl[act_x_ + 1];
+  data_->ctrl[act_x_ + 2] = std::isfinite(z) ? z : data_->ctrl[act_x_ + 2];
+  const double finger = kFingerTravel * (1.0 - g) / 2.0;
+  data_->ctrl[act_fl_] = finger;
+  data_->ctrl[act_fr_] = finger;
+  for (int i = 0; i < kSubsteps; ++i) mj_step(model_, data_);
+  ++step_;
+}
+
+ObservationFrame TabletopEnv::Observe(bool with_images) {
+  ObservationFrame f;
+  f.step = step_;
+  f.time = data_->time;
+  for (int c = 0; c < 3; ++c) f.eef_pos[c] = static_cast<float>(data_->site_xpos[3 * site_grip_ + c]);
+  f.gripper = static_cast<float>(data_->qpos[model_->jnt_qposadr[jnt_fl_]] +
+                                 data_->qpos[model_->jnt_qposadr[jnt_fr_]]);
+  const auto names = TaskObjects(config_.task);
+  for (size_t i = 0; i < names.size(); ++i) {
+    ObjectPose p;
+    p.name = names[i];
+    const int b = object_bodies_[i];
+    for (int c = 0; c < 3; ++c) p.pos[c] = data_->xpos[3 * b + c];
+    for (int c = 0; c < 4; ++c) p.quat[c] = data_->xquat[4 * b + c];
+    f.objects.push_back(p);
+  }
+  if (config_.task == TaskKind::kPush) {
+    ObjectPose t;
+    t.name = "target";
+    t.pos = {push_target_[0], push_target_[1], 0.0};
+    f.objects.push_back(t);
+  }
+  if (with_images) {
+    if (!renderer_) {
+      std::string error;
+      renderer_ = OffscreenRenderer::Create(model_, config_.image_width, config_.image_height, &error);
+      if (!renderer_) throw std::runtime_error("renderer: " + error);
+    }
+    for (int cam : camera_ids_) {
+      CameraView v;
+      renderer_->Render(model_, data_, cam, &v);
+      if (config_.variant == Variant::kDepthNoise) ApplyDepthNoise(&v);
+      f.views.push_back(std::move(v));
+    }
+  }
+  return f;
+}
+
+void TabletopEnv::ApplyDepthNoise(CameraView* view) {
+  // Structured-light style: noise grows with distance squared; readings vanish at depth edges
+  // (more often) and at random pixels. A missing reading is 0.
+  const int w = view->intrinsics.width, h = view->intrinsics.height;
+  std::vector<float>& d = view->depth;
+  const std::vector<float> clean = d;
+  std::normal_distribution<float> gauss(0.f, 1.f);
+  std::uniform_real_distribution<float> u(0.f, 1.f);
+  for (int r = 0; r < h; ++r) {
+    for (int c = 0; c < w; ++c) {
+      const float z = clean[r * w + c];
+      float edge = 0.f;
+      if (r > 0) edge = std::max(edge, std::fabs(z - clean[(r - 1) * w + c]));
+      if (r + 1 < h) edge = std::max(edge, std::fabs(z - clean[(r + 1) * w + c]));
+      if (c > 0) edge = std::max(edge, std::fabs(z - clean[r * w + c - 1]));
+      if (c + 1 < w) edge = std::max(edge, std::fabs(z - clean[r * w + c + 1]));
+      const float sigma = 0.001f + 0.004f * z * z;
+      const float noisy = z + sigma * gauss(noise_rng_);
+      const float drop = u(noise_rng_);
+      const bool dropped = drop < 0.02f || (edge > 0.02f && drop < 0.6f);
+      d[r * w + c] = dropped ? 0.f : noisy;
+    }
+  }
+}
+
+bool TabletopEnv::InContact(int body_a, int body_b) const {
+  for (int i = 0; i < data_->ncon; ++i) {
+    const int b1 = model_->geom_bodyid[data_->contact[i].geom1];
+    const int b2 = model_->geom_bodyid[data_->contact[i].geom2];
+    if ((b1 == body_a && b2 == body_b) || (b1 == body_b && b2 == body_a)) return true;
+  }
+  return false;
+}
+
+std::array<double, 3> TabletopEnv::BodyPos(int body) const {
+  return {data_->xpos[3 * body], data_->xpos[3 * body + 1], data_->xpos[3 * body + 2]};
+}
+
+bool TabletopEnv::Success() const {
+  switch (config_.task) {
+    case TaskKind::kLift: {
+      // The cube's bottom face is at least 4 cm above the table top (z = 0).
+      return BodyPos(object_bodies_[0])[2] - kCubeHalf >= 0.04;
+    }
+    case TaskKind::kStack: {
+      const auto red = BodyPos(object_bodies_[0]);
+      const auto blue = BodyPos(object_bodies_[1]);
+      const double dz = red[2] - blue[2];
+      const bool on_top = std::fabs(dz - 2 * kCubeHalf) < 0.005 &&
+                          std::hypot(red[0] - blue[0], red[1] - blue[1]) < kCubeHalf;
+      const bool touching = InContact(object_bodies_[0], object_bodies_[1]);
+      const bool released = !InContact(object_bodies_[0], body_finger_l_) &&
+                            !InContact(object_bodies_[0], body_finger_r_);
+      return on_top && touching && released;
+    }
+    case TaskKind::kPush: {
+      const auto cube = BodyPos(object_bodies_[0]);
+      return std::hypot(cube[0] - push_target_[0], cube[1] - push_target_[1]) < kPushTargetRadius &&
+             cube[2] < kCubeHalf + 0.005;
+    }
+  }
+  return false;
+}
+
+std::vector<double> TabletopEnv::State() const {
+  std::vector<double> s;
+  s.reserve(1 + model_->nq + model_->nv);
+  s.push_back(data_->time);
+  s.insert(s.end(), data_->qpos, data_->qpos + model_->nq);
+  s.insert(s.end(), data_->qvel, data_->qvel + model_->nv);
+  return s;
+}
+
+void TabletopEnv::SetObjectPose(const std::string& object, const std::array<double, 3>& pos,
+                                const std::array<double, 4>& quat) {
+  const int body = mj_name2id(model_, mjOBJ_BODY, object.c_str());
+  if (body < 0 || model_->body_jntnum[body] != 1) throw std::invalid_argument("no free object " + object);
+  const int jnt = model_->body_jntadr[body];
+  std::copy(pos.begin(), pos.end(), data_->qpos + model_->jnt_qposadr[jnt]);
+  std::copy(quat.begin(), quat.end(), data_->qpos + model_->jnt_qposadr[jnt] + 3);
+  std::fill_n(data_->qvel + model_->jnt_dofadr[jnt], 6, 0.0);
+}
+
+void TabletopEnv::SetGripper(const std::array<double, 3>& pos, double opening) {
+  const int adr = model_->jnt_qposadr[jnt_gx_];  // gx, gy, gz, fl, fr are consecutive
+  const double finger = std::clamp(opening / 2, 0.0, kFingerTravel);
+  for (int c = 0; c < 3; ++c) {
+    data_->qpos[adr + c] = pos[c];
+    data_->ctrl[act_x_ + c] = pos[c];
+  }
+  data_->qpos[model_->jnt_qposadr[jnt_fl_]] = finger;
+  data_->qpos[model_->jnt_qposadr[jnt_fr_]] = finger;
+  data_->ctrl[act_fl_] = finger;
+  data_->ctrl[act_fr_] = finger;
+  std::fill_n(data_->qvel + model_->jnt_dofadr[jnt_gx_], 3, 0.0);
+}
+
+void TabletopEnv::Forward() { mj_forward(model_, data_); }
+
+void TabletopEnv::Settle(double seconds) {
+  const int n = static_cast<int>(seconds / model_->opt.timestep);
+  for (int i = 0; i < n; ++i) mj_step(model_, data_);
+}
+
+}  // namespace omnid::sim

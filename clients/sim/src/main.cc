@@ -1,0 +1,380 @@
+// omnid-sim: MuJoCo tabletop client. Commands: demos, rollout, render (sweep and ab come later).
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "omnid/sim/env.h"
+#include "omnid/sim/pictures.h"
+#include "omnid/sim/robomimic_writer.h"
+#include "omnid/sim/rollout.h"
+#include "omnid/sim/scripted_expert.h"
+
+namespace sim = omnid::sim;
+using nlohmann::json;
+
+namespace {
+
+constexpr const char* kUsage = R"(usage: omnid-sim <command> [options]
+
+commands:
+  demos    --task T --episodes N --out FILE.hdf5 [--variant V] [--seed S] [--keep-failed]
+           [--max-attempts M] [--parallel K] [--image-size PX]
+           Scripted demonstrations in robomimic's HDF5 layout. Writes N successful demos
+           (attempting at most M episodes, default 2N+10); with --keep-failed, N episodes as they come.
+  rollout  --task T --episodes N [--variant V] [--seed S] [--json FILE]
+           (--oracle | --server HOST:PORT --policy P [--weights a=w,b=w] [--profile NAME])
+           [--n-obs-steps H] [--n-action-steps A] [--temporal-ensemble K] [--early-request M]
+           [--parallel K] [--video FILE.mp4] [--frames FILE.png] [--image-size PX]
+           Closed-loop evaluation; prints and writes success rate (Wilson 95%), episode length,
+           client-side latency percentiles.
+  render   --task T [--variant V] [--seed S] [--seeds K] [--out FILE.png] [--image-size PX] [--scale F]
+           A picture of every camera (RGB above depth) after reset, one row per seed.
+  sweep, ab  (not built yet)
+
+tasks: lift, stack, push
+variants: nominal, background, lighting, camera_shift, distractors, object_color, depth_noise
+common: --quiet (no progress bar)
+)";
+
+struct Args {
+  std::string command;
+  std::map<std::string, std::string> values;
+  std::vector<std::string> flags;
+
+  bool Has(const std::string& k) const {
+    return values.count(k) || std::find(flags.begin(), flags.end(), k) != flags.end();
+  }
+  std::string Get(const std::string& k, const std::string& fallback = "") const {
+    auto it = values.find(k);
+    return it == values.end() ? fallback : it->second;
+  }
+  long long Int(const std::string& k, long long fallback) const {
+    const std::string v = Get(k);
+    if (v.empty()) return fallback;
+    try {
+      size_t used = 0;
+      const long long x = std::stoll(v, &used);
+      if (used != v.size()) throw std::invalid_argument(v);
+      return x;
+    } catch (const std::exception&) {
+      throw std::invalid_argument("--" + k + ": expected an integer, got '" + v + "'");
+    }
+  }
+  double Double(const std::string& k, double fallback) const {
+    const std::string v = Get(k);
+    if (v.empty()) return fallback;
+    try {
+      return std::stod(v);
+    } catch (const std::exception&) {
+      throw std::invalid_argument("--" + k + ": expected a number, got '" + v + "'");
+    }
+  }
+};
+
+const std::vector<std::string> kFlags = {"oracle", "keep-failed", "quiet", "help"};
+
+Args Parse(int argc, char** argv) {
+  Args a;
+  if (argc >= 2) a.command = argv[1];
+  for (int i = 2; i < argc; ++i) {
+    std::string s = argv[i];
+    if (s.rfind("--", 0) != 0) throw std::invalid_argument("unexpected argument '" + s + "'");
+    s = s.substr(2);
+    const auto eq = s.find('=');
+    if (eq != std::string::npos) {
+      a.values[s.substr(0, eq)] = s.substr(eq + 1);
+    } else if (std::find(kFlags.begin(), kFlags.end(), s) != kFlags.end()) {
+      a.flags.push_back(s);
+    } else {
+      if (i + 1 >= argc) throw std::invalid_argument("--" + s + " needs a value");
+      a.values[s] = argv[++i];
+    }
+  }
+  return a;
+}
+
+sim::EnvConfig EnvFromArgs(const Args& a) {
+  sim::EnvConfig c;
+  const std::string task = a.Get("task");
+  if (task.empty()) throw std::invalid_argument("--task is required (lift, stack, push)");
+  const auto t = sim::ParseTask(task);
+  if (!t) throw std::invalid_argument("--task: unknown task '" + task + "' (lift, stack, push)");
+  c.task = *t;
+  const std::string variant = a.Get("variant", "nominal");
+  const auto v = sim::ParseVariant(variant);
+  if (!v) throw std::invalid_argument("--variant: unknown variant '" + variant + "'");
+  c.variant = *v;
+  const int size = static_cast<int>(a.Int("image-size", 84));
+  if (size < 16 || size > 640) throw std::invalid_argument("--image-size: expected 16..640");
+  c.image_width = c.image_height = size;
+  return c;
+}
+
+json EnvArgs(const sim::EnvConfig& c, std::uint64_t seed) {
+  json kwargs = {{"task", sim::TaskName(c.task)},
+                 {"variant", sim::VariantName(c.variant)},
+                 {"control_freq", 1.0 / sim::kControlDt},
+                 {"physics_timestep", sim::kTimestep},
+                 {"substeps", sim::kSubsteps},
+                 {"horizon", sim::MaxSteps(c.task)},
+                 {"camera_names", c.cameras},
+                 {"camera_height", c.image_height},
+                 {"camera_width", c.image_width},
+                 {"action", "absolute grip-point target x y z (m, world) + gripper command (-1 open, 1 closed)"},
+                 {"seed", seed}};
+  // type 0: not one of robomimic's simulators; rollouts of this data happen in omnid-sim.
+  return {{"env_name", "omnid-sim/" + std::string(sim::TaskName(c.task))}, {"type", 0}, {"env_kwargs", kwargs}};
+}
+
+// Buffers each episode and writes the successful ones (or all) in episode order.
+class DemoRecorder final : public sim::EpisodeObserver {
+ public:
+  DemoRecorder(sim::RobomimicWriter* writer, int wanted, bool keep_failed)
+      : writer_(writer), wanted_(wanted), keep_failed_(keep_failed) {}
+  bool WantsImages(int) const override { return true; }
+  void OnStep(int episode, const sim::ObservationFrame& frame, const sim::Action& action,
+              const sim::TabletopEnv& env) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    sim::Demonstration& d = running_[episode];
+    d.frames.push_back(frame);
+    d.actions.push_back(action);
+    d.states.push_back(env.State());
+  }
+  void OnEnd(int episode, const sim::EpisodeResult& result) override {
+    std::lock_guard<std::mutex> lock(mutex_);
+    sim::Demonstration d = std::move(running_[episode]);
+    running_.erase(episode);
+    d.seed = result.seed;
+    d.success = result.success;
+    finished_[episode] = std::move(d);
+    while (finished_.count(next_)) {
+      sim::Demonstration& ready = finished_[next_];
+      if ((ready.success || keep_failed_) && writer_->demos_written() < wanted_ && error_.empty()) {
+        std::string error;
+        if (!writer_->Write(ready, &error)) error_ = error;
+      }
+      finished_.erase(next_++);
+    }
+  }
+  std::string error() const { return error_; }
+
+ private:
+  sim::RobomimicWriter* writer_;
+  int wanted_;
+  bool keep_failed_;
+  std::mutex mutex_;
+  std::map<int, sim::Demonstration> running_, finished_;
+  int next_ = 0;
+  std::string error_;
+};
+
+int Demos(const Args& a) {
+  const sim::EnvConfig env = EnvFromArgs(a);
+  const int n = static_cast<int>(a.Int("episodes", 10));
+  const std::string out = a.Get("out");
+  if (out.empty()) throw std::invalid_argument("--out FILE.hdf5 is required");
+  if (n < 1) throw std::invalid_argument("--episodes: expected >= 1");
+  const std::uint64_t seed = static_cast<std::uint64_t>(a.Int("seed", 0));
+  const bool keep_failed = a.Has("keep-failed");
+
+  sim::RolloutOptions opt;
+  opt.seed = seed;
+  opt.parallel = static_cast<int>(a.Int("parallel", 1));
+  opt.episodes = keep_failed ? n : static_cast<int>(a.Int("max-attempts", 2LL * n + 10));
+  opt.stop_after_successes = keep_failed ? 0 : n;
+  opt.progress = !a.Has("quiet");
+
+  json settings = {{"task", sim::TaskName(env.task)},
+                   {"variant", sim::VariantName(env.variant)},
+                   {"seed", seed},
+                   {"control_hz", 1.0 / sim::kControlDt},
+                   {"image_height", env.image_height},
+                   {"image_width", env.image_width},
+                   {"cameras", json(env.cameras).dump()},
+                   {"depth_units", "metres along the optical axis; 0 = no reading"},
+                   {"extrinsics_convention", "world_from_camera, OpenCV axes (x right, y down, z forward)"},
+                   {"model_mjcf", sim::BuildMjcf(env.task, env.variant, env.image_width)}};
+  std::string error;
+  auto writer = sim::RobomimicWriter::Create(out, EnvArgs(env, seed), settings, &error);
+  if (!writer) throw std::runtime_error(error);
+  DemoRecorder recorder(writer.get(), n, keep_failed);
+  const sim::RolloutSummary s = sim::RunRollouts(
+      env, [&](int) { return std::make_unique<sim::ScriptedExpert>(env.task); }, opt, &recorder);
+  if (!recorder.error().empty()) throw std::runtime_error(recorder.error());
+  const int written = writer->demos_written();
+  if (!writer->Close(&error)) throw std::runtime_error(error);
+  json report = {{"out", out},
+                 {"demos", written},
+                 {"attempts", static_cast<int>(s.episodes.size())},
+                 {"successes", s.successes},
+                 {"mean_episode_length", s.mean_length}};
+  std::cout << report.dump(2) << std::endl;
+  if (written < n) {
+    std::cerr << "omnid-sim: only " << written << " of " << n << " demos succeeded within " << opt.episodes
+              << " attempts\n";
+    return 1;
+  }
+  return 0;
+}
+
+// Records the first episode as a video and a frame grid.
+class FirstEpisodeRecorder final : public sim::EpisodeObserver {
+ public:
+  FirstEpisodeRecorder(std::string video, std::string frames) : frames_path_(std::move(frames)) {
+    if (!video.empty()) video_ = std::make_unique<sim::VideoRecorder>(video);
+  }
+  bool WantsImages(int episode) const override { return episode == 0; }
+  void OnStep(int episode, const sim::ObservationFrame& frame, const sim::Action&,
+              const sim::TabletopEnv&) override {
+    if (episode != 0) return;
+    cv::Mat img = sim::ComposeViews(frame, 3, true, "t=" + std::to_string(frame.step));
+    if (video_ && !video_->Add(img)) video_error_ = true;
+    if (!frames_path_.empty()) grid_.push_back(img);
+  }
+  void OnEnd(int episode, const sim::EpisodeResult&) override {
+    if (episode == 0 && video_) video_->Close();
+  }
+  bool Finish(std::string* error) {
+    if (video_error_) {
+      *error = "OpenCV could not open the video writer (fourcc mp4v)";
+      return false;
+    }
+    if (frames_path_.empty()) return true;
+    std::vector<cv::Mat> rows;
+    const int k = 6;
+    for (int i = 0; i < k && !grid_.empty(); ++i)
+      rows.push_back(grid_[i * (grid_.size() - 1) / (k - 1)]);
+    if (!sim::WritePng(frames_path_, sim::StackRows(rows))) {
+      *error = "cannot write " + frames_path_;
+      return false;
+    }
+    return true;
+  }
+
+ private:
+  std::unique_ptr<sim::VideoRecorder> video_;
+  std::string frames_path_;
+  std::vector<cv::Mat> grid_;
+  bool video_error_ = false;
+};
+
+int Rollout(const Args& a) {
+  const sim::EnvConfig env = EnvFromArgs(a);
+  sim::RolloutOptions opt;
+  opt.episodes = static_cast<int>(a.Int("episodes", 10));
+  opt.seed = static_cast<std::uint64_t>(a.Int("seed", 0));
+  opt.parallel = static_cast<int>(a.Int("parallel", 1));
+  opt.n_obs_steps = static_cast<int>(a.Int("n-obs-steps", 2));
+  opt.n_action_steps = static_cast<int>(a.Int("n-action-steps", 0));
+  opt.temporal_ensemble_k = a.Double("temporal-ensemble", -1);
+  opt.early_request = static_cast<int>(a.Int("early-request", 0));
+  opt.progress = !a.Has("quiet");
+  if (opt.episodes < 1 || opt.parallel < 1 || opt.n_obs_steps < 1 || opt.n_action_steps < 0 || opt.early_request < 0)
+    throw std::invalid_argument("--episodes, --parallel, --n-obs-steps must be >= 1; --n-action-steps, --early-request >= 0");
+
+  sim::ActionSourceFactory factory;
+  std::string source_name;
+  if (a.Has("server")) {
+    std::cerr << "omnid-sim: --server (the gRPC action source) is not built yet; use --oracle\n";
+    return 2;
+  }
+  if (!a.Has("oracle")) throw std::invalid_argument("rollout needs --oracle or --server HOST:PORT --policy P");
+  source_name = "oracle";
+  factory = [&](int) { return std::make_unique<sim::ScriptedExpert>(env.task); };
+
+  FirstEpisodeRecorder recorder(a.Get("video"), a.Get("frames"));
+  const bool record = a.Has("video") || a.Has("frames");
+  const sim::RolloutSummary s = sim::RunRollouts(env, factory, opt, record ? &recorder : nullptr);
+  std::string error;
+  if (record && !recorder.Finish(&error)) throw std::runtime_error(error);
+
+  json episodes = json::array();
+  for (const auto& e : s.episodes) {
+    json j = {{"index", e.index}, {"seed", e.seed}, {"success", e.success}, {"length", e.length}};
+    if (!e.error.empty()) j["error"] = e.error;
+    episodes.push_back(j);
+  }
+  json report = {{"task", sim::TaskName(env.task)},
+                 {"variant", sim::VariantName(env.variant)},
+                 {"source", source_name},
+                 {"seed", opt.seed},
+                 {"episodes", static_cast<int>(s.episodes.size())},
+                 {"successes", s.successes},
+                 {"success_rate", s.success_rate},
+                 {"success_rate_wilson95", {s.wilson_low, s.wilson_high}},
+                 {"mean_episode_length", s.mean_length},
+                 {"latency_ms", {{"p50", s.latency_p50_ms}, {"p95", s.latency_p95_ms}, {"p99", s.latency_p99_ms}}},
+                 {"requests", s.requests},
+                 {"errors", s.failed_with_error},
+                 {"n_obs_steps", opt.n_obs_steps},
+                 {"n_action_steps", opt.n_action_steps},
+                 {"temporal_ensemble_k", opt.temporal_ensemble_k},
+                 {"early_request", opt.early_request},
+                 {"parallel", opt.parallel},
+                 {"per_episode", episodes}};
+  json printed = report;
+  printed.erase("per_episode");
+  std::cout << printed.dump(2) << std::endl;
+  const std::string path = a.Get("json");
+  if (!path.empty()) {
+    std::ofstream f(path);
+    f << report.dump(2) << "\n";
+    if (!f) throw std::runtime_error("cannot write " + path);
+  }
+  return 0;
+}
+
+int Render(const Args& a) {
+  const sim::EnvConfig config = EnvFromArgs(a);
+  const std::string out = a.Get("out", "render.png");
+  const int seeds = static_cast<int>(a.Int("seeds", 2));
+  const std::uint64_t seed = static_cast<std::uint64_t>(a.Int("seed", 0));
+  const int scale = static_cast<int>(a.Int("scale", std::max<long long>(1, 252 / config.image_width)));
+  std::string error;
+  auto env = sim::TabletopEnv::Create(config, &error);
+  if (!env) throw std::runtime_error(error);
+  std::vector<cv::Mat> rows;
+  for (int i = 0; i < seeds; ++i) {
+    env->Reset(seed + i);
+    const std::string label = std::string(sim::VariantName(config.variant)) + " s" + std::to_string(seed + i);
+    rows.push_back(sim::ComposeViews(env->Observe(true), scale, true, label));
+  }
+  if (!sim::WritePng(out, sim::StackRows(rows))) throw std::runtime_error("cannot write " + out);
+  std::cout << out << "\n";
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    const Args a = Parse(argc, argv);
+    if (a.command.empty() || a.command == "help" || a.command == "--help" || a.Has("help")) {
+      std::cout << kUsage;
+      return a.command.empty() ? 2 : 0;
+    }
+    if (a.command == "demos") return Demos(a);
+    if (a.command == "rollout") return Rollout(a);
+    if (a.command == "render") return Render(a);
+    if (a.command == "sweep" || a.command == "ab") {
+      std::cerr << "omnid-sim: '" << a.command << "' is not built yet\n";
+      return 2;
+    }
+    std::cerr << "omnid-sim: unknown command '" << a.command << "'\n" << kUsage;
+    return 2;
+  } catch (const std::invalid_argument& e) {
+    std::cerr << "omnid-sim: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "omnid-sim: " << e.what() << "\n";
+    return 1;
+  }
+}

@@ -1,0 +1,121 @@
+#include "omnid/sim/renderer.h"
+
+#include <GL/osmesa.h>
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+namespace omnid::sim {
+
+struct OffscreenRenderer::Gl {
+  OSMesaContext osmesa = nullptr;
+  std::vector<unsigned char> window;  // OSMesa's own colour buffer (we render offscreen, not here)
+  mjvScene scene;
+  mjvOption option;
+  mjrContext context;
+  bool scene_made = false, context_made = false;
+  std::vector<unsigned char> rgb;
+  std::vector<float> depth;
+};
+
+std::unique_ptr<OffscreenRenderer> OffscreenRenderer::Create(const mjModel* model, int width,
+                                                             int height, std::string* error) {
+  if (width > model->vis.global.offwidth || height > model->vis.global.offheight) {
+    *error = "image " + std::to_string(width) + "x" + std::to_string(height) +
+             " exceeds the model's offscreen buffer";
+    return nullptr;
+  }
+  std::unique_ptr<OffscreenRenderer> r(new OffscreenRenderer());
+  r->width_ = width;
+  r->height_ = height;
+  r->gl_ = std::make_unique<Gl>();
+  Gl& gl = *r->gl_;
+  gl.osmesa = OSMesaCreateContextExt(OSMESA_RGBA, 24, 8, 0, nullptr);
+  if (!gl.osmesa) {
+    *error = "OSMesaCreateContextExt failed";
+    return nullptr;
+  }
+  gl.window.resize(static_cast<size_t>(width) * height * 4);
+  if (!OSMesaMakeCurrent(gl.osmesa, gl.window.data(), GL_UNSIGNED_BYTE, width, height)) {
+    *error = "OSMesaMakeCurrent failed";
+    return nullptr;
+  }
+  mjv_defaultScene(&gl.scene);
+  mjv_defaultOption(&gl.option);
+  mjr_defaultContext(&gl.context);
+  mjv_makeScene(model, &gl.scene, 2000);
+  gl.scene_made = true;
+  mjr_makeContext(model, &gl.context, mjFONTSCALE_100);
+  gl.context_made = true;
+  mjr_setBuffer(mjFB_OFFSCREEN, &gl.context);
+  if (gl.context.currentBuffer != mjFB_OFFSCREEN) {
+    *error = "MuJoCo offscreen framebuffer unavailable";
+    return nullptr;
+  }
+  gl.rgb.resize(static_cast<size_t>(width) * height * 3);
+  gl.depth.resize(static_cast<size_t>(width) * height);
+  return r;
+}
+
+OffscreenRenderer::~OffscreenRenderer() {
+  if (!gl_) return;
+  if (gl_->context_made) mjr_freeContext(&gl_->context);
+  if (gl_->scene_made) mjv_freeScene(&gl_->scene);
+  if (gl_->osmesa) OSMesaDestroyContext(gl_->osmesa);
+}
+
+CameraIntrinsics IntrinsicsFromFovy(double fovy_degrees, int width, int height) {
+  CameraIntrinsics k;
+  const double f = 0.5 * height / std::tan(0.5 * fovy_degrees * M_PI / 180.0);
+  k.fx = f;
+  k.fy = f;
+  k.cx = 0.5 * (width - 1);
+  k.cy = 0.5 * (height - 1);
+  k.width = width;
+  k.height = height;
+  return k;
+}
+
+std::array<double, 16> WorldFromCamera(const mjModel* model, const mjData* data, int camera_id) {
+  // MuJoCo's camera frame: x right, y up, looks along -z. OpenCV's: x right, y down, z forward,
+  // so the y and z columns flip sign.
+  const mjtNum* r = data->cam_xmat + 9 * camera_id;
+  const mjtNum* p = data->cam_xpos + 3 * camera_id;
+  return {r[0], -r[1], -r[2], p[0],  //
+          r[3], -r[4], -r[5], p[1],  //
+          r[6], -r[7], -r[8], p[2],  //
+          0,    0,     0,     1};
+}
+
+void OffscreenRenderer::Render(const mjModel* model, mjData* data, int camera_id, CameraView* view) {
+  Gl& gl = *gl_;
+  OSMesaMakeCurrent(gl.osmesa, gl.window.data(), GL_UNSIGNED_BYTE, width_, height_);
+  mjvCamera cam;
+  mjv_defaultCamera(&cam);
+  cam.type = mjCAMERA_FIXED;
+  cam.fixedcamid = camera_id;
+  mjv_updateScene(model, data, &gl.option, nullptr, &cam, mjCAT_ALL, &gl.scene);
+  const mjrRect viewport = {0, 0, width_, height_};
+  mjr_setBuffer(mjFB_OFFSCREEN, &gl.context);
+  mjr_render(viewport, &gl.scene, &gl.context);
+  mjr_readPixels(gl.rgb.data(), gl.depth.data(), viewport, &gl.context);
+
+  const double extent = model->stat.extent;
+  const double near = model->vis.map.znear * extent;
+  const double far = model->vis.map.zfar * extent;
+  const size_t w = static_cast<size_t>(width_), h = static_cast<size_t>(height_);
+  view->rgb.resize(w * h * 3);
+  view->depth.resize(w * h);
+  for (size_t row = 0; row < h; ++row) {
+    const size_t src = h - 1 - row;  // OpenGL's first row is the bottom one
+    std::copy_n(gl.rgb.data() + src * w * 3, w * 3, view->rgb.data() + row * w * 3);
+    for (size_t col = 0; col < w; ++col)
+      view->depth[row * w + col] = LinearizeDepth(gl.depth[src * w + col], near, far);
+  }
+  view->name = mj_id2name(model, mjOBJ_CAMERA, camera_id);
+  view->intrinsics = IntrinsicsFromFovy(model->cam_fovy[camera_id], width_, height_);
+  view->world_from_camera = WorldFromCamera(model, data, camera_id);
+}
+
+}  // namespace omnid::sim

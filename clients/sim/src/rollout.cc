@@ -1,0 +1,200 @@
+#include "omnid/sim/rollout.h"
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <deque>
+#include <future>
+#include <mutex>
+#include <stdexcept>
+#include <thread>
+
+#include "omnid/sim/progress.h"
+#include "omnid/sim/stats.h"
+
+namespace omnid::sim {
+namespace {
+
+struct TimedChunk {
+  ActionChunk chunk;
+  double latency_ms = 0;
+};
+
+TimedChunk Ask(ActionSource& source, const std::deque<ObservationFrame>& history) {
+  const std::vector<ObservationFrame> frames(history.begin(), history.end());
+  const auto t0 = std::chrono::steady_clock::now();
+  TimedChunk out;
+  out.chunk = source.next(frames);
+  out.latency_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  if (out.chunk.actions.empty()) throw ActionSourceError("action source returned an empty chunk");
+  return out;
+}
+
+int ExecutableSteps(const RolloutOptions& options, const ActionChunk& chunk) {
+  const int size = static_cast<int>(chunk.actions.size());
+  if (options.n_action_steps > 0) return std::min(options.n_action_steps, size);
+  if (chunk.n_action_steps > 0) return std::min(chunk.n_action_steps, size);
+  return size;
+}
+
+}  // namespace
+
+EpisodeResult RunEpisode(TabletopEnv& env, ActionSource& source, const RolloutOptions& options,
+                         int index, std::uint64_t seed, EpisodeObserver* observer) {
+  EpisodeResult result;
+  result.index = index;
+  result.seed = seed;
+  const bool images = source.needs().images || (observer && observer->WantsImages(index));
+  const int n_obs = std::max(1, options.n_obs_steps);
+  std::future<TimedChunk> pending;
+  try {
+    env.Reset(seed);
+    EpisodeInfo info;
+    info.task = std::string(TaskName(env.config().task));
+    info.variant = std::string(VariantName(env.config().variant));
+    info.episode_index = index;
+    info.seed = seed;
+    info.max_steps = env.max_steps();
+    source.reset(info);
+    if (observer) observer->OnBegin(index, env);
+
+    std::deque<ObservationFrame> history(n_obs, env.Observe(images));
+    std::vector<Action> plan;  // actions still to execute, plan_pos onwards
+    size_t plan_pos = 0;
+    int pending_step = -1;  // step whose observation the pending early request used
+    struct Dated {
+      int start;
+      std::vector<Action> actions;
+    };
+    std::deque<Dated> ensemble;
+
+    bool success = false;
+    while (env.step_count() < env.max_steps() && !success) {
+      const int step = env.step_count();
+      Action action{};
+      if (options.temporal_ensemble_k >= 0) {
+        TimedChunk c = Ask(source, history);
+        result.latency_ms.push_back(c.latency_ms);
+        ensemble.push_back({step, std::move(c.chunk.actions)});
+        while (!ensemble.empty() &&
+               ensemble.front().start + static_cast<int>(ensemble.front().actions.size()) <= step)
+          ensemble.pop_front();
+        double wsum = 0;
+        std::array<double, kActionDim> acc{};
+        int i = 0;
+        for (const Dated& d : ensemble) {  // oldest first: weight exp(-k i)
+          const double w = std::exp(-options.temporal_ensemble_k * i++);
+          const Action& a = d.actions[step - d.start];
+          for (int j = 0; j < kActionDim; ++j) acc[j] += w * a[j];
+          wsum += w;
+        }
+        for (int j = 0; j < kActionDim; ++j) action[j] = static_cast<float>(acc[j] / wsum);
+      } else {
+        if (plan_pos >= plan.size()) {
+          plan.clear();
+          plan_pos = 0;
+          if (pending.valid()) {
+            TimedChunk c = pending.get();
+            result.latency_ms.push_back(c.latency_ms);
+            const int skip = step - pending_step;
+            const int n = ExecutableSteps(options, c.chunk);
+            const int end = std::min(static_cast<int>(c.chunk.actions.size()), skip + n);
+            for (int k = skip; k < end; ++k) plan.push_back(c.chunk.actions[k]);
+          }
+          if (plan.empty()) {
+            TimedChunk c = Ask(source, history);
+            result.latency_ms.push_back(c.latency_ms);
+            const int n = ExecutableSteps(options, c.chunk);
+            plan.assign(c.chunk.actions.begin(), c.chunk.actions.begin() + n);
+          }
+        }
+        action = plan[plan_pos++];
+        const int left = static_cast<int>(plan.size() - plan_pos);
+        if (options.early_request > 0 && !pending.valid() && left > 0 && left <= options.early_request) {
+          pending_step = step;
+          pending = std::async(std::launch::async, [&source, h = history] { return Ask(source, h); });
+        }
+      }
+      if (observer) observer->OnStep(index, history.back(), action, env);
+      env.Step(action);
+      success = env.Success();
+      history.pop_front();
+      history.push_back(env.Observe(images));
+    }
+    result.success = success;
+    result.length = env.step_count();
+  } catch (const std::exception& e) {
+    result.error = e.what();
+    result.success = false;
+    result.length = env.step_count();
+  }
+  if (pending.valid()) pending.wait();
+  if (observer) observer->OnEnd(index, result);
+  return result;
+}
+
+RolloutSummary RunRollouts(const EnvConfig& env_config, const ActionSourceFactory& make_source,
+                           const RolloutOptions& options, EpisodeObserver* observer) {
+  const int workers = std::max(1, std::min(options.parallel, options.episodes));
+  std::vector<EpisodeResult> results(options.episodes);
+  std::vector<char> done(options.episodes, 0);
+  std::atomic<int> next{0};
+  std::atomic<int> successes{0};
+  std::mutex mutex;
+  std::string setup_error;
+  ProgressBar bar("episodes", options.episodes, options.progress);
+
+  auto work = [&](int worker) {
+    std::string error;
+    std::unique_ptr<TabletopEnv> env = TabletopEnv::Create(env_config, &error);
+    std::unique_ptr<ActionSource> source = env ? make_source(worker) : nullptr;
+    if (!env || !source) {
+      std::lock_guard<std::mutex> lock(mutex);
+      setup_error = env ? "could not create the action source" : error;
+      return;
+    }
+    while (true) {
+      if (options.stop_after_successes > 0 && successes.load() >= options.stop_after_successes) break;
+      const int i = next.fetch_add(1);
+      if (i >= options.episodes) break;
+      EpisodeResult r = RunEpisode(*env, *source, options, i, options.seed + i, observer);
+      if (r.success) successes.fetch_add(1);
+      {
+        std::lock_guard<std::mutex> lock(mutex);
+        results[i] = std::move(r);
+        done[i] = 1;
+      }
+      bar.Tick("ok " + std::to_string(successes.load()));
+    }
+  };
+  std::vector<std::thread> threads;
+  for (int w = 1; w < workers; ++w) threads.emplace_back(work, w);
+  work(0);
+  for (auto& t : threads) t.join();
+  bar.Finish();
+  if (!setup_error.empty()) throw std::runtime_error(setup_error);
+
+  RolloutSummary s;
+  std::vector<double> latencies;
+  double length_sum = 0;
+  for (int i = 0; i < options.episodes; ++i) {
+    if (!done[i]) continue;
+    EpisodeResult& r = results[i];
+    s.successes += r.success ? 1 : 0;
+    s.failed_with_error += r.error.empty() ? 0 : 1;
+    length_sum += r.length;
+    latencies.insert(latencies.end(), r.latency_ms.begin(), r.latency_ms.end());
+    s.episodes.push_back(std::move(r));
+  }
+  const int n = static_cast<int>(s.episodes.size());
+  s.success_rate = n ? static_cast<double>(s.successes) / n : 0.0;
+  std::tie(s.wilson_low, s.wilson_high) = WilsonInterval(s.successes, n);
+  s.mean_length = n ? length_sum / n : 0.0;
+  s.requests = static_cast<int>(latencies.size());
+  s.latency_p50_ms = Percentile(latencies, 50);
+  s.latency_p95_ms = Percentile(latencies, 95);
+  s.latency_p99_ms = Percentile(latencies, 99);
+  return s;
+}
+
+}  // namespace omnid::sim

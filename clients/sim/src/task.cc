@@ -1,0 +1,225 @@
+#include "omnid/sim/task.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <sstream>
+
+namespace omnid::sim {
+namespace {
+
+constexpr std::array<std::pair<TaskKind, std::string_view>, 3> kTasks = {{
+    {TaskKind::kLift, "lift"},
+    {TaskKind::kStack, "stack"},
+    {TaskKind::kPush, "push"},
+}};
+
+constexpr std::array<std::pair<Variant, std::string_view>, 7> kVariants = {{
+    {Variant::kNominal, "nominal"},
+    {Variant::kBackground, "background"},
+    {Variant::kLighting, "lighting"},
+    {Variant::kCameraShift, "camera_shift"},
+    {Variant::kDistractors, "distractors"},
+    {Variant::kObjectColor, "object_color"},
+    {Variant::kDepthNoise, "depth_noise"},
+}};
+
+using Vec3 = std::array<double, 3>;
+
+Vec3 Sub(const Vec3& a, const Vec3& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
+Vec3 Cross(const Vec3& a, const Vec3& b) {
+  return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
+}
+Vec3 Normalized(const Vec3& a) {
+  const double n = std::sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+  return {a[0] / n, a[1] / n, a[2] / n};
+}
+
+// MJCF camera orientation (xyaxes) for a camera at `pos` looking at `target` with world z up.
+// MuJoCo cameras look along their -z axis with +y up in the image.
+std::string LookAtXyAxes(const Vec3& pos, const Vec3& target) {
+  const Vec3 forward = Normalized(Sub(target, pos));
+  const Vec3 right = Normalized(Cross(forward, {0, 0, 1}));
+  const Vec3 back = {-forward[0], -forward[1], -forward[2]};
+  const Vec3 up = Cross(back, right);
+  char buf[160];
+  std::snprintf(buf, sizeof(buf), "%.6f %.6f %.6f %.6f %.6f %.6f", right[0], right[1], right[2], up[0],
+                up[1], up[2]);
+  return buf;
+}
+
+std::string Camera(const std::string& name, const Vec3& pos, const Vec3& target, double fovy) {
+  char buf[320];
+  std::snprintf(buf, sizeof(buf), R"(<camera name="%s" pos="%.4f %.4f %.4f" xyaxes="%s" fovy="%.1f"/>)",
+                name.c_str(), pos[0], pos[1], pos[2], LookAtXyAxes(pos, target).c_str(), fovy);
+  return buf;
+}
+
+std::string Cube(const std::string& name, const char* rgba) {
+  std::ostringstream s;
+  s << "<body name=\"" << name << "\" pos=\"0 0 " << kCubeHalf << "\">"
+    << "<freejoint name=\"" << name << "\"/>"
+    << "<geom name=\"" << name << "\" class=\"cube\" rgba=\"" << rgba << "\"/></body>\n";
+  return s.str();
+}
+
+}  // namespace
+
+std::optional<TaskKind> ParseTask(std::string_view name) {
+  for (const auto& [kind, n] : kTasks)
+    if (n == name) return kind;
+  return std::nullopt;
+}
+
+std::string_view TaskName(TaskKind task) {
+  for (const auto& [kind, n] : kTasks)
+    if (kind == task) return n;
+  return "?";
+}
+
+std::optional<Variant> ParseVariant(std::string_view name) {
+  for (const auto& [v, n] : kVariants)
+    if (n == name) return v;
+  return std::nullopt;
+}
+
+std::string_view VariantName(Variant variant) {
+  for (const auto& [v, n] : kVariants)
+    if (v == variant) return n;
+  return "?";
+}
+
+std::vector<Variant> AllVariants() {
+  std::vector<Variant> out;
+  for (const auto& [v, n] : kVariants) out.push_back(v);
+  return out;
+}
+
+int MaxSteps(TaskKind task) {
+  switch (task) {
+    case TaskKind::kLift: return 150;
+    case TaskKind::kStack: return 300;
+    case TaskKind::kPush: return 200;
+  }
+  return 200;
+}
+
+std::vector<std::string> TaskObjects(TaskKind task) {
+  if (task == TaskKind::kStack) return {"cube_red", "cube_blue"};
+  return {"cube"};
+}
+
+std::string BuildMjcf(TaskKind task, Variant variant, int image_size_hint) {
+  const int off = std::max(640, image_size_hint);
+  std::ostringstream x;
+  x << "<mujoco model=\"omnid_" << TaskName(task) << "_" << VariantName(variant) << "\">\n";
+  x << R"(<compiler angle="radian" autolimits="true"/>
+<option timestep=")" << kTimestep << R"(" cone="elliptic" impratio="10"/>
+<statistic extent="1" center="0 0 0.1"/>
+<visual>
+  <global offwidth=")" << off << "\" offheight=\"" << off << R"("/>
+  <quality offsamples="0" shadowsize="2048"/>
+  <map znear="0.01" zfar="5"/>
+  <headlight ambient="0.25 0.25 0.25" diffuse="0.35 0.35 0.35" specular="0.05 0.05 0.05"/>
+</visual>
+<asset>
+  <texture name="floor_tex" type="2d" builtin="checker" rgb1="0.42 0.44 0.46" rgb2="0.36 0.38 0.40" width="256" height="256"/>
+  <material name="floor" texture="floor_tex" texrepeat="6 6" reflectance="0"/>
+  <material name="table" rgba="0.62 0.52 0.40 1" specular="0.1"/>
+  <material name="metal" rgba="0.55 0.57 0.6 1" specular="0.5" shininess="0.5"/>
+  <material name="finger" rgba="0.25 0.25 0.28 1"/>
+)";
+  if (variant == Variant::kBackground) {
+    // Alternatives the environment chooses between at every reset (and tints).
+    x << R"(  <texture name="table_tex0" type="2d" builtin="checker" rgb1="0.9 0.9 0.9" rgb2="0.2 0.2 0.2" width="256" height="256"/>
+  <texture name="table_tex1" type="2d" builtin="flat" mark="random" random="0.25" rgb1="0.45 0.3 0.2" markrgb="0.8 0.7 0.5" width="256" height="256"/>
+  <texture name="table_tex2" type="2d" builtin="gradient" rgb1="0.2 0.5 0.3" rgb2="0.8 0.9 0.7" width="256" height="256"/>
+  <texture name="table_tex3" type="2d" builtin="flat" mark="cross" rgb1="0.3 0.35 0.6" markrgb="0.9 0.9 0.3" width="256" height="256"/>
+  <texture name="floor_tex0" type="2d" builtin="checker" rgb1="0.8 0.3 0.2" rgb2="0.2 0.1 0.1" width="256" height="256"/>
+  <texture name="floor_tex1" type="2d" builtin="flat" mark="random" random="0.4" rgb1="0.1 0.3 0.1" markrgb="0.6 0.9 0.6" width="256" height="256"/>
+  <texture name="floor_tex2" type="2d" builtin="gradient" rgb1="0.9 0.8 0.6" rgb2="0.2 0.2 0.4" width="256" height="256"/>
+  <texture name="floor_tex3" type="2d" builtin="checker" rgb1="0.95 0.95 0.95" rgb2="0.6 0.6 0.65" width="256" height="256"/>
+  <material name="table_alt0" texture="table_tex0" texrepeat="8 8"/>
+  <material name="table_alt1" texture="table_tex1" texrepeat="2 2"/>
+  <material name="table_alt2" texture="table_tex2" texrepeat="1 1"/>
+  <material name="table_alt3" texture="table_tex3" texrepeat="4 4"/>
+  <material name="floor_alt0" texture="floor_tex0" texrepeat="10 10"/>
+  <material name="floor_alt1" texture="floor_tex1" texrepeat="3 3"/>
+  <material name="floor_alt2" texture="floor_tex2" texrepeat="1 1"/>
+  <material name="floor_alt3" texture="floor_tex3" texrepeat="12 12"/>
+)";
+  }
+  x << R"(</asset>
+<default>
+  <default class="cube">
+    <geom type="box" size=")" << kCubeHalf << " " << kCubeHalf << " " << kCubeHalf
+    << R"(" mass="0.08" friction="1.2 0.005 0.0001" condim="4"/>
+  </default>
+  <default class="finger">
+    <geom type="box" size="0.012 0.005 0.025" pos="0 0 0.02" mass="0.05" friction="2 0.005 0.0001" condim="4" material="finger"/>
+  </default>
+</default>
+<worldbody>
+  <light name="key" pos="0.5 -0.4 1.6" dir="-0.3 0.25 -1" diffuse="0.6 0.6 0.6" specular="0.2 0.2 0.2" castshadow="true" cutoff="70" exponent="1"/>
+  <light name="fill" pos="-0.6 0.6 1.3" dir="0.4 -0.4 -1" diffuse="0.25 0.25 0.25" specular="0 0 0" castshadow="false"/>
+  <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" material="floor"/>
+  <body name="table" pos="0 0 -0.375">
+    <geom name="table" type="box" size="0.45 0.6 0.375" material="table"/>
+  </body>
+  )" << Camera("front", {0.72, 0.0, 0.52}, {0.0, 0.0, 0.06}, 45) << "\n  "
+    << Camera("side", {0.05, -0.72, 0.52}, {0.0, 0.0, 0.06}, 45) << R"(
+  <body name="gripper" pos="0 0 0">
+    <joint name="gx" type="slide" axis="1 0 0" range="-0.3 0.3" damping="60"/>
+    <joint name="gy" type="slide" axis="0 1 0" range="-0.3 0.3" damping="60"/>
+    <joint name="gz" type="slide" axis="0 0 1" range="0 0.45" damping="60"/>
+    <site name="grip" pos="0 0 0" size="0.004" rgba="1 0 0 0"/>
+    <geom name="palm" type="box" pos="0 0 0.055" size="0.02 0.055 0.01" mass="0.3" material="metal"/>
+    <geom name="mast" type="cylinder" pos="0 0 0.4" size="0.012 0.34" mass="0.01" contype="0" conaffinity="0" material="metal"/>
+    )" << Camera("wrist", {0.05, 0.0, 0.085}, {-0.005, 0.0, -0.03}, 65) << R"(
+    <body name="finger_left">
+      <joint name="fl" type="slide" axis="0 1 0" range="0 )" << kFingerTravel << R"(" damping="8"/>
+      <geom name="finger_left" class="finger" pos="0 0.005 0.02"/>
+    </body>
+    <body name="finger_right">
+      <joint name="fr" type="slide" axis="0 -1 0" range="0 )" << kFingerTravel << R"(" damping="8"/>
+      <geom name="finger_right" class="finger" pos="0 -0.005 0.02"/>
+    </body>
+  </body>
+)";
+  if (task == TaskKind::kStack) {
+    x << Cube("cube_red", "0.85 0.12 0.12 1") << Cube("cube_blue", "0.12 0.28 0.88 1");
+  } else {
+    x << Cube("cube", "0.85 0.12 0.12 1");
+  }
+  if (task == TaskKind::kPush) {
+    x << R"(  <body name="target" mocap="true" pos="0 0 0.0005">
+    <geom name="target" type="cylinder" size=")" << kPushTargetRadius
+      << R"( 0.0005" rgba="0.15 0.7 0.25 1" contype="0" conaffinity="0"/>
+  </body>
+)";
+  }
+  if (variant == Variant::kDistractors) {
+    x << R"(  <body name="distractor0" pos="0.3 0.3 0.02"><freejoint/><geom type="sphere" size="0.02" mass="0.05" rgba="0.9 0.8 0.1 1"/></body>
+  <body name="distractor1" pos="0.3 0.35 0.02"><freejoint/><geom type="cylinder" size="0.018 0.02" mass="0.05" rgba="0.1 0.7 0.7 1"/></body>
+  <body name="distractor2" pos="0.3 0.4 0.02"><freejoint/><geom type="box" size="0.016 0.016 0.016" mass="0.05" rgba="0.6 0.2 0.7 1"/></body>
+  <body name="distractor3" pos="0.3 0.45 0.02"><freejoint/><geom type="capsule" size="0.014 0.025" euler="0 1.5708 0" mass="0.05" rgba="0.95 0.5 0.1 1"/></body>
+)";
+  }
+  x << R"(</worldbody>
+<contact>
+  <exclude body1="finger_left" body2="finger_right"/>
+</contact>
+<actuator>
+  <position name="ax" joint="gx" kp="2000" ctrlrange="-0.3 0.3" forcerange="-80 80"/>
+  <position name="ay" joint="gy" kp="2000" ctrlrange="-0.3 0.3" forcerange="-80 80"/>
+  <position name="az" joint="gz" kp="2000" ctrlrange="0 0.45" forcerange="-80 80"/>
+  <position name="afl" joint="fl" kp="300" ctrlrange="0 )" << kFingerTravel << R"(" forcerange="-12 12"/>
+  <position name="afr" joint="fr" kp="300" ctrlrange="0 )" << kFingerTravel << R"(" forcerange="-12 12"/>
+</actuator>
+</mujoco>
+)";
+  return x.str();
+}
+
+}  // namespace omnid::sim
