@@ -1,0 +1,258 @@
+"""PolicyClient: a thin, typed wrapper over omnid.v1.PolicyService and grpc.health.v1."""
+from __future__ import annotations
+
+import dataclasses
+import queue
+import struct
+import threading
+import zlib
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence
+
+import grpc
+import numpy as np
+from google.protobuf import json_format
+
+from omnid.v1 import policy_pb2 as pb
+from omnid.v1 import policy_pb2_grpc as pb_grpc
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+_COMPOSITION = {
+    None: pb.COMPOSITION_MODE_UNSPECIFIED,
+    "convex": pb.COMPOSITION_MODE_CONVEX,
+    "linear": pb.COMPOSITION_MODE_LINEAR,
+    "l2": pb.COMPOSITION_MODE_L2,
+}
+
+
+def encode_png(image: np.ndarray) -> bytes:
+    """Encodes an HxWx3 uint8 RGB or an HxW uint16 image as PNG (pure Python, zlib)."""
+    a = np.ascontiguousarray(image)
+    if a.dtype == np.uint8 and a.ndim == 3 and a.shape[2] == 3:
+        color, depth, rows = 2, 8, a.reshape(a.shape[0], -1)
+    elif a.dtype == np.uint16 and a.ndim == 2:
+        color, depth, rows = 0, 16, a.astype(">u2").view(np.uint8).reshape(a.shape[0], -1)
+    else:
+        raise ValueError("encode_png takes HxWx3 uint8 or HxW uint16, got %s %s" % (a.dtype, a.shape))
+    raw = b"".join(b"\x00" + rows[i].tobytes() for i in range(rows.shape[0]))
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
+
+    header = struct.pack(">IIBBBBB", a.shape[1], a.shape[0], depth, color, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
+
+
+def _image(rgb: Any, encoding: Optional[str]) -> pb.Image:
+    if isinstance(rgb, (bytes, bytearray)):
+        kind = pb.IMAGE_ENCODING_PNG if bytes(rgb[:4]) == b"\x89PNG" else pb.IMAGE_ENCODING_JPEG
+        return pb.Image(encoding=kind, data=bytes(rgb))
+    a = np.ascontiguousarray(rgb, dtype=np.uint8)
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise ValueError("rgb must be HxWx3 uint8, got shape %s" % (a.shape,))
+    if encoding == "png":
+        return pb.Image(encoding=pb.IMAGE_ENCODING_PNG, width=a.shape[1], height=a.shape[0], data=encode_png(a))
+    return pb.Image(encoding=pb.IMAGE_ENCODING_RGB8, width=a.shape[1], height=a.shape[0], data=a.tobytes())
+
+
+def _depth(depth: Any, encoding: Optional[str]) -> pb.DepthImage:
+    if isinstance(depth, (bytes, bytearray)):
+        return pb.DepthImage(encoding=pb.DEPTH_ENCODING_PNG16_MM, data=bytes(depth))
+    a = np.ascontiguousarray(depth)
+    if a.ndim != 2:
+        raise ValueError("depth must be HxW, got shape %s" % (a.shape,))
+    if a.dtype == np.uint16:
+        if encoding == "png":
+            return pb.DepthImage(encoding=pb.DEPTH_ENCODING_PNG16_MM, width=a.shape[1], height=a.shape[0], data=encode_png(a))
+        return pb.DepthImage(encoding=pb.DEPTH_ENCODING_UINT16_MM, width=a.shape[1], height=a.shape[0], data=a.astype("<u2").tobytes())
+    a = a.astype("<f4")
+    if encoding == "png":
+        mm = np.clip(np.nan_to_num(a) * 1000.0 + 0.5, 0, 65535).astype(np.uint16)
+        return pb.DepthImage(encoding=pb.DEPTH_ENCODING_PNG16_MM, width=a.shape[1], height=a.shape[0], data=encode_png(mm))
+    return pb.DepthImage(encoding=pb.DEPTH_ENCODING_FLOAT32_M, width=a.shape[1], height=a.shape[0], data=a.tobytes())
+
+
+def make_observation(obs: Any, image_encoding: Optional[str] = None) -> pb.Observation:
+    """Builds a pb.Observation from a dict: proprio, views {name: {rgb, depth, intrinsics,
+    extrinsics}}, extra {name: array}, timestamp. A pb.Observation passes through."""
+    if isinstance(obs, pb.Observation):
+        return obs
+    o = pb.Observation()
+    if obs.get("proprio") is not None:
+        o.proprio.extend(np.asarray(obs["proprio"], dtype=np.float32).ravel().tolist())
+    for name, view in (obs.get("views") or {}).items():
+        v = o.views[name]
+        if view.get("rgb") is not None:
+            v.rgb.CopyFrom(_image(view["rgb"], image_encoding))
+        if view.get("depth") is not None:
+            v.depth.CopyFrom(_depth(view["depth"], image_encoding))
+        if view.get("intrinsics") is not None:
+            fx, fy, cx, cy = [float(x) for x in np.asarray(view["intrinsics"]).ravel()[:4]]
+            v.intrinsics.CopyFrom(pb.Intrinsics(fx=fx, fy=fy, cx=cx, cy=cy))
+        if view.get("extrinsics") is not None:
+            v.extrinsics.extend(np.asarray(view["extrinsics"], dtype=np.float32).ravel().tolist())
+    for name, t in (obs.get("extra") or {}).items():
+        a = np.asarray(t, dtype=np.float32)
+        o.extra[name].shape.extend(a.shape)
+        o.extra[name].values.extend(a.ravel().tolist())
+    if obs.get("timestamp") is not None:
+        o.timestamp = float(obs["timestamp"])
+    return o
+
+
+@dataclasses.dataclass
+class PredictResult:
+    actions: np.ndarray  # (horizon, action_dim), robot units
+    n_action_steps: int
+    dt: float
+    applied_weights: Dict[str, float]
+    skipped_experts: List[str]
+    experiment: str
+    arm: str
+    timings: Dict[str, int]  # microseconds: queue, preprocess, encode, denoise, total
+    seed: int
+    weight_source: str
+    raw: Any = dataclasses.field(repr=False, default=None)
+
+    @staticmethod
+    def from_proto(r: pb.PredictResponse) -> "PredictResult":
+        actions = np.asarray(r.actions, dtype=np.float32).reshape(r.horizon, r.action_dim)
+        t = r.timings
+        return PredictResult(
+            actions=actions, n_action_steps=r.n_action_steps, dt=r.dt,
+            applied_weights=dict(r.applied_weights), skipped_experts=list(r.skipped_experts),
+            experiment=r.experiment, arm=r.arm,
+            timings=dict(queue=t.queue_us, preprocess=t.preprocess_us, encode=t.encode_us,
+                         denoise=t.denoise_us, total=t.total_us),
+            seed=r.seed, weight_source=r.weight_source, raw=r)
+
+
+def _request(policy: str, observations: Iterable[Any], weights=None, profile=None, sampler=None,
+             seed=None, robot_id="", episode_id="", composition=None, experiment="", priority=0,
+             image_encoding=None) -> pb.PredictRequest:
+    req = pb.PredictRequest(policy=policy, robot_id=robot_id or "", episode_id=episode_id or "",
+                            profile=profile or "", experiment=experiment or "", priority=int(priority))
+    if isinstance(observations, (dict, pb.Observation)):
+        observations = [observations]
+    for o in observations:
+        req.observations.append(make_observation(o, image_encoding))
+    for k, v in (weights or {}).items():
+        req.weights[k] = float(v)
+    if sampler:
+        req.sampler.CopyFrom(pb.Sampler(kind=sampler.get("kind", ""), steps=int(sampler.get("steps", 0)),
+                                        eta=float(sampler.get("eta", 0.0))))
+    if seed is not None:
+        req.seed = int(seed)
+    if composition not in _COMPOSITION:
+        raise ValueError("composition must be convex, linear or l2, got %r" % (composition,))
+    req.composition = _COMPOSITION[composition]
+    return req
+
+
+class Session:
+    """One robot's StreamPredict session; the server keeps its observation history."""
+
+    def __init__(self, stub: pb_grpc.PolicyServiceStub, policy: str, robot_id: str, episode_id: str,
+                 timeout: Optional[float], defaults: Mapping[str, Any]):
+        self._policy, self._robot_id, self.episode_id = policy, robot_id, episode_id
+        self._defaults = dict(defaults)
+        self._requests: "queue.Queue[Optional[pb.PredictRequest]]" = queue.Queue()
+        self._call = stub.StreamPredict(iter(self._requests.get, None), timeout=timeout)
+        self._lock = threading.Lock()
+
+    def predict(self, observation: Any, **kwargs) -> PredictResult:
+        """Sends the newest observation (or a list) and waits for its chunk."""
+        args = dict(self._defaults)
+        args.update(kwargs)
+        episode_id = args.pop("episode_id", self.episode_id)
+        self.episode_id = episode_id
+        req = _request(self._policy, observation, robot_id=self._robot_id, episode_id=episode_id, **args)
+        with self._lock:
+            self._requests.put(req)
+            return PredictResult.from_proto(next(self._call))
+
+    def close(self) -> None:
+        self._requests.put(None)
+        try:
+            for _ in self._call:
+                pass
+        except grpc.RpcError:
+            pass
+
+    def __enter__(self) -> "Session":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class PolicyClient:
+    def __init__(self, address: str = "127.0.0.1:50051", timeout: Optional[float] = 30.0,
+                 max_message_bytes: int = 64 << 20):
+        opts = [("grpc.max_send_message_length", max_message_bytes),
+                ("grpc.max_receive_message_length", max_message_bytes)]
+        self.channel = grpc.insecure_channel(address, options=opts)
+        self.stub = pb_grpc.PolicyServiceStub(self.channel)
+        self.health_stub = health_pb2_grpc.HealthStub(self.channel)
+        self.timeout = timeout
+
+    def close(self) -> None:
+        self.channel.close()
+
+    def __enter__(self) -> "PolicyClient":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def health(self, service: str = "", timeout: Optional[float] = None) -> str:
+        r = self.health_stub.Check(health_pb2.HealthCheckRequest(service=service), timeout=timeout or self.timeout)
+        return health_pb2.HealthCheckResponse.ServingStatus.Name(r.status)
+
+    def wait_ready(self, timeout: float = 30.0) -> None:
+        grpc.channel_ready_future(self.channel).result(timeout=timeout)
+
+    def list_policies(self) -> List[str]:
+        return list(self.stub.ListPolicies(pb.ListPoliciesRequest(), timeout=self.timeout).policies)
+
+    def describe(self, policy: str) -> Dict[str, Any]:
+        d = self.stub.DescribePolicy(pb.DescribePolicyRequest(policy=policy), timeout=self.timeout)
+        return json_format.MessageToDict(d, preserving_proto_field_name=True, including_default_value_fields=True)
+
+    def predict(self, policy: str, observations: Sequence[Any], *, weights: Optional[Mapping[str, float]] = None,
+                profile: Optional[str] = None, sampler: Optional[Mapping[str, Any]] = None,
+                seed: Optional[int] = None, robot_id: str = "", episode_id: str = "",
+                composition: Optional[str] = None, experiment: str = "", priority: int = 0,
+                image_encoding: Optional[str] = None, timeout: Optional[float] = None) -> PredictResult:
+        req = _request(policy, observations, weights=weights, profile=profile, sampler=sampler, seed=seed,
+                       robot_id=robot_id, episode_id=episode_id, composition=composition,
+                       experiment=experiment, priority=priority, image_encoding=image_encoding)
+        return PredictResult.from_proto(self.stub.Predict(req, timeout=timeout or self.timeout))
+
+    def predict_request(self, req: pb.PredictRequest, timeout: Optional[float] = None) -> PredictResult:
+        return PredictResult.from_proto(self.stub.Predict(req, timeout=timeout or self.timeout))
+
+    def session(self, policy: str, robot_id: str, episode_id: str = "", timeout: Optional[float] = None,
+                **defaults) -> Session:
+        """Opens a StreamPredict session; keyword defaults (weights, sampler, ...) apply to each call."""
+        return Session(self.stub, policy, robot_id, episode_id, timeout, defaults)
+
+    def report_outcome(self, experiment: str, *, robot_id: str, episode_id: str, success: bool,
+                       reward: Optional[float] = None, metrics: Optional[Mapping[str, float]] = None) -> Dict[str, Any]:
+        req = pb.ReportOutcomeRequest(experiment=experiment, robot_id=robot_id, episode_id=episode_id,
+                                      success=bool(success),
+                                      reward=float(reward if reward is not None else (1.0 if success else 0.0)))
+        for k, v in (metrics or {}).items():
+            req.metrics[k] = float(v)
+        r = self.stub.ReportOutcome(req, timeout=self.timeout)
+        return dict(duplicate=r.duplicate, arm=r.arm)
+
+    def get_experiment(self, name: str) -> Dict[str, Any]:
+        r = self.stub.GetExperiment(pb.GetExperimentRequest(name=name), timeout=self.timeout)
+        arms = {}
+        for a in r.arms:
+            arms[a.name] = dict(episodes=a.episodes, successes=a.successes, success_rate=a.success_rate,
+                                ci95=(a.ci95_low, a.ci95_high), mean_reward=a.mean_reward,
+                                traffic_share=a.traffic_share, latency_p50_ms=a.latency_p50_ms,
+                                latency_p95_ms=a.latency_p95_ms, p_value_vs_control=a.p_value_vs_control,
+                                weights=dict(a.weights))
+        return dict(name=r.name, policy=r.policy, mode=r.mode, control_arm=r.control_arm, arms=arms)

@@ -1,0 +1,22 @@
+# omnid-server configuration. Relative paths resolve against this file's folder.
+listen: 0.0.0.0:50051
+metrics_listen: 0.0.0.0:9464
+# Folders searched for libomnid_<plugin>.so; the folder beside the binary (build/plugins) is
+# always searched last.
+plugin_dirs: [../build/plugins]
+model_repository: models
+policies: [policies]
+batching:
+  enabled: true
+  max_batch: 64        # rows per expert call
+  max_delay_us: 200    # an idle engine waits this long for company
+threads:
+  preprocess: 2
+limits:
+  max_request_bytes: 33554432
+  max_views: 8
+  max_history: 16
+  max_inflight: 256
+  max_image_side: 4096
+  max_sampler_steps: 1000
+  drain_timeout_s: 30

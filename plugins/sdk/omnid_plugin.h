@@ -1,0 +1,219 @@
+/* omnid plugin ABI: the C contract between omnid-server and expert / gate plugins.
+ *
+ * A plugin is a shared library that exports exactly one symbol, `omnid_plugin_entry`, returning a
+ * static table (omnid_plugin) that names the ABI version it was built against and the plugin's
+ * kind. Nothing but C types crosses this boundary. Every call returns an omnid_status; on failure the
+ * plugin writes a NUL-terminated message into the caller's buffer (omnid_error) and never throws,
+ * aborts or exits.
+ *
+ * Versioning: OMNID_ABI_MAJOR changes on a break, OMNID_ABI_MINOR grows when fields are appended.
+ * The server refuses a plugin whose major differs from its own or whose minor is newer.
+ *
+ * Tensors are batch-first and row-major. Ownership: everything passed *into* a plugin call is owned
+ * by the server and valid only during that call; everything a plugin returns through a describe call
+ * is owned by the plugin and valid until its destroy.
+ */
+#ifndef OMNID_PLUGIN_H_
+#define OMNID_PLUGIN_H_
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define OMNID_ABI_MAJOR 1
+#define OMNID_ABI_MINOR 0
+
+#define OMNID_ENTRY_SYMBOL "omnid_plugin_entry"
+
+#if defined(__GNUC__)
+#define OMNID_EXPORT __attribute__((visibility("default")))
+#else
+#define OMNID_EXPORT
+#endif
+
+typedef enum omnid_status {
+  OMNID_OK = 0,
+  OMNID_ERR_INVALID_ARGUMENT = 1, /* the input was not what the plugin declared */
+  OMNID_ERR_INTERNAL = 2,         /* anything else; the request fails, the server goes on */
+  OMNID_ERR_UNSUPPORTED = 3       /* an optional call or an option the plugin does not offer */
+} omnid_status;
+
+/* A caller-owned message buffer. Plugins write at most `capacity` bytes including the NUL. */
+typedef struct omnid_error {
+  char* message;
+  size_t capacity;
+} omnid_error;
+
+typedef enum omnid_plugin_kind { OMNID_PLUGIN_EXPERT = 1, OMNID_PLUGIN_GATE = 2 } omnid_plugin_kind;
+
+typedef enum omnid_dtype { OMNID_DTYPE_F32 = 1, OMNID_DTYPE_U8 = 2 } omnid_dtype;
+
+/* What a model's output means. Diffusion experts predict one of the first three; the server's
+ * DDPM/DDIM samplers convert between them. The last two are reserved for flow-matching experts
+ * (velocity, Euler/Heun steps) and consistency students (x_0 in 1-3 steps). */
+typedef enum omnid_prediction_type {
+  OMNID_PREDICT_EPSILON = 1,
+  OMNID_PREDICT_SAMPLE = 2,
+  OMNID_PREDICT_V = 3,
+  OMNID_PREDICT_FLOW_VELOCITY = 4,
+  OMNID_PREDICT_CONSISTENCY = 5
+} omnid_prediction_type;
+
+typedef enum omnid_beta_schedule {
+  OMNID_BETA_LINEAR = 1,
+  OMNID_BETA_SCALED_LINEAR = 2,
+  OMNID_BETA_SQUAREDCOS_CAP_V2 = 3
+} omnid_beta_schedule;
+
+/* The schedule an expert was trained with. Experts of one policy must agree on all of it. */
+typedef struct omnid_schedule {
+  int32_t num_train_timesteps; /* 100 in Diffusion Policy's configs */
+  int32_t beta_schedule;       /* omnid_beta_schedule */
+  float beta_start;            /* linear / scaled_linear only */
+  float beta_end;
+  int32_t prediction_type; /* omnid_prediction_type */
+  int32_t clip_sample;     /* bool */
+  float clip_sample_range; /* 1.0 in the reference configs */
+} omnid_schedule;
+
+/* One input an expert or gate needs, prepared by the server from each observation. */
+typedef enum omnid_input_kind {
+  OMNID_INPUT_RGB = 1,        /* u8 [B, T, H, W, 3] for `camera`, resized to height x width */
+  OMNID_INPUT_DEPTH = 2,      /* f32 [B, T, H, W] metres, 0 = no return, resized (nearest) */
+  OMNID_INPUT_POINTCLOUD = 3, /* f32 [B, T, num_points, 3] world frame, from the depth of
+                                 `camera` (a comma-separated list of cameras), cropped to
+                                 [bounds_min, bounds_max] and subsampled to num_points */
+  OMNID_INPUT_PROPRIO = 4,    /* f32 [B, T, length], raw robot units */
+  OMNID_INPUT_CAMERA = 5,     /* f32 [B, T, 20] for `camera`: fx fy cx cy (for the resized image)
+                                 then the 4x4 world-from-camera extrinsics, row-major */
+  OMNID_INPUT_EXTRA = 6       /* f32 [B, T, length], the request's extra tensor `name` */
+} omnid_input_kind;
+
+typedef struct omnid_input_spec {
+  int32_t kind;       /* omnid_input_kind */
+  const char* name;   /* unique within the plugin; for EXTRA the request's tensor name */
+  const char* camera; /* RGB, DEPTH, CAMERA: one camera; POINTCLOUD: comma-separated cameras */
+  int32_t height;     /* RGB, DEPTH, CAMERA: the image size the plugin wants */
+  int32_t width;
+  int32_t length;     /* PROPRIO, EXTRA: values per step */
+  int32_t num_points; /* POINTCLOUD */
+  float bounds_min[3];
+  float bounds_max[3];
+} omnid_input_spec;
+
+/* A tensor passed into a plugin: `data` points at prod(shape) elements of `dtype`. */
+typedef struct omnid_tensor {
+  const char* name; /* the input spec's name */
+  int32_t dtype;    /* omnid_dtype */
+  int32_t ndim;
+  int64_t shape[6];
+  const void* data;
+} omnid_tensor;
+
+/* A batch of observation histories, one tensor per declared input, in declaration order.
+ * Rows are requests; T is the plugin's n_obs_steps (gates: the policy's). */
+typedef struct omnid_observation_batch {
+  int64_t batch;
+  int32_t n_steps;
+  int32_t n_inputs;
+  const omnid_tensor* inputs;
+  const char* const* robot_ids;   /* [batch], "" when the client gave none */
+  const char* const* episode_ids; /* [batch] */
+} omnid_observation_batch;
+
+typedef struct omnid_expert_info {
+  const char* modality; /* "state", "rgb", "depth", "pointcloud", "bev", ... */
+  int32_t action_dim;
+  int32_t horizon;
+  int32_t n_obs_steps;
+  int32_t n_action_steps;
+  float dt;           /* seconds between actions */
+  int32_t cond_dim;   /* size of one condition vector */
+  omnid_schedule schedule;
+  /* Action normalization: x_norm = 2 (x - min) / (max - min) - 1, per action element. NULL means
+   * the expert works in robot units. The server un-normalizes the composed chunk with these. */
+  const float* action_min;
+  const float* action_max;
+  int32_t n_inputs;
+  const omnid_input_spec* inputs;
+} omnid_expert_info;
+
+/* Creation arguments for both kinds. */
+typedef struct omnid_create_args {
+  const char* config_path; /* the plugin's yaml file (expert.yaml, gate.yaml) */
+  const char* model_dir;   /* the folder holding it and its weights */
+  /* Gates only: the policy's experts, in order; each expert's cond_dim. */
+  int32_t n_experts;
+  const char* const* expert_names;
+  const char* const* expert_modalities;
+  const int32_t* expert_cond_dims;
+  int32_t n_obs_steps; /* gates: the policy's */
+} omnid_create_args;
+
+/* ---- expert ---------------------------------------------------------------------------------- */
+typedef struct omnid_expert_api {
+  /* Required. Builds an expert from args->config_path; on failure returns non-OK and a message. */
+  omnid_status (*create)(const omnid_create_args* args, void** out_expert, omnid_error* err);
+  /* Required. Fills *out; pointers stay valid until destroy. */
+  omnid_status (*describe)(void* expert, omnid_expert_info* out, omnid_error* err);
+  /* Required. Turns each row's observation history into a condition vector:
+   * out_cond is [obs->batch, cond_dim] f32. */
+  omnid_status (*encode)(void* expert, const omnid_observation_batch* obs, float* out_cond,
+                         omnid_error* err);
+  /* Required. Model output for each row: x_t and out are [batch, horizon, action_dim] f32 in the
+   * normalized action space, t is [batch] integer train timesteps, cond is [batch, cond_dim]. Rows
+   * are independent: a row's result must not depend on the other rows of the batch. */
+  omnid_status (*predict)(void* expert, int64_t batch, const float* x_t, const int64_t* t,
+                          const float* cond, float* out, omnid_error* err);
+  /* Required. Frees everything the expert owns. */
+  void (*destroy)(void* expert);
+} omnid_expert_api;
+
+/* ---- gate ------------------------------------------------------------------------------------ */
+typedef struct omnid_gate_info {
+  int32_t n_inputs;
+  const omnid_input_spec* inputs; /* observation inputs the gate reads (may be 0) */
+  int32_t needs_conditions;       /* bool: pass the experts' condition vectors */
+} omnid_gate_info;
+
+typedef struct omnid_gate_api {
+  /* Required. args carries the policy's experts. */
+  omnid_status (*create)(const omnid_create_args* args, void** out_gate, omnid_error* err);
+  /* Required. */
+  omnid_status (*describe)(void* gate, omnid_gate_info* out, omnid_error* err);
+  /* Required. out_weights is [obs->batch, n_experts] f32, non-negative; the server renormalizes.
+   * conds[i] is expert i's [batch, cond_dim_i] conditions, or NULL when needs_conditions is 0 or
+   * expert i was dropped for this batch (its modality is missing). */
+  omnid_status (*weights)(void* gate, const omnid_observation_batch* obs,
+                          const float* const* conds, float* out_weights, omnid_error* err);
+  /* Required. */
+  void (*destroy)(void* gate);
+} omnid_gate_api;
+
+/* ---- the entry table ------------------------------------------------------------------------- */
+typedef struct omnid_plugin {
+  uint32_t abi_major; /* OMNID_ABI_MAJOR the plugin was built with */
+  uint32_t abi_minor; /* OMNID_ABI_MINOR the plugin was built with */
+  int32_t kind;       /* omnid_plugin_kind */
+  const char* name;   /* e.g. "gaussian" */
+  const char* version;
+  /* Non-zero if encode/predict/weights may be called from several threads at once on one
+   * instance. Otherwise the server serializes calls per instance. */
+  int32_t thread_safe;
+  const omnid_expert_api* expert; /* kind == OMNID_PLUGIN_EXPERT */
+  const omnid_gate_api* gate;     /* kind == OMNID_PLUGIN_GATE */
+} omnid_plugin;
+
+typedef const omnid_plugin* (*omnid_plugin_entry_fn)(void);
+
+/* The one symbol a plugin exports. */
+OMNID_EXPORT const omnid_plugin* omnid_plugin_entry(void);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* OMNID_PLUGIN_H_ */

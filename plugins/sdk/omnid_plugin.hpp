@@ -1,0 +1,142 @@
+// Header-only C++ helper over the C ABI in omnid_plugin.h.
+//
+// Write a class derived from omnid::sdk::Expert (or Gate), then expose it with
+// OMNID_EXPERT_PLUGIN(MyExpert, "name", "version", thread_safe). The helper turns exceptions into
+// omnid_status values with the exception's message, so plugin code may simply throw.
+#pragma once
+
+#include <cstdio>
+#include <cstring>
+#include <exception>
+#include <memory>
+#include <new>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+
+#include "omnid_plugin.h"
+
+namespace omnid::sdk {
+
+// Throw to fail a call with OMNID_ERR_INVALID_ARGUMENT instead of OMNID_ERR_INTERNAL.
+class InvalidArgument : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+inline void write_error(omnid_error* err, std::string_view message) {
+  if (err == nullptr || err->message == nullptr || err->capacity == 0) return;
+  const size_t n = message.size() < err->capacity - 1 ? message.size() : err->capacity - 1;
+  std::memcpy(err->message, message.data(), n);
+  err->message[n] = '\0';
+}
+
+// Runs fn, mapping exceptions to a status and message. Never lets an exception cross the ABI.
+template <typename Fn>
+omnid_status guarded(omnid_error* err, Fn&& fn) noexcept {
+  try {
+    fn();
+    return OMNID_OK;
+  } catch (const InvalidArgument& e) {
+    write_error(err, e.what());
+    return OMNID_ERR_INVALID_ARGUMENT;
+  } catch (const std::bad_alloc&) {
+    write_error(err, "out of memory");
+    return OMNID_ERR_INTERNAL;
+  } catch (const std::exception& e) {
+    write_error(err, e.what());
+    return OMNID_ERR_INTERNAL;
+  } catch (...) {
+    write_error(err, "unknown exception");
+    return OMNID_ERR_INTERNAL;
+  }
+}
+
+// Finds the input tensor a plugin declared under `name`; throws if the server did not pass it.
+inline const omnid_tensor& input(const omnid_observation_batch& obs, std::string_view name) {
+  for (int32_t i = 0; i < obs.n_inputs; ++i) {
+    if (obs.inputs[i].name != nullptr && name == obs.inputs[i].name) return obs.inputs[i];
+  }
+  throw InvalidArgument("missing input '" + std::string(name) + "'");
+}
+
+inline int64_t element_count(const omnid_tensor& t) {
+  int64_t n = 1;
+  for (int32_t i = 0; i < t.ndim; ++i) n *= t.shape[i];
+  return n;
+}
+
+// An expert: implement the four calls. Constructed from the create arguments.
+class Expert {
+ public:
+  virtual ~Expert() = default;
+  // The returned info (and what it points to) must stay valid for the expert's lifetime.
+  virtual const omnid_expert_info& info() const = 0;
+  virtual void encode(const omnid_observation_batch& obs, float* out_cond) = 0;
+  virtual void predict(int64_t batch, const float* x_t, const int64_t* t, const float* cond,
+                       float* out) = 0;
+};
+
+class Gate {
+ public:
+  virtual ~Gate() = default;
+  virtual const omnid_gate_info& info() const = 0;
+  virtual void weights(const omnid_observation_batch& obs, const float* const* conds,
+                       float* out_weights) = 0;
+};
+
+template <typename T>
+struct ExpertTable {
+  static omnid_status create(const omnid_create_args* args, void** out, omnid_error* err) {
+    return guarded(err, [&] { *out = static_cast<Expert*>(new T(*args)); });
+  }
+  static omnid_status describe(void* e, omnid_expert_info* out, omnid_error* err) {
+    return guarded(err, [&] { *out = static_cast<Expert*>(e)->info(); });
+  }
+  static omnid_status encode(void* e, const omnid_observation_batch* obs, float* cond,
+                             omnid_error* err) {
+    return guarded(err, [&] { static_cast<Expert*>(e)->encode(*obs, cond); });
+  }
+  static omnid_status predict(void* e, int64_t batch, const float* x_t, const int64_t* t,
+                              const float* cond, float* out, omnid_error* err) {
+    return guarded(err, [&] { static_cast<Expert*>(e)->predict(batch, x_t, t, cond, out); });
+  }
+  static void destroy(void* e) { delete static_cast<Expert*>(e); }
+  static constexpr omnid_expert_api api{&create, &describe, &encode, &predict, &destroy};
+};
+
+template <typename T>
+struct GateTable {
+  static omnid_status create(const omnid_create_args* args, void** out, omnid_error* err) {
+    return guarded(err, [&] { *out = static_cast<Gate*>(new T(*args)); });
+  }
+  static omnid_status describe(void* g, omnid_gate_info* out, omnid_error* err) {
+    return guarded(err, [&] { *out = static_cast<Gate*>(g)->info(); });
+  }
+  static omnid_status weights(void* g, const omnid_observation_batch* obs,
+                              const float* const* conds, float* out, omnid_error* err) {
+    return guarded(err, [&] { static_cast<Gate*>(g)->weights(*obs, conds, out); });
+  }
+  static void destroy(void* g) { delete static_cast<Gate*>(g); }
+  static constexpr omnid_gate_api api{&create, &describe, &weights, &destroy};
+};
+
+}  // namespace omnid::sdk
+
+// Defines the plugin's one exported symbol for an Expert subclass.
+#define OMNID_EXPERT_PLUGIN(Class, Name, Version, ThreadSafe)                                \
+  extern "C" OMNID_EXPORT const omnid_plugin* omnid_plugin_entry(void) {                     \
+    static const omnid_plugin plugin{OMNID_ABI_MAJOR, OMNID_ABI_MINOR, OMNID_PLUGIN_EXPERT, \
+                                     Name, Version, ThreadSafe,                             \
+                                     &omnid::sdk::ExpertTable<Class>::api, nullptr};        \
+    return &plugin;                                                                          \
+  }
+
+// Defines the plugin's one exported symbol for a Gate subclass.
+#define OMNID_GATE_PLUGIN(Class, Name, Version, ThreadSafe)                                \
+  extern "C" OMNID_EXPORT const omnid_plugin* omnid_plugin_entry(void) {                   \
+    static const omnid_plugin plugin{OMNID_ABI_MAJOR, OMNID_ABI_MINOR, OMNID_PLUGIN_GATE, \
+                                     Name, Version, ThreadSafe, nullptr,                  \
+                                     &omnid::sdk::GateTable<Class>::api};                 \
+    return &plugin;                                                                        \
+  }

@@ -1,0 +1,24 @@
+# The server: omnid_server_core (everything but main) so tests link the real engine.
+add_library(omnid_server_core STATIC
+  config/server_config.cc
+  plugin/plugin_library.cc
+  plugin/expert.cc
+  engine/composer.cc
+  engine/scheduler.cc
+  engine/observation.cc
+  engine/policy.cc
+  engine/engine.cc
+  metrics/metrics.cc
+  service/policy_service.cc)
+target_include_directories(omnid_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
+                                                    ${CMAKE_SOURCE_DIR}/plugins/sdk)
+target_link_libraries(omnid_server_core PUBLIC
+  omnid_proto gRPC::grpc++ yaml-cpp Eigen3::Eigen
+  opencv_core opencv_imgproc opencv_imgcodecs
+  prometheus-cpp::core prometheus-cpp::pull
+  Threads::Threads ${CMAKE_DL_LIBS})
+omnid_warnings(omnid_server_core)
+
+add_executable(omnid-server main.cc)
+target_link_libraries(omnid-server PRIVATE omnid_server_core gRPC::grpc++_reflection)
+omnid_warnings(omnid-server)

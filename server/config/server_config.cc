@@ -1,0 +1,309 @@
+#include "config/server_config.h"
+
+#include <yaml-cpp/yaml.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <set>
+
+namespace omnid {
+namespace {
+
+namespace fs = std::filesystem;
+
+// Reads typed values out of one YAML file; every failure throws ConfigError naming file and key.
+class Reader {
+ public:
+  explicit Reader(std::string file) : file_(std::move(file)) {
+    try {
+      root_ = YAML::LoadFile(file_);
+    } catch (const YAML::BadFile&) {
+      throw ConfigError(file_ + ": cannot read file");
+    } catch (const YAML::Exception& e) {
+      throw ConfigError(file_ + ": not valid YAML: " + e.what());
+    }
+    if (!root_.IsMap()) throw ConfigError(file_ + ": expected a mapping at the top level");
+  }
+
+  const YAML::Node& root() const { return root_; }
+  const std::string& file() const { return file_; }
+  std::string dir() const { return fs::path(file_).parent_path().string(); }
+
+  [[noreturn]] void Fail(const std::string& key, const std::string& expected,
+                         const YAML::Node& got) const {
+    std::string shown = "nothing";
+    if (got && got.IsScalar()) shown = "'" + got.Scalar() + "'";
+    else if (got && got.IsSequence()) shown = "a list";
+    else if (got && got.IsMap()) shown = "a mapping";
+    throw ConfigError(file_ + ": key '" + key + "': expected " + expected + ", got " + shown);
+  }
+
+  void OnlyKeys(const YAML::Node& map, const std::string& where,
+                const std::set<std::string>& allowed) const {
+    for (const auto& kv : map) {
+      const std::string k = kv.first.as<std::string>();
+      if (!allowed.count(k)) {
+        std::string list;
+        for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
+        throw ConfigError(file_ + ": unknown key '" + (where.empty() ? k : where + "." + k) +
+                          "' (expected one of: " + list + ")");
+      }
+    }
+  }
+
+  std::string String(const YAML::Node& n, const std::string& key) const {
+    if (!n || !n.IsScalar()) Fail(key, "a string", n);
+    return n.Scalar();
+  }
+  long long Int(const YAML::Node& n, const std::string& key, long long lo, long long hi) const {
+    long long v = 0;
+    try {
+      if (!n || !n.IsScalar()) throw YAML::Exception(YAML::Mark(), "");
+      v = n.as<long long>();
+    } catch (const YAML::Exception&) {
+      Fail(key, "an integer", n);
+    }
+    if (v < lo || v > hi)
+      Fail(key, "an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]", n);
+    return v;
+  }
+  double Double(const YAML::Node& n, const std::string& key) const {
+    try {
+      if (n && n.IsScalar()) return n.as<double>();
+    } catch (const YAML::Exception&) {
+    }
+    Fail(key, "a number", n);
+  }
+  bool Bool(const YAML::Node& n, const std::string& key) const {
+    try {
+      if (n && n.IsScalar()) return n.as<bool>();
+    } catch (const YAML::Exception&) {
+    }
+    Fail(key, "true or false", n);
+  }
+  std::vector<std::string> Strings(const YAML::Node& n, const std::string& key) const {
+    if (n && n.IsScalar()) return {n.Scalar()};
+    if (!n || !n.IsSequence()) Fail(key, "a list of strings", n);
+    std::vector<std::string> out;
+    for (size_t i = 0; i < n.size(); ++i) out.push_back(String(n[i], key + "[" + std::to_string(i) + "]"));
+    return out;
+  }
+  WeightMap Weights(const YAML::Node& n, const std::string& key) const {
+    if (!n || !n.IsMap()) Fail(key, "a mapping of expert name to weight", n);
+    WeightMap out;
+    for (const auto& kv : n) {
+      const std::string name = kv.first.as<std::string>();
+      out[name] = float(Double(kv.second, key + "." + name));
+    }
+    return out;
+  }
+  // A path relative to this file's folder.
+  std::string Path(const YAML::Node& n, const std::string& key) const {
+    const std::string p = String(n, key);
+    return Resolve(p);
+  }
+  std::string Resolve(const std::string& p) const {
+    fs::path path(p);
+    if (path.is_relative()) path = fs::path(dir()) / path;
+    return path.lexically_normal().string();
+  }
+
+ private:
+  std::string file_;
+  YAML::Node root_;
+};
+
+std::string PluginOf(const std::string& yaml_file, const std::string& what) {
+  Reader r(yaml_file);
+  return r.String(r.root()["plugin"], "plugin");
+}
+
+void ParsePolicy(const std::string& path, const std::string& model_repository,
+                 PolicyConfig* p) {
+  Reader r(path);
+  const YAML::Node& y = r.root();
+  r.OnlyKeys(y, "", {"name", "experts", "weights", "profiles", "sampler", "composition", "gate",
+                     "n_action_steps", "default_experiment", "description"});
+  p->file = path;
+  p->name = r.String(y["name"], "name");
+  const YAML::Node experts = y["experts"];
+  if (!experts || !experts.IsSequence() || experts.size() == 0)
+    r.Fail("experts", "a non-empty list of expert names (folders of model_repository)", experts);
+  std::set<std::string> seen;
+  for (size_t i = 0; i < experts.size(); ++i) {
+    const std::string key = "experts[" + std::to_string(i) + "]";
+    ExpertRef e;
+    std::string model;
+    if (experts[i].IsMap()) {
+      r.OnlyKeys(experts[i], key, {"name", "model"});
+      e.name = r.String(experts[i]["name"], key + ".name");
+      model = experts[i]["model"] ? r.String(experts[i]["model"], key + ".model") : e.name;
+    } else {
+      e.name = model = r.String(experts[i], key);
+    }
+    if (!seen.insert(e.name).second)
+      throw ConfigError(path + ": key '" + key + "': expert '" + e.name + "' listed twice");
+    fs::path dir = fs::path(model);
+    if (dir.is_relative()) dir = fs::path(model_repository) / dir;
+    e.config_path = (dir / "expert.yaml").lexically_normal().string();
+    if (!fs::exists(e.config_path))
+      throw ConfigError(path + ": key '" + key + "': " + e.config_path + " does not exist");
+    e.plugin = PluginOf(e.config_path, "expert");
+    p->experts.push_back(std::move(e));
+  }
+  auto check_names = [&](const WeightMap& w, const std::string& key) {
+    for (const auto& [name, value] : w) {
+      if (!seen.count(name))
+        throw ConfigError(path + ": key '" + key + "." + name + "': no expert named '" + name +
+                          "' in this policy");
+    }
+  };
+  if (y["weights"]) {
+    p->weights = r.Weights(y["weights"], "weights");
+    check_names(p->weights, "weights");
+  }
+  if (y["profiles"]) {
+    if (!y["profiles"].IsMap()) r.Fail("profiles", "a mapping of profile name to weights", y["profiles"]);
+    for (const auto& kv : y["profiles"]) {
+      const std::string name = kv.first.as<std::string>();
+      p->profiles[name] = r.Weights(kv.second, "profiles." + name);
+      check_names(p->profiles[name], "profiles." + name);
+    }
+  }
+  if (y["sampler"]) {
+    const YAML::Node s = y["sampler"];
+    if (!s.IsMap()) r.Fail("sampler", "a mapping {kind, steps, eta}", s);
+    r.OnlyKeys(s, "sampler", {"kind", "steps", "eta"});
+    if (s["kind"]) p->sampler.kind = r.String(s["kind"], "sampler.kind");
+    if (p->sampler.kind != "ddpm" && p->sampler.kind != "ddim")
+      r.Fail("sampler.kind", "ddpm or ddim", s["kind"]);
+    if (s["steps"]) p->sampler.steps = int(r.Int(s["steps"], "sampler.steps", 1, 100000));
+    if (s["eta"]) p->sampler.eta = float(r.Double(s["eta"], "sampler.eta"));
+  }
+  if (y["composition"]) {
+    p->composition = r.String(y["composition"], "composition");
+    if (p->composition != "convex" && p->composition != "linear" && p->composition != "l2")
+      r.Fail("composition", "convex, linear or l2", y["composition"]);
+  }
+  if (y["gate"]) {
+    GateRef g;
+    g.name = r.String(y["gate"], "gate");
+    fs::path dir(g.name);
+    if (dir.is_relative()) dir = fs::path(model_repository) / dir;
+    g.config_path = (dir / "gate.yaml").lexically_normal().string();
+    if (!fs::exists(g.config_path))
+      throw ConfigError(path + ": key 'gate': " + g.config_path + " does not exist");
+    g.plugin = PluginOf(g.config_path, "gate");
+    p->gate = g;
+  }
+  if (y["n_action_steps"]) p->n_action_steps = int(r.Int(y["n_action_steps"], "n_action_steps", 1, 100000));
+  if (y["default_experiment"]) p->default_experiment = r.String(y["default_experiment"], "default_experiment");
+}
+
+std::vector<std::string> YamlFilesIn(const std::string& dir) {
+  std::vector<std::string> out;
+  for (const auto& entry : fs::directory_iterator(dir)) {
+    const auto ext = entry.path().extension();
+    if (entry.is_regular_file() && (ext == ".yaml" || ext == ".yml")) out.push_back(entry.path().string());
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+}  // namespace
+
+Status LoadPolicyConfig(const std::string& path, const std::string& model_repository,
+                        PolicyConfig* out) {
+  try {
+    ParsePolicy(path, model_repository, out);
+  } catch (const ConfigError& e) {
+    return InvalidArgument(e.message);
+  }
+  return Status::Ok();
+}
+
+Status LoadServerConfig(const std::string& path, ServerConfig* out) {
+  try {
+    Reader r(path);
+    const YAML::Node& y = r.root();
+    r.OnlyKeys(y, "", {"listen", "metrics_listen", "plugin_dirs", "model_repository", "policies",
+                       "experiments", "outcomes_db", "batching", "threads", "limits"});
+    ServerConfig c;
+    c.file = path;
+    if (y["listen"]) c.listen = r.String(y["listen"], "listen");
+    if (y["metrics_listen"]) c.metrics_listen = r.String(y["metrics_listen"], "metrics_listen");
+    if (y["plugin_dirs"]) {
+      for (const auto& d : r.Strings(y["plugin_dirs"], "plugin_dirs")) c.plugin_dirs.push_back(r.Resolve(d));
+    }
+    c.model_repository = y["model_repository"] ? r.Path(y["model_repository"], "model_repository")
+                                               : r.Resolve("models");
+    if (!fs::is_directory(c.model_repository))
+      throw ConfigError(path + ": key 'model_repository': " + c.model_repository +
+                        " is not a folder");
+    if (y["outcomes_db"]) c.outcomes_db = r.Path(y["outcomes_db"], "outcomes_db");
+    if (const YAML::Node b = y["batching"]) {
+      if (!b.IsMap()) r.Fail("batching", "a mapping", b);
+      r.OnlyKeys(b, "batching", {"enabled", "max_batch", "max_delay_us"});
+      if (b["enabled"]) c.batching.enabled = r.Bool(b["enabled"], "batching.enabled");
+      if (b["max_batch"]) c.batching.max_batch = int(r.Int(b["max_batch"], "batching.max_batch", 1, 65536));
+      if (b["max_delay_us"]) c.batching.max_delay_us = int(r.Int(b["max_delay_us"], "batching.max_delay_us", 0, 10000000));
+    }
+    if (const YAML::Node t = y["threads"]) {
+      if (!t.IsMap()) r.Fail("threads", "a mapping", t);
+      r.OnlyKeys(t, "threads", {"preprocess"});
+      if (t["preprocess"]) c.threads.preprocess = int(r.Int(t["preprocess"], "threads.preprocess", 1, 256));
+    }
+    if (const YAML::Node l = y["limits"]) {
+      if (!l.IsMap()) r.Fail("limits", "a mapping", l);
+      r.OnlyKeys(l, "limits", {"max_request_bytes", "max_views", "max_history", "max_inflight",
+                               "max_image_side", "max_sampler_steps", "max_extra_values",
+                               "drain_timeout_s"});
+      auto& L = c.limits;
+      if (l["max_request_bytes"]) L.max_request_bytes = r.Int(l["max_request_bytes"], "limits.max_request_bytes", 1024, 1ll << 31);
+      if (l["max_views"]) L.max_views = int(r.Int(l["max_views"], "limits.max_views", 1, 1024));
+      if (l["max_history"]) L.max_history = int(r.Int(l["max_history"], "limits.max_history", 1, 1024));
+      if (l["max_inflight"]) L.max_inflight = int(r.Int(l["max_inflight"], "limits.max_inflight", 1, 1 << 20));
+      if (l["max_image_side"]) L.max_image_side = int(r.Int(l["max_image_side"], "limits.max_image_side", 8, 1 << 16));
+      if (l["max_sampler_steps"]) L.max_sampler_steps = int(r.Int(l["max_sampler_steps"], "limits.max_sampler_steps", 1, 1 << 20));
+      if (l["max_extra_values"]) L.max_extra_values = int(r.Int(l["max_extra_values"], "limits.max_extra_values", 0, 1 << 28));
+      if (l["drain_timeout_s"]) L.drain_timeout_s = r.Double(l["drain_timeout_s"], "limits.drain_timeout_s");
+    }
+    std::vector<std::string> policy_files;
+    if (y["policies"]) {
+      for (const auto& p : r.Strings(y["policies"], "policies")) {
+        const std::string full = r.Resolve(p);
+        if (fs::is_directory(full)) {
+          for (const auto& f : YamlFilesIn(full)) policy_files.push_back(f);
+        } else if (fs::exists(full)) {
+          policy_files.push_back(full);
+        } else {
+          throw ConfigError(path + ": key 'policies': " + full + " does not exist");
+        }
+      }
+    }
+    std::set<std::string> names;
+    for (const auto& f : policy_files) {
+      PolicyConfig pc;
+      ParsePolicy(f, c.model_repository, &pc);
+      if (!names.insert(pc.name).second)
+        throw ConfigError(f + ": key 'name': policy '" + pc.name + "' is defined twice");
+      c.policies.push_back(std::move(pc));
+    }
+    if (y["experiments"]) {
+      for (const auto& p : r.Strings(y["experiments"], "experiments")) {
+        const std::string full = r.Resolve(p);
+        if (fs::is_directory(full)) {
+          for (const auto& f : YamlFilesIn(full)) c.experiment_files.push_back(f);
+        } else {
+          c.experiment_files.push_back(full);
+        }
+      }
+    }
+    *out = std::move(c);
+  } catch (const ConfigError& e) {
+    return InvalidArgument(e.message);
+  }
+  return Status::Ok();
+}
+
+}  // namespace omnid

@@ -1,0 +1,88 @@
+// ServerConfig and PolicyConfig: what config/server.yaml and config/policies/*.yaml say, with
+// every relative path resolved against the folder of the file that names it. A bad file is
+// reported with the file, the key and what was expected.
+#pragma once
+
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "common/status.h"
+
+namespace omnid {
+
+struct BatchingConfig {
+  bool enabled = true;     // false: one request at a time (the baseline omnid-bench compares to)
+  int max_batch = 64;      // rows per expert call
+  int max_delay_us = 200;  // how long an idle engine waits for company before starting
+};
+
+struct ThreadsConfig {
+  int preprocess = 2;  // threads that validate and decode requests
+};
+
+struct LimitsConfig {
+  long long max_request_bytes = 32ll << 20;
+  int max_views = 8;
+  int max_history = 16;
+  int max_inflight = 256;  // beyond it: RESOURCE_EXHAUSTED at once
+  int max_image_side = 4096;
+  int max_sampler_steps = 1000;
+  int max_extra_values = 1 << 20;
+  double drain_timeout_s = 30.0;  // SIGTERM: how long in-flight calls get to finish
+};
+
+struct SamplerConfig {
+  std::string kind = "ddim";  // ddpm | ddim
+  int steps = 10;
+  float eta = 0.0f;
+};
+
+struct ExpertRef {
+  std::string name;         // the name weights refer to
+  std::string config_path;  // .../<model>/expert.yaml
+  std::string plugin;       // the expert.yaml's `plugin`
+};
+
+struct GateRef {
+  std::string name;
+  std::string config_path;  // .../<model>/gate.yaml
+  std::string plugin;
+};
+
+using WeightMap = std::map<std::string, float>;
+
+struct PolicyConfig {
+  std::string file;
+  std::string name;
+  std::vector<ExpertRef> experts;
+  WeightMap weights;  // defaults; missing experts get 0; empty = uniform
+  std::map<std::string, WeightMap> profiles;
+  SamplerConfig sampler;
+  std::string composition = "convex";  // convex | linear | l2
+  std::optional<GateRef> gate;
+  int n_action_steps = 0;  // 0 = the experts'
+  std::string default_experiment;
+};
+
+struct ServerConfig {
+  std::string file;
+  std::string listen = "0.0.0.0:50051";
+  std::string metrics_listen = "0.0.0.0:9464";
+  std::vector<std::string> plugin_dirs;
+  std::string model_repository;
+  std::vector<PolicyConfig> policies;
+  std::vector<std::string> experiment_files;
+  std::string outcomes_db;
+  BatchingConfig batching;
+  ThreadsConfig threads;
+  LimitsConfig limits;
+};
+
+// Reads server.yaml and every policy it names. Errors name the file and key.
+Status LoadServerConfig(const std::string& path, ServerConfig* out);
+Status LoadPolicyConfig(const std::string& path, const std::string& model_repository,
+                        PolicyConfig* out);
+
+}  // namespace omnid

@@ -1,0 +1,71 @@
+// ObservationBundle: one request's validated and decoded observation history, and the
+// preparation of each expert's (or gate's) declared inputs from it. Validation errors name the
+// field path, e.g. observations[1].views["front"].depth: expected 84x84, got 64x64.
+#pragma once
+
+#include <Eigen/Core>
+#include <map>
+#include <mutex>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "common/status.h"
+#include "config/server_config.h"
+#include "omnid/v1/policy.pb.h"
+#include "plugin/expert.h"
+
+namespace omnid {
+
+struct DecodedView {
+  cv::Mat rgb;    // CV_8UC3 in RGB order, or empty
+  cv::Mat depth;  // CV_32FC1 metres (0 = no return), or empty
+  bool has_intrinsics = false;
+  float fx = 0, fy = 0, cx = 0, cy = 0;
+  Eigen::Matrix4f world_from_camera = Eigen::Matrix4f::Identity();
+};
+
+struct DecodedObservation {
+  std::map<std::string, DecodedView> views;
+  std::vector<float> proprio;
+  std::map<std::string, std::vector<float>> extra;
+};
+
+struct ObservationBundle {
+  std::vector<DecodedObservation> steps;  // oldest first, exactly n_steps
+  uint64_t seed = 0;                      // for the point-cloud subsampling
+  int first_index = 0;                    // index of steps[0] in the request's observations
+};
+
+// What the policy expects, for validation.
+struct ObservationExpectations {
+  int n_steps = 1;       // the last n_steps observations are used
+  int proprio_dim = -1;  // -1: no expert reads proprio
+};
+
+// Validates and decodes the last n_steps observations of `obs`.
+Status DecodeObservations(const google::protobuf::RepeatedPtrField<v1::Observation>& obs,
+                          const ObservationExpectations& expect, const LimitsConfig& limits,
+                          ObservationBundle* out);
+
+// One prepared input of one request: [T, ...] values in the spec's layout.
+struct PreparedInput {
+  omnid_dtype dtype = OMNID_DTYPE_F32;
+  std::vector<int64_t> shape;  // without the batch dimension
+  std::vector<float> f32;
+  std::vector<uint8_t> u8;
+};
+
+// Builds `consumer`'s inputs from the bundle. If an input's modality is absent from the
+// observation, returns Ok with *missing set to the reason (the caller drops the consumer);
+// returns an error when the data is present but unusable (wrong aspect ratio, no intrinsics).
+Status PrepareInputs(const std::vector<InputSpec>& specs, const ObservationBundle& bundle,
+                     const std::string& consumer, std::vector<PreparedInput>* out,
+                     std::string* missing);
+
+// World-frame points from one depth image (OpenCV pinhole: pixel (u, v) at column u, row v;
+// x = (u - cx) z / fx, y = (v - cy) z / fy), cropped to [lo, hi]. Exposed for tests.
+void UnprojectDepth(const DecodedView& view, const std::array<float, 3>& lo,
+                    const std::array<float, 3>& hi, std::vector<Eigen::Vector3f>* points);
+
+}  // namespace omnid

@@ -1,0 +1,41 @@
+// Metrics: the server's Prometheus families (names prefixed omnid_) and the /metrics endpoint.
+// All methods are thread-safe.
+#pragma once
+
+#include <memory>
+#include <string>
+
+namespace prometheus {
+class Registry;
+class Exposer;
+}  // namespace prometheus
+
+namespace omnid {
+
+struct RequestTimings {
+  double queue_s = 0, preprocess_s = 0, encode_s = 0, denoise_s = 0, total_s = 0;
+};
+
+class Metrics {
+ public:
+  Metrics();
+  ~Metrics();
+
+  // Serves /metrics on host:port ("" = do not serve). Returns the bound port or -1.
+  int Serve(const std::string& listen);
+
+  void RequestDone(const std::string& policy, const char* code, const RequestTimings* timings);
+  void ExpertCall(const std::string& policy, const std::string& expert, const char* call,
+                  int batch);
+  void InflightAdd(double delta);
+  void EngineRows(int rows);  // rows advanced in one engine tick
+  void PoliciesLoaded(int n);
+
+ private:
+  struct Families;
+  std::shared_ptr<prometheus::Registry> registry_;
+  std::unique_ptr<Families> f_;
+  std::unique_ptr<prometheus::Exposer> exposer_;
+};
+
+}  // namespace omnid

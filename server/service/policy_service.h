@@ -1,0 +1,50 @@
+// PolicyService: the omnid.v1.PolicyService gRPC front end on the callback API. Reactors only
+// move messages; all compute runs on the Engine's threads, so no gRPC thread ever waits.
+#pragma once
+
+#include <grpcpp/grpcpp.h>
+
+#include <functional>
+
+#include "engine/engine.h"
+#include "omnid/v1/policy.grpc.pb.h"
+
+namespace omnid {
+
+grpc::Status ToGrpc(const Status& s);
+
+// The A/B layer plugs in here (ReportOutcome, GetExperiment); without it both are UNIMPLEMENTED.
+struct ExperimentHandlers {
+  std::function<Status(const v1::ReportOutcomeRequest&, v1::ReportOutcomeResponse*)> report;
+  std::function<Status(const v1::GetExperimentRequest&, v1::ExperimentReport*)> get;
+};
+
+class PolicyService final : public v1::PolicyService::CallbackService {
+ public:
+  explicit PolicyService(Engine* engine) : engine_(engine) {}
+  void SetExperimentHandlers(ExperimentHandlers h) { experiments_ = std::move(h); }
+
+  grpc::ServerUnaryReactor* Predict(grpc::CallbackServerContext* ctx,
+                                    const v1::PredictRequest* request,
+                                    v1::PredictResponse* response) override;
+  grpc::ServerBidiReactor<v1::PredictRequest, v1::PredictResponse>* StreamPredict(
+      grpc::CallbackServerContext* ctx) override;
+  grpc::ServerUnaryReactor* ListPolicies(grpc::CallbackServerContext* ctx,
+                                         const v1::ListPoliciesRequest* request,
+                                         v1::ListPoliciesResponse* response) override;
+  grpc::ServerUnaryReactor* DescribePolicy(grpc::CallbackServerContext* ctx,
+                                           const v1::DescribePolicyRequest* request,
+                                           v1::PolicyDescription* response) override;
+  grpc::ServerUnaryReactor* ReportOutcome(grpc::CallbackServerContext* ctx,
+                                          const v1::ReportOutcomeRequest* request,
+                                          v1::ReportOutcomeResponse* response) override;
+  grpc::ServerUnaryReactor* GetExperiment(grpc::CallbackServerContext* ctx,
+                                          const v1::GetExperimentRequest* request,
+                                          v1::ExperimentReport* response) override;
+
+ private:
+  Engine* engine_;
+  ExperimentHandlers experiments_;
+};
+
+}  // namespace omnid
