@@ -38,3 +38,15 @@ add_custom_command(
   DEPENDS ${_proto} ${_proto_dir}/grpc/health/v1/health.proto
   COMMENT "protoc omnid/v1/policy.proto and grpc health (Python)")
 add_custom_target(omnid_proto_python ALL DEPENDS ${_py_out})
+
+# C++ stubs of grpc.health.v1 for clients only (the server uses gRPC's built-in service).
+set(_hcc ${_gen}/grpc/health/v1/health.pb.cc ${_gen}/grpc/health/v1/health.grpc.pb.cc)
+add_custom_command(
+  OUTPUT ${_hcc}
+  COMMAND protobuf::protoc -I ${_proto_dir} --cpp_out=${_gen} --grpc_out=${_gen}
+          --plugin=protoc-gen-grpc=${OMNID_GRPC_CPP_PLUGIN} ${_proto_dir}/grpc/health/v1/health.proto
+  DEPENDS ${_proto_dir}/grpc/health/v1/health.proto
+  COMMENT "protoc grpc/health/v1/health.proto (C++)")
+add_library(omnid_health_proto STATIC ${_hcc})
+target_include_directories(omnid_health_proto PUBLIC ${_gen})
+target_link_libraries(omnid_health_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)

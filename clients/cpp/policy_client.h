@@ -1,0 +1,57 @@
+// PolicyClient: the C++ client of omnid.v1.PolicyService and grpc.health.v1.Health.
+// Thread-safe: one client may serve many threads; a PolicySession belongs to one thread.
+#pragma once
+
+#include <grpcpp/grpcpp.h>
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "omnid/v1/policy.grpc.pb.h"
+
+namespace omnid::client {
+
+// One robot's StreamPredict session: send the newest observation, get the chunk.
+class PolicySession {
+ public:
+  ~PolicySession();
+  // Writes `request` and waits for its response. A failed call ends the session; the status
+  // then carries the server's code and message.
+  grpc::Status Predict(const v1::PredictRequest& request, v1::PredictResponse* response);
+  grpc::Status Close();
+
+ private:
+  friend class PolicyClient;
+  PolicySession() = default;
+  grpc::ClientContext ctx_;
+  std::unique_ptr<grpc::ClientReaderWriter<v1::PredictRequest, v1::PredictResponse>> stream_;
+  bool closed_ = false;
+};
+
+class PolicyClient {
+ public:
+  explicit PolicyClient(const std::string& address, double timeout_s = 30.0);
+
+  // "SERVING", "NOT_SERVING", ... of the whole server ("" service).
+  grpc::Status Health(std::string* status, const std::string& service = "");
+  grpc::Status ListPolicies(std::vector<std::string>* policies);
+  grpc::Status Describe(const std::string& policy, v1::PolicyDescription* out);
+  grpc::Status Predict(const v1::PredictRequest& request, v1::PredictResponse* response,
+                       double timeout_s = 0);
+  grpc::Status ReportOutcome(const v1::ReportOutcomeRequest& request,
+                             v1::ReportOutcomeResponse* response);
+  grpc::Status GetExperiment(const std::string& name, v1::ExperimentReport* out);
+  // Opens a StreamPredict session (no deadline: sessions live as long as the robot runs).
+  std::unique_ptr<PolicySession> OpenSession();
+
+  bool WaitReady(double timeout_s);
+
+ private:
+  void SetDeadline(grpc::ClientContext* ctx, double timeout_s) const;
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<v1::PolicyService::Stub> stub_;
+  double timeout_s_;
+};
+
+}  // namespace omnid::client
