@@ -44,3 +44,27 @@ if(OMNID_BUILD_TESTS)
   omnid_warnings(omnid_sim_tests)
   gtest_discover_tests(omnid_sim_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS sim)
 endif()
+
+# The HDF5 layout check (tests/python/test_sim_hdf5.py) needs a Python with pytest and h5py;
+# Debian's /usr/bin/python3 has them when python3-pytest and python3-h5py are installed.
+if(OMNID_BUILD_TESTS)
+  set(_sim_python_candidates ${OMNID_SIM_PYTHON} ${Python3_EXECUTABLE} /usr/bin/python3 python3)
+  set(_sim_python "")
+  foreach(_py IN LISTS _sim_python_candidates)
+    if(_py AND NOT _sim_python)
+      execute_process(COMMAND ${_py} -c "import pytest, h5py, numpy" RESULT_VARIABLE _rc OUTPUT_QUIET ERROR_QUIET)
+      if(_rc EQUAL 0)
+        set(_sim_python ${_py})
+      endif()
+    endif()
+  endforeach()
+  if(_sim_python)
+    add_test(NAME sim_hdf5_layout
+      COMMAND ${_sim_python} -m pytest -q ${CMAKE_CURRENT_SOURCE_DIR}/../../tests/python/test_sim_hdf5.py
+      WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
+    set_tests_properties(sim_hdf5_layout PROPERTIES LABELS sim
+      ENVIRONMENT "OMNID_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+  else()
+    message(STATUS "omnid-sim: no Python with pytest, h5py and numpy; sim_hdf5_layout test not registered")
+  endif()
+endif()

@@ -110,8 +110,11 @@ void OffscreenRenderer::Render(const mjModel* model, mjData* data, int camera_id
   for (size_t row = 0; row < h; ++row) {
     const size_t src = h - 1 - row;  // OpenGL's first row is the bottom one
     std::copy_n(gl.rgb.data() + src * w * 3, w * 3, view->rgb.data() + row * w * 3);
-    for (size_t col = 0; col < w; ++col)
-      view->depth[row * w + col] = LinearizeDepth(gl.depth[src * w + col], near, far);
+    for (size_t col = 0; col < w; ++col) {
+      const float d = gl.depth[src * w + col];
+      // Nothing drawn there (the far plane): no reading, like a real depth camera.
+      view->depth[row * w + col] = d >= 1.0f ? 0.0f : LinearizeDepth(d, near, far);
+    }
   }
   view->name = mj_id2name(model, mjOBJ_CAMERA, camera_id);
   view->intrinsics = IntrinsicsFromFovy(model->cam_fovy[camera_id], width_, height_);

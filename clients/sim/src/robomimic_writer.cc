@@ -37,13 +37,15 @@ void AttrNumbers(hid_t obj, const std::string& name, hid_t type, const void* val
 void AttrDouble(hid_t obj, const std::string& name, double v) { AttrNumbers(obj, name, H5T_NATIVE_DOUBLE, &v, 0); }
 void AttrInt(hid_t obj, const std::string& name, long long v) { AttrNumbers(obj, name, H5T_NATIVE_LLONG, &v, 0); }
 
+// Variable-length UTF-8 string, which h5py reads back as str (robomimic json.loads it).
 void AttrString(hid_t obj, const std::string& name, const std::string& value) {
   const hid_t type = H5Tcopy(H5T_C_S1);
-  H5Tset_size(type, std::max<size_t>(1, value.size()));
-  H5Tset_strpad(type, H5T_STR_NULLPAD);
+  H5Tset_size(type, H5T_VARIABLE);
+  H5Tset_cset(type, H5T_CSET_UTF8);
   const hid_t space = H5Screate(H5S_SCALAR);
   const hid_t attr = H5Acreate2(obj, name.c_str(), type, space, H5P_DEFAULT, H5P_DEFAULT);
-  H5Awrite(attr, type, value.data());
+  const char* text = value.c_str();
+  H5Awrite(attr, type, &text);
   H5Aclose(attr);
   H5Sclose(space);
   H5Tclose(type);

@@ -126,6 +126,7 @@ std::string BuildMjcf(TaskKind task, Variant variant, int image_size_hint) {
 <asset>
   <texture name="floor_tex" type="2d" builtin="checker" rgb1="0.42 0.44 0.46" rgb2="0.36 0.38 0.40" width="256" height="256"/>
   <material name="floor" texture="floor_tex" texrepeat="6 6" reflectance="0"/>
+  <material name="wall" rgba="0.78 0.78 0.74 1"/>
   <material name="table" rgba="0.62 0.52 0.40 1" specular="0.1"/>
   <material name="metal" rgba="0.55 0.57 0.6 1" specular="0.5" shininess="0.5"/>
   <material name="finger" rgba="0.25 0.25 0.28 1"/>
@@ -164,6 +165,8 @@ std::string BuildMjcf(TaskKind task, Variant variant, int image_size_hint) {
   <light name="key" pos="0.5 -0.4 1.6" dir="-0.3 0.25 -1" diffuse="0.6 0.6 0.6" specular="0.2 0.2 0.2" castshadow="true" cutoff="70" exponent="1"/>
   <light name="fill" pos="-0.6 0.6 1.3" dir="0.4 -0.4 -1" diffuse="0.25 0.25 0.25" specular="0 0 0" castshadow="false"/>
   <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" material="floor"/>
+  <geom name="wall_back" type="box" pos="-1.1 0 0.25" size="0.02 1.6 1.0" material="wall"/>
+  <geom name="wall_left" type="box" pos="0 1.1 0.25" size="1.6 0.02 1.0" material="wall"/>
   <body name="table" pos="0 0 -0.375">
     <geom name="table" type="box" size="0.45 0.6 0.375" material="table"/>
   </body>

@@ -23,7 +23,8 @@ class OffscreenRenderer {
   OffscreenRenderer& operator=(const OffscreenRenderer&) = delete;
 
   /// Renders camera `camera_id` of the current state (mj_forward must have run). Fills rgb, depth
-  /// (linearized to metres with the model's near/far planes), intrinsics and extrinsics of `view`.
+  /// (linearized to metres with the model's near/far planes;
+  /// 0 where nothing was drawn), intrinsics and extrinsics of `view`.
   void Render(const mjModel* model, mjData* data, int camera_id, CameraView* view);
 
   int width() const { return width_; }

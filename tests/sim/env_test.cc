@@ -1,0 +1,174 @@
+#include "omnid/sim/env.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "scene_fixtures.h"
+
+namespace omnid::sim {
+namespace {
+
+using testing::MakeEnv;
+
+TEST(Env, ResetFromASeedIsExactlyReproducible) {
+  auto a = MakeEnv(TaskKind::kStack);
+  auto b = MakeEnv(TaskKind::kStack);
+  a->Reset(42);
+  b->Reset(7);
+  b->Reset(42);
+  EXPECT_EQ(a->State(), b->State());
+  for (int i = 0; i < 5; ++i) {
+    const Action act = {0.02f * i, -0.01f * i, 0.2f, i > 2 ? 1.f : -1.f};
+    a->Step(act);
+    b->Step(act);
+  }
+  EXPECT_EQ(a->State(), b->State());
+  b->Reset(43);
+  a->Reset(42);
+  EXPECT_NE(a->State(), b->State());
+}
+
+TEST(Env, RenderedFramesAreReproducible) {
+  auto a = MakeEnv(TaskKind::kLift, Variant::kDepthNoise);
+  a->Reset(3);
+  const ObservationFrame f1 = a->Observe(true);
+  a->Reset(3);
+  const ObservationFrame f2 = a->Observe(true);
+  ASSERT_EQ(f1.views.size(), f2.views.size());
+  for (size_t i = 0; i < f1.views.size(); ++i) {
+    EXPECT_EQ(f1.views[i].rgb, f2.views[i].rgb);
+    EXPECT_EQ(f1.views[i].depth, f2.views[i].depth);
+  }
+}
+
+TEST(Env, ObjectLayoutOfASeedIsTheSameInEveryVariant) {
+  auto nominal = MakeEnv(TaskKind::kStack);
+  nominal->Reset(11);
+  const ObservationFrame n = nominal->Observe(false);
+  for (Variant v : AllVariants()) {
+    auto env = MakeEnv(TaskKind::kStack, v);
+    env->Reset(11);
+    const ObservationFrame f = env->Observe(false);
+    for (size_t i = 0; i < n.objects.size(); ++i)
+      for (int c = 0; c < 3; ++c)
+        EXPECT_DOUBLE_EQ(f.objects[i].pos[c], n.objects[i].pos[c]) << VariantName(v);
+  }
+}
+
+TEST(Env, ProprioReportsGripPointAndOpening) {
+  auto env = MakeEnv(TaskKind::kLift);
+  env->SetGripper({0.1, -0.05, 0.2}, 0.06);
+  env->Forward();
+  const ObservationFrame f = env->Observe(false);
+  EXPECT_NEAR(f.eef_pos[0], 0.1, 1e-6);
+  EXPECT_NEAR(f.eef_pos[1], -0.05, 1e-6);
+  EXPECT_NEAR(f.eef_pos[2], 0.2, 1e-6);
+  EXPECT_NEAR(f.gripper, 0.06, 1e-6);
+  const auto p = f.Proprio();
+  EXPECT_FLOAT_EQ(p[3], f.gripper);
+}
+
+TEST(Env, StepMovesTheGripperToTheTarget) {
+  auto env = MakeEnv(TaskKind::kLift);
+  env->Reset(0);
+  for (int i = 0; i < 20; ++i) env->Step({0.05f, 0.05f, 0.25f, 1.f});
+  const ObservationFrame f = env->Observe(false);
+  EXPECT_NEAR(f.eef_pos[0], 0.05, 0.005);
+  EXPECT_NEAR(f.eef_pos[1], 0.05, 0.005);
+  EXPECT_NEAR(f.eef_pos[2], 0.25, 0.005);
+  EXPECT_LT(f.gripper, 0.005);  // closed on nothing
+}
+
+TEST(Env, LiftSucceedsOnlyWhenTheCubeIsFourCentimetresUp) {
+  auto env = MakeEnv(TaskKind::kLift);
+  env->Reset(0);
+  EXPECT_FALSE(env->Success());
+  env->SetObjectPose("cube", {0, 0, kCubeHalf + 0.039});
+  env->Forward();
+  EXPECT_FALSE(env->Success());
+  env->SetObjectPose("cube", {0, 0, kCubeHalf + 0.041});
+  env->Forward();
+  EXPECT_TRUE(env->Success());
+}
+
+TEST(Env, StackSucceedsWhenRedRestsOnBlueAndIsReleased) {
+  auto env = MakeEnv(TaskKind::kStack);
+  env->Reset(0);
+  EXPECT_FALSE(env->Success());
+  env->SetObjectPose("cube_blue", {0.02, 0.03, kCubeHalf});
+  env->SetObjectPose("cube_red", {0.025, 0.028, 3 * kCubeHalf - 0.0005});
+  env->SetGripper({-0.2, -0.2, 0.3}, 0.08);
+  env->Forward();
+  EXPECT_TRUE(env->Success());
+
+  // Still held: fingers squeeze the red cube.
+  env->SetGripper({0.025, 0.028, 3 * kCubeHalf}, 2 * kCubeHalf - 0.002);
+  env->Forward();
+  EXPECT_FALSE(env->Success());
+
+  // Blue on red is the wrong way round.
+  env->SetGripper({-0.2, -0.2, 0.3}, 0.08);
+  env->SetObjectPose("cube_red", {0.02, 0.03, kCubeHalf});
+  env->SetObjectPose("cube_blue", {0.02, 0.03, 3 * kCubeHalf - 0.0005});
+  env->Forward();
+  EXPECT_FALSE(env->Success());
+
+  // Side by side.
+  env->SetObjectPose("cube_blue", {0.02, 0.03, kCubeHalf});
+  env->SetObjectPose("cube_red", {0.02, 0.08, kCubeHalf});
+  env->Forward();
+  EXPECT_FALSE(env->Success());
+}
+
+TEST(Env, PushSucceedsWhenTheCubeIsInTheTargetRegion) {
+  auto env = MakeEnv(TaskKind::kPush);
+  env->Reset(5);
+  EXPECT_FALSE(env->Success());
+  const auto t = env->push_target();
+  env->SetObjectPose("cube", {t[0] + 0.02, t[1], kCubeHalf});
+  env->Forward();
+  EXPECT_TRUE(env->Success());
+  env->SetObjectPose("cube", {t[0] + 0.04, t[1], kCubeHalf});
+  env->Forward();
+  EXPECT_FALSE(env->Success());
+}
+
+double MeanAbsDiff(const std::vector<std::uint8_t>& a, const std::vector<std::uint8_t>& b) {
+  double s = 0;
+  for (size_t i = 0; i < a.size(); ++i) s += std::abs(int(a[i]) - int(b[i]));
+  return s / a.size();
+}
+
+TEST(Env, EveryVariantChangesWhatTheCamerasSee) {
+  auto nominal = MakeEnv(TaskKind::kLift);
+  nominal->Reset(2);
+  const ObservationFrame n = nominal->Observe(true);
+  for (Variant v : AllVariants()) {
+    if (v == Variant::kNominal) continue;
+    auto env = MakeEnv(TaskKind::kLift, v);
+    env->Reset(2);
+    const ObservationFrame f = env->Observe(true);
+    const CameraView& a = n.views[0];
+    const CameraView& b = f.views[0];
+    if (v == Variant::kDepthNoise) {
+      EXPECT_EQ(a.rgb, b.rgb);
+      int dropped = 0;
+      for (float z : b.depth) dropped += z == 0.f;
+      EXPECT_GT(dropped, 0.01 * b.depth.size());
+      EXPECT_LT(dropped, 0.4 * b.depth.size());
+      EXPECT_NE(a.depth, b.depth);
+    } else {
+      EXPECT_GT(MeanAbsDiff(a.rgb, b.rgb), 0.5) << VariantName(v);
+    }
+    if (v == Variant::kCameraShift) {
+      double moved = 0;
+      for (int c : {3, 7, 11}) moved += std::pow(a.world_from_camera[c] - b.world_from_camera[c], 2);
+      EXPECT_GT(std::sqrt(moved), 0.009);
+      EXPECT_LT(std::sqrt(moved), 0.031);
+    }
+  }
+}
+
+}  // namespace
+}  // namespace omnid::sim
