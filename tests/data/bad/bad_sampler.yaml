@@ -1,0 +1,3 @@
+name: bad_sampler
+experts: [ga]
+sampler: {kind: euler, steps: 10}

@@ -1,0 +1,2 @@
+name: future_plugin
+experts: [future]

@@ -1,0 +1,2 @@
+name: horizon_mismatch
+experts: [ga, gh16]

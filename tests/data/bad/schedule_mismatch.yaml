@@ -1,0 +1,2 @@
+name: schedule_mismatch
+experts: [ga, glin]

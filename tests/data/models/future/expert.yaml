@@ -1,0 +1,1 @@
+plugin: abi_major_mismatch

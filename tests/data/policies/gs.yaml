@@ -1,0 +1,3 @@
+name: gs
+experts: [gs]
+sampler: {kind: ddpm, steps: 100}

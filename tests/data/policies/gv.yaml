@@ -1,0 +1,3 @@
+name: gv
+experts: [gv]
+sampler: {kind: ddim, steps: 10}

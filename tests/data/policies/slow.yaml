@@ -1,0 +1,3 @@
+name: slow
+experts: [slow]
+sampler: {kind: ddim, steps: 10}

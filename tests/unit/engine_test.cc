@@ -1,0 +1,148 @@
+// The engine on the Gaussian reference experts, without gRPC.
+#include "engine/engine.h"
+
+#include <gtest/gtest.h>
+
+#include <future>
+
+#include "policy_fixture.h"
+
+namespace omnid {
+namespace {
+
+using test::MustLoad;
+
+v1::PredictRequest Request(uint64_t seed, float wa = 0.5f, float proprio0 = 0.0f) {
+  v1::PredictRequest r;
+  r.set_policy("gab");
+  for (int i = 0; i < 2; ++i) {
+    auto* o = r.add_observations();
+    o->add_proprio(proprio0);
+    for (int k = 0; k < 3; ++k) o->add_proprio(0.0f);
+  }
+  (*r.mutable_weights())["ga"] = wa;
+  (*r.mutable_weights())["gb"] = 1.0f - wa;
+  r.set_seed(seed);
+  return r;
+}
+
+class EngineTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    BatchingConfig b;
+    b.max_batch = 64;
+    b.max_delay_us = 20000;  // long enough that concurrent submissions share ticks
+    engine_ = std::make_unique<Engine>(b, LimitsConfig(), 2, &metrics_);
+    std::map<std::string, std::shared_ptr<Policy>> p;
+    p["gab"] = MustLoad("policies/gab.yaml");
+    p["faulty"] = MustLoad("policies/faulty.yaml");
+    engine_->SetPolicies(p);
+  }
+
+  // Submits all requests at once and waits for every answer.
+  std::vector<std::pair<Status, v1::PredictResponse>> RunAll(const std::vector<v1::PredictRequest>& reqs) {
+    std::vector<v1::PredictResponse> resp(reqs.size());
+    std::vector<std::promise<Status>> done(reqs.size());
+    for (size_t i = 0; i < reqs.size(); ++i) {
+      engine_->Submit(&reqs[i], &resp[i], Engine::Clock::time_point::max(), nullptr,
+                      [&done, i](const Status& s) { done[i].set_value(s); });
+    }
+    std::vector<std::pair<Status, v1::PredictResponse>> out;
+    for (size_t i = 0; i < reqs.size(); ++i) out.emplace_back(done[i].get_future().get(), resp[i]);
+    return out;
+  }
+
+  Metrics metrics_;
+  std::unique_ptr<Engine> engine_;
+};
+
+TEST_F(EngineTest, SameRequestAndSeedGiveTheSameChunk) {
+  auto a = RunAll({Request(11)});
+  auto b = RunAll({Request(11)});
+  auto c = RunAll({Request(12)});
+  ASSERT_TRUE(a[0].first.ok()) << a[0].first.message();
+  EXPECT_EQ(a[0].second.actions().size(), 16);
+  EXPECT_TRUE(std::equal(a[0].second.actions().begin(), a[0].second.actions().end(), b[0].second.actions().begin()));
+  EXPECT_FALSE(std::equal(a[0].second.actions().begin(), a[0].second.actions().end(), c[0].second.actions().begin()));
+}
+
+TEST_F(EngineTest, BatchingNeverChangesAResult) {
+  const v1::PredictRequest probe = Request(42, 0.3f);
+  const auto alone = RunAll({probe});
+  ASSERT_TRUE(alone[0].first.ok());
+  // 31 companions with other weights, seeds, samplers and step counts.
+  std::vector<v1::PredictRequest> mixed;
+  for (int i = 0; i < 31; ++i) {
+    v1::PredictRequest r = Request(uint64_t(1000 + i), float(i % 11) / 10.0f);
+    r.mutable_sampler()->set_kind(i % 3 == 0 ? "ddpm" : "ddim");
+    r.mutable_sampler()->set_steps(uint32_t(i % 3 == 0 ? 20 + i : 5 + i % 12));
+    mixed.push_back(r);
+  }
+  mixed.insert(mixed.begin() + 13, probe);
+  const auto together = RunAll(mixed);
+  const auto& a = alone[0].second.actions();
+  const auto& b = together[13].second.actions();
+  ASSERT_TRUE(together[13].first.ok());
+  ASSERT_EQ(a.size(), b.size());
+  double max_diff = 0;
+  for (int i = 0; i < a.size(); ++i) max_diff = std::max(max_diff, double(std::abs(a[i] - b[i])));
+  EXPECT_LE(max_diff, 1e-5);
+  for (const auto& [s, r] : together) EXPECT_TRUE(s.ok()) << s.message();
+}
+
+TEST_F(EngineTest, APluginErrorFailsOnlyItsOwnRequest) {
+  // The faulty expert fails predict for rows whose proprio[0] == 13; they share a batch.
+  std::vector<v1::PredictRequest> reqs;
+  for (int i = 0; i < 6; ++i) {
+    v1::PredictRequest r = Request(uint64_t(i), 0.5f, i == 2 ? 13.0f : 0.0f);
+    r.set_policy("faulty");
+    r.clear_weights();
+    reqs.push_back(r);
+  }
+  const auto out = RunAll(reqs);
+  for (int i = 0; i < 6; ++i) {
+    if (i == 2) {
+      EXPECT_EQ(out[size_t(i)].first.code(), StatusCode::kInternal);
+      EXPECT_NE(out[size_t(i)].first.message().find("faulty: predict trigger hit"), std::string::npos);
+    } else {
+      EXPECT_TRUE(out[size_t(i)].first.ok()) << out[size_t(i)].first.message();
+    }
+  }
+}
+
+TEST_F(EngineTest, UnknownPolicyIsNotFound) {
+  v1::PredictRequest r = Request(1);
+  r.set_policy("nope");
+  EXPECT_EQ(RunAll({r})[0].first.code(), StatusCode::kNotFound);
+}
+
+TEST_F(EngineTest, PastDeadlineStopsTheWork) {
+  v1::PredictRequest r = Request(1);
+  v1::PredictResponse resp;
+  std::promise<Status> done;
+  engine_->Submit(&r, &resp, Engine::Clock::now() - std::chrono::seconds(1), nullptr,
+                  [&](const Status& s) { done.set_value(s); });
+  EXPECT_EQ(done.get_future().get().code(), StatusCode::kDeadlineExceeded);
+}
+
+TEST_F(EngineTest, CancelledRequestStops) {
+  v1::PredictRequest r = Request(1);
+  v1::PredictResponse resp;
+  std::promise<Status> done;
+  engine_->Submit(&r, &resp, Engine::Clock::time_point::max(), [] { return true; },
+                  [&](const Status& s) { done.set_value(s); });
+  EXPECT_EQ(done.get_future().get().code(), StatusCode::kCancelled);
+}
+
+TEST_F(EngineTest, ReportsAppliedWeightsAndTheirSource) {
+  v1::PredictRequest r = Request(3);
+  r.clear_weights();
+  r.set_profile("mostly_b");
+  const auto out = RunAll({r});
+  ASSERT_TRUE(out[0].first.ok());
+  EXPECT_EQ(out[0].second.weight_source(), "profile");
+  EXPECT_FLOAT_EQ(out[0].second.applied_weights().at("gb"), 0.75f);
+}
+
+}  // namespace
+}  // namespace omnid
