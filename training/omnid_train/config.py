@@ -15,7 +15,7 @@ DEFAULT_CAMERAS = {"state": [], "rgb": ["front", "wrist"], "depth": ["front"],
 @dataclass
 class UnetConfig:
     diffusion_step_embed_dim: int = 64
-    down_dims: List[int] = field(default_factory=lambda: [48, 96, 192])
+    down_dims: List[int] = field(default_factory=lambda: [32, 64, 128])
     kernel_size: int = 5
     n_groups: int = 8
     cond_predict_scale: bool = True
@@ -37,7 +37,7 @@ class PointCloudConfig:
     num_points: int = 512
     bounds_min: List[float] = field(default_factory=lambda: [-0.5, -0.5, 0.005])
     bounds_max: List[float] = field(default_factory=lambda: [0.5, 0.5, 0.6])
-    pointnet_channels: List[int] = field(default_factory=lambda: [64, 128, 256])
+    pointnet_channels: List[int] = field(default_factory=lambda: [32, 64, 128])
     feature_dim: int = 64
 
 

@@ -29,7 +29,9 @@ def _to_numpy(t) -> np.ndarray:
         if t.dtype == torch.bfloat16:
             raise TypeError("BF16 is not written by omnid_train; convert to F32")
         t = t.detach().cpu().contiguous().numpy()
-    a = np.ascontiguousarray(t)
+    a = np.asarray(t)
+    if not a.flags.c_contiguous:
+        a = a.copy(order="C")  # np.ascontiguousarray would turn a scalar into shape (1,)
     return a.astype(a.dtype.newbyteorder("<"), copy=False)
 
 

@@ -4,7 +4,8 @@
 
 A pick task on a table (the plane z = 0): a red ball (radius 0.04) lies at a random spot; a scripted
 gripper (green ball, radius 0.025) moves above it, descends, closes and lifts it. Actions are
-(dx, dy, dz, gripper command in {-1, 1}); the eef moves by the action each step. Three cameras are
+(x, y, z, gripper command in {-1, 1}): the eef position commanded for the next step, which the eef
+reaches. Three cameras are
 ray-cast exactly (front and side static, wrist on the eef looking down), so RGB, depth and the
 intrinsics/extrinsics agree with the unprojection convention of omnid_train.pointcloud. The
 object's position is written as the low-dimensional obs key `object`.
@@ -107,7 +108,7 @@ def scripted_episode(rng: np.random.Generator, max_steps: int = 64):
             goal, cmd = np.array([target[0], target[1], 0.3]), 1.0
         delta = np.clip(0.4 * (goal - eef), -0.02, 0.02) + rng.normal(0, 0.002, 3)
         eefs.append(eef.copy()); grips.append([grip]); objs.append(target.copy())
-        acts.append(np.concatenate([delta, [cmd]]))
+        acts.append(np.concatenate([eef + delta, [cmd]]))  # absolute eef target, as omnid-sim
         eef = eef + delta
         grip = grip + 0.5 * (cmd - grip)
         if phase == 3:

@@ -39,6 +39,8 @@ def parse_args(argv=None):
     ap.add_argument("--steps", type=int, default=None, help="optimizer steps (default per modality)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.pt")
+    ap.add_argument("--stop-at", type=int, default=None,
+                    help="checkpoint and exit after this step (split a run over sessions; --resume goes on)")
     ap.add_argument("--batch-size", type=int, default=None)
     ap.add_argument("--lr", type=float, default=1e-4)
     ap.add_argument("--weight-decay", type=float, default=1e-6)
@@ -251,7 +253,8 @@ def main(argv=None) -> dict:
     t_start = time.time()
     model.train()
     window = []
-    while step < total_steps:
+    stop = min(total_steps, a.stop_at) if a.stop_at else total_steps
+    while step < stop:
         ids = np_rng.integers(0, len(ds), batch_size)
         obs, actions = ds.batch(ids)
         loss = model.loss(obs, actions, gen)
@@ -277,6 +280,9 @@ def main(argv=None) -> dict:
     log_f.close()
     train_s = time.time() - t_start
     checkpoint()
+    if step < total_steps:
+        print(json.dumps({"stopped_at": step, "total_steps": total_steps, "checkpoint": ckpt_path}))
+        return {"stopped_at": step}
     plot_losses(log_path, os.path.join(a.out, "loss.png"))
 
     ema_model = ema.averaged_model

@@ -1,0 +1,114 @@
+"""Each modality's expert: input conventions and the shapes of encode and predict."""
+import os
+import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "training"))
+
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+from omnid_train.config import ExpertConfig  # noqa: E402
+from omnid_train.normalize import scale_offset  # noqa: E402
+from omnid_train.policy import DiffusionPolicy, crop_images  # noqa: E402
+
+torch.set_num_threads(1)  # small ops: one thread is faster and immune to oversubscription
+
+NORM = {"action": {"min": [-0.02, -0.02, -0.02, -1.0], "max": [0.02, 0.02, 0.02, 1.0]},
+        "proprio": {"min": [-0.2, -0.2, 0.0, -1.0], "max": [0.2, 0.2, 0.3, 1.0]},
+        "extra": {"object": {"min": [-0.2, -0.2, 0.04], "max": [0.2, 0.2, 0.3]}}}
+CAMERAS = {"state": [], "rgb": ["front", "wrist"], "depth": ["front"], "pointcloud": ["front", "side"]}
+
+
+def make(modality):
+    cfg = ExpertConfig(modality=modality, cameras=CAMERAS[modality], extra_dims={"object": 3},
+                       normalization=NORM)
+    if modality == "state":
+        cfg.lowdim.extra_keys = ["object"]
+    cfg.rgb.image_height = cfg.rgb.image_width = 36
+    cfg.rgb.crop_height = cfg.rgb.crop_width = 32
+    cfg.pointcloud.num_points = 64
+    torch.manual_seed(0)
+    return DiffusionPolicy(cfg).eval()
+
+
+def observations(model, b):
+    c = model.cfg
+    t = c.n_obs_steps
+    obs = {"proprio": torch.rand(b, t, 4), "object": torch.rand(b, t, 3)}
+    for cam in c.cameras:
+        obs[f"{cam}_rgb"] = torch.randint(0, 256, (b, t, c.rgb.image_height, c.rgb.image_width, 3), dtype=torch.uint8)
+    obs["pointcloud"] = torch.rand(b, t, c.pointcloud.num_points, 3)
+    return obs
+
+
+@pytest.mark.parametrize("modality,step_dim", [("state", 64), ("rgb", 64 * 2 + 64), ("depth", 64 + 64),
+                                               ("pointcloud", 64 + 64)])
+def test_encode_then_predict_shapes(modality, step_dim):
+    model = make(modality)
+    b = 3
+    obs = observations(model, b)
+    with torch.no_grad():
+        cond = model.encode(obs)
+        assert cond.shape == (b, 2 * step_dim) and model.cond_dim == 2 * step_dim
+        x = torch.randn(b, 16, 4)
+        t = torch.tensor([0, 50, 99])
+        eps = model.predict(x, t, cond)
+        assert eps.shape == (b, 16, 4)
+        torch.testing.assert_close(model.predict_epsilon(obs, x, t), eps)
+
+
+def test_reference_sampler_returns_a_chunk_in_robot_units():
+    model = make("state")
+    with torch.no_grad():
+        actions = model.sample(observations(model, 1), torch.Generator().manual_seed(0))
+    assert actions.shape == (1, 16, 4) and torch.isfinite(actions).all()
+    assert actions[..., 3].abs().max() <= 1.0 + 1e-6  # clip_sample keeps x0 inside the training range
+
+
+def test_rows_are_encoded_independently():
+    model = make("rgb")
+    obs = observations(model, 4)
+    with torch.no_grad():
+        full = model.encode(obs)
+        one = model.encode({k: v[2:3] for k, v in obs.items()})
+    torch.testing.assert_close(full[2:3], one, rtol=1e-5, atol=1e-5)
+
+
+def test_condition_is_steps_concatenated_oldest_first():
+    model = make("state")
+    obs = observations(model, 2)
+    with torch.no_grad():
+        cond = model.encode(obs)
+        first = model.encode({k: torch.cat([v[:, :1]] * 2, dim=1) for k, v in obs.items()})
+    torch.testing.assert_close(cond[:, :64], first[:, :64])
+
+
+def test_centre_crop_offsets_and_random_crop_bounds():
+    img = torch.arange(10 * 10).reshape(1, 10, 10, 1).repeat(50, 1, 1, 3)
+    c = crop_images(img, 6, 7, random=False)
+    assert c[0, 0, 0, 0].item() == 2 * 10 + 1  # top (10-6)//2 = 2, left (10-7)//2 = 1
+    r = crop_images(img, 6, 7, random=True, generator=torch.Generator().manual_seed(0))
+    tops, lefts = r[:, 0, 0, 0] // 10, r[:, 0, 0, 0] % 10
+    assert tops.min() == 0 and tops.max() == 4 and lefts.min() == 0 and lefts.max() == 3
+    torch.testing.assert_close(r[:, 1:, :, 0] - r[:, :-1, :, 0], torch.full((50, 5, 7), 10))
+
+
+def test_eval_mode_crops_at_the_centre_and_train_mode_randomly():
+    model = make("rgb")
+    obs = observations(model, 2)
+    with torch.no_grad():
+        a, b = model.encode(obs), model.encode(obs)
+        torch.testing.assert_close(a, b)
+        model.train()
+        c = model.encode(obs, torch.Generator().manual_seed(1))
+    assert not torch.allclose(a, c)
+
+
+def test_min_max_normalization_maps_limits_to_minus_one_and_one():
+    scale, offset = scale_offset({"min": [0.0, -2.0, 5.0], "max": [1.0, 2.0, 5.0]})
+    x = torch.tensor([[0.0, -2.0, 5.0], [1.0, 2.0, 5.0]])
+    torch.testing.assert_close(x * scale + offset, torch.tensor([[-1.0, -1.0, 0.0], [1.0, 1.0, 0.0]]))
+    model = make("state")
+    a = torch.tensor([[[-0.02, 0.0, 0.02, 1.0]]])
+    torch.testing.assert_close(model.normalize_action(a), torch.tensor([[[-1.0, 0.0, 1.0, 1.0]]]))
+    torch.testing.assert_close(model.unnormalize_action(model.normalize_action(a)), a)

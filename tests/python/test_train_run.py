@@ -1,0 +1,109 @@
+"""Training end to end on synthetic demonstrations: outputs, learning, export and resume."""
+import csv
+import os
+import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "training"))
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import torch  # noqa: E402
+import yaml  # noqa: E402
+
+from omnid_train import synth  # noqa: E402
+from omnid_train.config import ExpertConfig  # noqa: E402
+from omnid_train.export import load_expert  # noqa: E402
+from omnid_train.policy import DiffusionPolicy  # noqa: E402
+from omnid_train.safetensors_format import load_file_with_metadata  # noqa: E402
+from omnid_train.train import main  # noqa: E402
+
+torch.set_num_threads(1)  # small ops: one thread is faster and immune to oversubscription
+COMMON = ["--threads", "1", "--no-progress", "--eval-samples", "2"]
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    path = tmp_path_factory.mktemp("data") / "demos.hdf5"
+    synth.write(str(path), demos=3, seed=1)
+    return str(path)
+
+
+def losses(out):
+    with open(os.path.join(out, "train_log.csv")) as f:
+        return [(int(r["step"]), float(r["loss"])) for r in csv.DictReader(f)]
+
+
+def test_state_run_writes_its_outputs_and_learns(demos, tmp_path):
+    out = str(tmp_path / "state")
+    main(["--data", demos, "--modality", "state", "--out", out, "--steps", "80", "--batch-size", "32",
+          "--lr", "1e-3", "--log-every", "5"] + COMMON)
+    for name in ("train_log.csv", "loss.png", "checkpoint.pt", "expert.yaml", "weights.safetensors", "eval.json"):
+        assert os.path.getsize(os.path.join(out, name)) > 0, name
+    log = losses(out)
+    assert [s for s, _ in log] == list(range(5, 81, 5))
+    first, last = np.mean([v for _, v in log[:2]]), np.mean([v for _, v in log[-2:]])
+    assert last < 0.6 * first, (first, last)
+
+
+def test_exported_expert_is_the_ema_network_and_reloads(demos, tmp_path):
+    out = str(tmp_path / "state")
+    main(["--data", demos, "--modality", "state", "--out", out, "--steps", "6", "--batch-size", "8"] + COMMON)
+    with open(os.path.join(out, "expert.yaml")) as f:
+        d = yaml.safe_load(f)
+    for key in ("plugin", "modality", "cameras", "weights", "weights_prefix", "inputs", "cond_dim", "action_dim",
+                "proprio_keys", "horizon", "n_obs_steps", "n_action_steps", "dt", "unet", "lowdim", "schedule",
+                "normalization"):
+        assert key in d, key
+    assert d["plugin"] == "dp_native" and d["modality"] == "state"
+    assert d["schedule"]["num_train_timesteps"] == 100 and d["schedule"]["beta_schedule"] == "squaredcos_cap_v2"
+    assert d["schedule"]["prediction_type"] == "epsilon" and d["schedule"]["clip_sample"] is True
+    assert (d["horizon"], d["n_obs_steps"], d["n_action_steps"], d["dt"]) == (16, 2, 8, 0.1)
+    assert d["lowdim"]["extra_keys"] == ["object"]  # the state expert reads every other low-dim key
+    assert [i["name"] for i in d["inputs"]] == ["proprio", "object"]
+    tensors, meta = load_file_with_metadata(os.path.join(out, "weights.safetensors"))
+    assert meta["format"] == "omnid-dp-native/1"
+    assert all(v.dtype == torch.float32 for v in tensors.values())
+
+    ckpt = torch.load(os.path.join(out, "checkpoint.pt"))
+    ema = DiffusionPolicy(ExpertConfig.from_dict(ckpt["config"]))
+    ema.load_state_dict(ckpt["ema"]["model"])
+    for k, v in ema.state_dict().items():
+        assert torch.equal(tensors[k], v), k
+    model = load_expert(out)
+    assert not model.training
+    obs = {"proprio": torch.rand(2, 2, 4), "object": torch.rand(2, 2, 3)}
+    x, t = torch.randn(2, 16, 4), torch.tensor([3, 70])
+    with torch.no_grad():
+        torch.testing.assert_close(model.predict_epsilon(obs, x, t), ema.eval().predict_epsilon(obs, x, t))
+
+
+def test_resume_continues_exactly_where_the_run_stopped(demos, tmp_path):
+    args = ["--data", demos, "--modality", "rgb", "--steps", "6", "--batch-size", "4", "--log-every", "1"] + COMMON
+    straight, split = str(tmp_path / "straight"), str(tmp_path / "split")
+    main(args + ["--out", straight])
+    assert main(args + ["--out", split, "--stop-at", "3"]) == {"stopped_at": 3}
+    assert not os.path.exists(os.path.join(split, "weights.safetensors"))
+    main(args + ["--out", split, "--resume"])
+    a, _ = load_file_with_metadata(os.path.join(straight, "weights.safetensors"))
+    b, _ = load_file_with_metadata(os.path.join(split, "weights.safetensors"))
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    assert losses(straight) == losses(split)
+
+
+@pytest.mark.parametrize("modality", ["pointcloud", "depth"])
+def test_point_cloud_experts_train_and_export(demos, tmp_path, modality):
+    out = str(tmp_path / modality)
+    main(["--data", demos, "--modality", modality, "--out", out, "--steps", "3", "--batch-size", "4",
+          "--num-points", "128"] + COMMON)
+    with open(os.path.join(out, "expert.yaml")) as f:
+        d = yaml.safe_load(f)
+    spec = d["inputs"][0]
+    assert spec["kind"] == "pointcloud" and spec["num_points"] == 128
+    assert spec["camera"] == ("front,side" if modality == "pointcloud" else "front")
+    assert len(spec["bounds_min"]) == 3 and "rgb" not in d
+    model = load_expert(out)
+    with torch.no_grad():
+        cond = model.encode({"pointcloud": torch.rand(1, 2, 128, 3), "proprio": torch.rand(1, 2, 4)})
+    assert cond.shape == (1, d["cond_dim"])
