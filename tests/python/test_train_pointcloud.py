@@ -68,3 +68,13 @@ def test_batched_and_single_observation_paths_agree():
     for t in range(3):
         single = depth_to_pointcloud([d[t] for d in depths], [k[t] for k in intr], [e[t] for e in extr], lo, hi, 16)
         np.testing.assert_array_equal(batch[t], single)
+
+
+def test_random_subsampling_draws_distinct_points_and_cycles_when_short():
+    rng = np.random.default_rng(0)
+    pts = np.arange(300, dtype=np.float64).reshape(100, 3)
+    out = subsample(pts, 40, rng)
+    assert len(np.unique(out[:, 0])) == 40 and set(out[:, 0]) <= set(pts[:, 0])
+    short = subsample(pts[:7], 20, rng)
+    assert sorted(short[:7, 0]) == sorted(pts[:7, 0])  # a permutation of all points ...
+    np.testing.assert_array_equal(short[7:14], short[:7])  # ... repeated cyclically

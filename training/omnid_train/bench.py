@@ -50,7 +50,7 @@ def main(argv=None):
         bs = DEFAULT_BATCH[m]
 
         def train_step():
-            obs, actions = ds.batch(rng.integers(0, len(ds), bs))
+            obs, actions = ds.batch(rng.integers(0, len(ds), bs), rng)
             loss = model.loss(obs, actions)
             opt.zero_grad()
             loss.backward()

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from .config import ExpertConfig
-from .pointcloud import depth_to_pointcloud_batch
+from .pointcloud import subsample, workspace_points_batch
 
 
 def demo_names(f: h5py.File) -> List[str]:
@@ -47,6 +47,11 @@ def lowdim_keys_in(path: str) -> List[str]:
                       if obs[k].ndim <= 2 and not k.endswith(("_intrinsics", "_extrinsics")))
 
 
+# Frames keep at most this many times num_points workspace points (a strided subset), so memory stays
+# bounded when the workspace box includes large surfaces.
+CLOUD_CAP_FACTOR = 4
+
+
 class SequenceDataset:
     """All demos in memory as flat arrays; sample i is a horizon window of global frame indices.
 
@@ -62,8 +67,7 @@ class SequenceDataset:
             arrays[k] = []
         for cam in cfg.cameras if cfg.modality == "rgb" else []:
             arrays[f"{cam}_rgb"] = []
-        if cfg.modality in ("depth", "pointcloud"):
-            arrays["pointcloud"] = []
+        clouds = []  # per frame, the workspace points (at most CLOUD_CAP_FACTOR * num_points)
         lengths = []
         with h5py.File(path, "r") as f:
             names = demo_names(f)[:max_demos]
@@ -92,9 +96,14 @@ class SequenceDataset:
                     depths = [np.asarray(g["obs"][f"{cam}_depth"], dtype=np.float32) for cam in cfg.cameras]
                     intr = [camera_param(f, name, f"{cam}_intrinsics", n, (4,)) for cam in cfg.cameras]
                     extr = [camera_param(f, name, f"{cam}_extrinsics", n, (4, 4)) for cam in cfg.cameras]
-                    arrays["pointcloud"].append(depth_to_pointcloud_batch(
-                        depths, intr, extr, p.bounds_min, p.bounds_max, p.num_points))
+                    cap = CLOUD_CAP_FACTOR * p.num_points
+                    for pts in workspace_points_batch(depths, intr, extr, p.bounds_min, p.bounds_max):
+                        clouds.append(subsample(pts, cap) if len(pts) > cap else pts.astype(np.float32))
         self.data = {k: np.concatenate(v, axis=0) for k, v in arrays.items()}
+        if cfg.modality in ("depth", "pointcloud"):
+            counts = np.array([len(c) for c in clouds], dtype=np.int64)
+            self.cloud_offsets = np.concatenate([[0], np.cumsum(counts)])
+            self.cloud_points = (np.concatenate(clouds, axis=0) if counts.sum() else np.zeros((0, 3), np.float32))
         self.episode_lengths = lengths
         self.windows = self._windows(lengths)
 
@@ -119,9 +128,18 @@ class SequenceDataset:
                 "extra": {k: stats(self.data[k]) for k in self.cfg.lowdim.extra_keys}}
         return norm
 
-    def batch(self, ids: np.ndarray):
-        """-> (obs dict of (B, n_obs_steps, ...) tensors, actions (B, horizon, action_dim))."""
+    def cloud(self, frame: int, rng: Optional[np.random.Generator]) -> np.ndarray:
+        pts = self.cloud_points[self.cloud_offsets[frame]:self.cloud_offsets[frame + 1]]
+        return subsample(pts, self.cfg.pointcloud.num_points, rng)
+
+    def batch(self, ids: np.ndarray, rng: Optional[np.random.Generator] = None):
+        """-> (obs dict of (B, n_obs_steps, ...) tensors, actions (B, horizon, action_dim)).
+
+        Point clouds are subsampled at random with `rng` (as the server does), else strided."""
         frames = self.windows[ids]
         obs_frames = frames[:, :self.cfg.n_obs_steps]
         obs = {k: torch.from_numpy(v[obs_frames]) for k, v in self.data.items() if k != "actions"}
+        if self.cfg.modality in ("depth", "pointcloud"):
+            clouds = np.stack([self.cloud(f, rng) for f in obs_frames.reshape(-1)])
+            obs["pointcloud"] = torch.from_numpy(clouds.reshape(obs_frames.shape + clouds.shape[1:]))
         return obs, torch.from_numpy(self.data["actions"][frames])

@@ -10,10 +10,12 @@ This is the reference the server's preprocessing replicates (docs/training.md, "
 3. p_world = R p_c + t with [R t; 0 1] the 4x4 world-from-camera extrinsics.
 4. Points with bounds_min <= p <= bounds_max on every axis (inclusive) are kept.
 5. Cameras are concatenated in the listed order, each in row-major pixel order (v, then u).
-6. M kept points to exactly N: if M >= N take indices floor(k * M / N), k = 0..N-1; if 0 < M < N take
-   k mod M; if M == 0 all N points are (0, 0, 0).
+6. M kept points to exactly N. Training (and the server) draws take = min(M, N) distinct points in
+   random order and repeats them cyclically: point k = chosen[k mod take]. The deterministic
+   reference (rng=None) takes indices floor(k * M / N) if M >= N, else k mod M. M == 0 gives N
+   points (0, 0, 0).
 """
-from typing import Sequence
+from typing import List, Optional, Sequence
 
 import numpy as np
 
@@ -40,30 +42,30 @@ def crop_to_box(points: np.ndarray, bounds_min, bounds_max) -> np.ndarray:
     return points[keep]
 
 
-def subsample(points: np.ndarray, num_points: int) -> np.ndarray:
+def subsample(points: np.ndarray, num_points: int, rng: Optional[np.random.Generator] = None) -> np.ndarray:
+    """M points -> exactly num_points (float32); M == 0 gives zeros.
+
+    rng None (the deterministic reference): indices floor(k * M / N) if M >= N, else k mod M.
+    rng given (training, and the server's semantics): take = min(M, N) distinct indices in random
+    order, point k = chosen[k mod take].
+    """
     m = points.shape[0]
     if m == 0:
         return np.zeros((num_points, 3), dtype=np.float32)
     k = np.arange(num_points, dtype=np.int64)
-    idx = (k * m) // num_points if m >= num_points else k % m
+    if rng is None:
+        idx = (k * m) // num_points if m >= num_points else k % m
+    else:
+        take = min(m, num_points)
+        chosen = rng.choice(m, size=take, replace=False) if take < m else rng.permutation(m)
+        idx = chosen[k % take]
     return points[idx].astype(np.float32)
 
 
-def depth_to_pointcloud(depths: Sequence[np.ndarray], intrinsics: Sequence[Sequence[float]],
-                        extrinsics: Sequence[np.ndarray], bounds_min, bounds_max,
-                        num_points: int) -> np.ndarray:
-    """One observation's cameras, depths[c] (H, W) -> (num_points, 3) float32 world-frame points."""
-    return depth_to_pointcloud_batch([np.asarray(d)[None] for d in depths],
-                                     [np.asarray(k, dtype=np.float64)[None] for k in intrinsics],
-                                     [np.asarray(e, dtype=np.float64)[None] for e in extrinsics],
-                                     bounds_min, bounds_max, num_points)[0]
-
-
-def depth_to_pointcloud_batch(depths: Sequence[np.ndarray], intrinsics: Sequence[np.ndarray],
-                              extrinsics: Sequence[np.ndarray], bounds_min, bounds_max,
-                              num_points: int) -> np.ndarray:
-    """The same as depth_to_pointcloud for T steps at once: depths[c] (T, H, W), intrinsics[c]
-    (T, 4), extrinsics[c] (T, 4, 4) -> (T, num_points, 3) float32."""
+def workspace_points_batch(depths: Sequence[np.ndarray], intrinsics: Sequence[np.ndarray],
+                           extrinsics: Sequence[np.ndarray], bounds_min, bounds_max) -> List[np.ndarray]:
+    """Steps 1-5 for T steps at once: depths[c] (T, H, W), intrinsics[c] (T, 4), extrinsics[c]
+    (T, 4, 4) -> T arrays (M_t, 3) float64 of the kept world points, cameras in order."""
     lo = np.asarray(bounds_min, dtype=np.float64)
     hi = np.asarray(bounds_max, dtype=np.float64)
     per_cam_pts, per_cam_keep = [], []
@@ -85,7 +87,22 @@ def depth_to_pointcloud_batch(depths: Sequence[np.ndarray], intrinsics: Sequence
         per_cam_keep.append(keep)
     pts = np.concatenate(per_cam_pts, axis=1)
     keep = np.concatenate(per_cam_keep, axis=1)
-    out = np.zeros((pts.shape[0], num_points, 3), dtype=np.float32)
-    for i in range(pts.shape[0]):
-        out[i] = subsample(pts[i][keep[i]], num_points)
-    return out
+    return [pts[i][keep[i]] for i in range(pts.shape[0])]
+
+
+def depth_to_pointcloud_batch(depths: Sequence[np.ndarray], intrinsics: Sequence[np.ndarray],
+                              extrinsics: Sequence[np.ndarray], bounds_min, bounds_max,
+                              num_points: int, rng: Optional[np.random.Generator] = None) -> np.ndarray:
+    """-> (T, num_points, 3) float32; see workspace_points_batch and subsample."""
+    pts = workspace_points_batch(depths, intrinsics, extrinsics, bounds_min, bounds_max)
+    return np.stack([subsample(p, num_points, rng) for p in pts])
+
+
+def depth_to_pointcloud(depths: Sequence[np.ndarray], intrinsics: Sequence[Sequence[float]],
+                        extrinsics: Sequence[np.ndarray], bounds_min, bounds_max,
+                        num_points: int, rng: Optional[np.random.Generator] = None) -> np.ndarray:
+    """One observation's cameras, depths[c] (H, W) -> (num_points, 3) float32 world-frame points."""
+    return depth_to_pointcloud_batch([np.asarray(d)[None] for d in depths],
+                                     [np.asarray(k, dtype=np.float64)[None] for k in intrinsics],
+                                     [np.asarray(e, dtype=np.float64)[None] for e in extrinsics],
+                                     bounds_min, bounds_max, num_points, rng)[0]

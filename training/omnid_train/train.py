@@ -256,7 +256,7 @@ def main(argv=None) -> dict:
     stop = min(total_steps, a.stop_at) if a.stop_at else total_steps
     while step < stop:
         ids = np_rng.integers(0, len(ds), batch_size)
-        obs, actions = ds.batch(ids)
+        obs, actions = ds.batch(ids, np_rng)
         loss = model.loss(obs, actions, gen)
         opt.zero_grad(set_to_none=True)
         loss.backward()
