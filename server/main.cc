@@ -105,7 +105,10 @@ int main(int argc, char** argv) {
     std::cerr << "omnid-server: cannot listen on " << config.listen << "\n";
     return 1;
   }
-  server->GetHealthCheckService()->SetServingStatus(false);
+  auto* health = server->GetHealthCheckService();
+  const std::string service_name = omnid::v1::PolicyService::service_full_name();
+  health->SetServingStatus(false);
+  health->SetServingStatus(service_name, false);
   const std::string host = config.listen.substr(0, config.listen.rfind(':'));
   std::cout << "omnid-server: listening on " << host << ":" << port;
   if (metrics_port > 0) std::cout << ", metrics on " << config.metrics_listen.substr(0, config.metrics_listen.rfind(':')) << ":" << metrics_port;
@@ -125,13 +128,14 @@ int main(int argc, char** argv) {
   }
   metrics.PoliciesLoaded(int(policies.size()));
   engine.SetPolicies(std::move(policies));
-  server->GetHealthCheckService()->SetServingStatus(true);
+  health->SetServingStatus(service_name, true);
+  health->SetServingStatus(true);
   std::cout << "omnid-server: serving" << std::endl;
 
   int sig = 0;
   sigwait(&signals, &sig);
   std::cout << "omnid-server: signal " << sig << ", draining" << std::endl;
-  server->GetHealthCheckService()->SetServingStatus(false);
+  health->SetServingStatus(false);
   const auto drain = std::chrono::system_clock::now() +
                      std::chrono::milliseconds(int64_t(config.limits.drain_timeout_s * 1000));
   server->Shutdown(drain);
