@@ -36,9 +36,12 @@ def losses(out):
 def test_state_run_writes_its_outputs_and_learns(demos, tmp_path):
     out = str(tmp_path / "state")
     main(["--data", demos, "--modality", "state", "--out", out, "--steps", "80", "--batch-size", "32",
-          "--lr", "1e-3", "--log-every", "5"] + COMMON)
+          "--lr", "1e-3", "--log-every", "5", "--extra-keys", "object"] + COMMON)
     for name in ("train_log.csv", "loss.png", "checkpoint.pt", "expert.yaml", "weights.safetensors", "eval.json"):
         assert os.path.getsize(os.path.join(out, name)) > 0, name
+    with open(os.path.join(out, "expert.yaml")) as f:
+        assert yaml.safe_load(f)["inputs"] == [{"kind": "proprio", "name": "proprio", "length": 4},
+                                               {"kind": "extra", "name": "object", "length": 3}]
     log = losses(out)
     assert [s for s, _ in log] == list(range(5, 81, 5))
     first, last = np.mean([v for _, v in log[:2]]), np.mean([v for _, v in log[-2:]])
@@ -58,8 +61,8 @@ def test_exported_expert_is_the_ema_network_and_reloads(demos, tmp_path):
     assert d["schedule"]["num_train_timesteps"] == 100 and d["schedule"]["beta_schedule"] == "squaredcos_cap_v2"
     assert d["schedule"]["prediction_type"] == "epsilon" and d["schedule"]["clip_sample"] is True
     assert (d["horizon"], d["n_obs_steps"], d["n_action_steps"], d["dt"]) == (16, 2, 8, 0.1)
-    assert d["lowdim"]["extra_keys"] == ["object"]  # the state expert reads every other low-dim key
-    assert [i["name"] for i in d["inputs"]] == ["proprio", "object"]
+    assert d["lowdim"]["extra_keys"] == []  # privileged object state only on request (--extra-keys)
+    assert d["inputs"] == [{"kind": "proprio", "name": "proprio", "length": 4}]
     tensors, meta = load_file_with_metadata(os.path.join(out, "weights.safetensors"))
     assert meta["format"] == "omnid-dp-native/1"
     assert all(v.dtype == torch.float32 for v in tensors.values())
@@ -71,7 +74,7 @@ def test_exported_expert_is_the_ema_network_and_reloads(demos, tmp_path):
         assert torch.equal(tensors[k], v), k
     model = load_expert(out)
     assert not model.training
-    obs = {"proprio": torch.rand(2, 2, 4), "object": torch.rand(2, 2, 3)}
+    obs = {"proprio": torch.rand(2, 2, 4)}
     x, t = torch.randn(2, 16, 4), torch.tensor([3, 70])
     with torch.no_grad():
         torch.testing.assert_close(model.predict_epsilon(obs, x, t), ema.eval().predict_epsilon(obs, x, t))

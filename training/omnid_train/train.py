@@ -55,8 +55,9 @@ def parse_args(argv=None):
     ap.add_argument("--step-embed-dim", type=int, default=None)
     ap.add_argument("--num-points", type=int, default=None)
     ap.add_argument("--bounds", default=None, help="xmin,ymin,zmin,xmax,ymax,zmax (metres, world)")
-    ap.add_argument("--extra-keys", default=None,
-                    help="low-dim obs keys beyond proprio; default: all others for state, none otherwise")
+    ap.add_argument("--extra-keys", default="",
+                    help="low-dim obs keys beyond proprio, e.g. object (privileged state: the client must "
+                         "send them as Observation.extra); default none")
     ap.add_argument("--no-proprio", action="store_true", help="vision only (rgb/depth/pointcloud)")
     ap.add_argument("--max-demos", type=int, default=None)
     ap.add_argument("--log-every", type=int, default=10)
@@ -90,10 +91,10 @@ def build_config(a, data_path: str) -> ExpertConfig:
     missing = [k for k in proprio if k not in keys]
     if missing:
         raise SystemExit(f"{data_path}: obs lacks proprio keys {missing}")
-    if a.extra_keys is not None:
-        cfg.lowdim.extra_keys = [k for k in a.extra_keys.split(",") if k]
-    elif a.modality == "state":
-        cfg.lowdim.extra_keys = [k for k in keys if k not in proprio]
+    cfg.lowdim.extra_keys = [k for k in a.extra_keys.split(",") if k]
+    unknown = [k for k in cfg.lowdim.extra_keys if k not in keys]
+    if unknown:
+        raise SystemExit(f"{data_path}: obs lacks --extra-keys {unknown} (low-dim keys: {keys})")
     cfg.lowdim.use_proprio = not a.no_proprio
     if a.modality == "state" and not cfg.lowdim.use_proprio and not cfg.lowdim.extra_keys:
         raise SystemExit("a state expert needs proprio or --extra-keys")
