@@ -5,12 +5,20 @@ find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
 find_package(nlohmann_json REQUIRED)
 find_package(Threads REQUIRED)
+# GL backends are loaded at run time (dlopen): only their headers are needed to build.
 find_path(OSMESA_INCLUDE_DIR GL/osmesa.h REQUIRED)
-find_library(OSMESA_LIBRARY OSMesa REQUIRED)
+find_path(EGL_INCLUDE_DIR EGL/egl.h)
+if(EGL_INCLUDE_DIR)
+  set(_sim_egl_default ON)
+else()
+  set(_sim_egl_default OFF)
+endif()
+option(OMNID_SIM_EGL "omnid-sim: EGL rendering backend (GPU) beside OSMesa" ${_sim_egl_default})
 
 add_library(omnid_sim STATIC
   src/task.cc
   src/renderer.cc
+  src/gl_context.cc
   src/env.cc
   src/scripted_expert.cc
   src/rollout.cc
@@ -21,9 +29,15 @@ add_library(omnid_sim STATIC
 )
 target_include_directories(omnid_sim PUBLIC include)
 target_include_directories(omnid_sim SYSTEM PRIVATE ${OSMESA_INCLUDE_DIR} ${HDF5_C_INCLUDE_DIRS} ${HDF5_INCLUDE_DIRS})
+if(OMNID_SIM_EGL)
+  target_include_directories(omnid_sim SYSTEM PRIVATE ${EGL_INCLUDE_DIR})
+  target_compile_definitions(omnid_sim PRIVATE OMNID_SIM_WITH_EGL=1)
+else()
+  target_compile_definitions(omnid_sim PRIVATE OMNID_SIM_WITH_EGL=0)
+endif()
 target_link_libraries(omnid_sim
   PUBLIC mujoco::mujoco Threads::Threads ${OpenCV_LIBS} nlohmann_json::nlohmann_json
-  PRIVATE ${OSMESA_LIBRARY} ${HDF5_C_LIBRARIES})
+  PRIVATE ${CMAKE_DL_LIBS} ${HDF5_C_LIBRARIES})
 target_compile_definitions(omnid_sim PRIVATE ${HDF5_C_DEFINITIONS})
 omnid_warnings(omnid_sim)
 
@@ -39,10 +53,18 @@ if(OMNID_BUILD_TESTS)
     ${_sim_tests}/env_test.cc
     ${_sim_tests}/rollout_test.cc
     ${_sim_tests}/stats_test.cc
+    ${_sim_tests}/pictures_test.cc
   )
   target_link_libraries(omnid_sim_tests PRIVATE omnid_sim GTest::gtest_main)
   omnid_warnings(omnid_sim_tests)
   gtest_discover_tests(omnid_sim_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS sim)
+  if(OMNID_SIM_EGL)
+    add_executable(omnid_sim_egl_tests ${_sim_tests}/renderer_test.cc ${_sim_tests}/egl_main.cc)
+    target_compile_definitions(omnid_sim_egl_tests PRIVATE OMNID_SIM_TEST_EGL=1)
+    target_link_libraries(omnid_sim_egl_tests PRIVATE omnid_sim GTest::gtest)
+    omnid_warnings(omnid_sim_egl_tests)
+    gtest_discover_tests(omnid_sim_egl_tests TEST_PREFIX egl. DISCOVERY_TIMEOUT 60 PROPERTIES LABELS sim)
+  endif()
 endif()
 
 # The HDF5 layout check (tests/python/test_sim_hdf5.py) needs a Python with pytest and h5py;

@@ -16,6 +16,18 @@ using testing::Unproject;
 
 constexpr double kCubeX = 0.05, kCubeY = -0.03;
 
+// The same tests run once per GL backend: omnid_sim_tests uses the process default (OSMesa on
+// a machine without a GPU), omnid_sim_egl_tests forces EGL and skips where EGL cannot start.
+class RendererTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+#ifdef OMNID_SIM_TEST_EGL
+    const std::string backend = RenderingBackend();
+    if (backend != "egl") GTEST_SKIP() << "EGL backend " << backend;
+#endif
+  }
+};
+
 // A lift scene with the cube at a known place, axis-aligned, and the gripper parked where it
 // hides nothing from the fixed cameras (for the wrist camera: straight above the cube).
 ObservationFrame KnownScene(TabletopEnv& env, bool gripper_above_cube) {
@@ -29,7 +41,7 @@ ObservationFrame KnownScene(TabletopEnv& env, bool gripper_above_cube) {
   return env.Observe(true);
 }
 
-TEST(Renderer, ImagesOfEveryCameraAreNotBlank) {
+TEST_F(RendererTest, ImagesOfEveryCameraAreNotBlank) {
   auto env = MakeEnv(TaskKind::kLift);
   const ObservationFrame f = KnownScene(*env, false);
   ASSERT_EQ(f.views.size(), 3u);
@@ -48,7 +60,7 @@ TEST(Renderer, ImagesOfEveryCameraAreNotBlank) {
   }
 }
 
-TEST(Renderer, DepthIsMetricAndWithinTheScene) {
+TEST_F(RendererTest, DepthIsMetricAndWithinTheScene) {
   auto env = MakeEnv(TaskKind::kLift);
   const ObservationFrame f = KnownScene(*env, false);
   for (const CameraView& v : f.views) {
@@ -69,7 +81,7 @@ TEST(Renderer, DepthIsMetricAndWithinTheScene) {
   }
 }
 
-TEST(Renderer, IntrinsicsFollowFovyAndImageSize) {
+TEST_F(RendererTest, IntrinsicsFollowFovyAndImageSize) {
   const CameraIntrinsics k = IntrinsicsFromFovy(90.0, 84, 84);
   EXPECT_NEAR(k.fy, 42.0, 1e-9);
   EXPECT_NEAR(k.fx, 42.0, 1e-9);
@@ -77,14 +89,14 @@ TEST(Renderer, IntrinsicsFollowFovyAndImageSize) {
   EXPECT_NEAR(k.cy, 41.5, 1e-9);
 }
 
-TEST(Renderer, LinearizedDepthSpansNearToFar) {
+TEST_F(RendererTest, LinearizedDepthSpansNearToFar) {
   EXPECT_NEAR(LinearizeDepth(0.f, 0.01, 5.0), 0.01, 1e-6);
   EXPECT_NEAR(LinearizeDepth(1.f, 0.01, 5.0), 5.0, 1e-3);
 }
 
 // Unprojecting every pixel puts the cube's top face at z = 5 cm over its footprint and the
 // table at z = 0 around it, within 3 mm, in every camera.
-TEST(Renderer, UnprojectedDepthFindsCubeTopAndTable) {
+TEST_F(RendererTest, UnprojectedDepthFindsCubeTopAndTable) {
   auto env = MakeEnv(TaskKind::kLift);
   for (bool above : {false, true}) {
     const ObservationFrame f = KnownScene(*env, above);
@@ -124,7 +136,7 @@ TEST(Renderer, UnprojectedDepthFindsCubeTopAndTable) {
   }
 }
 
-TEST(Renderer, ExtrinsicsUseOpenCvAxes) {
+TEST_F(RendererTest, ExtrinsicsUseOpenCvAxes) {
   auto env = MakeEnv(TaskKind::kLift);
   const ObservationFrame f = KnownScene(*env, true);
   const CameraView* front = f.View("front");

@@ -201,6 +201,7 @@ int Demos(const Args& a) {
                    {"cameras", json(env.cameras).dump()},
                    {"depth_units", "metres along the optical axis; 0 = no reading"},
                    {"extrinsics_convention", "world_from_camera, OpenCV axes (x right, y down, z forward)"},
+                   {"gl_backend", sim::RenderingBackend()},
                    {"model_mjcf", sim::BuildMjcf(env.task, env.variant, env.image_width)}};
   std::string error;
   auto writer = sim::RobomimicWriter::Create(out, EnvArgs(env, seed), settings, &error);
@@ -288,6 +289,7 @@ int Rollout(const Args& a) {
   }
   if (!a.Has("oracle")) throw std::invalid_argument("rollout needs --oracle or --server HOST:PORT --policy P");
   source_name = "oracle";
+  const bool source_needs_images = false;  // the oracle reads privileged state
   factory = [&](int) { return std::make_unique<sim::ScriptedExpert>(env.task); };
 
   FirstEpisodeRecorder recorder(a.Get("video"), a.Get("frames"));
@@ -319,6 +321,7 @@ int Rollout(const Args& a) {
                  {"temporal_ensemble_k", opt.temporal_ensemble_k},
                  {"early_request", opt.early_request},
                  {"parallel", opt.parallel},
+                 {"gl_backend", record || source_needs_images ? sim::RenderingBackend() : "none"},
                  {"per_episode", episodes}};
   json printed = report;
   printed.erase("per_episode");

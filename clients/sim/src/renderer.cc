@@ -1,6 +1,6 @@
 #include "omnid/sim/renderer.h"
 
-#include <GL/osmesa.h>
+#include "gl_context.h"
 
 #include <algorithm>
 #include <cmath>
@@ -9,8 +9,7 @@
 namespace omnid::sim {
 
 struct OffscreenRenderer::Gl {
-  OSMesaContext osmesa = nullptr;
-  std::vector<unsigned char> window;  // OSMesa's own colour buffer (we render offscreen, not here)
+  std::unique_ptr<GlContext> context_gl;
   mjvScene scene;
   mjvOption option;
   mjrContext context;
@@ -31,16 +30,8 @@ std::unique_ptr<OffscreenRenderer> OffscreenRenderer::Create(const mjModel* mode
   r->height_ = height;
   r->gl_ = std::make_unique<Gl>();
   Gl& gl = *r->gl_;
-  gl.osmesa = OSMesaCreateContextExt(OSMESA_RGBA, 24, 8, 0, nullptr);
-  if (!gl.osmesa) {
-    *error = "OSMesaCreateContextExt failed";
-    return nullptr;
-  }
-  gl.window.resize(static_cast<size_t>(width) * height * 4);
-  if (!OSMesaMakeCurrent(gl.osmesa, gl.window.data(), GL_UNSIGNED_BYTE, width, height)) {
-    *error = "OSMesaMakeCurrent failed";
-    return nullptr;
-  }
+  gl.context_gl = GlContext::Create(width, height, error);
+  if (!gl.context_gl) return nullptr;
   mjv_defaultScene(&gl.scene);
   mjv_defaultOption(&gl.option);
   mjr_defaultContext(&gl.context);
@@ -60,9 +51,15 @@ std::unique_ptr<OffscreenRenderer> OffscreenRenderer::Create(const mjModel* mode
 
 OffscreenRenderer::~OffscreenRenderer() {
   if (!gl_) return;
+  if (gl_->context_gl) gl_->context_gl->MakeCurrent();
   if (gl_->context_made) mjr_freeContext(&gl_->context);
   if (gl_->scene_made) mjv_freeScene(&gl_->scene);
-  if (gl_->osmesa) OSMesaDestroyContext(gl_->osmesa);
+}
+
+std::string RenderingBackend() {
+  const std::string& error = LoadGlBackend();
+  if (!error.empty()) return "unavailable: " + error;
+  return ActiveGlBackend() == GlBackend::kEgl ? "egl" : "osmesa";
 }
 
 CameraIntrinsics IntrinsicsFromFovy(double fovy_degrees, int width, int height) {
@@ -90,7 +87,7 @@ std::array<double, 16> WorldFromCamera(const mjModel* model, const mjData* data,
 
 void OffscreenRenderer::Render(const mjModel* model, mjData* data, int camera_id, CameraView* view) {
   Gl& gl = *gl_;
-  OSMesaMakeCurrent(gl.osmesa, gl.window.data(), GL_UNSIGNED_BYTE, width_, height_);
+  gl.context_gl->MakeCurrent();
   mjvCamera cam;
   mjv_defaultCamera(&cam);
   cam.type = mjCAMERA_FIXED;

@@ -1,4 +1,4 @@
-// Offscreen rendering of a MuJoCo model's cameras into RGB and metric depth (OSMesa).
+// Offscreen rendering of a MuJoCo model's cameras into RGB and metric depth (OSMesa or EGL).
 #pragma once
 
 #include <memory>
@@ -10,7 +10,7 @@
 
 namespace omnid::sim {
 
-/// Owns one OSMesa context and one MuJoCo render context for one model. Thread contract: the
+/// Owns one GL context (OSMesa or EGL) and one MuJoCo render context for one model. Thread contract: the
 /// renderer is bound to the thread that created it; create one per worker thread.
 class OffscreenRenderer {
  public:
@@ -36,6 +36,10 @@ class OffscreenRenderer {
   std::unique_ptr<Gl> gl_;
   int width_ = 0, height_ = 0;
 };
+
+/// "osmesa" or "egl": the process's GL backend (OMNID_SIM_GL=osmesa|egl, default EGL when
+/// /dev/nvidia0 exists, else OSMesa), or "unavailable: <why>". Loads it on first call.
+std::string RenderingBackend();
 
 /// Intrinsics of a MuJoCo camera (vertical field of view fovy, square pixels) for an image size.
 CameraIntrinsics IntrinsicsFromFovy(double fovy_degrees, int width, int height);
