@@ -37,6 +37,7 @@ commands:
            client-side latency percentiles.
   render   --task T [--variant V] [--seed S] [--seeds K] [--out FILE.png] [--image-size PX] [--scale F]
            A picture of every camera (RGB above depth) after reset, one row per seed.
+           --variant all --out-dir DIR writes DIR/<variant>.png for every variant.
   sweep, ab  (not built yet)
 
 tasks: lift, stack, push
@@ -335,9 +336,7 @@ int Rollout(const Args& a) {
   return 0;
 }
 
-int Render(const Args& a) {
-  const sim::EnvConfig config = EnvFromArgs(a);
-  const std::string out = a.Get("out", "render.png");
+int RenderOne(sim::EnvConfig config, const Args& a, const std::string& out) {
   const int seeds = static_cast<int>(a.Int("seeds", 2));
   const std::uint64_t seed = static_cast<std::uint64_t>(a.Int("seed", 0));
   const int scale = static_cast<int>(a.Int("scale", std::max<long long>(1, 252 / config.image_width)));
@@ -353,6 +352,22 @@ int Render(const Args& a) {
   if (!sim::WritePng(out, sim::StackRows(rows))) throw std::runtime_error("cannot write " + out);
   std::cout << out << "\n";
   return 0;
+}
+
+// --variant all --out-dir DIR writes DIR/<variant>.png for every variant (docs/variants).
+int Render(const Args& a) {
+  if (a.Get("variant") == "all") {
+    const std::string dir = a.Get("out-dir", ".");
+    Args one = a;
+    one.values.erase("variant");
+    sim::EnvConfig config = EnvFromArgs(one);
+    for (sim::Variant v : sim::AllVariants()) {
+      config.variant = v;
+      RenderOne(config, a, dir + "/" + std::string(sim::VariantName(v)) + ".png");
+    }
+    return 0;
+  }
+  return RenderOne(EnvFromArgs(a), a, a.Get("out", "render.png"));
 }
 
 }  // namespace
