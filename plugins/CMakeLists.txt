@@ -20,6 +20,7 @@ function(omnid_add_plugin name)
 endfunction()
 
 add_subdirectory(gaussian)
+add_subdirectory(hold)
 foreach(dir dp_native gate_sensor_health gate_learned)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})

@@ -216,6 +216,7 @@ void Engine::Submit(const v1::PredictRequest* request, v1::PredictResponse* resp
     std::unique_lock<std::mutex> lock(mu_);
     if (!stopping_) {
       preprocess_queue_.push_back(job);
+      ++preparing_;
       job = nullptr;
     }
   }
@@ -248,6 +249,7 @@ void Engine::PreprocessLoop() {
       job = preprocess_queue_.front();
       preprocess_queue_.pop_front();
       if (stopping_) {
+        --preparing_;
         lock.unlock();
         Finish(job, Status(StatusCode::kUnavailable, "server is shutting down"));
         continue;
@@ -264,16 +266,15 @@ void Engine::PreprocessLoop() {
     }
     job->prepared = Clock::now();
     job->preprocess_s = Seconds(job->prepared - start);
-    if (!s.ok()) {
-      Finish(job, s);
-      continue;
-    }
     {
       std::lock_guard<std::mutex> lock(mu_);
-      static uint64_t order = 0;
-      job->order = order++;
-      ready_queue_.push_back(job);
+      --preparing_;
+      if (s.ok()) {
+        job->order = next_order_++;
+        ready_queue_.push_back(job);
+      }
     }
+    if (!s.ok()) Finish(job, s);
     engine_cv_.notify_one();
   }
 }
@@ -415,9 +416,11 @@ void Engine::EngineLoop() {
       const size_t max_batch = size_t(batching_.max_batch);
       if (active.empty() && batching_.enabled && batching_.max_delay_us > 0 &&
           ready_queue_.size() < max_batch) {
-        // An idle engine waits briefly for company so the first tick is already batched.
-        engine_cv_.wait_for(lock, std::chrono::microseconds(batching_.max_delay_us),
-                            [&] { return stopping_ || ready_queue_.size() >= max_batch; });
+        // An idle engine waits briefly for requests still being prepared, so that a burst
+        // starts as one batch; a lone request does not wait.
+        engine_cv_.wait_for(lock, std::chrono::microseconds(batching_.max_delay_us), [&] {
+          return stopping_ || ready_queue_.size() >= max_batch || preparing_ == 0;
+        });
       }
       const size_t capacity = batching_.enabled ? (active.size() < max_batch ? max_batch - active.size() : 0)
                                                 : (active.empty() ? 1 : 0);

@@ -86,6 +86,8 @@ class Engine {
   std::condition_variable preprocess_cv_, engine_cv_;
   std::deque<Job*> preprocess_queue_;
   std::vector<Job*> ready_queue_;  // prepared, waiting to join the engine loop
+  int preparing_ = 0;              // submitted and not yet prepared (or failed)
+  uint64_t next_order_ = 0;        // arrival order among equal priorities
   bool stopping_ = false;
   std::atomic<int> inflight_{0};
 

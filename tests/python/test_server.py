@@ -450,3 +450,13 @@ def test_listen_flags_override_the_file(tmp_path):
     s = Server(cfg, ["--listen", "127.0.0.1:%d" % port, "--metrics-listen", ""])
     assert s.address == "127.0.0.1:%d" % port and s.metrics_port == -1
     assert s.stop() == 0
+
+
+def test_the_readme_example_plugin_holds_the_newest_position(tmp_path):
+    s = Server(write_config(tmp_path, ["hold.yaml"]))
+    c = s.client()
+    p = np.array([0.1, -0.2, 0.3, 0.5], np.float32)
+    chunks = np.stack([c.predict("hold", [dict(proprio=p)], seed=i).actions for i in range(10)])
+    np.testing.assert_allclose(chunks.mean(axis=(0, 1)), p, atol=0.01)
+    c.close()
+    assert s.stop() == 0

@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# The test command: installs what is missing, builds with warnings as errors, runs every C++ test
+# (ctest) and then every Python test (pytest, Debian's /usr/bin/python3). Fails on any failure.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+export OMNID_BUILD_DIR="${OMNID_BUILD_DIR:-$root/build}"
+
+echo "== install dependencies"
+bash scripts/install-deps.sh
+echo "== build ($OMNID_BUILD_DIR)"
+bash scripts/build.sh
+echo "== ctest"
+ctest --test-dir "$OMNID_BUILD_DIR" --output-on-failure -j "$(nproc)" --timeout 600
+echo "== pytest"
+PYTHONDONTWRITEBYTECODE=1 /usr/bin/python3 -m pytest -q -p no:cacheprovider tests/python

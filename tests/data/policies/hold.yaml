@@ -1,0 +1,3 @@
+name: hold
+experts: [hold]
+sampler: {kind: ddpm, steps: 100}
