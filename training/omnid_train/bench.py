@@ -2,7 +2,8 @@
 
     python3 -m omnid_train.bench --data demos.hdf5 [--threads 2] [--modalities state,rgb,...]
 
-Prints one JSON object. Each number is the median over the repeats (eager PyTorch, CPU).
+Prints one JSON object; each timing is [min, median] milliseconds over the repeats (eager PyTorch,
+CPU). On a machine shared with other work the minimum is the one to read.
 """
 import argparse
 import json
@@ -17,7 +18,8 @@ from .train import DEFAULT_BATCH, DEFAULT_STEPS, build_config, parse_args
 from .policy import DiffusionPolicy
 
 
-def median_ms(fn, repeats: int, warmup: int = 3) -> float:
+def timings_ms(fn, repeats: int, warmup: int = 3):
+    """(min, median) wall milliseconds; on a shared machine the minimum is the uncontended cost."""
     for _ in range(warmup):
         fn()
     ts = []
@@ -25,7 +27,7 @@ def median_ms(fn, repeats: int, warmup: int = 3) -> float:
         t = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t)
-    return float(np.median(ts) * 1e3)
+    return round(float(np.min(ts) * 1e3), 3), round(float(np.median(ts) * 1e3), 3)
 
 
 def main(argv=None):
@@ -34,6 +36,7 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--modalities", default="state,rgb,depth,pointcloud")
     ap.add_argument("--train-repeats", type=int, default=10)
+    ap.add_argument("--predict-repeats", type=int, default=500)
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     out = {"threads": a.threads, "torch": torch.__version__}
@@ -57,20 +60,21 @@ def main(argv=None):
             opt.step()
 
         model.train()
-        train_ms = median_ms(train_step, a.train_repeats, warmup=2)
+        train_ms = timings_ms(train_step, a.train_repeats, warmup=2)
         model.eval()
         obs1, _ = ds.batch(np.array([0]))
         x = torch.randn(1, cfg.horizon, cfg.action_dim)
         t = torch.tensor([50])
         with torch.inference_mode():
             cond = model.encode(obs1)
-            enc_ms = median_ms(lambda: model.encode(obs1), 50)
-            pred_ms = median_ms(lambda: model.predict(x, t, cond), 200, warmup=20)
+            enc_ms = timings_ms(lambda: model.encode(obs1), 50)
+            pred_ms = timings_ms(lambda: model.predict(x, t, cond), a.predict_repeats, warmup=20)
         out[m] = {"cameras": cfg.cameras or DEFAULT_CAMERAS[m], "batch_size": bs, "cond_dim": model.cond_dim,
                   "parameters": sum(p.numel() for p in model.parameters()),
-                  "train_step_ms": round(train_ms, 1), "encode_b1_ms": round(enc_ms, 2),
-                  "predict_b1_ms": round(pred_ms, 3), "default_steps": DEFAULT_STEPS[m],
-                  "default_train_min": round(DEFAULT_STEPS[m] * train_ms / 60e3, 1)}
+                  "train_step_ms": train_ms, "encode_b1_ms": enc_ms, "predict_b1_ms": pred_ms,
+                  "default_steps": DEFAULT_STEPS[m],
+                  "default_train_min_at_min": round(DEFAULT_STEPS[m] * train_ms[0] / 60e3, 1),
+                  "default_train_min_at_median": round(DEFAULT_STEPS[m] * train_ms[1] / 60e3, 1)}
         print(json.dumps({m: out[m]}), flush=True)
     print(json.dumps(out))
 
