@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <mutex>
 #include <stdexcept>
@@ -60,7 +62,21 @@ void ShiftColour(float* rgb, double hue_shift_deg, double sat_scale, double val_
 
 }  // namespace
 
+// MuJoCo's default handlers append to MUJOCO_LOG.TXT in the working directory and wait for Enter
+// on errors; report on stderr instead. Errors are fatal in MuJoCo (it cannot unwind).
+static void InstallMujocoHandlers() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    mju_user_error = [](const char* message) {
+      std::fprintf(stderr, "omnid-sim: MuJoCo error: %s\n", message);
+      std::exit(1);
+    };
+    mju_user_warning = [](const char* message) { std::fprintf(stderr, "omnid-sim: MuJoCo warning: %s\n", message); };
+  });
+}
+
 std::unique_ptr<TabletopEnv> TabletopEnv::Create(const EnvConfig& config, std::string* error) {
+  InstallMujocoHandlers();
   std::unique_ptr<TabletopEnv> env(new TabletopEnv(config));
   const std::string xml = BuildMjcf(config.task, config.variant,
                                     std::max(config.image_width, config.image_height));

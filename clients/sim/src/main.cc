@@ -16,6 +16,7 @@
 #include "omnid/sim/robomimic_writer.h"
 #include "omnid/sim/rollout.h"
 #include "omnid/sim/scripted_expert.h"
+#include "omnid/sim/server_source.h"
 
 namespace sim = omnid::sim;
 using nlohmann::json;
@@ -284,14 +285,28 @@ int Rollout(const Args& a) {
 
   sim::ActionSourceFactory factory;
   std::string source_name;
+  bool source_needs_images = false;
+  if (a.Has("server") == a.Has("oracle"))
+    throw std::invalid_argument("rollout needs either --oracle or --server HOST:PORT --policy P");
   if (a.Has("server")) {
-    std::cerr << "omnid-sim: --server (the gRPC action source) is not built yet; use --oracle\n";
-    return 2;
+    sim::ServerSourceOptions server;
+    server.target = a.Get("server");
+    server.policy = a.Get("policy");
+    server.profile = a.Get("profile");
+    if (server.policy.empty()) throw std::invalid_argument("--server needs --policy P");
+    std::string error;
+    if (!sim::ParseWeights(a.Get("weights"), &server.weights, &error)) throw std::invalid_argument(error);
+    factory = sim::MakeServerSourceFactory(server, &error);
+    if (!factory) {
+      std::cerr << "omnid-sim: " << error << "\n";
+      return 2;
+    }
+    source_name = "server " + server.target + " policy " + server.policy;
+    source_needs_images = true;
+  } else {
+    source_name = "oracle";  // reads privileged state, needs no images
+    factory = [&](int) { return std::make_unique<sim::ScriptedExpert>(env.task); };
   }
-  if (!a.Has("oracle")) throw std::invalid_argument("rollout needs --oracle or --server HOST:PORT --policy P");
-  source_name = "oracle";
-  const bool source_needs_images = false;  // the oracle reads privileged state
-  factory = [&](int) { return std::make_unique<sim::ScriptedExpert>(env.task); };
 
   FirstEpisodeRecorder recorder(a.Get("video"), a.Get("frames"));
   const bool record = a.Has("video") || a.Has("frames");

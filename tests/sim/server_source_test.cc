@@ -1,0 +1,40 @@
+#include "omnid/sim/server_source.h"
+
+#include <gtest/gtest.h>
+
+namespace omnid::sim {
+namespace {
+
+TEST(ServerSource, ParsesWeightsAsNamesAndNumbers) {
+  std::map<std::string, double> w;
+  std::string error;
+  ASSERT_TRUE(ParseWeights("rgb=0.7,depth=0.3", &w, &error)) << error;
+  EXPECT_EQ(w.size(), 2u);
+  EXPECT_DOUBLE_EQ(w["rgb"], 0.7);
+  EXPECT_DOUBLE_EQ(w["depth"], 0.3);
+  ASSERT_TRUE(ParseWeights("", &w, &error));
+  EXPECT_TRUE(w.empty());
+}
+
+TEST(ServerSource, RefusesMalformedWeights) {
+  std::map<std::string, double> w;
+  std::string error;
+  EXPECT_FALSE(ParseWeights("rgb", &w, &error));
+  EXPECT_FALSE(ParseWeights("rgb=abc", &w, &error));
+  EXPECT_NE(error.find("rgb"), std::string::npos);
+  EXPECT_FALSE(ParseWeights("rgb=1,rgb=2", &w, &error));
+  EXPECT_FALSE(ParseWeights("=1", &w, &error));
+  EXPECT_FALSE(ParseWeights("a=inf", &w, &error));
+}
+
+TEST(ServerSource, SaysItIsNotBuiltYet) {
+  ServerSourceOptions o;
+  o.target = "localhost:50051";
+  o.policy = "p";
+  std::string error;
+  EXPECT_FALSE(MakeServerSourceFactory(o, &error));
+  EXPECT_NE(error.find("not built yet"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace omnid::sim
