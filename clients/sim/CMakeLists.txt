@@ -69,7 +69,7 @@ if(OMNID_BUILD_TESTS)
   endif()
 endif()
 
-# The HDF5 layout check (tests/python/test_sim_hdf5.py) needs a Python with pytest and h5py;
+# The HDF5 layout check (tests/python/test_sim_hdf5.py) and the command-line tests need a Python with pytest and h5py;
 # Debian's /usr/bin/python3 has them when python3-pytest and python3-h5py are installed.
 if(OMNID_BUILD_TESTS)
   set(_sim_python_candidates ${OMNID_SIM_PYTHON} ${Python3_EXECUTABLE} /usr/bin/python3 python3)
@@ -84,9 +84,14 @@ if(OMNID_BUILD_TESTS)
   endforeach()
   if(_sim_python)
     add_test(NAME sim_hdf5_layout
-      COMMAND ${_sim_python} -m pytest -q ${CMAKE_CURRENT_SOURCE_DIR}/../../tests/python/test_sim_hdf5.py
+      COMMAND ${_sim_python} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/../../tests/python/test_sim_hdf5.py
       WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
     set_tests_properties(sim_hdf5_layout PROPERTIES LABELS sim
+      ENVIRONMENT "OMNID_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+    add_test(NAME sim_cli
+      COMMAND ${_sim_python} -m pytest -q -p no:cacheprovider ${_sim_tests}/test_sim_cli.py
+      WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
+    set_tests_properties(sim_cli PROPERTIES LABELS sim
       ENVIRONMENT "OMNID_BIN_DIR=${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
   else()
     message(STATUS "omnid-sim: no Python with pytest, h5py and numpy; sim_hdf5_layout test not registered")
