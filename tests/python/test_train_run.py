@@ -110,3 +110,12 @@ def test_point_cloud_experts_train_and_export(demos, tmp_path, modality):
     with torch.no_grad():
         cond = model.encode({"pointcloud": torch.rand(1, 2, 128, 3), "proprio": torch.rand(1, 2, 4)})
     assert cond.shape == (1, d["cond_dim"])
+
+
+def test_time_limit_exports_early_and_resume_finishes_the_schedule(demos, tmp_path):
+    out = str(tmp_path / "timed")
+    args = ["--data", demos, "--modality", "state", "--out", out, "--steps", "12", "--batch-size", "4"] + COMMON
+    summary = main(args + ["--time-limit-min", "1e-9"])
+    assert summary["steps"] < 12 and summary["total_steps"] == 12
+    assert os.path.exists(os.path.join(out, "weights.safetensors"))
+    assert main(args + ["--resume"])["steps"] == 12

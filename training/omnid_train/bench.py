@@ -18,15 +18,15 @@ from .train import DEFAULT_BATCH, DEFAULT_STEPS, build_config, parse_args
 from .policy import DiffusionPolicy
 
 
-def timings_ms(fn, repeats: int, warmup: int = 3):
-    """(min, median) wall milliseconds; on a shared machine the minimum is the uncontended cost."""
+def timings_ms(fn, repeats: int, warmup: int = 3, clock=time.perf_counter):
+    """(min, median) milliseconds of `clock`; on a shared machine the minimum is the uncontended cost."""
     for _ in range(warmup):
         fn()
     ts = []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t = clock()
         fn()
-        ts.append(time.perf_counter() - t)
+        ts.append(clock() - t)
     return round(float(np.min(ts) * 1e3), 3), round(float(np.median(ts) * 1e3), 3)
 
 
@@ -61,20 +61,28 @@ def main(argv=None):
 
         model.train()
         train_ms = timings_ms(train_step, a.train_repeats, warmup=2)
+        # CPU seconds of one step on one thread: what a step costs whatever else the machine runs.
+        # One uncontended core finishes N steps in N times this, so it bounds the 2-core time.
+        torch.set_num_threads(1)
+        train_cpu_ms = timings_ms(train_step, a.train_repeats, warmup=1, clock=time.process_time)
+        torch.set_num_threads(a.threads)
         model.eval()
         obs1, _ = ds.batch(np.array([0]))
         x = torch.randn(1, cfg.horizon, cfg.action_dim)
         t = torch.tensor([50])
         with torch.inference_mode():
             cond = model.encode(obs1)
+            torch.set_num_threads(1)
+            pred_1t = timings_ms(lambda: model.predict(x, t, cond), a.predict_repeats, warmup=20)
+            torch.set_num_threads(a.threads)
             enc_ms = timings_ms(lambda: model.encode(obs1), 50)
             pred_ms = timings_ms(lambda: model.predict(x, t, cond), a.predict_repeats, warmup=20)
         out[m] = {"cameras": cfg.cameras or DEFAULT_CAMERAS[m], "batch_size": bs, "cond_dim": model.cond_dim,
                   "parameters": sum(p.numel() for p in model.parameters()),
-                  "train_step_ms": train_ms, "encode_b1_ms": enc_ms, "predict_b1_ms": pred_ms,
-                  "default_steps": DEFAULT_STEPS[m],
-                  "default_train_min_at_min": round(DEFAULT_STEPS[m] * train_ms[0] / 60e3, 1),
-                  "default_train_min_at_median": round(DEFAULT_STEPS[m] * train_ms[1] / 60e3, 1)}
+                  "train_step_ms": train_ms, "train_step_cpu_ms_1thread": train_cpu_ms,
+                  "encode_b1_ms": enc_ms, "predict_b1_ms": pred_ms, "predict_b1_ms_1thread": pred_1t, "default_steps": DEFAULT_STEPS[m],
+                  "default_train_min_2threads": round(DEFAULT_STEPS[m] * train_ms[0] / 60e3, 1),
+                  "default_train_min_1core_bound": round(DEFAULT_STEPS[m] * train_cpu_ms[0] / 60e3, 1)}
         print(json.dumps({m: out[m]}), flush=True)
     print(json.dumps(out))
 

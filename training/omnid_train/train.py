@@ -24,7 +24,7 @@ from .export import save_expert
 from .policy import DiffusionPolicy
 
 # Steps and batch size per modality that fit 90 minutes on 2 CPU cores (docs/training.md, timings).
-DEFAULT_STEPS = {"state": 20000, "rgb": 3000, "depth": 8000, "pointcloud": 8000}
+DEFAULT_STEPS = {"state": 10000, "rgb": 3000, "depth": 4000, "pointcloud": 4000}
 DEFAULT_BATCH = {"state": 256, "rgb": 64, "depth": 64, "pointcloud": 64}
 CHECKPOINT = "checkpoint.pt"
 LOG = "train_log.csv"
@@ -41,6 +41,9 @@ def parse_args(argv=None):
     ap.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.pt")
     ap.add_argument("--stop-at", type=int, default=None,
                     help="checkpoint and exit after this step (split a run over sessions; --resume goes on)")
+    ap.add_argument("--time-limit-min", type=float, default=90.0,
+                    help="wall-clock safety net per session: past it, checkpoint, export and stop "
+                         "(--resume finishes the schedule); 0 = none")
     ap.add_argument("--batch-size", type=int, default=None)
     ap.add_argument("--lr", type=float, default=1e-4)
     ap.add_argument("--weight-decay", type=float, default=1e-6)
@@ -255,7 +258,12 @@ def main(argv=None) -> dict:
     model.train()
     window = []
     stop = min(total_steps, a.stop_at) if a.stop_at else total_steps
+    deadline = t_start - load_s + a.time_limit_min * 60 if a.time_limit_min > 0 else float("inf")
+    timed_out = False
     while step < stop:
+        if time.time() > deadline:
+            timed_out = True
+            break
         ids = np_rng.integers(0, len(ds), batch_size)
         obs, actions = ds.batch(ids, np_rng)
         loss = model.loss(obs, actions, gen)
@@ -281,18 +289,21 @@ def main(argv=None) -> dict:
     log_f.close()
     train_s = time.time() - t_start
     checkpoint()
-    if step < total_steps:
+    if step < total_steps and not timed_out:
         print(json.dumps({"stopped_at": step, "total_steps": total_steps, "checkpoint": ckpt_path}))
         return {"stopped_at": step}
+    if timed_out:
+        print(f"omnid_train: --time-limit-min {a.time_limit_min} reached at step {step} of {total_steps}; "
+              f"exporting; --resume finishes the schedule", flush=True)
     plot_losses(log_path, os.path.join(a.out, "loss.png"))
 
     ema_model = ema.averaged_model
     ema_model.set_normalization(cfg.normalization)
-    training = {"steps": step, "batch_size": batch_size, "seed": seed, "lr": lr, "warmup_steps": warmup,
+    training = {"steps": step, "total_steps": total_steps, "batch_size": batch_size, "seed": seed, "lr": lr, "warmup_steps": warmup,
                 "ema_power": ema_power, "dataset": os.path.basename(a.data), "episodes": len(ds.episode_lengths),
                 "windows": len(ds), "parameters": n_params}
     save_expert(ema_model, a.out, training)
-    summary = {"steps": step, "parameters": n_params, "load_s": round(load_s, 2),
+    summary = {"steps": step, "total_steps": total_steps, "parameters": n_params, "load_s": round(load_s, 2),
                "train_s_this_run": round(train_s, 2)}
     if a.eval_samples > 0:
         summary["eval"] = evaluate(ema_model, ds, a.eval_samples, seed)
