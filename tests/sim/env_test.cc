@@ -163,7 +163,8 @@ TEST(Env, EveryVariantChangesWhatTheCamerasSee) {
     }
     if (v == Variant::kCameraShift) {
       double moved = 0;
-      for (int c : {3, 7, 11}) moved += std::pow(a.world_from_camera[c] - b.world_from_camera[c], 2);
+      for (int c : {3, 7, 11})
+        moved += std::pow(a.world_from_camera[c] - b.world_from_camera[c], 2);
       EXPECT_GT(std::sqrt(moved), 0.009);
       EXPECT_LT(std::sqrt(moved), 0.031);
     }

@@ -3,7 +3,6 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
-
 #include <opencv2/videoio.hpp>
 
 #include "scene_fixtures.h"

@@ -113,7 +113,8 @@ TEST_F(RendererTest, UnprojectedDepthFindsCubeTopAndTable) {
           if (dx < inset && dy < inset) {
             ++top;
             worst_top = std::max(worst_top, std::fabs(p[2] - 2 * kCubeHalf));
-          } else if ((dx > outset || dy > outset) && std::fabs(p[0]) < 0.3 && std::fabs(p[1]) < 0.3) {
+          } else if ((dx > outset || dy > outset) && std::fabs(p[0]) < 0.3 &&
+                     std::fabs(p[1]) < 0.3) {
             ++table;
             worst_table = std::max(worst_table, std::fabs(p[2]));
           }
@@ -126,7 +127,8 @@ TEST_F(RendererTest, UnprojectedDepthFindsCubeTopAndTable) {
 
       // And the cube's top centre projects onto a pixel whose depth unprojects next to it.
       const auto uvz = Project(v, {kCubeX, kCubeY, 2 * kCubeHalf});
-      const int u = static_cast<int>(std::lround(uvz[0])), w = static_cast<int>(std::lround(uvz[1]));
+      const int u = static_cast<int>(std::lround(uvz[0])),
+                w = static_cast<int>(std::lround(uvz[1]));
       ASSERT_TRUE(u >= 0 && u < v.intrinsics.width && w >= 0 && w < v.intrinsics.height) << v.name;
       const auto p = Unproject(v, u, w, v.depth[w * v.intrinsics.width + u]);
       EXPECT_NEAR(p[2], 2 * kCubeHalf, 0.003) << v.name;
@@ -144,10 +146,10 @@ TEST_F(RendererTest, ExtrinsicsUseOpenCvAxes) {
   // The front camera sits at +x looking back at the table: its z (forward) axis points to -x and
   // down, its y (down in the image) axis has a negative world-z component.
   const auto& T = front->world_from_camera;
-  EXPECT_LT(T[2], -0.5);   // z axis, world x component
-  EXPECT_LT(T[10], 0.0);   // z axis, world z component
-  EXPECT_LT(T[9], 0.0);    // y axis, world z component
-  EXPECT_GT(T[11], 0.3);   // camera height
+  EXPECT_LT(T[2], -0.5);  // z axis, world x component
+  EXPECT_LT(T[10], 0.0);  // z axis, world z component
+  EXPECT_LT(T[9], 0.0);   // y axis, world z component
+  EXPECT_GT(T[11], 0.3);  // camera height
   // The table centre appears in the lower half of the image (v > cy) only if y points down.
   const auto uvz = Project(*front, {0.2, 0.0, 0.0});
   EXPECT_GT(uvz[1], front->intrinsics.cy);

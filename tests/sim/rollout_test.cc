@@ -58,8 +58,10 @@ TEST(Rollout, ExecutesNActionStepsOfEachChunk) {
   const EpisodeResult r = RunOne(source, o, &log);
   EXPECT_EQ(r.length, MaxSteps(TaskKind::kLift));
   ASSERT_EQ(source.asked_at.size(), static_cast<size_t>((r.length + 3) / 4));
-  for (size_t i = 0; i < source.asked_at.size(); ++i) EXPECT_EQ(source.asked_at[i], 4 * static_cast<int>(i));
-  for (int t = 0; t < r.length; ++t) EXPECT_FLOAT_EQ(log.x[t], StepEchoSource::Code(t - t % 4, t % 4));
+  for (size_t i = 0; i < source.asked_at.size(); ++i)
+    EXPECT_EQ(source.asked_at[i], 4 * static_cast<int>(i));
+  for (int t = 0; t < r.length; ++t)
+    EXPECT_FLOAT_EQ(log.x[t], StepEchoSource::Code(t - t % 4, t % 4));
   EXPECT_EQ(r.latency_ms.size(), source.asked_at.size());
 }
 
@@ -100,7 +102,8 @@ TEST(Rollout, TemporalEnsemblingAsksEveryStepAndAveragesOverlappingChunks) {
   RunOne(source, o, &log);
   EXPECT_EQ(static_cast<int>(source.asked_at.size()), MaxSteps(TaskKind::kLift));
   // Step 5 is covered by the chunks asked at 3, 4, 5 (indices 2, 1, 0).
-  const float expected = (StepEchoSource::Code(3, 2) + StepEchoSource::Code(4, 1) + StepEchoSource::Code(5, 0)) / 3;
+  const float expected =
+      (StepEchoSource::Code(3, 2) + StepEchoSource::Code(4, 1) + StepEchoSource::Code(5, 0)) / 3;
   EXPECT_NEAR(log.x[5], expected, 1e-6);
 }
 
@@ -108,7 +111,9 @@ class FailingSource final : public ActionSource {
  public:
   SourceNeeds needs() const override { return {.images = false}; }
   void reset(const EpisodeInfo&) override {}
-  ActionChunk next(std::span<const ObservationFrame>) override { throw ActionSourceError("server went away"); }
+  ActionChunk next(std::span<const ObservationFrame>) override {
+    throw ActionSourceError("server went away");
+  }
 };
 
 TEST(Rollout, AFailingSourceFailsTheEpisodeWithItsMessage) {
@@ -116,7 +121,8 @@ TEST(Rollout, AFailingSourceFailsTheEpisodeWithItsMessage) {
   o.episodes = 2;
   o.progress = false;
   EnvConfig c;
-  const RolloutSummary s = RunRollouts(c, [](int) { return std::make_unique<FailingSource>(); }, o);
+  const RolloutSummary s = RunRollouts(
+      c, [](int) { return std::make_unique<FailingSource>(); }, o);
   EXPECT_EQ(s.successes, 0);
   EXPECT_EQ(s.failed_with_error, 2);
   EXPECT_EQ(s.episodes[0].error, "server went away");
@@ -130,7 +136,8 @@ RolloutSummary Oracle(TaskKind task, int episodes, int parallel, std::uint64_t s
   o.parallel = parallel;
   o.seed = seed;
   o.progress = false;
-  return RunRollouts(c, [task](int) { return std::make_unique<ScriptedExpert>(task); }, o);
+  return RunRollouts(
+      c, [task](int) { return std::make_unique<ScriptedExpert>(task); }, o);
 }
 
 TEST(Rollout, OracleSolvesLiftStackAndPush) {
@@ -161,8 +168,8 @@ TEST(Rollout, StopAfterSuccessesRunsNoMoreThanNeeded) {
   o.episodes = 20;
   o.stop_after_successes = 3;
   o.progress = false;
-  const RolloutSummary s =
-      RunRollouts(c, [](int) { return std::make_unique<ScriptedExpert>(TaskKind::kLift); }, o);
+  const RolloutSummary s = RunRollouts(
+      c, [](int) { return std::make_unique<ScriptedExpert>(TaskKind::kLift); }, o);
   EXPECT_GE(s.successes, 3);
   EXPECT_LT(s.episodes.size(), 20u);
 }

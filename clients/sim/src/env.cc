@@ -23,7 +23,9 @@ double Uniform(std::mt19937_64& rng, double lo, double hi) {
   return std::uniform_real_distribution<double>(lo, hi)(rng);
 }
 
-std::array<double, 4> YawQuat(double yaw) { return {std::cos(yaw / 2), 0, 0, std::sin(yaw / 2)}; }
+std::array<double, 4> YawQuat(double yaw) {
+  return {std::cos(yaw / 2), 0, 0, std::sin(yaw / 2)};
+}
 
 std::array<double, 3> RandomUnit(std::mt19937_64& rng) {
   std::normal_distribution<double> n(0, 1);
@@ -39,21 +41,37 @@ void ShiftColour(float* rgb, double hue_shift_deg, double sat_scale, double val_
   const double mx = std::max({r, g, b}), mn = std::min({r, g, b}), c = mx - mn;
   double h = 0;
   if (c > 1e-9) {
-    if (mx == r) h = std::fmod((g - b) / c + 6.0, 6.0);
-    else if (mx == g) h = (b - r) / c + 2.0;
-    else h = (r - g) / c + 4.0;
+    if (mx == r)
+      h = std::fmod((g - b) / c + 6.0, 6.0);
+    else if (mx == g)
+      h = (b - r) / c + 2.0;
+    else
+      h = (r - g) / c + 4.0;
   }
   h = std::fmod(h * 60.0 + hue_shift_deg + 720.0, 360.0);
   const double s = std::clamp((mx > 0 ? c / mx : 0) * sat_scale, 0.0, 1.0);
   const double v = std::clamp(mx * val_scale, 0.0, 1.0);
   const double cc = v * s, hp = h / 60.0, xx = cc * (1 - std::fabs(std::fmod(hp, 2.0) - 1));
   double rr = 0, gg = 0, bb = 0;
-  if (hp < 1) { rr = cc; gg = xx; }
-  else if (hp < 2) { rr = xx; gg = cc; }
-  else if (hp < 3) { gg = cc; bb = xx; }
-  else if (hp < 4) { gg = xx; bb = cc; }
-  else if (hp < 5) { rr = xx; bb = cc; }
-  else { rr = cc; bb = xx; }
+  if (hp < 1) {
+    rr = cc;
+    gg = xx;
+  } else if (hp < 2) {
+    rr = xx;
+    gg = cc;
+  } else if (hp < 3) {
+    gg = cc;
+    bb = xx;
+  } else if (hp < 4) {
+    gg = xx;
+    bb = cc;
+  } else if (hp < 5) {
+    rr = xx;
+    bb = cc;
+  } else {
+    rr = cc;
+    bb = xx;
+  }
   const double m = v - cc;
   rgb[0] = static_cast<float>(rr + m);
   rgb[1] = static_cast<float>(gg + m);
@@ -71,15 +89,17 @@ static void InstallMujocoHandlers() {
       std::fprintf(stderr, "omnid-sim: MuJoCo error: %s\n", message);
       std::exit(1);
     };
-    mju_user_warning = [](const char* message) { std::fprintf(stderr, "omnid-sim: MuJoCo warning: %s\n", message); };
+    mju_user_warning = [](const char* message) {
+      std::fprintf(stderr, "omnid-sim: MuJoCo warning: %s\n", message);
+    };
   });
 }
 
 std::unique_ptr<TabletopEnv> TabletopEnv::Create(const EnvConfig& config, std::string* error) {
   InstallMujocoHandlers();
   std::unique_ptr<TabletopEnv> env(new TabletopEnv(config));
-  const std::string xml = BuildMjcf(config.task, config.variant,
-                                    std::max(config.image_width, config.image_height));
+  const std::string xml =
+      BuildMjcf(config.task, config.variant, std::max(config.image_width, config.image_height));
   {
     std::lock_guard<std::mutex> lock(CompileMutex());
     mjVFS vfs;
@@ -210,7 +230,8 @@ void TabletopEnv::ApplyVariant(std::mt19937_64& rng) {
         const int k = std::uniform_int_distribution<int>(0, 3)(rng);
         const int mat = mj_name2id(m, mjOBJ_MATERIAL, (prefix + std::to_string(k)).c_str());
         m->geom_matid[geom] = mat;
-        for (int c = 0; c < 3; ++c) m->mat_rgba[4 * mat + c] = static_cast<float>(Uniform(rng, 0.55, 1.0));
+        for (int c = 0; c < 3; ++c)
+          m->mat_rgba[4 * mat + c] = static_cast<float>(Uniform(rng, 0.55, 1.0));
       };
       pick(table_geom, "table_alt");
       pick(floor_geom, "floor_alt");
@@ -280,7 +301,8 @@ void TabletopEnv::ApplyVariant(std::mt19937_64& rng) {
         // Resting height: the geom's half extent along world z (the capsule lies on its side).
         const mjtNum* size = m->geom_size + 3 * geom;
         double zrest = size[2];
-        if (m->geom_type[geom] == mjGEOM_SPHERE || m->geom_type[geom] == mjGEOM_CAPSULE) zrest = size[0];
+        if (m->geom_type[geom] == mjGEOM_SPHERE || m->geom_type[geom] == mjGEOM_CAPSULE)
+          zrest = size[0];
         if (m->geom_type[geom] == mjGEOM_CYLINDER) zrest = size[1];
         data_->qpos[adr] = x;
         data_->qpos[adr + 1] = y;
@@ -323,7 +345,8 @@ ObservationFrame TabletopEnv::Observe(bool with_images) {
   ObservationFrame f;
   f.step = step_;
   f.time = data_->time;
-  for (int c = 0; c < 3; ++c) f.eef_pos[c] = static_cast<float>(data_->site_xpos[3 * site_grip_ + c]);
+  for (int c = 0; c < 3; ++c)
+    f.eef_pos[c] = static_cast<float>(data_->site_xpos[3 * site_grip_ + c]);
   f.gripper = static_cast<float>(data_->qpos[model_->jnt_qposadr[jnt_fl_]] +
                                  data_->qpos[model_->jnt_qposadr[jnt_fr_]]);
   const auto names = TaskObjects(config_.task);
@@ -344,7 +367,8 @@ ObservationFrame TabletopEnv::Observe(bool with_images) {
   if (with_images) {
     if (!renderer_) {
       std::string error;
-      renderer_ = OffscreenRenderer::Create(model_, config_.image_width, config_.image_height, &error);
+      renderer_ =
+          OffscreenRenderer::Create(model_, config_.image_width, config_.image_height, &error);
       if (!renderer_) throw std::runtime_error("renderer: " + error);
     }
     for (int cam : camera_ids_) {
@@ -433,7 +457,8 @@ std::vector<double> TabletopEnv::State() const {
 void TabletopEnv::SetObjectPose(const std::string& object, const std::array<double, 3>& pos,
                                 const std::array<double, 4>& quat) {
   const int body = mj_name2id(model_, mjOBJ_BODY, object.c_str());
-  if (body < 0 || model_->body_jntnum[body] != 1) throw std::invalid_argument("no free object " + object);
+  if (body < 0 || model_->body_jntnum[body] != 1)
+    throw std::invalid_argument("no free object " + object);
   const int jnt = model_->body_jntadr[body];
   std::copy(pos.begin(), pos.end(), data_->qpos + model_->jnt_qposadr[jnt]);
   std::copy(quat.begin(), quat.end(), data_->qpos + model_->jnt_qposadr[jnt] + 3);
@@ -454,7 +479,9 @@ void TabletopEnv::SetGripper(const std::array<double, 3>& pos, double opening) {
   std::fill_n(data_->qvel + model_->jnt_dofadr[jnt_gx_], 3, 0.0);
 }
 
-void TabletopEnv::Forward() { mj_forward(model_, data_); }
+void TabletopEnv::Forward() {
+  mj_forward(model_, data_);
+}
 
 void TabletopEnv::Settle(double seconds) {
   const int n = static_cast<int>(seconds / model_->opt.timestep);

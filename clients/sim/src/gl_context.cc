@@ -1,5 +1,6 @@
 #include "gl_context.h"
 
+#include <GL/osmesa.h>
 #include <dlfcn.h>
 #include <unistd.h>
 
@@ -7,8 +8,6 @@
 #include <cstring>
 #include <mutex>
 #include <vector>
-
-#include <GL/osmesa.h>
 #if OMNID_SIM_WITH_EGL
 #include <EGL/egl.h>
 #include <EGL/eglext.h>
@@ -68,8 +67,10 @@ void LoadEgl(Loaded* s) {
   PFNEGLINITIALIZEPROC initialize = nullptr;
   PFNEGLCHOOSECONFIGPROC choose_config = nullptr;
   PFNEGLBINDAPIPROC bind_api = nullptr;
-  if (!Resolve(s->library, "eglGetProcAddress", &get_proc) || !Resolve(s->library, "eglInitialize", &initialize) ||
-      !Resolve(s->library, "eglChooseConfig", &choose_config) || !Resolve(s->library, "eglBindAPI", &bind_api) ||
+  if (!Resolve(s->library, "eglGetProcAddress", &get_proc) ||
+      !Resolve(s->library, "eglInitialize", &initialize) ||
+      !Resolve(s->library, "eglChooseConfig", &choose_config) ||
+      !Resolve(s->library, "eglBindAPI", &bind_api) ||
       !Resolve(s->library, "eglCreateContext", &s->create_context) ||
       !Resolve(s->library, "eglMakeCurrent", &s->make_current) ||
       !Resolve(s->library, "eglDestroyContext", &s->destroy_context)) {
@@ -77,8 +78,10 @@ void LoadEgl(Loaded* s) {
     return;
   }
   auto query_devices = reinterpret_cast<PFNEGLQUERYDEVICESEXTPROC>(get_proc("eglQueryDevicesEXT"));
-  auto query_device_string = reinterpret_cast<PFNEGLQUERYDEVICESTRINGEXTPROC>(get_proc("eglQueryDeviceStringEXT"));
-  auto platform_display = reinterpret_cast<PFNEGLGETPLATFORMDISPLAYEXTPROC>(get_proc("eglGetPlatformDisplayEXT"));
+  auto query_device_string =
+      reinterpret_cast<PFNEGLQUERYDEVICESTRINGEXTPROC>(get_proc("eglQueryDeviceStringEXT"));
+  auto platform_display =
+      reinterpret_cast<PFNEGLGETPLATFORMDISPLAYEXTPROC>(get_proc("eglGetPlatformDisplayEXT"));
   if (!query_devices || !platform_display) {
     s->error = "EGL lacks EGL_EXT_device_enumeration / EGL_EXT_platform_device";
     return;
@@ -94,12 +97,14 @@ void LoadEgl(Loaded* s) {
   if (const char* want = std::getenv("OMNID_SIM_EGL_DEVICE")) {
     chosen = std::atoi(want);
     if (chosen < 0 || chosen >= n) {
-      s->error = "OMNID_SIM_EGL_DEVICE=" + std::string(want) + " but EGL has " + std::to_string(n) + " devices";
+      s->error = "OMNID_SIM_EGL_DEVICE=" + std::string(want) + " but EGL has " + std::to_string(n) +
+                 " devices";
       return;
     }
   } else {
     for (int i = 0; i < n && chosen < 0; ++i) {
-      const char* ext = query_device_string ? query_device_string(devices[i], EGL_EXTENSIONS) : nullptr;
+      const char* ext =
+          query_device_string ? query_device_string(devices[i], EGL_EXTENSIONS) : nullptr;
       if (!ext || !std::strstr(ext, "EGL_MESA_device_software")) chosen = i;
     }
     if (chosen < 0) chosen = 0;  // only software devices: still a working context
@@ -110,9 +115,21 @@ void LoadEgl(Loaded* s) {
     s->error = "eglInitialize failed on device " + std::to_string(chosen);
     return;
   }
-  const EGLint attributes[] = {EGL_SURFACE_TYPE, EGL_PBUFFER_BIT, EGL_RED_SIZE, 8, EGL_GREEN_SIZE, 8,
-                               EGL_BLUE_SIZE, 8, EGL_ALPHA_SIZE, 8, EGL_DEPTH_SIZE, 24,
-                               EGL_RENDERABLE_TYPE, EGL_OPENGL_BIT, EGL_NONE};
+  const EGLint attributes[] = {EGL_SURFACE_TYPE,
+                               EGL_PBUFFER_BIT,
+                               EGL_RED_SIZE,
+                               8,
+                               EGL_GREEN_SIZE,
+                               8,
+                               EGL_BLUE_SIZE,
+                               8,
+                               EGL_ALPHA_SIZE,
+                               8,
+                               EGL_DEPTH_SIZE,
+                               24,
+                               EGL_RENDERABLE_TYPE,
+                               EGL_OPENGL_BIT,
+                               EGL_NONE};
   EGLint configs = 0;
   if (!choose_config(s->display, attributes, &s->config, 1, &configs) || configs < 1) {
     s->error = "no EGL config with RGBA8 and 24-bit depth";
@@ -147,7 +164,8 @@ Loaded& State() {
 
 class OsMesaContext final : public GlContext {
  public:
-  OsMesaContext(OSMesaContext c, int w, int h) : context_(c), width_(w), height_(h), buffer_(size_t(w) * h * 4) {}
+  OsMesaContext(OSMesaContext c, int w, int h)
+      : context_(c), width_(w), height_(h), buffer_(size_t(w) * h * 4) {}
   ~OsMesaContext() override { State().osmesa_destroy(context_); }
   bool MakeCurrent() override {
     return State().osmesa_make_current(context_, buffer_.data(), GL_UNSIGNED_BYTE, width_, height_);
@@ -178,9 +196,13 @@ class EglContext final : public GlContext {
 
 }  // namespace
 
-const std::string& LoadGlBackend() { return State().error; }
+const std::string& LoadGlBackend() {
+  return State().error;
+}
 
-GlBackend ActiveGlBackend() { return State().backend; }
+GlBackend ActiveGlBackend() {
+  return State().backend;
+}
 
 std::unique_ptr<GlContext> GlContext::Create(int width, int height, std::string* error) {
   Loaded& s = State();

@@ -5,11 +5,10 @@
 #include <iostream>
 #include <map>
 #include <mutex>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 #include <vector>
-
-#include <nlohmann/json.hpp>
 
 #include "omnid/sim/env.h"
 #include "omnid/sim/pictures.h"
@@ -70,6 +69,11 @@ struct Args {
       throw std::invalid_argument("--" + k + ": expected an integer, got '" + v + "'");
     }
   }
+  std::uint64_t Seed() const {
+    const long long s = Int("seed", 0);
+    if (s < 0) throw std::invalid_argument("--seed: expected >= 0");
+    return static_cast<std::uint64_t>(s);
+  }
   double Double(const std::string& k, double fallback) const {
     const std::string v = Get(k);
     if (v.empty()) return fallback;
@@ -121,19 +125,23 @@ sim::EnvConfig EnvFromArgs(const Args& a) {
 }
 
 json EnvArgs(const sim::EnvConfig& c, std::uint64_t seed) {
-  json kwargs = {{"task", sim::TaskName(c.task)},
-                 {"variant", sim::VariantName(c.variant)},
-                 {"control_freq", 1.0 / sim::kControlDt},
-                 {"physics_timestep", sim::kTimestep},
-                 {"substeps", sim::kSubsteps},
-                 {"horizon", sim::MaxSteps(c.task)},
-                 {"camera_names", c.cameras},
-                 {"camera_height", c.image_height},
-                 {"camera_width", c.image_width},
-                 {"action", "absolute grip-point target x y z (m, world) + gripper command (-1 open, 1 closed)"},
-                 {"seed", seed}};
+  json kwargs = {
+      {"task", sim::TaskName(c.task)},
+      {"variant", sim::VariantName(c.variant)},
+      {"control_freq", 1.0 / sim::kControlDt},
+      {"physics_timestep", sim::kTimestep},
+      {"substeps", sim::kSubsteps},
+      {"horizon", sim::MaxSteps(c.task)},
+      {"camera_names", c.cameras},
+      {"camera_height", c.image_height},
+      {"camera_width", c.image_width},
+      {"action",
+       "absolute grip-point target x y z (m, world) + gripper command (-1 open, 1 closed)"},
+      {"seed", seed}};
   // type 0: not one of robomimic's simulators; rollouts of this data happen in omnid-sim.
-  return {{"env_name", "omnid-sim/" + std::string(sim::TaskName(c.task))}, {"type", 0}, {"env_kwargs", kwargs}};
+  return {{"env_name", "omnid-sim/" + std::string(sim::TaskName(c.task))},
+          {"type", 0},
+          {"env_kwargs", kwargs}};
 }
 
 // Buffers each episode and writes the successful ones (or all) in episode order.
@@ -184,7 +192,7 @@ int Demos(const Args& a) {
   const std::string out = a.Get("out");
   if (out.empty()) throw std::invalid_argument("--out FILE.hdf5 is required");
   if (n < 1) throw std::invalid_argument("--episodes: expected >= 1");
-  const std::uint64_t seed = static_cast<std::uint64_t>(a.Int("seed", 0));
+  const std::uint64_t seed = a.Seed();
   const bool keep_failed = a.Has("keep-failed");
 
   sim::RolloutOptions opt;
@@ -194,17 +202,18 @@ int Demos(const Args& a) {
   opt.stop_after_successes = keep_failed ? 0 : n;
   opt.progress = !a.Has("quiet");
 
-  json settings = {{"task", sim::TaskName(env.task)},
-                   {"variant", sim::VariantName(env.variant)},
-                   {"seed", seed},
-                   {"control_hz", 1.0 / sim::kControlDt},
-                   {"image_height", env.image_height},
-                   {"image_width", env.image_width},
-                   {"cameras", json(env.cameras).dump()},
-                   {"depth_units", "metres along the optical axis; 0 = no reading"},
-                   {"extrinsics_convention", "world_from_camera, OpenCV axes (x right, y down, z forward)"},
-                   {"gl_backend", sim::RenderingBackend()},
-                   {"model_mjcf", sim::BuildMjcf(env.task, env.variant, env.image_width)}};
+  json settings = {
+      {"task", sim::TaskName(env.task)},
+      {"variant", sim::VariantName(env.variant)},
+      {"seed", seed},
+      {"control_hz", 1.0 / sim::kControlDt},
+      {"image_height", env.image_height},
+      {"image_width", env.image_width},
+      {"cameras", json(env.cameras).dump()},
+      {"depth_units", "metres along the optical axis; 0 = no reading"},
+      {"extrinsics_convention", "world_from_camera, OpenCV axes (x right, y down, z forward)"},
+      {"gl_backend", sim::RenderingBackend()},
+      {"model_mjcf", sim::BuildMjcf(env.task, env.variant, env.image_width)}};
   std::string error;
   auto writer = sim::RobomimicWriter::Create(out, EnvArgs(env, seed), settings, &error);
   if (!writer) throw std::runtime_error(error);
@@ -221,8 +230,8 @@ int Demos(const Args& a) {
                  {"mean_episode_length", s.mean_length}};
   std::cout << report.dump(2) << std::endl;
   if (written < n) {
-    std::cerr << "omnid-sim: only " << written << " of " << n << " demos succeeded within " << opt.episodes
-              << " attempts\n";
+    std::cerr << "omnid-sim: only " << written << " of " << n << " demos succeeded within "
+              << opt.episodes << " attempts\n";
     return 1;
   }
   return 0;
@@ -273,15 +282,18 @@ int Rollout(const Args& a) {
   const sim::EnvConfig env = EnvFromArgs(a);
   sim::RolloutOptions opt;
   opt.episodes = static_cast<int>(a.Int("episodes", 10));
-  opt.seed = static_cast<std::uint64_t>(a.Int("seed", 0));
+  opt.seed = a.Seed();
   opt.parallel = static_cast<int>(a.Int("parallel", 1));
   opt.n_obs_steps = static_cast<int>(a.Int("n-obs-steps", 2));
   opt.n_action_steps = static_cast<int>(a.Int("n-action-steps", 0));
   opt.temporal_ensemble_k = a.Double("temporal-ensemble", -1);
   opt.early_request = static_cast<int>(a.Int("early-request", 0));
   opt.progress = !a.Has("quiet");
-  if (opt.episodes < 1 || opt.parallel < 1 || opt.n_obs_steps < 1 || opt.n_action_steps < 0 || opt.early_request < 0)
-    throw std::invalid_argument("--episodes, --parallel, --n-obs-steps must be >= 1; --n-action-steps, --early-request >= 0");
+  if (opt.episodes < 1 || opt.parallel < 1 || opt.n_obs_steps < 1 || opt.n_action_steps < 0 ||
+      opt.early_request < 0)
+    throw std::invalid_argument(
+        "--episodes, --parallel, --n-obs-steps must be >= 1; --n-action-steps, --early-request >= "
+        "0");
 
   sim::ActionSourceFactory factory;
   std::string source_name;
@@ -295,7 +307,8 @@ int Rollout(const Args& a) {
     server.profile = a.Get("profile");
     if (server.policy.empty()) throw std::invalid_argument("--server needs --policy P");
     std::string error;
-    if (!sim::ParseWeights(a.Get("weights"), &server.weights, &error)) throw std::invalid_argument(error);
+    if (!sim::ParseWeights(a.Get("weights"), &server.weights, &error))
+      throw std::invalid_argument(error);
     factory = sim::MakeServerSourceFactory(server, &error);
     if (!factory) {
       std::cerr << "omnid-sim: " << error << "\n";
@@ -320,25 +333,27 @@ int Rollout(const Args& a) {
     if (!e.error.empty()) j["error"] = e.error;
     episodes.push_back(j);
   }
-  json report = {{"task", sim::TaskName(env.task)},
-                 {"variant", sim::VariantName(env.variant)},
-                 {"source", source_name},
-                 {"seed", opt.seed},
-                 {"episodes", static_cast<int>(s.episodes.size())},
-                 {"successes", s.successes},
-                 {"success_rate", s.success_rate},
-                 {"success_rate_wilson95", {s.wilson_low, s.wilson_high}},
-                 {"mean_episode_length", s.mean_length},
-                 {"latency_ms", {{"p50", s.latency_p50_ms}, {"p95", s.latency_p95_ms}, {"p99", s.latency_p99_ms}}},
-                 {"requests", s.requests},
-                 {"errors", s.failed_with_error},
-                 {"n_obs_steps", opt.n_obs_steps},
-                 {"n_action_steps", opt.n_action_steps},
-                 {"temporal_ensemble_k", opt.temporal_ensemble_k},
-                 {"early_request", opt.early_request},
-                 {"parallel", opt.parallel},
-                 {"gl_backend", record || source_needs_images ? sim::RenderingBackend() : "none"},
-                 {"per_episode", episodes}};
+  json report = {
+      {"task", sim::TaskName(env.task)},
+      {"variant", sim::VariantName(env.variant)},
+      {"source", source_name},
+      {"seed", opt.seed},
+      {"episodes", static_cast<int>(s.episodes.size())},
+      {"successes", s.successes},
+      {"success_rate", s.success_rate},
+      {"success_rate_wilson95", {s.wilson_low, s.wilson_high}},
+      {"mean_episode_length", s.mean_length},
+      {"latency_ms",
+       {{"p50", s.latency_p50_ms}, {"p95", s.latency_p95_ms}, {"p99", s.latency_p99_ms}}},
+      {"requests", s.requests},
+      {"errors", s.failed_with_error},
+      {"n_obs_steps", opt.n_obs_steps},
+      {"n_action_steps", opt.n_action_steps},
+      {"temporal_ensemble_k", opt.temporal_ensemble_k},
+      {"early_request", opt.early_request},
+      {"parallel", opt.parallel},
+      {"gl_backend", record || source_needs_images ? sim::RenderingBackend() : "none"},
+      {"per_episode", episodes}};
   json printed = report;
   printed.erase("per_episode");
   std::cout << printed.dump(2) << std::endl;
@@ -353,15 +368,17 @@ int Rollout(const Args& a) {
 
 int RenderOne(sim::EnvConfig config, const Args& a, const std::string& out) {
   const int seeds = static_cast<int>(a.Int("seeds", 2));
-  const std::uint64_t seed = static_cast<std::uint64_t>(a.Int("seed", 0));
-  const int scale = static_cast<int>(a.Int("scale", std::max<long long>(1, 252 / config.image_width)));
+  const std::uint64_t seed = a.Seed();
+  const int scale =
+      static_cast<int>(a.Int("scale", std::max<long long>(1, 252 / config.image_width)));
   std::string error;
   auto env = sim::TabletopEnv::Create(config, &error);
   if (!env) throw std::runtime_error(error);
   std::vector<cv::Mat> rows;
   for (int i = 0; i < seeds; ++i) {
     env->Reset(seed + i);
-    const std::string label = std::string(sim::VariantName(config.variant)) + " s" + std::to_string(seed + i);
+    const std::string label =
+        std::string(sim::VariantName(config.variant)) + " s" + std::to_string(seed + i);
     rows.push_back(sim::ComposeViews(env->Observe(true), scale, true, label));
   }
   if (!sim::WritePng(out, sim::StackRows(rows))) throw std::runtime_error("cannot write " + out);

@@ -1,7 +1,6 @@
 #include "omnid/sim/pictures.h"
 
 #include <algorithm>
-
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -10,7 +9,8 @@ namespace omnid::sim {
 namespace {
 
 cv::Mat RgbToBgr(const CameraView& v) {
-  cv::Mat rgb(v.intrinsics.height, v.intrinsics.width, CV_8UC3, const_cast<std::uint8_t*>(v.rgb.data()));
+  cv::Mat rgb(v.intrinsics.height, v.intrinsics.width, CV_8UC3,
+              const_cast<std::uint8_t*>(v.rgb.data()));
   cv::Mat bgr;
   cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
   return bgr;
@@ -36,15 +36,16 @@ cv::Mat DepthToBgr(const CameraView& v) {
 
 }  // namespace
 
-cv::Mat ComposeViews(const ObservationFrame& frame, int scale, bool with_depth, const std::string& label) {
+cv::Mat ComposeViews(const ObservationFrame& frame, int scale, bool with_depth,
+                     const std::string& label) {
   std::vector<cv::Mat> top, bottom;
   for (const CameraView& v : frame.views) {
     cv::Mat rgb, depth;
     cv::resize(RgbToBgr(v), rgb, cv::Size(), scale, scale, cv::INTER_NEAREST);
     const double font = 0.2 * std::max(1, scale);
     const std::string text = label.empty() ? v.name : label + " " + v.name;
-    cv::putText(rgb, text, {3, 6 + static_cast<int>(8 * std::max(1, scale) * font)}, cv::FONT_HERSHEY_SIMPLEX,
-                font * 0.9, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
+    cv::putText(rgb, text, {3, 6 + static_cast<int>(8 * std::max(1, scale) * font)},
+                cv::FONT_HERSHEY_SIMPLEX, font * 0.9, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
     top.push_back(rgb);
     if (with_depth) {
       cv::resize(DepthToBgr(v), depth, cv::Size(), scale, scale, cv::INTER_NEAREST);
@@ -85,6 +86,8 @@ bool VideoRecorder::Add(const cv::Mat& bgr) {
   return true;
 }
 
-bool WritePng(const std::string& path, const cv::Mat& bgr) { return !bgr.empty() && cv::imwrite(path, bgr); }
+bool WritePng(const std::string& path, const cv::Mat& bgr) {
+  return !bgr.empty() && cv::imwrite(path, bgr);
+}
 
 }  // namespace omnid::sim

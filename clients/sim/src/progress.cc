@@ -5,7 +5,10 @@
 namespace omnid::sim {
 
 ProgressBar::ProgressBar(std::string label, int total, bool enabled)
-    : label_(std::move(label)), total_(total), enabled_(enabled), start_(std::chrono::steady_clock::now()) {
+    : label_(std::move(label)),
+      total_(total),
+      enabled_(enabled),
+      start_(std::chrono::steady_clock::now()) {
   if (enabled_) Draw("");
 }
 
@@ -22,8 +25,8 @@ void ProgressBar::Draw(const std::string& note) {
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
   std::string bar(filled, '#');
   bar.resize(kWidth, '.');
-  std::fprintf(stderr, "\r%s [%s] %d/%d %.0fs %s   ", label_.c_str(), bar.c_str(), done_, total_, secs,
-               note.c_str());
+  std::fprintf(stderr, "\r%s [%s] %d/%d %.0fs %s   ", label_.c_str(), bar.c_str(), done_, total_,
+               secs, note.c_str());
   std::fflush(stderr);
 }
 

@@ -1,10 +1,11 @@
 #include "omnid/sim/renderer.h"
 
-#include "gl_context.h"
-
 #include <algorithm>
 #include <cmath>
+#include <mutex>
 #include <vector>
+
+#include "gl_context.h"
 
 namespace omnid::sim {
 
@@ -30,6 +31,9 @@ std::unique_ptr<OffscreenRenderer> OffscreenRenderer::Create(const mjModel* mode
   r->height_ = height;
   r->gl_ = std::make_unique<Gl>();
   Gl& gl = *r->gl_;
+  // mjr_makeContext loads GL entry points into MuJoCo's process-wide table: one at a time.
+  static std::mutex creation;
+  std::lock_guard<std::mutex> lock(creation);
   gl.context_gl = GlContext::Create(width, height, error);
   if (!gl.context_gl) return nullptr;
   mjv_defaultScene(&gl.scene);
@@ -85,7 +89,8 @@ std::array<double, 16> WorldFromCamera(const mjModel* model, const mjData* data,
           0,    0,     0,     1};
 }
 
-void OffscreenRenderer::Render(const mjModel* model, mjData* data, int camera_id, CameraView* view) {
+void OffscreenRenderer::Render(const mjModel* model, mjData* data, int camera_id,
+                               CameraView* view) {
   Gl& gl = *gl_;
   gl.context_gl->MakeCurrent();
   mjvCamera cam;

@@ -9,8 +9,8 @@ namespace omnid::sim {
 namespace {
 
 // Dataset of `type` with dims (T, ...), chunked by up to 16 steps and gzip-compressed.
-bool WriteDataset(hid_t group, const std::string& name, hid_t type, const std::vector<hsize_t>& dims,
-                  const void* data, std::string* error) {
+bool WriteDataset(hid_t group, const std::string& name, hid_t type,
+                  const std::vector<hsize_t>& dims, const void* data, std::string* error) {
   const hid_t space = H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr);
   const hid_t props = H5Pcreate(H5P_DATASET_CREATE);
   std::vector<hsize_t> chunk = dims;
@@ -34,8 +34,12 @@ void AttrNumbers(hid_t obj, const std::string& name, hid_t type, const void* val
   H5Sclose(space);
 }
 
-void AttrDouble(hid_t obj, const std::string& name, double v) { AttrNumbers(obj, name, H5T_NATIVE_DOUBLE, &v, 0); }
-void AttrInt(hid_t obj, const std::string& name, long long v) { AttrNumbers(obj, name, H5T_NATIVE_LLONG, &v, 0); }
+void AttrDouble(hid_t obj, const std::string& name, double v) {
+  AttrNumbers(obj, name, H5T_NATIVE_DOUBLE, &v, 0);
+}
+void AttrInt(hid_t obj, const std::string& name, long long v) {
+  AttrNumbers(obj, name, H5T_NATIVE_LLONG, &v, 0);
+}
 
 // Variable-length UTF-8 string, which h5py reads back as str (robomimic json.loads it).
 void AttrString(hid_t obj, const std::string& name, const std::string& value) {
@@ -81,14 +85,17 @@ bool WriteStrings(hid_t group, const std::string& name, const std::vector<std::s
   size_t width = 1;
   for (const auto& v : values) width = std::max(width, v.size());
   std::vector<char> buf(std::max<size_t>(1, values.size()) * width, '\0');
-  for (size_t i = 0; i < values.size(); ++i) std::memcpy(buf.data() + i * width, values[i].data(), values[i].size());
+  for (size_t i = 0; i < values.size(); ++i)
+    std::memcpy(buf.data() + i * width, values[i].data(), values[i].size());
   const hid_t type = H5Tcopy(H5T_C_S1);
   H5Tset_size(type, width);
   H5Tset_strpad(type, H5T_STR_NULLPAD);
   const hsize_t n = values.size();
   const hid_t space = H5Screate_simple(1, &n, nullptr);
-  const hid_t set = H5Dcreate2(group, name.c_str(), type, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
-  const bool ok = set >= 0 && (n == 0 || H5Dwrite(set, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()) >= 0);
+  const hid_t set =
+      H5Dcreate2(group, name.c_str(), type, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+  const bool ok =
+      set >= 0 && (n == 0 || H5Dwrite(set, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()) >= 0);
   if (set >= 0) H5Dclose(set);
   H5Sclose(space);
   H5Tclose(type);
@@ -170,8 +177,10 @@ bool RobomimicWriter::Write(const Demonstration& demo, std::string* error) {
         for (double c : f.objects[k].pos) pos.push_back(static_cast<float>(c));
         for (double c : f.objects[k].quat) quat.push_back(static_cast<float>(c));
       }
-      ok = ok && WriteDataset(obs, first.objects[k].name + "_pos", H5T_NATIVE_FLOAT, {T, 3}, pos.data(), error);
-      ok = ok && WriteDataset(obs, first.objects[k].name + "_quat", H5T_NATIVE_FLOAT, {T, 4}, quat.data(), error);
+      ok = ok && WriteDataset(obs, first.objects[k].name + "_pos", H5T_NATIVE_FLOAT, {T, 3},
+                              pos.data(), error);
+      ok = ok && WriteDataset(obs, first.objects[k].name + "_quat", H5T_NATIVE_FLOAT, {T, 4},
+                              quat.data(), error);
     }
   }
 
@@ -194,9 +203,12 @@ bool RobomimicWriter::Write(const Demonstration& demo, std::string* error) {
       for (double c : cv.world_from_camera) extr.push_back(static_cast<float>(c));
     }
     if (!ok) break;
-    ok = ok && WriteDataset(obs, view0.name + "_rgb", H5T_NATIVE_UINT8, {T, h, w, 3}, rgb.data(), error);
-    ok = ok && WriteDataset(obs, view0.name + "_depth", H5T_NATIVE_FLOAT, {T, h, w}, depth.data(), error);
-    ok = ok && WriteDataset(obs, view0.name + "_extrinsics", H5T_NATIVE_FLOAT, {T, 4, 4}, extr.data(), error);
+    ok = ok &&
+         WriteDataset(obs, view0.name + "_rgb", H5T_NATIVE_UINT8, {T, h, w, 3}, rgb.data(), error);
+    ok = ok &&
+         WriteDataset(obs, view0.name + "_depth", H5T_NATIVE_FLOAT, {T, h, w}, depth.data(), error);
+    ok = ok && WriteDataset(obs, view0.name + "_extrinsics", H5T_NATIVE_FLOAT, {T, 4, 4},
+                            extr.data(), error);
     CameraAttrs(g, view0);
     if (!camera_attrs_written_) CameraAttrs(data_, view0);
   }

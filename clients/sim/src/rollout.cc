@@ -25,7 +25,8 @@ TimedChunk Ask(ActionSource& source, const std::deque<ObservationFrame>& history
   const auto t0 = std::chrono::steady_clock::now();
   TimedChunk out;
   out.chunk = source.next(frames);
-  out.latency_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  out.latency_ms =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   if (out.chunk.actions.empty()) throw ActionSourceError("action source returned an empty chunk");
   return out;
 }
@@ -110,9 +111,11 @@ EpisodeResult RunEpisode(TabletopEnv& env, ActionSource& source, const RolloutOp
         }
         action = plan[plan_pos++];
         const int left = static_cast<int>(plan.size() - plan_pos);
-        if (options.early_request > 0 && !pending.valid() && left > 0 && left <= options.early_request) {
+        if (options.early_request > 0 && !pending.valid() && left > 0 &&
+            left <= options.early_request) {
           pending_step = step;
-          pending = std::async(std::launch::async, [&source, h = history] { return Ask(source, h); });
+          pending =
+              std::async(std::launch::async, [&source, h = history] { return Ask(source, h); });
         }
       }
       if (observer) observer->OnStep(index, history.back(), action, env);
@@ -154,7 +157,8 @@ RolloutSummary RunRollouts(const EnvConfig& env_config, const ActionSourceFactor
       return;
     }
     while (true) {
-      if (options.stop_after_successes > 0 && successes.load() >= options.stop_after_successes) break;
+      if (options.stop_after_successes > 0 && successes.load() >= options.stop_after_successes)
+        break;
       const int i = next.fetch_add(1);
       if (i >= options.episodes) break;
       EpisodeResult r = RunEpisode(*env, *source, options, i, options.seed + i, observer);

@@ -17,16 +17,21 @@ Vec3 PosOf(const ObservationFrame& f, const char* name) {
   return p->pos;
 }
 
-Vec3 Eef(const ObservationFrame& f) { return {f.eef_pos[0], f.eef_pos[1], f.eef_pos[2]}; }
+Vec3 Eef(const ObservationFrame& f) {
+  return {f.eef_pos[0], f.eef_pos[1], f.eef_pos[2]};
+}
 
-double Dist(const Vec3& a, const Vec3& b) { return std::hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]); }
+double Dist(const Vec3& a, const Vec3& b) {
+  return std::hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]);
+}
 
 // Distance the pusher's centre keeps behind the cube centre along the push direction.
 constexpr double kPushStandoff = kCubeHalf + 0.013;
 
 }  // namespace
 
-ScriptedExpert::ScriptedExpert(TaskKind task, ExpertOptions options) : task_(task), options_(options) {}
+ScriptedExpert::ScriptedExpert(TaskKind task, ExpertOptions options)
+    : task_(task), options_(options) {}
 
 void ScriptedExpert::reset(const EpisodeInfo& episode) {
   rng_.seed(SeedFor(episode.seed, SeedStream::kExpert));
@@ -143,9 +148,7 @@ void ScriptedExpert::Begin(Phase phase, const ObservationFrame& f) {
       break;
     case Phase::kPush:
     case Phase::kStart:
-    case Phase::kDone:
-      Segment(target_, 1);
-      break;
+    case Phase::kDone: Segment(target_, 1); break;
   }
 }
 
@@ -178,7 +181,7 @@ ActionChunk ScriptedExpert::next(std::span<const ObservationFrame> history) {
       case Phase::kLower: Begin(Phase::kOpen, f); break;
       case Phase::kOpen:
         Begin(task_ == TaskKind::kStack && PosOf(f, grasped)[2] > 2 * kCubeHalf ? Phase::kRetreat
-                                                                               : Phase::kRise,
+                                                                                : Phase::kRise,
               f);
         break;
       case Phase::kRetreat: Begin(Phase::kWait, f); break;
@@ -210,16 +213,14 @@ ActionChunk ScriptedExpert::next(std::span<const ObservationFrame> history) {
           Begin(Phase::kRise, f);
         } else {
           const double advance = std::min(0.012, n);
-          Segment({c[0] - kPushStandoff * ux + advance * ux, c[1] - kPushStandoff * uy + advance * uy,
-                   target_[2]},
+          Segment({c[0] - kPushStandoff * ux + advance * ux,
+                   c[1] - kPushStandoff * uy + advance * uy, target_[2]},
                   1);
         }
         break;
       }
       case Phase::kStart:
-      case Phase::kDone:
-        t_ = 0;
-        break;
+      case Phase::kDone: t_ = 0; break;
     }
   }
   ++t_;

@@ -5,7 +5,8 @@
 
 namespace omnid::sim {
 
-bool ParseWeights(const std::string& text, std::map<std::string, double>* weights, std::string* error) {
+bool ParseWeights(const std::string& text, std::map<std::string, double>* weights,
+                  std::string* error) {
   weights->clear();
   if (text.empty()) return true;
   std::stringstream in(text);
@@ -38,7 +39,8 @@ bool ParseWeights(const std::string& text, std::map<std::string, double>* weight
   return true;
 }
 
-ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options, std::string* error) {
+ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options,
+                                            std::string* error) {
   *error = "the gRPC action source (rollout --server " + options.target +
            ") is not built yet; use --oracle";
   return {};

@@ -27,7 +27,9 @@ constexpr std::array<std::pair<Variant, std::string_view>, 7> kVariants = {{
 
 using Vec3 = std::array<double, 3>;
 
-Vec3 Sub(const Vec3& a, const Vec3& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
+Vec3 Sub(const Vec3& a, const Vec3& b) {
+  return {a[0] - b[0], a[1] - b[1], a[2] - b[2]};
+}
 Vec3 Cross(const Vec3& a, const Vec3& b) {
   return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
 }
@@ -44,15 +46,16 @@ std::string LookAtXyAxes(const Vec3& pos, const Vec3& target) {
   const Vec3 back = {-forward[0], -forward[1], -forward[2]};
   const Vec3 up = Cross(back, right);
   char buf[160];
-  std::snprintf(buf, sizeof(buf), "%.6f %.6f %.6f %.6f %.6f %.6f", right[0], right[1], right[2], up[0],
-                up[1], up[2]);
+  std::snprintf(buf, sizeof(buf), "%.6f %.6f %.6f %.6f %.6f %.6f", right[0], right[1], right[2],
+                up[0], up[1], up[2]);
   return buf;
 }
 
 std::string Camera(const std::string& name, const Vec3& pos, const Vec3& target, double fovy) {
   char buf[320];
-  std::snprintf(buf, sizeof(buf), R"(<camera name="%s" pos="%.4f %.4f %.4f" xyaxes="%s" fovy="%.1f"/>)",
-                name.c_str(), pos[0], pos[1], pos[2], LookAtXyAxes(pos, target).c_str(), fovy);
+  std::snprintf(buf, sizeof(buf),
+                R"(<camera name="%s" pos="%.4f %.4f %.4f" xyaxes="%s" fovy="%.1f"/>)", name.c_str(),
+                pos[0], pos[1], pos[2], LookAtXyAxes(pos, target).c_str(), fovy);
   return buf;
 }
 
@@ -115,10 +118,12 @@ std::string BuildMjcf(TaskKind task, Variant variant, int image_size_hint) {
   std::ostringstream x;
   x << "<mujoco model=\"omnid_" << TaskName(task) << "_" << VariantName(variant) << "\">\n";
   x << R"(<compiler angle="radian" autolimits="true"/>
-<option timestep=")" << kTimestep << R"(" cone="elliptic" impratio="10"/>
+<option timestep=")"
+    << kTimestep << R"(" cone="elliptic" impratio="10"/>
 <statistic extent="1" center="0 0 0.1"/>
 <visual>
-  <global offwidth=")" << off << "\" offheight=\"" << off << R"("/>
+  <global offwidth=")"
+    << off << "\" offheight=\"" << off << R"("/>
   <quality offsamples="0" shadowsize="2048"/>
   <map znear="0.01" zfar="5"/>
   <headlight ambient="0.25 0.25 0.25" diffuse="0.35 0.35 0.35" specular="0.05 0.05 0.05"/>
@@ -154,7 +159,8 @@ std::string BuildMjcf(TaskKind task, Variant variant, int image_size_hint) {
   x << R"(</asset>
 <default>
   <default class="cube">
-    <geom type="box" size=")" << kCubeHalf << " " << kCubeHalf << " " << kCubeHalf
+    <geom type="box" size=")"
+    << kCubeHalf << " " << kCubeHalf << " " << kCubeHalf
     << R"(" mass="0.08" friction="1.2 0.005 0.0001" condim="4"/>
   </default>
   <default class="finger">
@@ -170,8 +176,8 @@ std::string BuildMjcf(TaskKind task, Variant variant, int image_size_hint) {
   <body name="table" pos="0 0 -0.375">
     <geom name="table" type="box" size="0.45 0.6 0.375" material="table"/>
   </body>
-  )" << Camera("front", {0.72, 0.0, 0.52}, {0.0, 0.0, 0.06}, 45) << "\n  "
-    << Camera("side", {0.05, -0.72, 0.52}, {0.0, 0.0, 0.06}, 45) << R"(
+  )" << Camera("front", {0.72, 0.0, 0.52}, {0.0, 0.0, 0.06}, 45)
+    << "\n  " << Camera("side", {0.05, -0.72, 0.52}, {0.0, 0.0, 0.06}, 45) << R"(
   <body name="gripper" pos="0 0 0">
     <joint name="gx" type="slide" axis="1 0 0" range="-0.3 0.3" damping="60"/>
     <joint name="gy" type="slide" axis="0 1 0" range="-0.3 0.3" damping="60"/>
@@ -179,13 +185,16 @@ std::string BuildMjcf(TaskKind task, Variant variant, int image_size_hint) {
     <site name="grip" pos="0 0 0" size="0.004" rgba="1 0 0 0"/>
     <geom name="palm" type="box" pos="0 0 0.055" size="0.02 0.055 0.01" mass="0.3" material="metal"/>
     <geom name="mast" type="cylinder" pos="0 0 0.4" size="0.012 0.34" mass="0.01" contype="0" conaffinity="0" material="metal"/>
-    )" << Camera("wrist", {0.05, 0.0, 0.085}, {-0.005, 0.0, -0.03}, 65) << R"(
+    )"
+    << Camera("wrist", {0.05, 0.0, 0.085}, {-0.005, 0.0, -0.03}, 65) << R"(
     <body name="finger_left">
-      <joint name="fl" type="slide" axis="0 1 0" range="0 )" << kFingerTravel << R"(" damping="8"/>
+      <joint name="fl" type="slide" axis="0 1 0" range="0 )"
+    << kFingerTravel << R"(" damping="8"/>
       <geom name="finger_left" class="finger" pos="0 0.005 0.02"/>
     </body>
     <body name="finger_right">
-      <joint name="fr" type="slide" axis="0 -1 0" range="0 )" << kFingerTravel << R"(" damping="8"/>
+      <joint name="fr" type="slide" axis="0 -1 0" range="0 )"
+    << kFingerTravel << R"(" damping="8"/>
       <geom name="finger_right" class="finger" pos="0 -0.005 0.02"/>
     </body>
   </body>
@@ -197,8 +206,8 @@ std::string BuildMjcf(TaskKind task, Variant variant, int image_size_hint) {
   }
   if (task == TaskKind::kPush) {
     x << R"(  <body name="target" mocap="true" pos="0 0 0.0005">
-    <geom name="target" type="cylinder" size=")" << kPushTargetRadius
-      << R"( 0.0005" rgba="0.15 0.7 0.25 1" contype="0" conaffinity="0"/>
+    <geom name="target" type="cylinder" size=")"
+      << kPushTargetRadius << R"( 0.0005" rgba="0.15 0.7 0.25 1" contype="0" conaffinity="0"/>
   </body>
 )";
   }
@@ -217,8 +226,10 @@ std::string BuildMjcf(TaskKind task, Variant variant, int image_size_hint) {
   <position name="ax" joint="gx" kp="2000" ctrlrange="-0.3 0.3" forcerange="-80 80"/>
   <position name="ay" joint="gy" kp="2000" ctrlrange="-0.3 0.3" forcerange="-80 80"/>
   <position name="az" joint="gz" kp="2000" ctrlrange="0 0.45" forcerange="-80 80"/>
-  <position name="afl" joint="fl" kp="300" ctrlrange="0 )" << kFingerTravel << R"(" forcerange="-12 12"/>
-  <position name="afr" joint="fr" kp="300" ctrlrange="0 )" << kFingerTravel << R"(" forcerange="-12 12"/>
+  <position name="afl" joint="fl" kp="300" ctrlrange="0 )"
+    << kFingerTravel << R"(" forcerange="-12 12"/>
+  <position name="afr" joint="fr" kp="300" ctrlrange="0 )"
+    << kFingerTravel << R"(" forcerange="-12 12"/>
 </actuator>
 </mujoco>
 )";

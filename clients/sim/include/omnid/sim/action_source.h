@@ -34,7 +34,8 @@ struct EpisodeInfo {
   std::string task;       ///< "lift", "stack", "push".
   std::string variant;    ///< "nominal", ...
   int episode_index = 0;  ///< index within the run.
-  std::uint64_t seed = 0; ///< the episode's reset seed; sources derive their own randomness from it.
+  std::uint64_t seed =
+      0;  ///< the episode's reset seed; sources derive their own randomness from it.
   int max_steps = 0;
 };
 

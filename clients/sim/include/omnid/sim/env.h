@@ -2,14 +2,14 @@
 // stepped at 10 Hz with absolute position targets, observed through cameras and proprioception.
 #pragma once
 
+#include <mujoco/mujoco.h>
+
 #include <array>
 #include <cstdint>
 #include <memory>
 #include <random>
 #include <string>
 #include <vector>
-
-#include <mujoco/mujoco.h>
 
 #include "omnid/sim/action_source.h"
 #include "omnid/sim/observation.h"

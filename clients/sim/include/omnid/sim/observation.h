@@ -23,7 +23,7 @@ struct CameraView {
   /// 4x4 row-major world-from-camera transform, OpenCV camera axes: x right, y down, z forward.
   std::array<double, 16> world_from_camera{};
   std::vector<std::uint8_t> rgb;  ///< height x width x 3, uint8.
-  std::vector<float> depth;       ///< height x width, metres along the optical axis (z); 0 = no reading.
+  std::vector<float> depth;  ///< height x width, metres along the optical axis (z); 0 = no reading.
 };
 
 /// Pose of a task object in world coordinates; quaternion is (w, x, y, z) as in MuJoCo.
@@ -35,12 +35,12 @@ struct ObjectPose {
 
 /// Everything observed at one control step, taken before that step's action is applied.
 struct ObservationFrame {
-  int step = 0;       ///< control step index within the episode.
-  double time = 0;    ///< simulated seconds since reset.
-  std::vector<CameraView> views;        ///< empty when the episode runs without rendering.
-  std::array<float, 3> eef_pos{};       ///< grip point (between the fingertips), world metres.
-  float gripper = 0;                    ///< finger opening, metres (0 closed .. 0.08 open).
-  std::vector<ObjectPose> objects;      ///< privileged state; never sent to a policy server.
+  int step = 0;                     ///< control step index within the episode.
+  double time = 0;                  ///< simulated seconds since reset.
+  std::vector<CameraView> views;    ///< empty when the episode runs without rendering.
+  std::array<float, 3> eef_pos{};   ///< grip point (between the fingertips), world metres.
+  float gripper = 0;                ///< finger opening, metres (0 closed .. 0.08 open).
+  std::vector<ObjectPose> objects;  ///< privileged state; never sent to a policy server.
 
   /// The proprio vector a policy sees: eef_pos (3) then gripper (1).
   std::array<float, 4> Proprio() const { return {eef_pos[0], eef_pos[1], eef_pos[2], gripper}; }

@@ -2,11 +2,10 @@
 #pragma once
 
 #include <memory>
-#include <string>
-#include <vector>
-
 #include <opencv2/core.hpp>
 #include <opencv2/videoio.hpp>
+#include <string>
+#include <vector>
 
 #include "omnid/sim/observation.h"
 
@@ -15,7 +14,8 @@ namespace omnid::sim {
 /// One BGR image: each camera's RGB in a row, and its depth (turbo colour map over 0.2-1.3 m,
 /// missing readings black) below when with_depth. Each pixel is scaled by `scale` (nearest).
 /// Labels name the cameras when `label` is not empty (it is written first).
-cv::Mat ComposeViews(const ObservationFrame& frame, int scale, bool with_depth, const std::string& label = "");
+cv::Mat ComposeViews(const ObservationFrame& frame, int scale, bool with_depth,
+                     const std::string& label = "");
 
 /// Stacks images (same width) vertically, or pads narrower ones.
 cv::Mat StackRows(const std::vector<cv::Mat>& rows);

@@ -1,17 +1,17 @@
 // Offscreen rendering of a MuJoCo model's cameras into RGB and metric depth (OSMesa or EGL).
 #pragma once
 
+#include <mujoco/mujoco.h>
+
 #include <memory>
 #include <string>
-
-#include <mujoco/mujoco.h>
 
 #include "omnid/sim/observation.h"
 
 namespace omnid::sim {
 
-/// Owns one GL context (OSMesa or EGL) and one MuJoCo render context for one model. Thread contract: the
-/// renderer is bound to the thread that created it; create one per worker thread.
+/// Owns one GL context (OSMesa or EGL) and one MuJoCo render context for one model. Thread
+/// contract: the renderer is bound to the thread that created it; create one per worker thread.
 class OffscreenRenderer {
  public:
   /// Fails (nullptr, *error set) when no GL context can be created or the model's offscreen buffer

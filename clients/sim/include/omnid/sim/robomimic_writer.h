@@ -4,10 +4,9 @@
 
 #include <cstdint>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
-
-#include <nlohmann/json.hpp>
 
 #include "omnid/sim/action_source.h"
 #include "omnid/sim/observation.h"
@@ -16,9 +15,9 @@ namespace omnid::sim {
 
 /// One recorded episode: frames[t] is what was observed when actions[t] was chosen.
 struct Demonstration {
-  std::vector<ObservationFrame> frames;       ///< with images
+  std::vector<ObservationFrame> frames;  ///< with images
   std::vector<Action> actions;
-  std::vector<std::vector<double>> states;    ///< TabletopEnv::State() per step
+  std::vector<std::vector<double>> states;  ///< TabletopEnv::State() per step
   std::uint64_t seed = 0;
   bool success = false;
 };
@@ -29,8 +28,10 @@ class RobomimicWriter {
  public:
   /// Creates (truncates) `path`. env_args becomes data.attrs["env_args"] (JSON text);
   /// `settings` are written as data attributes one by one (numbers, strings, arrays of numbers).
-  static std::unique_ptr<RobomimicWriter> Create(const std::string& path, const nlohmann::json& env_args,
-                                                 const nlohmann::json& settings, std::string* error);
+  static std::unique_ptr<RobomimicWriter> Create(const std::string& path,
+                                                 const nlohmann::json& env_args,
+                                                 const nlohmann::json& settings,
+                                                 std::string* error);
   ~RobomimicWriter();
   RobomimicWriter(const RobomimicWriter&) = delete;
   RobomimicWriter& operator=(const RobomimicWriter&) = delete;

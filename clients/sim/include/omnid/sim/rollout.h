@@ -35,8 +35,8 @@ struct EpisodeResult {
   int index = 0;
   std::uint64_t seed = 0;
   bool success = false;
-  int length = 0;              ///< control steps taken
-  std::string error;           ///< set when the source or renderer failed
+  int length = 0;                  ///< control steps taken
+  std::string error;               ///< set when the source or renderer failed
   std::vector<double> latency_ms;  ///< one entry per ActionSource::next call
 };
 

@@ -12,8 +12,8 @@
 namespace omnid::sim {
 
 struct ExpertOptions {
-  double action_noise = 0.002;   ///< std of Gaussian noise on the xyz targets, metres.
-  bool randomize = true;         ///< randomize durations and heights (false: fixed mid values).
+  double action_noise = 0.002;  ///< std of Gaussian noise on the xyz targets, metres.
+  bool randomize = true;        ///< randomize durations and heights (false: fixed mid values).
 };
 
 class ScriptedExpert final : public ActionSource {
@@ -29,8 +29,21 @@ class ScriptedExpert final : public ActionSource {
 
  private:
   enum class Phase {
-    kStart, kApproach, kDescend, kClose, kLift, kCarry, kLower, kOpen, kRetreat, kWait,
-    kRise, kPushApproach, kPushDescend, kPush, kDone
+    kStart,
+    kApproach,
+    kDescend,
+    kClose,
+    kLift,
+    kCarry,
+    kLower,
+    kOpen,
+    kRetreat,
+    kWait,
+    kRise,
+    kPushApproach,
+    kPushDescend,
+    kPush,
+    kDone
   };
   using Vec3 = std::array<double, 3>;
   void Begin(Phase phase, const ObservationFrame& frame);
@@ -43,7 +56,7 @@ class ScriptedExpert final : public ActionSource {
   ExpertOptions options_;
   std::mt19937_64 rng_;
   Phase phase_ = Phase::kStart;
-  Vec3 target_{};   // last commanded xyz (noise-free)
+  Vec3 target_{};  // last commanded xyz (noise-free)
   Vec3 from_{}, goal_{};
   int t_ = 0, steps_ = 0;
   double gripper_ = -1;

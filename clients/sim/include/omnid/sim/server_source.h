@@ -10,15 +10,17 @@
 namespace omnid::sim {
 
 struct ServerSourceOptions {
-  std::string target;                    ///< HOST:PORT of omnid-server
-  std::string policy;                    ///< policy name
-  std::map<std::string, double> weights; ///< expert weights for every request (empty: server decides)
-  std::string profile;                   ///< named weight profile (empty: none)
-  std::string robot_id = "omnid-sim";    ///< per worker: robot_id + "-" + worker index
+  std::string target;  ///< HOST:PORT of omnid-server
+  std::string policy;  ///< policy name
+  std::map<std::string, double>
+      weights;                         ///< expert weights for every request (empty: server decides)
+  std::string profile;                 ///< named weight profile (empty: none)
+  std::string robot_id = "omnid-sim";  ///< per worker: robot_id + "-" + worker index
 };
 
 /// Parses "name=w,name=w" (weights must be finite numbers, names unique). Empty text gives {}.
-bool ParseWeights(const std::string& text, std::map<std::string, double>* weights, std::string* error);
+bool ParseWeights(const std::string& text, std::map<std::string, double>* weights,
+                  std::string* error);
 
 /// A factory of gRPC-backed sources, or an empty function and *error when it cannot be made
 /// (today: always, "not built yet").

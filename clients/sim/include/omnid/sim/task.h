@@ -19,7 +19,8 @@ enum class Variant {
   kCameraShift,  ///< fixed cameras moved 1-3 cm and 1.5-4 degrees, the wrist camera less.
   kDistractors,  ///< extra loose objects on the table.
   kObjectColor,  ///< cube colours shifted in hue and brightness.
-  kDepthNoise,   ///< depth noise growing with distance, dropped pixels (depth 0) at edges and at random.
+  kDepthNoise,   ///< depth noise growing with distance, dropped pixels (depth 0) at edges and at
+                 ///< random.
 };
 
 std::optional<TaskKind> ParseTask(std::string_view name);
