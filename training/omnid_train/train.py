@@ -56,6 +56,12 @@ def parse_args(argv=None):
     ap.add_argument("--down-dims", default=None, help="U-Net widths, e.g. 48,96,192")
     ap.add_argument("--kernel-size", type=int, default=None)
     ap.add_argument("--step-embed-dim", type=int, default=None)
+    ap.add_argument("--image-size", default=None, help="HxW the server resizes images to, e.g. 84x84")
+    ap.add_argument("--crop", default=None, help="HxW crop, e.g. 76x76")
+    ap.add_argument("--rgb-widths", default=None, help="ResNet widths, e.g. 16,32,64")
+    ap.add_argument("--num-kp", type=int, default=None, help="spatial-softmax keypoints")
+    ap.add_argument("--feature-dim", type=int, default=None, help="per-camera / point-cloud feature size")
+    ap.add_argument("--pointnet-channels", default=None, help="e.g. 32,64,128")
     ap.add_argument("--num-points", type=int, default=None)
     ap.add_argument("--bounds", default=None, help="xmin,ymin,zmin,xmax,ymax,zmax (metres, world)")
     ap.add_argument("--extra-keys", default="",
@@ -84,6 +90,20 @@ def build_config(a, data_path: str) -> ExpertConfig:
         cfg.unet.kernel_size = a.kernel_size
     if a.step_embed_dim:
         cfg.unet.diffusion_step_embed_dim = a.step_embed_dim
+    ints = lambda text: [int(x) for x in text.split(",")]  # noqa: E731
+    hw = lambda text: [int(x) for x in text.lower().split("x")]  # noqa: E731
+    if a.image_size:
+        cfg.rgb.image_height, cfg.rgb.image_width = hw(a.image_size)
+    if a.crop:
+        cfg.rgb.crop_height, cfg.rgb.crop_width = hw(a.crop)
+    if a.rgb_widths:
+        cfg.rgb.backbone_widths = ints(a.rgb_widths)
+    if a.num_kp:
+        cfg.rgb.num_kp = a.num_kp
+    if a.feature_dim:
+        cfg.rgb.feature_dim = cfg.pointcloud.feature_dim = a.feature_dim
+    if a.pointnet_channels:
+        cfg.pointcloud.pointnet_channels = ints(a.pointnet_channels)
     if a.num_points:
         cfg.pointcloud.num_points = a.num_points
     if a.bounds:
