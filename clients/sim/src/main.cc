@@ -22,6 +22,18 @@ using nlohmann::json;
 
 namespace {
 
+// The first episode error, so that a broken renderer or source is not only a count.
+void ReportFirstError(const sim::RolloutSummary& s) {
+  for (const auto& e : s.episodes) {
+    if (!e.error.empty()) {
+      std::cerr << "omnid-sim: " << s.failed_with_error
+                << " episode(s) failed with an error; first (episode " << e.index
+                << "): " << e.error << "\n";
+      return;
+    }
+  }
+}
+
 constexpr const char* kUsage = R"(usage: omnid-sim <command> [options]
 
 commands:
@@ -220,6 +232,7 @@ int Demos(const Args& a) {
   DemoRecorder recorder(writer.get(), n, keep_failed);
   const sim::RolloutSummary s = sim::RunRollouts(
       env, [&](int) { return std::make_unique<sim::ScriptedExpert>(env.task); }, opt, &recorder);
+  ReportFirstError(s);
   if (!recorder.error().empty()) throw std::runtime_error(recorder.error());
   const int written = writer->demos_written();
   if (!writer->Close(&error)) throw std::runtime_error(error);
@@ -324,6 +337,7 @@ int Rollout(const Args& a) {
   FirstEpisodeRecorder recorder(a.Get("video"), a.Get("frames"));
   const bool record = a.Has("video") || a.Has("frames");
   const sim::RolloutSummary s = sim::RunRollouts(env, factory, opt, record ? &recorder : nullptr);
+  ReportFirstError(s);
   std::string error;
   if (record && !recorder.Finish(&error)) throw std::runtime_error(error);
 
