@@ -24,7 +24,7 @@ from .export import save_expert
 from .policy import DiffusionPolicy
 
 # Steps and batch size per modality that fit 90 minutes on 2 CPU cores (docs/training.md, timings).
-DEFAULT_STEPS = {"state": 10000, "rgb": 3000, "depth": 4000, "pointcloud": 4000}
+DEFAULT_STEPS = {"state": 8000, "rgb": 3000, "depth": 4000, "pointcloud": 4000}
 DEFAULT_BATCH = {"state": 256, "rgb": 64, "depth": 64, "pointcloud": 64}
 CHECKPOINT = "checkpoint.pt"
 LOG = "train_log.csv"
