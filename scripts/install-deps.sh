@@ -11,7 +11,7 @@ packages=(
   libeigen3-dev libopencv-dev libyaml-cpp-dev prometheus-cpp-dev nlohmann-json3-dev
   libsqlite3-dev libgtest-dev libgmock-dev
   # simulator
-  libmujoco-dev libqhull-dev libosmesa6-dev libhdf5-dev
+  libmujoco-dev libqhull-dev libosmesa6-dev libegl-dev libhdf5-dev
   # training and the Python client
   python3-torch python3-numpy python3-h5py python3-matplotlib python3-tqdm python3-yaml
   python3-grpcio python3-protobuf python3-pytest libopenblas0-pthread

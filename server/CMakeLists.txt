@@ -9,6 +9,8 @@ add_library(omnid_server_core STATIC
   engine/policy.cc
   engine/engine.cc
   metrics/metrics.cc
+  experiment/experiment.cc
+  experiment/outcome_store.cc
   service/policy_service.cc)
 target_include_directories(omnid_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
                                                     ${CMAKE_SOURCE_DIR}/plugins/sdk)
@@ -16,7 +18,7 @@ target_link_libraries(omnid_server_core PUBLIC
   omnid_proto gRPC::grpc++ yaml-cpp Eigen3::Eigen
   opencv_core opencv_imgproc opencv_imgcodecs
   prometheus-cpp::core prometheus-cpp::pull
-  Threads::Threads ${CMAKE_DL_LIBS})
+  SQLite::SQLite3 Threads::Threads ${CMAKE_DL_LIBS})
 omnid_warnings(omnid_server_core)
 
 add_executable(omnid-server main.cc)

@@ -16,6 +16,7 @@
 #include "config/server_config.h"
 #include "engine/engine.h"
 #include "engine/policy.h"
+#include "experiment/experiment.h"
 #include "metrics/metrics.h"
 #include "service/policy_service.h"
 
@@ -125,6 +126,29 @@ int main(int argc, char** argv) {
     }
     std::cout << "omnid-server: loaded policy '" << p->name() << "' (" << p->num_experts() << " experts)" << std::endl;
     policies[p->name()] = std::move(p);
+  }
+  std::unique_ptr<omnid::ExperimentRegistry> experiments;
+  if (omnid::Status s = omnid::ExperimentRegistry::Create(config.experiment_files, config.outcomes_db, policies,
+                                                          &metrics, &experiments);
+      !s.ok()) {
+    std::cerr << "omnid-server: cannot load experiments: " << s.message() << "\n";
+    server->Shutdown(std::chrono::system_clock::now());
+    engine.Stop();
+    return 1;
+  }
+  if (!config.experiment_files.empty()) {
+    omnid::ExperimentRegistry* reg = experiments.get();
+    engine.SetArmResolver([reg](const omnid::Policy& p, const omnid::v1::PredictRequest& r, bool* in_arm,
+                                std::vector<float>* w, std::string* e, std::string* a) {
+      return reg->ResolveArm(p, r, in_arm, w, e, a);
+    });
+    omnid::ExperimentHandlers h;
+    h.report = [reg](const auto& r, auto* out) { return reg->ReportOutcome(r, out); };
+    h.get = [reg](const auto& r, auto* out) { return reg->GetExperiment(r, out); };
+    h.latency = [reg](const std::string& e, const std::string& a, double ms) { reg->RecordLatency(e, a, ms); };
+    service.SetExperimentHandlers(std::move(h));
+    std::cout << "omnid-server: " << config.experiment_files.size() << " experiments, outcomes in "
+              << (config.outcomes_db.empty() ? std::string("memory") : config.outcomes_db) << std::endl;
   }
   metrics.PoliciesLoaded(int(policies.size()));
   engine.SetPolicies(std::move(policies));

@@ -15,7 +15,8 @@ add_executable(omnid_unit_tests
   unit/weights_test.cc
   unit/observation_test.cc
   unit/config_test.cc
-  unit/engine_test.cc)
+  unit/engine_test.cc
+  unit/experiment_test.cc)
 target_link_libraries(omnid_unit_tests PRIVATE omnid_server_core GTest::gtest_main)
 target_compile_definitions(omnid_unit_tests PRIVATE
   OMNID_PLUGIN_DIR="${OMNID_PLUGIN_OUTPUT_DIR}"

@@ -1,5 +1,7 @@
 #include "config/server_config.h"
 
+#include "config/yaml_reader.h"
+
 #include <yaml-cpp/yaml.h>
 
 #include <algorithm>
@@ -11,116 +13,14 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// Reads typed values out of one YAML file; every failure throws ConfigError naming file and key.
-class Reader {
- public:
-  explicit Reader(std::string file) : file_(std::move(file)) {
-    try {
-      root_ = YAML::LoadFile(file_);
-    } catch (const YAML::BadFile&) {
-      throw ConfigError(file_ + ": cannot read file");
-    } catch (const YAML::Exception& e) {
-      throw ConfigError(file_ + ": not valid YAML: " + e.what());
-    }
-    if (!root_.IsMap()) throw ConfigError(file_ + ": expected a mapping at the top level");
-  }
-
-  const YAML::Node& root() const { return root_; }
-  const std::string& file() const { return file_; }
-  std::string dir() const { return fs::path(file_).parent_path().string(); }
-
-  [[noreturn]] void Fail(const std::string& key, const std::string& expected,
-                         const YAML::Node& got) const {
-    std::string shown = "nothing";
-    if (got && got.IsScalar()) shown = "'" + got.Scalar() + "'";
-    else if (got && got.IsSequence()) shown = "a list";
-    else if (got && got.IsMap()) shown = "a mapping";
-    throw ConfigError(file_ + ": key '" + key + "': expected " + expected + ", got " + shown);
-  }
-
-  void OnlyKeys(const YAML::Node& map, const std::string& where,
-                const std::set<std::string>& allowed) const {
-    for (const auto& kv : map) {
-      const std::string k = kv.first.as<std::string>();
-      if (!allowed.count(k)) {
-        std::string list;
-        for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
-        throw ConfigError(file_ + ": unknown key '" + (where.empty() ? k : where + "." + k) +
-                          "' (expected one of: " + list + ")");
-      }
-    }
-  }
-
-  std::string String(const YAML::Node& n, const std::string& key) const {
-    if (!n || !n.IsScalar()) Fail(key, "a string", n);
-    return n.Scalar();
-  }
-  long long Int(const YAML::Node& n, const std::string& key, long long lo, long long hi) const {
-    long long v = 0;
-    try {
-      if (!n || !n.IsScalar()) throw YAML::Exception(YAML::Mark(), "");
-      v = n.as<long long>();
-    } catch (const YAML::Exception&) {
-      Fail(key, "an integer", n);
-    }
-    if (v < lo || v > hi)
-      Fail(key, "an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]", n);
-    return v;
-  }
-  double Double(const YAML::Node& n, const std::string& key) const {
-    try {
-      if (n && n.IsScalar()) return n.as<double>();
-    } catch (const YAML::Exception&) {
-    }
-    Fail(key, "a number", n);
-  }
-  bool Bool(const YAML::Node& n, const std::string& key) const {
-    try {
-      if (n && n.IsScalar()) return n.as<bool>();
-    } catch (const YAML::Exception&) {
-    }
-    Fail(key, "true or false", n);
-  }
-  std::vector<std::string> Strings(const YAML::Node& n, const std::string& key) const {
-    if (n && n.IsScalar()) return {n.Scalar()};
-    if (!n || !n.IsSequence()) Fail(key, "a list of strings", n);
-    std::vector<std::string> out;
-    for (size_t i = 0; i < n.size(); ++i) out.push_back(String(n[i], key + "[" + std::to_string(i) + "]"));
-    return out;
-  }
-  WeightMap Weights(const YAML::Node& n, const std::string& key) const {
-    if (!n || !n.IsMap()) Fail(key, "a mapping of expert name to weight", n);
-    WeightMap out;
-    for (const auto& kv : n) {
-      const std::string name = kv.first.as<std::string>();
-      out[name] = float(Double(kv.second, key + "." + name));
-    }
-    return out;
-  }
-  // A path relative to this file's folder.
-  std::string Path(const YAML::Node& n, const std::string& key) const {
-    const std::string p = String(n, key);
-    return Resolve(p);
-  }
-  std::string Resolve(const std::string& p) const {
-    fs::path path(p);
-    if (path.is_relative()) path = fs::path(dir()) / path;
-    return path.lexically_normal().string();
-  }
-
- private:
-  std::string file_;
-  YAML::Node root_;
-};
-
 std::string PluginOf(const std::string& yaml_file, const std::string& what) {
-  Reader r(yaml_file);
+  YamlReader r(yaml_file);
   return r.String(r.root()["plugin"], "plugin");
 }
 
 void ParsePolicy(const std::string& path, const std::string& model_repository,
                  PolicyConfig* p) {
-  Reader r(path);
+  YamlReader r(path);
   const YAML::Node& y = r.root();
   r.OnlyKeys(y, "", {"name", "experts", "weights", "profiles", "sampler", "composition", "gate",
                      "n_action_steps", "default_experiment", "description"});
@@ -224,7 +124,7 @@ Status LoadPolicyConfig(const std::string& path, const std::string& model_reposi
 
 Status LoadServerConfig(const std::string& path, ServerConfig* out) {
   try {
-    Reader r(path);
+    YamlReader r(path);
     const YAML::Node& y = r.root();
     r.OnlyKeys(y, "", {"listen", "metrics_listen", "plugin_dirs", "model_repository", "policies",
                        "experiments", "outcomes_db", "batching", "threads", "limits"});

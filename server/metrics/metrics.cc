@@ -16,6 +16,9 @@ struct Metrics::Families {
   pm::Family<pm::Counter>* expert_calls;
   pm::Family<pm::Histogram>* expert_batch;
   pm::Family<pm::Histogram>* tick_rows;
+  pm::Family<pm::Counter>* exp_requests;
+  pm::Family<pm::Counter>* exp_outcomes;
+  pm::Family<pm::Counter>* exp_reward;
   pm::Gauge* inflight;
   pm::Gauge* policies;
 };
@@ -47,6 +50,18 @@ Metrics::Metrics() : registry_(std::make_shared<pm::Registry>()), f_(new Familie
                        .Name("omnid_engine_tick_rows")
                        .Help("Requests advanced by one engine tick")
                        .Register(*registry_);
+  f_->exp_requests = &pm::BuildCounter()
+                          .Name("omnid_experiment_requests_total")
+                          .Help("Predict requests served under an experiment arm")
+                          .Register(*registry_);
+  f_->exp_outcomes = &pm::BuildCounter()
+                          .Name("omnid_experiment_outcomes_total")
+                          .Help("Reported episode outcomes by experiment, arm and outcome")
+                          .Register(*registry_);
+  f_->exp_reward = &pm::BuildCounter()
+                        .Name("omnid_experiment_reward_total")
+                        .Help("Sum of reported rewards by experiment and arm")
+                        .Register(*registry_);
   f_->inflight = &pm::BuildGauge()
                       .Name("omnid_inflight_requests")
                       .Help("Requests accepted and not yet answered")
@@ -95,5 +110,16 @@ void Metrics::InflightAdd(double delta) { f_->inflight->Increment(delta); }
 void Metrics::EngineRows(int rows) { f_->tick_rows->Add({}, kBatchBuckets).Observe(rows); }
 
 void Metrics::PoliciesLoaded(int n) { f_->policies->Set(n); }
+
+void Metrics::ExperimentRequest(const std::string& experiment, const std::string& arm) {
+  f_->exp_requests->Add({{"experiment", experiment}, {"arm", arm}}).Increment();
+}
+
+void Metrics::ExperimentOutcome(const std::string& experiment, const std::string& arm, bool success,
+                                double reward) {
+  f_->exp_outcomes->Add({{"experiment", experiment}, {"arm", arm}, {"outcome", success ? "success" : "failure"}})
+      .Increment();
+  f_->exp_reward->Add({{"experiment", experiment}, {"arm", arm}}).Increment(reward);
+}
 
 }  // namespace omnid

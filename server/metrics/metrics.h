@@ -30,6 +30,9 @@ class Metrics {
   void InflightAdd(double delta);
   void EngineRows(int rows);  // rows advanced in one engine tick
   void PoliciesLoaded(int n);
+  // Per experiment and arm, so several replicas can be summed.
+  void ExperimentRequest(const std::string& experiment, const std::string& arm);
+  void ExperimentOutcome(const std::string& experiment, const std::string& arm, bool success, double reward);
 
  private:
   struct Families;

@@ -14,12 +14,17 @@ Engine::Clock::time_point SteadyDeadline(const grpc::CallbackServerContext* ctx)
   return Engine::Clock::now() + std::chrono::duration_cast<Engine::Clock::duration>(left);
 }
 
+void RecordArmLatency(const ExperimentHandlers& h, const v1::PredictResponse& r) {
+  if (h.latency && !r.arm().empty()) h.latency(r.experiment(), r.arm(), double(r.timings().total_us()) / 1000.0);
+}
+
 // One robot's StreamPredict session: it keeps the robot's observation history, so each request
 // may carry only its newest observation. One request is in flight at a time; an error ends the
 // stream with that status.
 class StreamSession final : public grpc::ServerBidiReactor<v1::PredictRequest, v1::PredictResponse> {
  public:
-  StreamSession(grpc::CallbackServerContext* ctx, Engine* engine) : ctx_(ctx), engine_(engine) {
+  StreamSession(grpc::CallbackServerContext* ctx, Engine* engine, const ExperimentHandlers* experiments)
+      : ctx_(ctx), engine_(engine), experiments_(experiments) {
     StartRead(&request_);
   }
 
@@ -61,6 +66,7 @@ class StreamSession final : public grpc::ServerBidiReactor<v1::PredictRequest, v
                         Finish(ToGrpc(s));
                         return;
                       }
+                      RecordArmLatency(*experiments_, response_);
                       StartWrite(&response_);
                     });
   }
@@ -80,6 +86,7 @@ class StreamSession final : public grpc::ServerBidiReactor<v1::PredictRequest, v
  private:
   grpc::CallbackServerContext* ctx_;
   Engine* engine_;
+  const ExperimentHandlers* experiments_;
   v1::PredictRequest request_, full_;
   v1::PredictResponse response_;
   std::string policy_name_, history_policy_, episode_id_;
@@ -99,13 +106,16 @@ grpc::ServerUnaryReactor* PolicyService::Predict(grpc::CallbackServerContext* ct
                                                  v1::PredictResponse* response) {
   auto* reactor = ctx->DefaultReactor();
   engine_->Submit(request, response, SteadyDeadline(ctx), [ctx] { return ctx->IsCancelled(); },
-                  [reactor](const Status& s) { reactor->Finish(ToGrpc(s)); });
+                  [this, reactor, response](const Status& s) {
+                    if (s.ok()) RecordArmLatency(experiments_, *response);
+                    reactor->Finish(ToGrpc(s));
+                  });
   return reactor;
 }
 
 grpc::ServerBidiReactor<v1::PredictRequest, v1::PredictResponse>* PolicyService::StreamPredict(
     grpc::CallbackServerContext* ctx) {
-  return new StreamSession(ctx, engine_);
+  return new StreamSession(ctx, engine_, &experiments_);
 }
 
 grpc::ServerUnaryReactor* PolicyService::ListPolicies(grpc::CallbackServerContext* ctx,

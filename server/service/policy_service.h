@@ -17,6 +17,8 @@ grpc::Status ToGrpc(const Status& s);
 struct ExperimentHandlers {
   std::function<Status(const v1::ReportOutcomeRequest&, v1::ReportOutcomeResponse*)> report;
   std::function<Status(const v1::GetExperimentRequest&, v1::ExperimentReport*)> get;
+  // Called with each answered request under an arm: its total latency.
+  std::function<void(const std::string& experiment, const std::string& arm, double ms)> latency;
 };
 
 class PolicyService final : public v1::PolicyService::CallbackService {

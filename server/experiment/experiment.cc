@@ -1,0 +1,438 @@
+#include "experiment/experiment.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+#include "config/yaml_reader.h"
+
+namespace omnid {
+namespace {
+
+// Wilson score interval for k successes in n trials, 95%.
+std::pair<double, double> Wilson(int64_t k, int64_t n) {
+  if (n == 0) return {0.0, 1.0};
+  const double z = 1.959963984540054, p = double(k) / double(n), z2 = z * z, nn = double(n);
+  const double centre = (p + z2 / (2 * nn)) / (1 + z2 / nn);
+  const double half = z * std::sqrt(p * (1 - p) / nn + z2 / (4 * nn * nn)) / (1 + z2 / nn);
+  return {std::max(0.0, centre - half), std::min(1.0, centre + half)};
+}
+
+// Two-sided p-value of the pooled two-proportion z-test.
+double TwoProportionP(int64_t k1, int64_t n1, int64_t k2, int64_t n2) {
+  if (n1 == 0 || n2 == 0) return 1.0;
+  const double p = double(k1 + k2) / double(n1 + n2);
+  const double se = std::sqrt(p * (1 - p) * (1.0 / double(n1) + 1.0 / double(n2)));
+  if (se == 0) return 1.0;
+  const double z = (double(k1) / double(n1) - double(k2) / double(n2)) / se;
+  return std::erfc(std::abs(z) / std::sqrt(2.0));
+}
+
+// Gamma(shape, 1) by Marsaglia-Tsang; Beta from two gammas.
+double Gamma(double shape, std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> uni(1e-12, 1.0);
+  std::normal_distribution<double> norm;
+  if (shape < 1.0) return Gamma(shape + 1.0, rng) * std::pow(uni(rng), 1.0 / shape);
+  const double d = shape - 1.0 / 3.0, c = 1.0 / std::sqrt(9.0 * d);
+  for (;;) {
+    double x, v;
+    do {
+      x = norm(rng);
+      v = 1.0 + c * x;
+    } while (v <= 0);
+    v = v * v * v;
+    const double u = uni(rng);
+    if (std::log(u) < 0.5 * x * x + d - d * v + d * std::log(v)) return d * v;
+  }
+}
+
+double Beta(double a, double b, std::mt19937_64& rng) {
+  const double x = Gamma(a, rng), y = Gamma(b, rng);
+  return x / (x + y);
+}
+
+double Percentile(std::vector<double> v, double q) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  return v[std::min(v.size() - 1, size_t(q * double(v.size() - 1) + 0.5))];
+}
+
+constexpr size_t kLatencyWindow = 2048;
+
+}  // namespace
+
+uint64_t StableHash(const std::string& s) {
+  uint64_t h = 14695981039346656037ull;  // FNV-1a 64 offset basis
+  for (unsigned char c : s) {
+    h ^= c;
+    h *= 1099511628211ull;
+  }
+  return h;
+}
+
+Status LoadExperimentConfig(const std::string& path, ExperimentConfig* out) {
+  try {
+    YamlReader r(path);
+    const YAML::Node& y = r.root();
+    r.OnlyKeys(y, "", {"name", "policy", "salt", "arms", "split", "control", "assignment", "mode", "epsilon",
+                       "min_exploration", "description"});
+    ExperimentConfig c;
+    c.file = path;
+    c.name = r.String(y["name"], "name");
+    c.policy = r.String(y["policy"], "policy");
+    c.salt = y["salt"] ? r.String(y["salt"], "salt") : c.name;
+    const YAML::Node arms = y["arms"];
+    if (!arms || !arms.IsMap() || arms.size() < 2) r.Fail("arms", "a mapping of at least two arms", arms);
+    for (const auto& kv : arms) {
+      ArmConfig a;
+      a.name = kv.first.as<std::string>();
+      const std::string key = "arms." + a.name;
+      const YAML::Node& n = kv.second;
+      if (!n.IsMap()) r.Fail(key, "a mapping with weights, profile or gate", n);
+      r.OnlyKeys(n, key, {"weights", "profile", "gate", "split"});
+      const int kinds = int(bool(n["weights"])) + int(bool(n["profile"])) + int(bool(n["gate"]));
+      if (kinds != 1) r.Fail(key, "exactly one of weights, profile or gate", n);
+      if (n["weights"]) a.weights = r.Weights(n["weights"], key + ".weights");
+      if (n["profile"]) a.profile = r.String(n["profile"], key + ".profile");
+      if (n["gate"]) a.gate = r.Bool(n["gate"], key + ".gate");
+      if (n["gate"] && !a.gate) r.Fail(key + ".gate", "true", n["gate"]);
+      if (n["split"]) a.split = r.Double(n["split"], key + ".split");
+      c.arms.push_back(a);
+    }
+    if (const YAML::Node split = y["split"]) {
+      // split: {arm: percent, ...} at the top level, as an alternative to per-arm splits.
+      if (!split.IsMap()) r.Fail("split", "a mapping of arm name to percent", split);
+      for (const auto& kv : split) {
+        const std::string name = kv.first.as<std::string>();
+        auto it = std::find_if(c.arms.begin(), c.arms.end(), [&](const ArmConfig& a) { return a.name == name; });
+        if (it == c.arms.end()) throw ConfigError(path + ": key 'split." + name + "': no arm named '" + name + "'");
+        it->split = r.Double(kv.second, "split." + name);
+      }
+    }
+    double total = 0;
+    for (const auto& a : c.arms) {
+      if (a.split < 0) throw ConfigError(path + ": key 'arms." + a.name + ".split': must be non-negative");
+      total += a.split;
+    }
+    if (total == 0) {
+      for (auto& a : c.arms) a.split = 100.0 / double(c.arms.size());
+    } else if (std::abs(total - 100.0) > 1e-6) {
+      throw ConfigError(path + ": key 'split': the arms' splits sum to " + std::to_string(total) +
+                        ", expected 100");
+    }
+    c.control = y["control"] ? r.String(y["control"], "control") : c.arms[0].name;
+    if (std::none_of(c.arms.begin(), c.arms.end(), [&](const ArmConfig& a) { return a.name == c.control; }))
+      throw ConfigError(path + ": key 'control': no arm named '" + c.control + "'");
+    if (y["assignment"]) {
+      const std::string a = r.String(y["assignment"], "assignment");
+      if (a == "sticky") c.assignment = AssignmentKind::kSticky;
+      else if (a == "per_episode") c.assignment = AssignmentKind::kPerEpisode;
+      else r.Fail("assignment", "sticky or per_episode", y["assignment"]);
+    }
+    if (y["mode"]) {
+      const std::string m = r.String(y["mode"], "mode");
+      if (m == "fixed") c.mode = BanditMode::kFixed;
+      else if (m == "thompson") c.mode = BanditMode::kThompson;
+      else if (m == "epsilon_greedy") c.mode = BanditMode::kEpsilonGreedy;
+      else r.Fail("mode", "fixed, thompson or epsilon_greedy", y["mode"]);
+    }
+    if (y["epsilon"]) c.epsilon = r.Double(y["epsilon"], "epsilon");
+    if (y["min_exploration"]) c.min_exploration = r.Double(y["min_exploration"], "min_exploration");
+    if (c.epsilon < 0 || c.epsilon > 1) r.Fail("epsilon", "a number in [0, 1]", y["epsilon"]);
+    if (c.min_exploration < 0 || c.min_exploration * double(c.arms.size()) > 1)
+      r.Fail("min_exploration", "a share in [0, 1/arms]", y["min_exploration"]);
+    *out = std::move(c);
+  } catch (const ConfigError& e) {
+    return InvalidArgument(e.message);
+  }
+  return Status::Ok();
+}
+
+int ChooseArm(BanditMode mode, const std::vector<ArmStats>& stats, double epsilon, double min_exploration,
+              std::mt19937_64& rng) {
+  const int n = int(stats.size());
+  std::uniform_real_distribution<double> uni(0.0, 1.0);
+  // Every arm keeps a floor of min_exploration of new episodes, whatever the posterior says.
+  if (uni(rng) < min_exploration * double(n)) return int(rng() % uint64_t(n));
+  if (mode == BanditMode::kEpsilonGreedy) {
+    if (uni(rng) < epsilon) return int(rng() % uint64_t(n));
+    int best = 0;
+    double best_rate = -1;
+    for (int i = 0; i < n; ++i) {
+      // Unplayed arms first, so each arm is tried before exploitation starts.
+      const double rate = stats[size_t(i)].episodes == 0
+                              ? 2.0
+                              : double(stats[size_t(i)].successes) / double(stats[size_t(i)].episodes);
+      if (rate > best_rate) best = i, best_rate = rate;
+    }
+    return best;
+  }
+  int best = 0;
+  double best_draw = -1;
+  for (int i = 0; i < n; ++i) {
+    const ArmStats& s = stats[size_t(i)];
+    const double draw = Beta(1.0 + double(s.successes), 1.0 + double(s.episodes - s.successes), rng);
+    if (draw > best_draw) best = i, best_draw = draw;
+  }
+  return best;
+}
+
+Experiment::Experiment(ExperimentConfig config, std::shared_ptr<Policy> policy)
+    : config_(std::move(config)), policy_(std::move(policy)), rng_(StableHash(config_.salt)) {
+  const size_t n = config_.arms.size();
+  stats_.resize(n);
+  latency_ms_.resize(n);
+  latency_next_.resize(n, 0);
+  arm_weights_.resize(n);
+  control_ = ArmIndex(config_.control);
+}
+
+int Experiment::ArmIndex(const std::string& name) const {
+  for (size_t i = 0; i < config_.arms.size(); ++i) {
+    if (config_.arms[i].name == name) return int(i);
+  }
+  return -1;
+}
+
+Status Experiment::Validate() const {
+  const std::string where = config_.file + ": ";
+  auto* self = const_cast<Experiment*>(this);
+  for (size_t i = 0; i < config_.arms.size(); ++i) {
+    const ArmConfig& a = config_.arms[i];
+    const std::string key = "arms." + a.name;
+    if (!a.weights.empty()) {
+      if (Status s = WeightsFromMap(*policy_, a.weights, policy_->composition(), where + "key '" + key + ".weights'",
+                                    &self->arm_weights_[i]);
+          !s.ok())
+        return s;
+    } else if (!a.profile.empty()) {
+      auto it = policy_->profiles().find(a.profile);
+      if (it == policy_->profiles().end())
+        return InvalidArgument(where + "key '" + key + ".profile': policy '" + policy_->name() +
+                               "' has no profile '" + a.profile + "'");
+      self->arm_weights_[i] = it->second;
+    } else if (a.gate && policy_->gate() == nullptr) {
+      return InvalidArgument(where + "key '" + key + ".gate': policy '" + policy_->name() + "' has no gate");
+    }
+  }
+  return Status::Ok();
+}
+
+std::vector<float> Experiment::ArmWeights(int arm) const { return arm_weights_[size_t(arm)]; }
+
+Status Experiment::Assign(const std::string& robot_id, const std::string& episode_id, OutcomeStore* store,
+                          int* arm) {
+  if (robot_id.empty())
+    return InvalidArgument("robot_id: required to join experiment '" + config_.name + "'");
+  std::lock_guard<std::mutex> lock(mu_);
+  const auto key = std::make_pair(robot_id, episode_id);
+  if (auto it = episodes_.find(key); it != episodes_.end()) {
+    *arm = it->second;
+    return Status::Ok();
+  }
+  int chosen;
+  if (config_.mode == BanditMode::kFixed) {
+    const std::string h = config_.salt + "\x1f" + robot_id +
+                          (config_.assignment == AssignmentKind::kPerEpisode ? "\x1f" + episode_id : "");
+    const double bucket = double(StableHash(h) % 1000000ull) / 10000.0;  // [0, 100)
+    double acc = 0;
+    chosen = int(config_.arms.size()) - 1;
+    for (size_t i = 0; i < config_.arms.size(); ++i) {
+      acc += config_.arms[i].split;
+      if (bucket < acc) {
+        chosen = int(i);
+        break;
+      }
+    }
+  } else {
+    chosen = ChooseArm(config_.mode, stats_, config_.epsilon, config_.min_exploration, rng_);
+  }
+  if (Status s = store->Assign({config_.name, robot_id, episode_id, config_.arms[size_t(chosen)].name}); !s.ok())
+    return s;
+  episodes_[key] = chosen;
+  stats_[size_t(chosen)].assigned += 1;
+  *arm = chosen;
+  return Status::Ok();
+}
+
+void Experiment::RecordLatency(int arm, double ms) {
+  std::lock_guard<std::mutex> lock(mu_);
+  auto& ring = latency_ms_[size_t(arm)];
+  if (ring.size() < kLatencyWindow) {
+    ring.push_back(ms);
+  } else {
+    ring[latency_next_[size_t(arm)]++ % kLatencyWindow] = ms;
+  }
+}
+
+Status Experiment::Report(const v1::ReportOutcomeRequest& r, OutcomeStore* store, v1::ReportOutcomeResponse* out,
+                          int* arm) {
+  if (r.robot_id().empty()) return InvalidArgument("robot_id: required");
+  if (!std::isfinite(r.reward()) || r.reward() < 0 || r.reward() > 1)
+    return InvalidArgument("reward: expected a value in [0, 1], got " + std::to_string(r.reward()));
+  for (const auto& [k, v] : r.metrics()) {
+    if (!std::isfinite(v)) return InvalidArgument("metrics[\"" + k + "\"]: non-finite value");
+  }
+  int a;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    auto it = episodes_.find({r.robot_id(), r.episode_id()});
+    a = it == episodes_.end() ? -1 : it->second;
+  }
+  if (a < 0)
+    return Status(StatusCode::kFailedPrecondition, "episode '" + r.episode_id() + "' of robot '" + r.robot_id() +
+                                                        "' never requested an arm of experiment '" + config_.name + "'");
+  std::string metrics = "{";
+  for (const auto& [k, v] : r.metrics()) metrics += (metrics.size() > 1 ? "," : "") + ("\"" + k + "\":" + std::to_string(v));
+  metrics += "}";
+  bool duplicate = false;
+  StoredOutcome o{config_.name, r.robot_id(), r.episode_id(), config_.arms[size_t(a)].name, r.success(), r.reward()};
+  if (Status s = store->Record(o, metrics, &duplicate); !s.ok()) return s;  // committed before counted
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (!duplicate) {
+      stats_[size_t(a)].episodes += 1;
+      stats_[size_t(a)].successes += r.success() ? 1 : 0;
+      stats_[size_t(a)].reward_sum += r.reward();
+    }
+  }
+  out->set_duplicate(duplicate);
+  out->set_arm(config_.arms[size_t(a)].name);
+  *arm = a;
+  return Status::Ok();
+}
+
+void Experiment::Restore(const std::vector<StoredAssignment>& assignments, const std::vector<StoredOutcome>& outcomes) {
+  std::lock_guard<std::mutex> lock(mu_);
+  for (const auto& a : assignments) {
+    const int i = ArmIndex(a.arm);
+    if (i < 0) continue;  // an arm removed from the config since
+    episodes_[{a.robot_id, a.episode_id}] = i;
+    stats_[size_t(i)].assigned += 1;
+  }
+  for (const auto& o : outcomes) {
+    const int i = ArmIndex(o.arm);
+    if (i < 0) continue;
+    stats_[size_t(i)].episodes += 1;
+    stats_[size_t(i)].successes += o.success ? 1 : 0;
+    stats_[size_t(i)].reward_sum += o.reward;
+  }
+}
+
+v1::ExperimentReport Experiment::Summary() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  v1::ExperimentReport r;
+  r.set_name(config_.name);
+  r.set_policy(config_.policy);
+  r.set_mode(config_.mode == BanditMode::kFixed ? "fixed" : config_.mode == BanditMode::kThompson ? "thompson"
+                                                                                                  : "epsilon_greedy");
+  r.set_control_arm(config_.control);
+  int64_t assigned = 0;
+  for (const auto& s : stats_) assigned += s.assigned;
+  const ArmStats& c = stats_[size_t(control_)];
+  for (size_t i = 0; i < config_.arms.size(); ++i) {
+    const ArmStats& s = stats_[i];
+    auto* a = r.add_arms();
+    a->set_name(config_.arms[i].name);
+    a->set_episodes(s.episodes);
+    a->set_successes(s.successes);
+    a->set_success_rate(s.episodes ? double(s.successes) / double(s.episodes) : 0.0);
+    const auto [lo, hi] = Wilson(s.successes, s.episodes);
+    a->set_ci95_low(lo);
+    a->set_ci95_high(hi);
+    a->set_mean_reward(s.episodes ? s.reward_sum / double(s.episodes) : 0.0);
+    a->set_traffic_share(assigned ? double(s.assigned) / double(assigned) : 0.0);
+    a->set_latency_p50_ms(Percentile(latency_ms_[i], 0.50));
+    a->set_latency_p95_ms(Percentile(latency_ms_[i], 0.95));
+    a->set_p_value_vs_control(int(i) == control_ ? 1.0 : TwoProportionP(s.successes, s.episodes, c.successes, c.episodes));
+    const auto& w = arm_weights_[i];
+    for (size_t e = 0; e < w.size(); ++e) (*a->mutable_weights())[policy_->expert(e).name()] = w[e];
+  }
+  return r;
+}
+
+Status ExperimentRegistry::Create(const std::vector<std::string>& files, const std::string& outcomes_db,
+                                  const std::map<std::string, std::shared_ptr<Policy>>& policies, Metrics* metrics,
+                                  std::unique_ptr<ExperimentRegistry>* out) {
+  auto reg = std::make_unique<ExperimentRegistry>();
+  reg->metrics_ = metrics;
+  if (!files.empty()) {
+    if (Status s = OutcomeStore::Open(outcomes_db.empty() ? ":memory:" : outcomes_db, &reg->store_); !s.ok())
+      return s;
+  }
+  for (const auto& f : files) {
+    ExperimentConfig c;
+    if (Status s = LoadExperimentConfig(f, &c); !s.ok()) return s;
+    auto it = policies.find(c.policy);
+    if (it == policies.end())
+      return InvalidArgument(f + ": key 'policy': no policy named '" + c.policy + "'");
+    if (reg->experiments_.count(c.name))
+      return InvalidArgument(f + ": key 'name': experiment '" + c.name + "' is defined twice");
+    auto e = std::make_unique<Experiment>(c, it->second);
+    if (Status s = e->Validate(); !s.ok()) return s;
+    std::vector<StoredAssignment> assignments;
+    std::vector<StoredOutcome> outcomes;
+    if (Status s = reg->store_->LoadAssignments(c.name, &assignments); !s.ok()) return s;
+    if (Status s = reg->store_->LoadOutcomes(c.name, &outcomes); !s.ok()) return s;
+    e->Restore(assignments, outcomes);
+    reg->experiments_[c.name] = std::move(e);
+  }
+  for (const auto& [name, p] : policies) {
+    const std::string& d = p->config().default_experiment;
+    if (d.empty()) continue;
+    auto it = reg->experiments_.find(d);
+    if (it == reg->experiments_.end())
+      return InvalidArgument(p->config().file + ": key 'default_experiment': no experiment named '" + d + "'");
+    if (it->second->config().policy != name)
+      return InvalidArgument(p->config().file + ": key 'default_experiment': experiment '" + d +
+                             "' is for policy '" + it->second->config().policy + "'");
+  }
+  *out = std::move(reg);
+  return Status::Ok();
+}
+
+Status ExperimentRegistry::ResolveArm(const Policy& policy, const v1::PredictRequest& request, bool* in_arm,
+                                      std::vector<float>* weights, std::string* experiment, std::string* arm) {
+  *in_arm = false;
+  const std::string name = !request.experiment().empty() ? request.experiment() : policy.config().default_experiment;
+  if (name.empty()) return Status::Ok();
+  auto it = experiments_.find(name);
+  if (it == experiments_.end()) return NotFound("experiment: no experiment named '" + name + "'");
+  Experiment& e = *it->second;
+  if (e.config().policy != policy.name())
+    return InvalidArgument("experiment: '" + name + "' is an experiment of policy '" + e.config().policy +
+                           "', not of '" + policy.name() + "'");
+  int a = 0;
+  if (Status s = e.Assign(request.robot_id(), request.episode_id(), store_.get(), &a); !s.ok()) return s;
+  *in_arm = true;
+  *weights = e.ArmWeights(a);
+  *experiment = name;
+  *arm = e.config().arms[size_t(a)].name;
+  metrics_->ExperimentRequest(name, *arm);
+  return Status::Ok();
+}
+
+void ExperimentRegistry::RecordLatency(const std::string& experiment, const std::string& arm, double ms) {
+  auto it = experiments_.find(experiment);
+  if (it == experiments_.end()) return;
+  const int a = it->second->ArmIndex(arm);
+  if (a >= 0) it->second->RecordLatency(a, ms);
+}
+
+Status ExperimentRegistry::ReportOutcome(const v1::ReportOutcomeRequest& r, v1::ReportOutcomeResponse* out) {
+  auto it = experiments_.find(r.experiment());
+  if (it == experiments_.end()) return NotFound("experiment: no experiment named '" + r.experiment() + "'");
+  int arm = 0;
+  if (Status s = it->second->Report(r, store_.get(), out, &arm); !s.ok()) return s;
+  if (!out->duplicate()) metrics_->ExperimentOutcome(r.experiment(), out->arm(), r.success(), r.reward());
+  return Status::Ok();
+}
+
+Status ExperimentRegistry::GetExperiment(const v1::GetExperimentRequest& r, v1::ExperimentReport* out) {
+  auto it = experiments_.find(r.name());
+  if (it == experiments_.end()) return NotFound("experiment: no experiment named '" + r.name() + "'");
+  *out = it->second->Summary();
+  return Status::Ok();
+}
+
+}  // namespace omnid

@@ -1,0 +1,122 @@
+// Experiments: A/B tests of expert weightings, per policy and per episode.
+//
+// An Experiment splits a policy's traffic between arms (each arm: weights, a profile, or the
+// policy's gate). Assignment is `sticky` (a stable FNV-1a hash of the experiment's salt and the
+// robot id: the same robot gets the same arm on every replica and across restarts) or
+// `per_episode` (the hash also covers the episode id). In `thompson` and `epsilon_greedy` modes a
+// new episode's arm is chosen by the bandit from the recorded outcomes (never mid-episode), with a
+// minimum exploration share per arm. Episode assignments and outcomes live in an OutcomeStore
+// (SQLite); on start every experiment's state is rebuilt from it.
+//
+// Thread safety: all public methods are thread-safe.
+#pragma once
+
+#include <map>
+#include <memory>
+#include <mutex>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "common/status.h"
+#include "config/server_config.h"
+#include "engine/policy.h"
+#include "experiment/outcome_store.h"
+#include "metrics/metrics.h"
+#include "omnid/v1/policy.pb.h"
+
+namespace omnid {
+
+enum class AssignmentKind { kSticky, kPerEpisode };
+enum class BanditMode { kFixed, kThompson, kEpsilonGreedy };
+
+struct ArmConfig {
+  std::string name;
+  WeightMap weights;    // one of weights, profile, gate
+  std::string profile;
+  bool gate = false;
+  double split = 0;     // percent
+};
+
+struct ExperimentConfig {
+  std::string file;
+  std::string name, policy, salt;
+  std::vector<ArmConfig> arms;  // arms[0] is the control unless `control` names another
+  std::string control;
+  AssignmentKind assignment = AssignmentKind::kSticky;
+  BanditMode mode = BanditMode::kFixed;
+  double epsilon = 0.1;
+  double min_exploration = 0.05;  // bandits: each arm keeps at least this share of new episodes
+};
+
+Status LoadExperimentConfig(const std::string& path, ExperimentConfig* out);
+
+// FNV-1a 64 of the bytes: stable across processes, machines and versions.
+uint64_t StableHash(const std::string& s);
+
+// Per-arm figures the bandit reads.
+struct ArmStats {
+  int64_t episodes = 0, successes = 0;
+  double reward_sum = 0;
+  int64_t assigned = 0;  // episodes assigned to this arm
+};
+
+// The bandit's choice for a new episode, from a uniform stream `u` (deterministic in tests).
+int ChooseArm(BanditMode mode, const std::vector<ArmStats>& stats, double epsilon,
+              double min_exploration, std::mt19937_64& rng);
+
+class Experiment {
+ public:
+  Experiment(ExperimentConfig config, std::shared_ptr<Policy> policy);
+
+  const ExperimentConfig& config() const { return config_; }
+  // Validates the arms against the policy (experts, profiles, gate).
+  Status Validate() const;
+
+  // The arm of this request's episode, assigning one on first sight.
+  Status Assign(const std::string& robot_id, const std::string& episode_id, OutcomeStore* store,
+                int* arm);
+  // Weights (expert order) for an arm; empty for a gate arm.
+  std::vector<float> ArmWeights(int arm) const;
+  void RecordLatency(int arm, double ms);
+  Status Report(const v1::ReportOutcomeRequest& r, OutcomeStore* store, v1::ReportOutcomeResponse* out,
+                int* arm);
+  void Restore(const std::vector<StoredAssignment>& assignments, const std::vector<StoredOutcome>& outcomes);
+  v1::ExperimentReport Summary() const;
+  int ArmIndex(const std::string& name) const;
+
+ private:
+  ExperimentConfig config_;
+  std::shared_ptr<Policy> policy_;
+  std::vector<std::vector<float>> arm_weights_;
+  int control_ = 0;
+  mutable std::mutex mu_;
+  std::vector<ArmStats> stats_;
+  std::map<std::pair<std::string, std::string>, int> episodes_;  // (robot, episode) -> arm
+  std::vector<std::vector<double>> latency_ms_;                  // recent per-arm latencies
+  std::vector<size_t> latency_next_;
+  std::mt19937_64 rng_;
+};
+
+class ExperimentRegistry {
+ public:
+  // Loads every experiment file against the loaded policies and opens the store (outcomes_db;
+  // without one, outcomes live in an in-memory database and do not survive a restart).
+  static Status Create(const std::vector<std::string>& files, const std::string& outcomes_db,
+                       const std::map<std::string, std::shared_ptr<Policy>>& policies, Metrics* metrics,
+                       std::unique_ptr<ExperimentRegistry>* out);
+
+  // The engine's arm resolver: the request's experiment, else the policy's default experiment.
+  Status ResolveArm(const Policy& policy, const v1::PredictRequest& request, bool* in_arm,
+                    std::vector<float>* weights, std::string* experiment, std::string* arm);
+  void RecordLatency(const std::string& experiment, const std::string& arm, double ms);
+  Status ReportOutcome(const v1::ReportOutcomeRequest& r, v1::ReportOutcomeResponse* out);
+  Status GetExperiment(const v1::GetExperimentRequest& r, v1::ExperimentReport* out);
+
+ private:
+  std::map<std::string, std::unique_ptr<Experiment>> experiments_;
+  std::unique_ptr<OutcomeStore> store_;
+  Metrics* metrics_ = nullptr;
+};
+
+}  // namespace omnid

@@ -1,0 +1,122 @@
+#include "experiment/experiment.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "policy_fixture.h"
+
+namespace omnid {
+namespace {
+
+TEST(StableHash, IsFnv1a64) {
+  EXPECT_EQ(StableHash(""), 14695981039346656037ull);
+  EXPECT_EQ(StableHash("a"), 0xaf63dc4c8601ec8cull);
+}
+
+// A simulated two-armed problem with known success rates.
+std::vector<int64_t> Simulate(BanditMode mode, double p0, double p1, int episodes, uint64_t seed) {
+  std::vector<ArmStats> stats(2);
+  std::mt19937_64 rng(seed), env(seed + 1);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::vector<int64_t> late(2, 0);
+  for (int i = 0; i < episodes; ++i) {
+    const int arm = ChooseArm(mode, stats, 0.1, 0.05, rng);
+    const bool success = u(env) < (arm == 0 ? p0 : p1);
+    stats[size_t(arm)].episodes += 1;
+    stats[size_t(arm)].successes += success;
+    if (i >= episodes / 2) late[size_t(arm)] += 1;
+  }
+  return late;
+}
+
+TEST(Bandit, ThompsonSamplingMovesTrafficToTheBetterArm) {
+  const auto late = Simulate(BanditMode::kThompson, 0.3, 0.7, 400, 1);
+  EXPECT_GT(double(late[1]) / 200.0, 0.8) << late[0] << " vs " << late[1];
+}
+
+TEST(Bandit, EpsilonGreedyMovesTrafficToTheBetterArm) {
+  const auto late = Simulate(BanditMode::kEpsilonGreedy, 0.7, 0.3, 400, 2);
+  EXPECT_GT(double(late[0]) / 200.0, 0.8) << late[0] << " vs " << late[1];
+}
+
+TEST(Bandit, EveryArmKeepsItsExplorationFloor) {
+  std::vector<ArmStats> stats(2);
+  stats[0] = {1000, 0, 0, 1000};   // hopeless
+  stats[1] = {1000, 990, 0, 1000};  // excellent
+  std::mt19937_64 rng(3);
+  int worse = 0;
+  for (int i = 0; i < 10000; ++i) worse += ChooseArm(BanditMode::kThompson, stats, 0.1, 0.05, rng) == 0;
+  EXPECT_NEAR(worse / 10000.0, 0.05, 0.01);  // min_exploration * 2 arms, half of it to arm 0
+}
+
+std::string Write(const std::string& name, const std::string& text) {
+  const auto dir = std::filesystem::temp_directory_path() / ("omnid_exp_test_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  std::ofstream(dir / name) << text;
+  return (dir / name).string();
+}
+
+TEST(ExperimentConfig, SplitsMustSumToOneHundred) {
+  const std::string f = Write("bad_split.yaml",
+                              "name: e\npolicy: gab\narms:\n  a: {weights: {ga: 1}, split: 30}\n"
+                              "  b: {weights: {gb: 1}, split: 30}\n");
+  ExperimentConfig c;
+  Status s = LoadExperimentConfig(f, &c);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.message().find("key 'split': the arms' splits sum to 60"), std::string::npos) << s.message();
+}
+
+TEST(ExperimentConfig, AnArmNeedsExactlyOneWeighting) {
+  const std::string f = Write("two_kinds.yaml",
+                              "name: e\npolicy: gab\narms:\n  a: {weights: {ga: 1}, profile: a_only}\n"
+                              "  b: {weights: {gb: 1}}\n");
+  ExperimentConfig c;
+  Status s = LoadExperimentConfig(f, &c);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.message().find("key 'arms.a': expected exactly one of weights, profile or gate"), std::string::npos)
+      << s.message();
+}
+
+TEST(Experiment, ArmsAreCheckedAgainstThePolicy) {
+  auto policy = test::MustLoad("policies/gab.yaml");
+  const std::string f = Write("bad_profile.yaml",
+                              "name: e\npolicy: gab\narms:\n  a: {profile: nope}\n  b: {weights: {gb: 1}}\n");
+  ExperimentConfig c;
+  ASSERT_TRUE(LoadExperimentConfig(f, &c).ok());
+  Experiment e(c, policy);
+  Status s = e.Validate();
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.message().find("key 'arms.a.profile': policy 'gab' has no profile 'nope'"), std::string::npos)
+      << s.message();
+}
+
+TEST(Experiment, StickyAssignmentDependsOnlyOnSaltAndRobot) {
+  auto policy = test::MustLoad("policies/gab.yaml");
+  const std::string f = Write("sticky.yaml",
+                              "name: e\npolicy: gab\nsalt: s1\narms:\n  a: {weights: {ga: 1}, split: 50}\n"
+                              "  b: {weights: {gb: 1}, split: 50}\n");
+  ExperimentConfig c;
+  ASSERT_TRUE(LoadExperimentConfig(f, &c).ok());
+  std::unique_ptr<OutcomeStore> s1, s2;
+  ASSERT_TRUE(OutcomeStore::Open(":memory:", &s1).ok());
+  ASSERT_TRUE(OutcomeStore::Open(":memory:", &s2).ok());
+  Experiment e1(c, policy), e2(c, policy);  // two replicas
+  ASSERT_TRUE(e1.Validate().ok());
+  int differ = 0;
+  for (int r = 0; r < 200; ++r) {
+    int a1 = -1, a2 = -1, a3 = -1;
+    ASSERT_TRUE(e1.Assign("robot" + std::to_string(r), "ep1", s1.get(), &a1).ok());
+    ASSERT_TRUE(e1.Assign("robot" + std::to_string(r), "ep2", s1.get(), &a3).ok());
+    ASSERT_TRUE(e2.Assign("robot" + std::to_string(r), "other", s2.get(), &a2).ok());
+    EXPECT_EQ(a1, a2);
+    EXPECT_EQ(a1, a3);
+    differ += a1 == 1;
+  }
+  EXPECT_GT(differ, 70);
+  EXPECT_LT(differ, 130);
+}
+
+}  // namespace
+}  // namespace omnid
