@@ -1,0 +1,283 @@
+// The `dp_native` expert: a Diffusion Policy expert exported by omnid_train (expert.yaml +
+// weights.safetensors), run in C++ with Eigen. docs/training.md defines the network; README.md
+// beside this file describes the condition layout and threading.
+#include <algorithm>
+#include <cstdlib>
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "expert_config.h"
+#include "obs_encoder.h"
+#include "omnid_plugin.hpp"
+#include "safetensors_reader.h"
+#include "thread_pool.h"
+#include "unet.h"
+
+namespace omnid::dp_native {
+namespace {
+
+using omnid::sdk::InvalidArgument;
+
+// Min-max normalization to [-1, 1] as omnid_train computes it in float32.
+void scale_offset(const MinMax& m, std::vector<float>* scale, std::vector<float>* offset) {
+  for (size_t i = 0; i < m.min.size(); ++i) {
+    const float range = m.max[i] - m.min[i];
+    const bool flat = range < 1e-4f;
+    const float s = flat ? 1.0f : 2.0f / range;
+    scale->push_back(s);
+    offset->push_back(flat ? -m.min[i] : -1.0f - s * m.min[i]);
+  }
+}
+
+std::string shape_of(const omnid_tensor& t) {
+  std::string s = "[";
+  for (int32_t i = 0; i < t.ndim; ++i) s += (i ? ", " : "") + std::to_string(t.shape[i]);
+  return s + "]";
+}
+
+// Checks that `t` is `dtype` with shape [batch, steps, dims...].
+void expect(const omnid_tensor& t, int32_t dtype, const std::vector<int64_t>& shape) {
+  bool ok = t.dtype == dtype && t.ndim == int32_t(shape.size()) && t.data != nullptr;
+  for (size_t i = 0; ok && i < shape.size(); ++i) ok = t.shape[i] == shape[i];
+  if (ok) return;
+  std::string want = dtype == OMNID_DTYPE_U8 ? "u8 [" : "f32 [";
+  for (size_t i = 0; i < shape.size(); ++i) want += (i ? ", " : "") + std::to_string(shape[i]);
+  throw InvalidArgument(std::string(t.name ? t.name : "?") + ": expected " + want + "], got " +
+                        (t.dtype == OMNID_DTYPE_U8 ? "u8 " : "f32 ") + shape_of(t));
+}
+
+int thread_count() {
+  if (const char* env = std::getenv("OMNID_DP_NATIVE_THREADS")) {
+    const int n = std::atoi(env);
+    if (n > 0) return n;
+  }
+  const unsigned hw = std::thread::hardware_concurrency();
+  return int(std::clamp(hw, 1u, 2u));
+}
+
+class DpNativeExpert final : public omnid::sdk::Expert {
+ public:
+  explicit DpNativeExpert(const omnid_create_args& args)
+      : cfg_(ExpertConfig::Load(args.config_path ? args.config_path : "",
+                                args.model_dir ? args.model_dir : "")),
+        pool_(thread_count()) {
+    const auto weights_path = (std::filesystem::path(cfg_.dir) / cfg_.weights).string();
+    const SafetensorsFile file = SafetensorsFile::Read(weights_path);
+    const WeightLoader enc(file, cfg_.encoder_prefix), unet(file, cfg_.unet_prefix);
+    int step_dim = 0;
+    if (cfg_.has_rgb()) {
+      for (const auto& cam : cfg_.cameras) {
+        rgb_.emplace_back(cfg_, enc, "rgb." + cam);
+        step_dim += rgb_.back().out_dim();
+      }
+    }
+    if (cfg_.has_points()) {
+      points_ = std::make_unique<PointNetEncoder>(cfg_, enc, "points");
+      step_dim += points_->out_dim();
+    }
+    if (cfg_.lowdim_dim() > 0) {
+      lowdim_ = std::make_unique<LowDimEncoder>(cfg_, enc, "lowdim");
+      step_dim += lowdim_->out_dim();
+    }
+    step_dim_ = step_dim;
+    const int obs_dim = step_dim * cfg_.n_obs_steps;
+    if (cfg_.cond_dim >= 0 && cfg_.cond_dim != obs_dim)
+      throw std::runtime_error(cfg_.file + ": key 'cond_dim' is " + std::to_string(cfg_.cond_dim) +
+                               " but the encoders give " + std::to_string(obs_dim));
+    unet_ = std::make_unique<ConditionalUnet1D>(cfg_, unet, obs_dim);
+    for (const WeightLoader* wl : {&enc, &unet}) {
+      const auto extra = wl->unused();
+      if (!extra.empty())
+        throw std::runtime_error(weights_path + ": " + std::to_string(extra.size()) +
+                                 " tensors the network described in " + cfg_.file +
+                                 " does not have, e.g. '" + extra.front() + "'");
+    }
+    cond_dim_ = obs_dim + unet_->film_dim();
+
+    if (cfg_.lowdim.use_proprio) scale_offset(cfg_.proprio_norm, &low_scale_, &low_offset_);
+    for (const auto& m : cfg_.extra_norm) scale_offset(m, &low_scale_, &low_offset_);
+    declare_inputs();
+
+    info_.modality = cfg_.modality.c_str();
+    info_.action_dim = cfg_.action_dim;
+    info_.horizon = cfg_.horizon;
+    info_.n_obs_steps = cfg_.n_obs_steps;
+    info_.n_action_steps = cfg_.n_action_steps;
+    info_.dt = cfg_.dt;
+    info_.cond_dim = cond_dim_;
+    info_.schedule = cfg_.schedule;
+    info_.action_min = cfg_.action_norm.min.data();
+    info_.action_max = cfg_.action_norm.max.data();
+    info_.n_inputs = int32_t(specs_.size());
+    info_.inputs = specs_.data();
+  }
+
+  const omnid_expert_info& info() const override { return info_; }
+
+  void encode(const omnid_observation_batch& obs, float* out_cond) override {
+    const int64_t batch = obs.batch;
+    const int steps = cfg_.n_obs_steps;
+    if (batch <= 0) return;
+    if (obs.n_steps != steps)
+      throw InvalidArgument("expected " + std::to_string(steps) + " observation steps, got " +
+                            std::to_string(obs.n_steps));
+    // Every piece of work writes one step feature slice of one row of `feats` [obs_dim, batch].
+    Matrix feats(Eigen::Index(step_dim_) * steps, batch);
+    struct Task {
+      int kind;  // 0 rgb, 1 points
+      int index;
+      int64_t row;
+      int step;
+    };
+    std::vector<Task> tasks;
+    std::vector<const uint8_t*> images;
+    const int h = cfg_.rgb.image_height, w = cfg_.rgb.image_width;
+    for (size_t c = 0; c < rgb_.size(); ++c) {
+      const omnid_tensor& t = omnid::sdk::input(obs, input_names_[c]);
+      expect(t, OMNID_DTYPE_U8, {batch, steps, h, w, 3});
+      images.push_back(static_cast<const uint8_t*>(t.data));
+    }
+    const float* cloud = nullptr;
+    const int64_t np = cfg_.pointcloud.num_points;
+    if (points_) {
+      const omnid_tensor& t = omnid::sdk::input(obs, "pointcloud");
+      expect(t, OMNID_DTYPE_F32, {batch, steps, np, 3});
+      cloud = static_cast<const float*>(t.data);
+    }
+    for (int64_t b = 0; b < batch; ++b)
+      for (int s = 0; s < steps; ++s) {
+        for (size_t c = 0; c < rgb_.size(); ++c) tasks.push_back({0, int(c), b, s});
+        if (points_) tasks.push_back({1, 0, b, s});
+      }
+    pool_.run(int(tasks.size()), [&](int i) {
+      const Task& k = tasks[size_t(i)];
+      float* dst = feats.col(k.row).data() + k.step * step_dim_;
+      const int64_t frame = k.row * steps + k.step;
+      if (k.kind == 0) {
+        const size_t image_size = size_t(h) * size_t(w) * 3;
+        rgb_[size_t(k.index)].forward(images[size_t(k.index)] + size_t(frame) * image_size,
+                                      dst + k.index * cfg_.rgb.feature_dim);
+      } else {
+        points_->forward(cloud + frame * np * 3, np,
+                         dst + int(rgb_.size()) * cfg_.rgb.feature_dim);
+      }
+    });
+    if (lowdim_) encode_lowdim(obs, &feats);
+
+    Matrix film;
+    unet_->film_from_obs(feats, &film);
+    Eigen::Map<Matrix> cond(out_cond, cond_dim_, batch);
+    cond.topRows(feats.rows()) = feats;
+    cond.bottomRows(film.rows()) = film;
+  }
+
+  void predict(int64_t batch, const float* x_t, const int64_t* t, const float* cond,
+               float* out) override {
+    if (batch <= 0) return;
+    // Rows are independent, so contiguous chunks of rows go to the pool's threads.
+    const int64_t chunks = std::min<int64_t>(pool_.size(), batch);
+    const int64_t per = (batch + chunks - 1) / chunks;
+    const int64_t row_size = int64_t(cfg_.horizon) * cfg_.action_dim;
+    pool_.run(int(chunks), [&](int c) {
+      const int64_t begin = c * per, n = std::min(batch, begin + per) - begin;
+      if (n <= 0) return;
+      unet_->forward(n, x_t + begin * row_size, t + begin, cond + begin * cond_dim_, cond_dim_,
+                     out + begin * row_size);
+    });
+  }
+
+ private:
+  void declare_inputs() {
+    auto spec = [](int32_t kind) {
+      omnid_input_spec s{};
+      s.kind = kind;
+      return s;
+    };
+    for (const auto& cam : cfg_.cameras) {
+      if (!cfg_.has_rgb()) break;
+      input_names_.push_back(cam + "_rgb");
+      input_cameras_.push_back(cam);
+      omnid_input_spec s = spec(OMNID_INPUT_RGB);
+      s.height = cfg_.rgb.image_height;
+      s.width = cfg_.rgb.image_width;
+      specs_.push_back(s);
+    }
+    if (cfg_.has_points()) {
+      std::string cams;
+      for (const auto& c : cfg_.cameras) cams += (cams.empty() ? "" : ",") + c;
+      input_names_.push_back("pointcloud");
+      input_cameras_.push_back(cams);
+      omnid_input_spec s = spec(OMNID_INPUT_POINTCLOUD);
+      s.num_points = cfg_.pointcloud.num_points;
+      for (int k = 0; k < 3; ++k) {
+        s.bounds_min[k] = cfg_.pointcloud.bounds_min[size_t(k)];
+        s.bounds_max[k] = cfg_.pointcloud.bounds_max[size_t(k)];
+      }
+      specs_.push_back(s);
+    }
+    if (cfg_.lowdim.use_proprio) {
+      input_names_.push_back("proprio");
+      input_cameras_.push_back("");
+      omnid_input_spec s = spec(OMNID_INPUT_PROPRIO);
+      s.length = cfg_.proprio_dim;
+      specs_.push_back(s);
+    }
+    for (size_t i = 0; i < cfg_.lowdim.extra_keys.size(); ++i) {
+      input_names_.push_back(cfg_.lowdim.extra_keys[i]);
+      input_cameras_.push_back("");
+      omnid_input_spec s = spec(OMNID_INPUT_EXTRA);
+      s.length = cfg_.lowdim.extra_dims[i];
+      specs_.push_back(s);
+    }
+    for (size_t i = 0; i < specs_.size(); ++i) {
+      specs_[i].name = input_names_[i].c_str();
+      specs_[i].camera = input_cameras_[i].empty() ? nullptr : input_cameras_[i].c_str();
+    }
+  }
+
+  // Normalizes proprio and extra keys with the stored statistics and runs the low-dim MLP.
+  void encode_lowdim(const omnid_observation_batch& obs, Matrix* feats) const {
+    const int64_t batch = obs.batch;
+    const int steps = cfg_.n_obs_steps;
+    Matrix x(lowdim_->in_dim(), batch * steps);
+    int row = 0;
+    auto add = [&](const std::string& name, int len) {
+      const omnid_tensor& t = omnid::sdk::input(obs, name);
+      expect(t, OMNID_DTYPE_F32, {batch, steps, len});
+      const auto* v = static_cast<const float*>(t.data);
+      for (int64_t f = 0; f < batch * steps; ++f)
+        for (int i = 0; i < len; ++i)
+          x(row + i, f) = v[f * len + i] * low_scale_[size_t(row + i)] + low_offset_[size_t(row + i)];
+      row += len;
+    };
+    if (cfg_.lowdim.use_proprio) add("proprio", cfg_.proprio_dim);
+    for (size_t i = 0; i < cfg_.lowdim.extra_keys.size(); ++i)
+      add(cfg_.lowdim.extra_keys[i], cfg_.lowdim.extra_dims[i]);
+    Matrix y;
+    lowdim_->forward(x, &y);
+    const int offset = step_dim_ - lowdim_->out_dim();
+    for (int64_t b = 0; b < batch; ++b)
+      for (int s = 0; s < steps; ++s)
+        feats->col(b).segment(s * step_dim_ + offset, lowdim_->out_dim()) = y.col(b * steps + s);
+  }
+
+  ExpertConfig cfg_;
+  ThreadPool pool_;
+  std::vector<RgbEncoder> rgb_;
+  std::unique_ptr<PointNetEncoder> points_;
+  std::unique_ptr<LowDimEncoder> lowdim_;
+  std::unique_ptr<ConditionalUnet1D> unet_;
+  int step_dim_ = 0, cond_dim_ = 0;
+  std::vector<float> low_scale_, low_offset_;
+  std::vector<std::string> input_names_, input_cameras_;
+  std::vector<omnid_input_spec> specs_;
+  omnid_expert_info info_{};
+};
+
+}  // namespace
+}  // namespace omnid::dp_native
+
+OMNID_EXPERT_PLUGIN(omnid::dp_native::DpNativeExpert, "dp_native", "1.0.0", 0)

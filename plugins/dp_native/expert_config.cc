@@ -1,0 +1,212 @@
+#include "expert_config.h"
+
+#include <yaml-cpp/yaml.h>
+
+#include <filesystem>
+#include <stdexcept>
+
+#include "omnid_schedule.hpp"
+
+namespace omnid::dp_native {
+namespace {
+
+class Reader {
+ public:
+  explicit Reader(std::string file) : file_(std::move(file)) {}
+
+  [[noreturn]] void fail(const std::string& key, const std::string& what) const {
+    throw std::runtime_error(file_ + ": key '" + key + "': " + what);
+  }
+
+  template <typename T>
+  void opt(const YAML::Node& node, const std::string& key, const std::string& path, T* out) const {
+    if (!node || !node.IsMap() || !node[key]) return;
+    try {
+      *out = node[key].as<T>();
+    } catch (const YAML::Exception&) {
+      fail(path.empty() ? key : path + "." + key, "has the wrong type");
+    }
+  }
+
+  template <typename T>
+  T req(const YAML::Node& node, const std::string& key) const {
+    if (!node[key]) throw std::runtime_error(file_ + ": missing key '" + key + "'");
+    T v{};
+    opt(node, key, "", &v);
+    return v;
+  }
+
+  MinMax minmax(const YAML::Node& node, const std::string& path, size_t n) const {
+    MinMax m;
+    if (!node || !node["min"] || !node["max"]) fail(path, "needs min and max");
+    opt(node, "min", path, &m.min);
+    opt(node, "max", path, &m.max);
+    if (m.min.size() != n || m.max.size() != n)
+      fail(path, "needs " + std::to_string(n) + " values in min and max, got " +
+                     std::to_string(m.min.size()) + " and " + std::to_string(m.max.size()));
+    return m;
+  }
+
+ private:
+  std::string file_;
+};
+
+void positive(const Reader& r, const std::string& key, int v) {
+  if (v <= 0) r.fail(key, "must be positive, got " + std::to_string(v));
+}
+
+void positive(const Reader& r, const std::string& key, const std::vector<int>& v) {
+  if (v.empty()) r.fail(key, "must not be empty");
+  for (int x : v) positive(r, key, x);
+}
+
+}  // namespace
+
+int ExpertConfig::lowdim_dim() const {
+  int n = lowdim.use_proprio ? proprio_dim : 0;
+  for (int d : lowdim.extra_dims) n += d;
+  return n;
+}
+
+ExpertConfig ExpertConfig::Load(const std::string& path, const std::string& model_dir) {
+  ExpertConfig c;
+  c.file = path;
+  c.dir = model_dir.empty() ? std::filesystem::path(path).parent_path().string() : model_dir;
+  const Reader r(path);
+  YAML::Node y;
+  try {
+    y = YAML::LoadFile(path);
+  } catch (const YAML::Exception& e) {
+    throw std::runtime_error(path + ": " + e.what());
+  }
+  if (!y.IsMap()) throw std::runtime_error(path + ": not a YAML mapping");
+
+  std::string format;
+  r.opt(y, "format", "", &format);
+  if (!format.empty() && format != "omnid-dp-native/1")
+    r.fail("format", "'" + format + "' is not omnid-dp-native/1");
+  c.modality = r.req<std::string>(y, "modality");
+  if (c.modality != "state" && c.modality != "rgb" && c.modality != "depth" &&
+      c.modality != "pointcloud")
+    r.fail("modality", "'" + c.modality + "' is not state, rgb, depth or pointcloud");
+  r.opt(y, "cameras", "", &c.cameras);
+  r.opt(y, "weights", "", &c.weights);
+  r.opt(y["weights_prefix"], "unet", "weights_prefix", &c.unet_prefix);
+  r.opt(y["weights_prefix"], "obs_encoder", "weights_prefix", &c.encoder_prefix);
+  r.opt(y, "cond_dim", "", &c.cond_dim);
+  r.opt(y, "action_dim", "", &c.action_dim);
+  r.opt(y, "proprio_dim", "", &c.proprio_dim);
+  r.opt(y, "horizon", "", &c.horizon);
+  r.opt(y, "n_obs_steps", "", &c.n_obs_steps);
+  r.opt(y, "n_action_steps", "", &c.n_action_steps);
+  r.opt(y, "dt", "", &c.dt);
+  positive(r, "action_dim", c.action_dim);
+  positive(r, "horizon", c.horizon);
+  positive(r, "n_obs_steps", c.n_obs_steps);
+  positive(r, "n_action_steps", c.n_action_steps);
+
+  const YAML::Node u = y["unet"];
+  r.opt(u, "diffusion_step_embed_dim", "unet", &c.unet.step_embed_dim);
+  r.opt(u, "down_dims", "unet", &c.unet.down_dims);
+  r.opt(u, "kernel_size", "unet", &c.unet.kernel_size);
+  r.opt(u, "n_groups", "unet", &c.unet.n_groups);
+  r.opt(u, "cond_predict_scale", "unet", &c.unet.cond_predict_scale);
+  positive(r, "unet.down_dims", c.unet.down_dims);
+  if (c.unet.step_embed_dim < 4 || c.unet.step_embed_dim % 2)
+    r.fail("unet.diffusion_step_embed_dim", "must be even and at least 4");
+  if (c.unet.kernel_size <= 0 || c.unet.kernel_size % 2 == 0)
+    r.fail("unet.kernel_size", "must be odd");
+  const int levels = int(c.unet.down_dims.size());
+  if (c.horizon % (1 << (levels - 1)) != 0)
+    r.fail("horizon", std::to_string(c.horizon) + " is not divisible by 2^" +
+                          std::to_string(levels - 1) + " (the U-Net's down levels)");
+
+  if (c.has_rgb()) {
+    const YAML::Node n = y["rgb"];
+    r.opt(n, "image_height", "rgb", &c.rgb.image_height);
+    r.opt(n, "image_width", "rgb", &c.rgb.image_width);
+    r.opt(n, "crop_height", "rgb", &c.rgb.crop_height);
+    r.opt(n, "crop_width", "rgb", &c.rgb.crop_width);
+    r.opt(n, "backbone_widths", "rgb", &c.rgb.backbone_widths);
+    r.opt(n, "num_kp", "rgb", &c.rgb.num_kp);
+    r.opt(n, "feature_dim", "rgb", &c.rgb.feature_dim);
+    if (c.cameras.empty()) r.fail("cameras", "an rgb expert needs at least one camera");
+    positive(r, "rgb.backbone_widths", c.rgb.backbone_widths);
+    positive(r, "rgb.num_kp", c.rgb.num_kp);
+    positive(r, "rgb.feature_dim", c.rgb.feature_dim);
+    if (c.rgb.crop_height <= 0 || c.rgb.crop_height > c.rgb.image_height ||
+        c.rgb.crop_width <= 0 || c.rgb.crop_width > c.rgb.image_width)
+      r.fail("rgb", "crop must be positive and fit the image size");
+  }
+  if (c.has_points()) {
+    const YAML::Node n = y["pointcloud"];
+    r.opt(n, "num_points", "pointcloud", &c.pointcloud.num_points);
+    std::vector<float> lo(c.pointcloud.bounds_min.begin(), c.pointcloud.bounds_min.end());
+    std::vector<float> hi(c.pointcloud.bounds_max.begin(), c.pointcloud.bounds_max.end());
+    r.opt(n, "bounds_min", "pointcloud", &lo);
+    r.opt(n, "bounds_max", "pointcloud", &hi);
+    if (lo.size() != 3 || hi.size() != 3) r.fail("pointcloud.bounds_min", "needs 3 values");
+    for (int k = 0; k < 3; ++k) c.pointcloud.bounds_min[k] = lo[k], c.pointcloud.bounds_max[k] = hi[k];
+    r.opt(n, "pointnet_channels", "pointcloud", &c.pointcloud.channels);
+    r.opt(n, "feature_dim", "pointcloud", &c.pointcloud.feature_dim);
+    if (c.cameras.empty()) r.fail("cameras", "a point-cloud expert needs at least one camera");
+    positive(r, "pointcloud.num_points", c.pointcloud.num_points);
+    positive(r, "pointcloud.pointnet_channels", c.pointcloud.channels);
+    positive(r, "pointcloud.feature_dim", c.pointcloud.feature_dim);
+  }
+  const YAML::Node low = y["lowdim"];
+  r.opt(low, "use_proprio", "lowdim", &c.lowdim.use_proprio);
+  r.opt(low, "extra_keys", "lowdim", &c.lowdim.extra_keys);
+  r.opt(low, "mlp_sizes", "lowdim", &c.lowdim.mlp_sizes);
+  for (const auto& k : c.lowdim.extra_keys) {
+    int d = 0;
+    r.opt(y["extra_dims"], k, "extra_dims", &d);
+    if (d <= 0) r.fail("extra_dims." + k, "needs the positive length of extra key '" + k + "'");
+    c.lowdim.extra_dims.push_back(d);
+  }
+  if (c.lowdim_dim() > 0) positive(r, "lowdim.mlp_sizes", c.lowdim.mlp_sizes);
+  if (c.lowdim.use_proprio) positive(r, "proprio_dim", c.proprio_dim);
+  if (!c.has_rgb() && !c.has_points() && c.lowdim_dim() == 0)
+    r.fail("lowdim", "the expert has no observation input");
+
+  const YAML::Node s = y["schedule"];
+  omnid_schedule& sc = c.schedule;
+  sc.num_train_timesteps = 100;
+  std::string beta = "squaredcos_cap_v2", pred = "epsilon";
+  sc.beta_start = 1e-4f;
+  sc.beta_end = 2e-2f;
+  bool clip = true;
+  sc.clip_sample_range = 1.0f;
+  r.opt(s, "num_train_timesteps", "schedule", &sc.num_train_timesteps);
+  r.opt(s, "beta_schedule", "schedule", &beta);
+  r.opt(s, "beta_start", "schedule", &sc.beta_start);
+  r.opt(s, "beta_end", "schedule", &sc.beta_end);
+  r.opt(s, "prediction_type", "schedule", &pred);
+  r.opt(s, "clip_sample", "schedule", &clip);
+  r.opt(s, "clip_sample_range", "schedule", &sc.clip_sample_range);
+  std::string variance = "fixed_small";
+  r.opt(s, "variance_type", "schedule", &variance);
+  positive(r, "schedule.num_train_timesteps", sc.num_train_timesteps);
+  sc.beta_schedule = omnid::sdk::parse_beta_schedule(beta);
+  if (sc.beta_schedule == 0) r.fail("schedule.beta_schedule", "unknown '" + beta + "'");
+  sc.prediction_type = omnid::sdk::parse_prediction_type(pred);
+  if (sc.prediction_type < OMNID_PREDICT_EPSILON || sc.prediction_type > OMNID_PREDICT_V)
+    r.fail("schedule.prediction_type", "'" + pred + "' is not epsilon, sample or v_prediction");
+  if (variance != "fixed_small")
+    r.fail("schedule.variance_type", "'" + variance + "': the server samples with fixed_small");
+  sc.clip_sample = clip ? 1 : 0;
+
+  const YAML::Node norm = y["normalization"];
+  if (!norm || !norm.IsMap()) r.fail("normalization", "missing (action and low-dim statistics)");
+  c.action_norm = r.minmax(norm["action"], "normalization.action", size_t(c.action_dim));
+  if (c.lowdim.use_proprio)
+    c.proprio_norm = r.minmax(norm["proprio"], "normalization.proprio", size_t(c.proprio_dim));
+  for (size_t i = 0; i < c.lowdim.extra_keys.size(); ++i) {
+    const std::string& k = c.lowdim.extra_keys[i];
+    c.extra_norm.push_back(r.minmax(norm["extra"] ? norm["extra"][k] : YAML::Node(),
+                                    "normalization.extra." + k, size_t(c.lowdim.extra_dims[i])));
+  }
+  return c;
+}
+
+}  // namespace omnid::dp_native

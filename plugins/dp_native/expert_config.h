@@ -1,0 +1,63 @@
+// ExpertConfig: what dp_native reads from expert.yaml (docs/training.md, "The expert folder").
+// Keys it does not know are ignored; missing optional keys take omnid_train's defaults.
+#pragma once
+
+#include <array>
+#include <string>
+#include <vector>
+
+#include "omnid_plugin.h"
+
+namespace omnid::dp_native {
+
+struct MinMax {
+  std::vector<float> min, max;
+};
+
+struct ExpertConfig {
+  std::string file, dir;
+  std::string modality;  // state | rgb | depth | pointcloud
+  std::vector<std::string> cameras;
+  std::string weights = "weights.safetensors";
+  std::string unet_prefix = "noise_pred_net.", encoder_prefix = "obs_encoder.";
+  int cond_dim = -1;  // the encoder's output size as written by the trainer; -1: not given
+  int action_dim = 4, proprio_dim = 4, horizon = 16, n_obs_steps = 2, n_action_steps = 8;
+  float dt = 0.1f;
+
+  struct Unet {
+    int step_embed_dim = 64;
+    std::vector<int> down_dims{32, 64, 128};
+    int kernel_size = 5, n_groups = 8;
+    bool cond_predict_scale = true;
+  } unet;
+  struct Rgb {
+    int image_height = 84, image_width = 84, crop_height = 76, crop_width = 76;
+    std::vector<int> backbone_widths{16, 32, 64};
+    int num_kp = 32, feature_dim = 64;
+  } rgb;
+  struct PointCloud {
+    int num_points = 512;
+    std::array<float, 3> bounds_min{-0.5f, -0.5f, 0.005f}, bounds_max{0.5f, 0.5f, 0.6f};
+    std::vector<int> channels{32, 64, 128};
+    int feature_dim = 64;
+  } pointcloud;
+  struct LowDim {
+    bool use_proprio = true;
+    std::vector<std::string> extra_keys;
+    std::vector<int> extra_dims;  // one per extra key, from extra_dims
+    std::vector<int> mlp_sizes{64, 64};
+  } lowdim;
+  omnid_schedule schedule{};
+
+  MinMax action_norm, proprio_norm;
+  std::vector<MinMax> extra_norm;  // one per extra key
+
+  bool has_rgb() const { return modality == "rgb"; }
+  bool has_points() const { return modality == "depth" || modality == "pointcloud"; }
+  int lowdim_dim() const;
+
+  // Parses and checks `path`; throws std::runtime_error naming the file and the key.
+  static ExpertConfig Load(const std::string& path, const std::string& model_dir);
+};
+
+}  // namespace omnid::dp_native

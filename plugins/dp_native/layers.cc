@@ -1,0 +1,187 @@
+#include "layers.h"
+
+#include <cmath>
+#include <cstring>
+#include <stdexcept>
+
+namespace omnid::dp_native {
+namespace {
+
+constexpr float kNormEps = 1e-5f;
+
+Vector to_vector(const std::vector<float>& v) {
+  return Eigen::Map<const Vector>(v.data(), Eigen::Index(v.size()));
+}
+
+}  // namespace
+
+void Linear::load(const WeightLoader& wl, const std::string& name, int in, int out, bool bias) {
+  const auto w_ = wl.get(name + ".weight", {out, in});
+  // Row-major [out, in] is column-major [in, out]; transpose once at load.
+  w = Eigen::Map<const Matrix>(w_.data(), in, out).transpose();
+  if (bias) b = to_vector(wl.get(name + ".bias", {out}));
+}
+
+void Linear::apply(const Matrix& x, Matrix* y) const {
+  y->noalias() = w * x;
+  if (b.size()) y->colwise() += b;
+}
+
+void GroupNorm::load(const WeightLoader& wl, const std::string& name, int channels, int n_groups) {
+  if (n_groups <= 0 || channels % n_groups != 0)
+    throw std::runtime_error(name + ": " + std::to_string(channels) +
+                             " channels do not split into " + std::to_string(n_groups) + " groups");
+  gamma = to_vector(wl.get(name + ".weight", {channels}));
+  beta = to_vector(wl.get(name + ".bias", {channels}));
+  groups = n_groups;
+}
+
+void GroupNorm::apply(Matrix* x, int len) const {
+  const Eigen::Index c = x->rows(), cs = c / groups, segments = x->cols() / len;
+  Eigen::ArrayXf scale(c), shift(c);
+  for (Eigen::Index s = 0; s < segments; ++s) {
+    auto seg = x->middleCols(s * len, len);
+    for (int g = 0; g < groups; ++g) {
+      const auto sub = seg.middleRows(g * cs, cs).array();
+      const float n = float(cs * len);
+      const float mean = sub.sum() / n;
+      const float var = (sub - mean).square().sum() / n;
+      const float inv = 1.0f / std::sqrt(var + kNormEps);
+      scale.segment(g * cs, cs) = gamma.segment(g * cs, cs).array() * inv;
+      shift.segment(g * cs, cs) = beta.segment(g * cs, cs).array() - mean * scale.segment(g * cs, cs);
+    }
+    seg.array() = (seg.array().colwise() * scale).colwise() + shift;
+  }
+}
+
+void LayerNorm::load(const WeightLoader& wl, const std::string& name, int channels) {
+  gamma = to_vector(wl.get(name + ".weight", {channels}));
+  beta = to_vector(wl.get(name + ".bias", {channels}));
+}
+
+void LayerNorm::apply(Matrix* x) const {
+  const float n = float(x->rows());
+  for (Eigen::Index j = 0; j < x->cols(); ++j) {
+    auto col = x->col(j).array();
+    const float mean = col.sum() / n;
+    col -= mean;
+    const float inv = 1.0f / std::sqrt(col.square().sum() / n + kNormEps);
+    col = col * (gamma.array() * inv) + beta.array();
+  }
+}
+
+void Conv1d::load(const WeightLoader& wl, const std::string& name, int in_ch, int out_ch,
+                  int kernel, int stride_, int padding) {
+  in = in_ch, out = out_ch, k = kernel, stride = stride_, pad = padding;
+  const auto w_ = wl.get(name + ".weight", {out, in, k});
+  w.resize(out, k * in);
+  for (int o = 0; o < out; ++o)
+    for (int c = 0; c < in; ++c)
+      for (int j = 0; j < k; ++j) w(o, j * in + c) = w_[size_t((o * in + c) * k + j)];
+  b = to_vector(wl.get(name + ".bias", {out}));
+}
+
+void Conv1d::apply(const Matrix& x, int len, Matrix* y, Matrix* cols) const {
+  const Eigen::Index nb = x.cols() / len;
+  const int lo = out_len(len);
+  if (k == 1 && stride == 1 && pad == 0) {
+    y->noalias() = w * x;
+  } else {
+    cols->resize(Eigen::Index(k) * in, nb * lo);
+    for (Eigen::Index r = 0; r < nb; ++r) {
+      for (int o = 0; o < lo; ++o) {
+        float* dst = cols->data() + (r * lo + o) * k * in;
+        for (int j = 0; j < k; ++j, dst += in) {
+          const int li = o * stride + j - pad;
+          if (li < 0 || li >= len)
+            std::memset(dst, 0, sizeof(float) * size_t(in));
+          else
+            std::memcpy(dst, x.data() + (r * len + li) * in, sizeof(float) * size_t(in));
+        }
+      }
+    }
+    y->noalias() = w * (*cols);
+  }
+  y->colwise() += b;
+}
+
+void ConvTranspose1d::load(const WeightLoader& wl, const std::string& name, int in_ch, int out_ch,
+                           int kernel, int stride_, int padding) {
+  in = in_ch, out = out_ch, k = kernel, stride = stride_, pad = padding;
+  const auto w_ = wl.get(name + ".weight", {in, out, k});
+  w.resize(Eigen::Index(k) * out, in);
+  for (int c = 0; c < in; ++c)
+    for (int o = 0; o < out; ++o)
+      for (int j = 0; j < k; ++j) w(j * out + o, c) = w_[size_t((c * out + o) * k + j)];
+  b = to_vector(wl.get(name + ".bias", {out}));
+}
+
+void ConvTranspose1d::apply(const Matrix& x, int len, Matrix* y, Matrix* z) const {
+  const Eigen::Index nb = x.cols() / len;
+  const int lo = out_len(len);
+  z->noalias() = w * x;
+  y->resize(out, nb * lo);
+  y->colwise() = b;
+  for (Eigen::Index r = 0; r < nb; ++r)
+    for (int i = 0; i < len; ++i)
+      for (int j = 0; j < k; ++j) {
+        const int o = i * stride + j - pad;
+        if (o < 0 || o >= lo) continue;
+        y->col(r * lo + o) += z->col(r * len + i).segment(Eigen::Index(j) * out, out);
+      }
+}
+
+void Conv2d::load(const WeightLoader& wl, const std::string& name, int in_ch, int out_ch,
+                  int kernel, int stride_, int padding) {
+  in = in_ch, out = out_ch, k = kernel, stride = stride_, pad = padding;
+  const auto w_ = wl.get(name + ".weight", {out, in, k, k});
+  w.resize(out, Eigen::Index(k) * k * in);
+  for (int o = 0; o < out; ++o)
+    for (int c = 0; c < in; ++c)
+      for (int kh = 0; kh < k; ++kh)
+        for (int kw = 0; kw < k; ++kw)
+          w(o, (kh * k + kw) * in + c) = w_[size_t(((o * in + c) * k + kh) * k + kw)];
+}
+
+void Conv2d::apply(const Matrix& x, int h, int w_, Matrix* y, Matrix* cols) const {
+  const int ho = out_size(h), wo = out_size(w_);
+  if (k == 1 && pad == 0) {
+    if (stride == 1) {
+      y->noalias() = w * x;
+      return;
+    }
+    cols->resize(in, Eigen::Index(ho) * wo);
+    for (int oy = 0; oy < ho; ++oy)
+      for (int ox = 0; ox < wo; ++ox)
+        cols->col(oy * wo + ox) = x.col((oy * stride) * w_ + ox * stride);
+    y->noalias() = w * (*cols);
+    return;
+  }
+  cols->resize(Eigen::Index(k) * k * in, Eigen::Index(ho) * wo);
+  for (int oy = 0; oy < ho; ++oy)
+    for (int ox = 0; ox < wo; ++ox) {
+      float* dst = cols->data() + Eigen::Index(oy * wo + ox) * k * k * in;
+      for (int kh = 0; kh < k; ++kh) {
+        const int iy = oy * stride + kh - pad;
+        for (int kw = 0; kw < k; ++kw, dst += in) {
+          const int ix = ox * stride + kw - pad;
+          if (iy < 0 || iy >= h || ix < 0 || ix >= w_)
+            std::memset(dst, 0, sizeof(float) * size_t(in));
+          else
+            std::memcpy(dst, x.data() + Eigen::Index(iy * w_ + ix) * in, sizeof(float) * size_t(in));
+        }
+      }
+    }
+  y->noalias() = w * (*cols);
+}
+
+void mish_inplace(float* x, Eigen::Index n) {
+  Eigen::Map<Eigen::ArrayXf> a(x, n);
+  const Eigen::ArrayXf e = a.min(20.0f).exp();
+  const Eigen::ArrayXf m = e * (e + 2.0f);  // tanh(log1p(e)) = m / (m + 2)
+  a = (a > 20.0f).select(a, a * m / (m + 2.0f));
+}
+
+void relu_inplace(Matrix* x) { *x = x->cwiseMax(0.0f); }
+
+}  // namespace omnid::dp_native

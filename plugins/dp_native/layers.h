@@ -1,0 +1,79 @@
+// The network's building blocks as Eigen matrix products. Activations are column-major
+// [channels, positions] matrices: a column is one position (a time step of one batch row, or one
+// pixel) and holds its channels contiguously, so a convolution is im2col + one GEMM.
+#pragma once
+
+#include <Eigen/Core>
+#include <string>
+#include <vector>
+
+#include "weight_loader.h"
+
+namespace omnid::dp_native {
+
+using Matrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic>;  // column-major
+using Vector = Eigen::VectorXf;
+
+// y = x W^T + b on columns: Y = W X + b.
+struct Linear {
+  Matrix w;  // [out, in]
+  Vector b;  // [out]; empty: no bias
+  void load(const WeightLoader& wl, const std::string& name, int in, int out, bool bias = true);
+  void apply(const Matrix& x, Matrix* y) const;
+};
+
+// GroupNorm (eps 1e-5, affine) over the channels of a group and `len` consecutive columns, for
+// each of the x.cols() / len segments (batch rows or images) independently.
+struct GroupNorm {
+  Vector gamma, beta;
+  int groups = 1;
+  void load(const WeightLoader& wl, const std::string& name, int channels, int n_groups);
+  void apply(Matrix* x, int len) const;
+};
+
+// LayerNorm over the channels of each column (eps 1e-5, affine).
+struct LayerNorm {
+  Vector gamma, beta;
+  void load(const WeightLoader& wl, const std::string& name, int channels);
+  void apply(Matrix* x) const;
+};
+
+// Conv1d on segments of `len` columns (one per batch row), zero padding.
+struct Conv1d {
+  Matrix w;  // [out, k * in], column j * in + c holds weight[:, c, j]
+  Vector b;
+  int in = 0, out = 0, k = 1, stride = 1, pad = 0;
+  void load(const WeightLoader& wl, const std::string& name, int in_ch, int out_ch, int kernel,
+            int stride_, int padding);
+  int out_len(int len) const { return (len + 2 * pad - k) / stride + 1; }
+  void apply(const Matrix& x, int len, Matrix* y, Matrix* cols) const;
+  double flops(int len) const { return 2.0 * out * in * k * out_len(len); }
+};
+
+// ConvTranspose1d (weight [in, out, k]) as one GEMM to k partial outputs and a scatter-add.
+struct ConvTranspose1d {
+  Matrix w;  // [k * out, in], row j * out + o holds weight[:, o, j]
+  Vector b;
+  int in = 0, out = 0, k = 1, stride = 1, pad = 0;
+  void load(const WeightLoader& wl, const std::string& name, int in_ch, int out_ch, int kernel,
+            int stride_, int padding);
+  int out_len(int len) const { return (len - 1) * stride - 2 * pad + k; }
+  void apply(const Matrix& x, int len, Matrix* y, Matrix* z) const;
+};
+
+// Conv2d without bias on one image [in, height * width] (pixels row-major), zero padding.
+struct Conv2d {
+  Matrix w;  // [out, k * k * in], column (kh * k + kw) * in + c holds weight[:, c, kh, kw]
+  int in = 0, out = 0, k = 1, stride = 1, pad = 0;
+  void load(const WeightLoader& wl, const std::string& name, int in_ch, int out_ch, int kernel,
+            int stride_, int padding);
+  int out_size(int n) const { return (n + 2 * pad - k) / stride + 1; }
+  void apply(const Matrix& x, int h, int w_, Matrix* y, Matrix* cols) const;
+};
+
+// Mish(x) = x tanh(softplus(x)), with PyTorch's softplus threshold (x > 20: softplus = x).
+void mish_inplace(float* x, Eigen::Index n);
+inline void mish_inplace(Matrix* x) { mish_inplace(x->data(), x->size()); }
+void relu_inplace(Matrix* x);
+
+}  // namespace omnid::dp_native

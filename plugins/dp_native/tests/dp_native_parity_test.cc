@@ -1,0 +1,249 @@
+// dp_native against the PyTorch reference (omnid_train's load_expert): the same random weights and
+// inputs give the same conditions and noise predictions to 1e-4, for every modality. The plugin is
+// loaded through the server's own loader. Fixtures come from make_parity_fixtures.py (a CTest
+// fixture); without them (no torch) the tests skip.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "plugin/expert.h"
+#include "plugin/plugin_library.h"
+#include "safetensors_reader.h"
+
+namespace omnid {
+namespace {
+
+namespace fs = std::filesystem;
+using dp_native::SafetensorsFile;
+
+constexpr double kTolerance = 1e-4;
+
+std::shared_ptr<PluginLibrary> OpenPlugin() {
+  std::shared_ptr<PluginLibrary> lib;
+  const Status s = PluginLibrary::Open(std::string(OMNID_PLUGIN_DIR) + "/libomnid_dp_native.so", &lib);
+  EXPECT_TRUE(s.ok()) << s.message();
+  return lib;
+}
+
+fs::path FixtureDir(const std::string& name) { return fs::path(DP_NATIVE_FIXTURE_DIR) / name; }
+
+bool HaveFixture(const std::string& name) {
+  return fs::exists(FixtureDir(name) / "parity.safetensors");
+}
+
+double MaxAbsDiff(const float* a, const std::vector<float>& b, size_t n) {
+  double m = 0;
+  for (size_t i = 0; i < n; ++i) m = std::max(m, std::fabs(double(a[i]) - double(b[i])));
+  return m;
+}
+
+// The reference inputs as the server would pass them, in the expert's declaration order.
+struct Inputs {
+  std::vector<std::vector<float>> floats;
+  std::vector<std::vector<uint8_t>> bytes;
+  std::vector<omnid_tensor> tensors;
+  std::vector<std::string> names;
+  std::vector<const char*> ids;
+  omnid_observation_batch batch{};
+};
+
+void MakeInputs(const SafetensorsFile& ref, const ExpertSpec& spec, int64_t rows, Inputs* in) {
+  in->floats.resize(spec.inputs.size());
+  in->bytes.resize(spec.inputs.size());
+  for (size_t i = 0; i < spec.inputs.size(); ++i) {
+    const std::string key = "obs." + spec.inputs[i].name;
+    ASSERT_TRUE(ref.contains(key)) << key;
+    const auto& e = ref.entry(key);
+    omnid_tensor t{};
+    t.name = spec.inputs[i].name.c_str();
+    t.ndim = int32_t(e.shape.size());
+    for (size_t d = 0; d < e.shape.size(); ++d) t.shape[d] = e.shape[d];
+    const size_t per_row = size_t(e.numel() / e.shape[0]);
+    t.shape[0] = rows;
+    if (e.dtype == "U8") {
+      in->bytes[i] = ref.bytes(key);
+      in->bytes[i].resize(per_row * size_t(rows));
+      t.dtype = OMNID_DTYPE_U8;
+      t.data = in->bytes[i].data();
+    } else {
+      in->floats[i] = ref.floats(key);
+      in->floats[i].resize(per_row * size_t(rows));
+      t.dtype = OMNID_DTYPE_F32;
+      t.data = in->floats[i].data();
+    }
+    in->tensors.push_back(t);
+  }
+  in->ids.assign(size_t(rows), "");
+  in->batch.batch = rows;
+  in->batch.n_steps = spec.n_obs_steps;
+  in->batch.n_inputs = int32_t(in->tensors.size());
+  in->batch.inputs = in->tensors.data();
+  in->batch.robot_ids = in->ids.data();
+  in->batch.episode_ids = in->ids.data();
+}
+
+class PyTorchParity : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(PyTorchParity, ConditionsAndNoisePredictionsMatchTheReference) {
+  const std::string name = GetParam();
+  if (!HaveFixture(name)) GTEST_SKIP() << "no fixture " << FixtureDir(name) << " (torch missing?)";
+  auto lib = OpenPlugin();
+  ASSERT_TRUE(lib);
+  std::unique_ptr<Expert> expert;
+  const Status s = Expert::Create(name, lib, (FixtureDir(name) / "expert.yaml").string(), &expert);
+  ASSERT_TRUE(s.ok()) << s.message();
+  const ExpertSpec& spec = expert->spec();
+
+  const SafetensorsFile ref = SafetensorsFile::Read((FixtureDir(name) / "parity.safetensors").string());
+  const auto ref_cond = ref.floats("cond"), x_t = ref.floats("x_t"), ref_eps = ref.floats("eps");
+  const auto t = ref.ints("t");
+  const int64_t rows = ref.entry("cond").shape[0], obs_dim = ref.entry("cond").shape[1];
+  ASSERT_GE(spec.cond_dim, obs_dim);
+  ASSERT_EQ(ref.entry("x_t").shape, (std::vector<int64_t>{rows, spec.horizon, spec.action_dim}));
+
+  Inputs in;
+  MakeInputs(ref, spec, rows, &in);
+  std::vector<float> cond(size_t(rows * spec.cond_dim));
+  Status st = expert->Encode(in.batch, cond.data());
+  ASSERT_TRUE(st.ok()) << st.message();
+  double cond_err = 0;
+  for (int64_t b = 0; b < rows; ++b) {
+    std::vector<float> r(ref_cond.begin() + b * obs_dim, ref_cond.begin() + (b + 1) * obs_dim);
+    cond_err = std::max(cond_err, MaxAbsDiff(cond.data() + b * spec.cond_dim, r, size_t(obs_dim)));
+  }
+
+  std::vector<float> eps(x_t.size());
+  st = expert->Predict(rows, x_t.data(), t.data(), cond.data(), eps.data());
+  ASSERT_TRUE(st.ok()) << st.message();
+  const double eps_err = MaxAbsDiff(eps.data(), ref_eps, eps.size());
+  double eps_max = 0;
+  for (float v : ref_eps) eps_max = std::max(eps_max, double(std::fabs(v)));
+
+  std::cout << "[parity] " << name << ": cond max abs err " << cond_err << ", eps max abs err "
+            << eps_err << " (|eps| max " << eps_max << ")\n";
+  RecordProperty("cond_max_abs_err", std::to_string(cond_err));
+  RecordProperty("eps_max_abs_err", std::to_string(eps_err));
+  EXPECT_LT(cond_err, kTolerance);
+  EXPECT_LT(eps_err, kTolerance);
+  EXPECT_GT(eps_max, 0.01) << "degenerate fixture";
+}
+
+TEST_P(PyTorchParity, ARowGivesTheSameResultAloneAsInsideTheBatch) {
+  const std::string name = GetParam();
+  if (!HaveFixture(name)) GTEST_SKIP() << "no fixture " << FixtureDir(name);
+  auto lib = OpenPlugin();
+  ASSERT_TRUE(lib);
+  std::unique_ptr<Expert> expert;
+  ASSERT_TRUE(Expert::Create(name, lib, (FixtureDir(name) / "expert.yaml").string(), &expert).ok());
+  const ExpertSpec& spec = expert->spec();
+  const SafetensorsFile ref = SafetensorsFile::Read((FixtureDir(name) / "parity.safetensors").string());
+  const int64_t rows = ref.entry("cond").shape[0];
+  const auto x_t = ref.floats("x_t");
+  const auto t = ref.ints("t");
+  const size_t chunk = size_t(spec.horizon * spec.action_dim);
+
+  Inputs all, one;
+  MakeInputs(ref, spec, rows, &all);
+  MakeInputs(ref, spec, 1, &one);
+  std::vector<float> cond_all(size_t(rows * spec.cond_dim)), cond_one(size_t(spec.cond_dim));
+  ASSERT_TRUE(expert->Encode(all.batch, cond_all.data()).ok());
+  ASSERT_TRUE(expert->Encode(one.batch, cond_one.data()).ok());
+  std::vector<float> eps_all(x_t.size()), eps_one(chunk);
+  ASSERT_TRUE(expert->Predict(rows, x_t.data(), t.data(), cond_all.data(), eps_all.data()).ok());
+  ASSERT_TRUE(expert->Predict(1, x_t.data(), t.data(), cond_one.data(), eps_one.data()).ok());
+  const std::vector<float> first_cond(cond_all.begin(), cond_all.begin() + spec.cond_dim);
+  const std::vector<float> first_eps(eps_all.begin(), eps_all.begin() + long(chunk));
+  EXPECT_LT(MaxAbsDiff(cond_one.data(), first_cond, first_cond.size()), 1e-5);
+  EXPECT_LT(MaxAbsDiff(eps_one.data(), first_eps, chunk), 1e-5);
+}
+
+INSTANTIATE_TEST_SUITE_P(Experts, PyTorchParity,
+                         ::testing::Values("state", "rgb", "depth", "pointcloud", "rgb_nonsquare",
+                                           "state_extra", "state_dp_prefix"),
+                         [](const ::testing::TestParamInfo<std::string>& p) { return p.param; });
+
+TEST(DeclaredInputs, FollowExpertYaml) {
+  if (!HaveFixture("rgb_nonsquare") || !HaveFixture("pointcloud") || !HaveFixture("state_extra"))
+    GTEST_SKIP() << "no fixtures";
+  auto lib = OpenPlugin();
+  ASSERT_TRUE(lib);
+  std::unique_ptr<Expert> rgb, pc, st;
+  ASSERT_TRUE(Expert::Create("r", lib, (FixtureDir("rgb_nonsquare") / "expert.yaml").string(), &rgb).ok());
+  ASSERT_TRUE(Expert::Create("p", lib, (FixtureDir("pointcloud") / "expert.yaml").string(), &pc).ok());
+  ASSERT_TRUE(Expert::Create("s", lib, (FixtureDir("state_extra") / "expert.yaml").string(), &st).ok());
+
+  const auto& ri = rgb->spec().inputs;
+  ASSERT_EQ(ri.size(), 2u);
+  EXPECT_EQ(ri[0].kind, OMNID_INPUT_RGB);
+  EXPECT_EQ(ri[0].name, "front_rgb");
+  EXPECT_EQ(ri[0].cameras, std::vector<std::string>{"front"});
+  EXPECT_EQ(ri[0].height, 40);
+  EXPECT_EQ(ri[0].width, 48);
+  EXPECT_EQ(ri[1].kind, OMNID_INPUT_PROPRIO);
+  EXPECT_EQ(ri[1].length, 4);
+  EXPECT_EQ(rgb->spec().modality, "rgb");
+
+  const auto& pi = pc->spec().inputs;
+  ASSERT_EQ(pi.size(), 2u);
+  EXPECT_EQ(pi[0].kind, OMNID_INPUT_POINTCLOUD);
+  EXPECT_EQ(pi[0].cameras, (std::vector<std::string>{"front", "side"}));
+  EXPECT_EQ(pi[0].num_points, 64);
+  EXPECT_FLOAT_EQ(pi[0].bounds_min[2], 0.005f);
+  EXPECT_FLOAT_EQ(pi[0].bounds_max[2], 0.6f);
+
+  const auto& si = st->spec().inputs;
+  ASSERT_EQ(si.size(), 2u);
+  EXPECT_EQ(si[1].kind, OMNID_INPUT_EXTRA);
+  EXPECT_EQ(si[1].name, "object");
+  EXPECT_EQ(si[1].length, 3);
+  // The server un-normalizes with the action statistics.
+  EXPECT_EQ(st->spec().action_min, (std::vector<float>{-0.3f, -0.3f, 0.0f, -1.0f}));
+  EXPECT_EQ(st->spec().action_max, (std::vector<float>{0.3f, 0.3f, 0.4f, 1.0f}));
+  EXPECT_EQ(st->spec().schedule.num_train_timesteps, 100);
+  EXPECT_EQ(st->spec().schedule.beta_schedule, OMNID_BETA_SQUAREDCOS_CAP_V2);
+}
+
+TEST(Refusals, AMissingTensorIsNamed) {
+  if (!HaveFixture("state_missing_tensor")) GTEST_SKIP() << "no fixtures";
+  auto lib = OpenPlugin();
+  ASSERT_TRUE(lib);
+  std::unique_ptr<Expert> e;
+  const Status s =
+      Expert::Create("m", lib, (FixtureDir("state_missing_tensor") / "expert.yaml").string(), &e);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.message().find("noise_pred_net.mid_modules.1.cond_encoder.1.bias"), std::string::npos)
+      << s.message();
+}
+
+TEST(Refusals, AWrongInputShapeIsInvalidArgument) {
+  if (!HaveFixture("state")) GTEST_SKIP() << "no fixtures";
+  auto lib = OpenPlugin();
+  ASSERT_TRUE(lib);
+  // Through the C ABI itself: the server's wrapper maps every plugin error to INTERNAL.
+  const omnid_expert_api* api = lib->table().expert;
+  const std::string yaml = (FixtureDir("state") / "expert.yaml").string();
+  const std::string dir = FixtureDir("state").string();
+  omnid_create_args args{};
+  args.config_path = yaml.c_str();
+  args.model_dir = dir.c_str();
+  char text[512] = {0};
+  omnid_error err{text, sizeof(text)};
+  void* e = nullptr;
+  ASSERT_EQ(api->create(&args, &e, &err), OMNID_OK) << text;
+  std::vector<float> proprio(2 * 3, 0.0f);
+  omnid_tensor t{"proprio", OMNID_DTYPE_F32, 3, {1, 2, 3, 0, 0, 0}, proprio.data()};
+  const char* ids[] = {""};
+  omnid_observation_batch obs{1, 2, 1, &t, ids, ids};
+  std::vector<float> cond(4096);
+  EXPECT_EQ(api->encode(e, &obs, cond.data(), &err), OMNID_ERR_INVALID_ARGUMENT);
+  EXPECT_NE(std::string(text).find("proprio: expected f32 [1, 2, 4]"), std::string::npos) << text;
+  api->destroy(e);
+}
+
+}  // namespace
+}  // namespace omnid

@@ -1,0 +1,69 @@
+// ConditionalUnet1D: Diffusion Policy's noise-prediction U-Net (docs/training.md, "U-Net"),
+// batch-first, as Eigen GEMMs. Loaded from the `noise_pred_net.` tensors of weights.safetensors.
+//
+// FiLM split: every residual block's cond_encoder is Linear(Mish(concat(temb, obs))), so its output
+// is W_t Mish(temb(t)) + W_o Mish(obs) + b. The observation half (W_o Mish(obs) + b, `film_dim`
+// values over all blocks) is computed once per request by film_from_obs and carried in the
+// condition vector; the timestep half is tabulated at load for every train timestep.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "expert_config.h"
+#include "layers.h"
+#include "weight_loader.h"
+
+namespace omnid::dp_native {
+
+class ConditionalUnet1D {
+ public:
+  ConditionalUnet1D(const ExpertConfig& cfg, const WeightLoader& wl, int obs_dim);
+
+  int obs_dim() const { return obs_dim_; }
+  int film_dim() const { return film_dim_; }
+
+  // obs: [obs_dim, n] encoder outputs (one column per row) -> film: [film_dim, n].
+  void film_from_obs(const Matrix& obs, Matrix* film) const;
+
+  // n rows: x_t and out [n, horizon, action_dim]; t [n]; cond row r at cond + r * cond_stride
+  // holds [obs (obs_dim), film (film_dim)].
+  void forward(int64_t n, const float* x_t, const int64_t* t, const float* cond,
+               int64_t cond_stride, float* out) const;
+
+ private:
+  struct ResBlock {
+    Conv1d conv0, conv1;
+    GroupNorm norm0, norm1;
+    bool has_residual = false;
+    Conv1d residual;
+    int out = 0, film_offset = 0;
+  };
+  struct Scratch {
+    Matrix cols, h, h2, r;
+  };
+
+  void load_block(const WeightLoader& wl, const std::string& name, int in, int out,
+                  std::vector<Matrix>* wt, std::vector<Matrix>* wo, std::vector<Vector>* b,
+                  ResBlock* blk);
+  void block_forward(const ResBlock& blk, const Matrix& x, int len, const Matrix& film,
+                     Matrix* y, Scratch* s) const;
+  // The timestep half of every block's FiLM projection, W_t Mish(temb(t)).
+  Vector time_film(int64_t t) const;
+
+  int action_dim_, horizon_, obs_dim_, step_dim_, levels_;
+  bool predict_scale_;
+  int kernel_, groups_;
+  int film_dim_ = 0;
+  Linear step1_, step3_;
+  Matrix film_wt_, film_wo_;  // [film_dim, step_dim], [film_dim, obs_dim]
+  Vector film_b_;
+  Matrix time_table_;  // [film_dim, num_train_timesteps]
+  std::vector<ResBlock> down0_, down1_, mid_, up0_, up1_;
+  std::vector<Conv1d> downsample_;
+  std::vector<ConvTranspose1d> upsample_;
+  Conv1d final0_, final1_;
+  GroupNorm final_norm_;
+};
+
+}  // namespace omnid::dp_native

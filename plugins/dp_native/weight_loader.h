@@ -1,0 +1,31 @@
+// WeightLoader: takes named tensors out of a SafetensorsFile under a prefix, checking each shape,
+// and remembers which it took so that tensors the network does not use can be reported.
+#pragma once
+
+#include <set>
+#include <string>
+#include <vector>
+
+#include "safetensors_reader.h"
+
+namespace omnid::dp_native {
+
+class WeightLoader {
+ public:
+  WeightLoader(const SafetensorsFile& file, std::string prefix)
+      : file_(file), prefix_(std::move(prefix)) {}
+
+  // The tensor prefix + name as float32; throws naming the tensor if it is missing or its shape
+  // differs from `shape`.
+  std::vector<float> get(const std::string& name, const std::vector<int64_t>& shape) const;
+  // Names under the prefix that were never taken (a network smaller than the file's).
+  std::vector<std::string> unused() const;
+  const std::string& prefix() const { return prefix_; }
+
+ private:
+  const SafetensorsFile& file_;
+  std::string prefix_;
+  mutable std::set<std::string> used_;
+};
+
+}  // namespace omnid::dp_native
