@@ -37,7 +37,7 @@ else()
   target_compile_definitions(omnid_sim PRIVATE OMNID_SIM_WITH_EGL=0)
 endif()
 target_link_libraries(omnid_sim
-  PUBLIC mujoco::mujoco Threads::Threads ${OpenCV_LIBS} nlohmann_json::nlohmann_json
+  PUBLIC mujoco::mujoco Threads::Threads ${OpenCV_LIBS} nlohmann_json::nlohmann_json omnid_client
   PRIVATE ${CMAKE_DL_LIBS} ${HDF5_C_LIBRARIES})
 target_compile_definitions(omnid_sim PRIVATE ${HDF5_C_DEFINITIONS})
 omnid_warnings(omnid_sim)

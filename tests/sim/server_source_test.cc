@@ -27,13 +27,23 @@ TEST(ServerSource, RefusesMalformedWeights) {
   EXPECT_FALSE(ParseWeights("a=inf", &w, &error));
 }
 
-TEST(ServerSource, SaysItIsNotBuiltYet) {
+TEST(ServerSource, SaysWhenTheServerCannotBeReached) {
   ServerSourceOptions o;
-  o.target = "localhost:50051";
-  o.policy = "p";
+  o.target = "127.0.0.1:1";  // nothing listens on port 1
+  o.policy = "some_policy";
+  o.timeout_s = 0.5;
   std::string error;
   EXPECT_FALSE(MakeServerSourceFactory(o, &error));
-  EXPECT_NE(error.find("not built yet"), std::string::npos);
+  EXPECT_NE(error.find("cannot reach omnid-server at 127.0.0.1:1"), std::string::npos) << error;
+}
+
+TEST(ServerSource, RefusesAnUnknownImageEncoding) {
+  ServerSourceOptions o;
+  o.target = "127.0.0.1:1";
+  o.image_encoding = "webp";
+  std::string error;
+  EXPECT_FALSE(MakeServerSourceFactory(o, &error));
+  EXPECT_NE(error.find("--image-encoding"), std::string::npos) << error;
 }
 
 }  // namespace

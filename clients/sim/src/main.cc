@@ -42,7 +42,8 @@ commands:
            Scripted demonstrations in robomimic's HDF5 layout. Writes N successful demos
            (attempting at most M episodes, default 2N+10); with --keep-failed, N episodes as they come.
   rollout  --task T --episodes N [--variant V] [--seed S] [--json FILE]
-           (--oracle | --server HOST:PORT --policy P [--weights a=w,b=w] [--profile NAME])
+           (--oracle | --server HOST:PORT --policy P [--weights a=w,b=w] [--profile NAME]
+            [--experiment E] [--sampler ddim:10] [--image-encoding raw|png])
            [--n-obs-steps H] [--n-action-steps A] [--temporal-ensemble K] [--early-request M]
            [--parallel K] [--video FILE.mp4] [--frames FILE.png] [--image-size PX]
            Closed-loop evaluation; prints and writes success rate (Wilson 95%), episode length,
@@ -318,17 +319,22 @@ int Rollout(const Args& a) {
     server.target = a.Get("server");
     server.policy = a.Get("policy");
     server.profile = a.Get("profile");
+    server.experiment = a.Get("experiment");
+    server.sampler = a.Get("sampler");
+    if (a.Has("image-encoding")) server.image_encoding = a.Get("image-encoding");
     if (server.policy.empty()) throw std::invalid_argument("--server needs --policy P");
     std::string error;
     if (!sim::ParseWeights(a.Get("weights"), &server.weights, &error))
       throw std::invalid_argument(error);
-    factory = sim::MakeServerSourceFactory(server, &error);
+    sim::ServerPolicyFacts facts;
+    factory = sim::MakeServerSourceFactory(server, &error, &facts);
     if (!factory) {
       std::cerr << "omnid-sim: " << error << "\n";
       return 2;
     }
+    if (!a.Has("n-obs-steps")) opt.n_obs_steps = facts.n_obs_steps;  // the policy's, unless overridden
     source_name = "server " + server.target + " policy " + server.policy;
-    source_needs_images = true;
+    source_needs_images = facts.needs_images;
   } else {
     source_name = "oracle";  // reads privileged state, needs no images
     factory = [&](int) { return std::make_unique<sim::ScriptedExpert>(env.task); };

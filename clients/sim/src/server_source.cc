@@ -1,7 +1,16 @@
 #include "omnid/sim/server_source.h"
 
+#include <chrono>
 #include <cmath>
+#include <cstring>
+#include <memory>
 #include <sstream>
+
+#include "omnid/v1/policy.pb.h"
+#include "policy_client.h"
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 namespace omnid::sim {
 
@@ -39,11 +48,166 @@ bool ParseWeights(const std::string& text, std::map<std::string, double>* weight
   return true;
 }
 
-ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options,
-                                            std::string* error) {
-  *error = "the gRPC action source (rollout --server " + options.target +
-           ") is not built yet; use --oracle";
-  return {};
+namespace {
+
+std::string PngOf(const cv::Mat& m) {
+  std::vector<uchar> buf;
+  cv::imencode(".png", m, buf);
+  return std::string(buf.begin(), buf.end());
+}
+
+void FillView(const CameraView& v, const std::string& encoding, v1::CameraView* out) {
+  const int w = v.intrinsics.width, h = v.intrinsics.height;
+  if (!v.rgb.empty()) {
+    auto* img = out->mutable_rgb();
+    img->set_width(uint32_t(w));
+    img->set_height(uint32_t(h));
+    if (encoding == "png") {
+      cv::Mat rgb(h, w, CV_8UC3, const_cast<uint8_t*>(v.rgb.data())), bgr;
+      cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+      img->set_encoding(v1::IMAGE_ENCODING_PNG);
+      img->set_data(PngOf(bgr));
+    } else {
+      img->set_encoding(v1::IMAGE_ENCODING_RGB8);
+      img->set_data(std::string(reinterpret_cast<const char*>(v.rgb.data()), v.rgb.size()));
+    }
+  }
+  if (!v.depth.empty()) {
+    auto* d = out->mutable_depth();
+    d->set_width(uint32_t(w));
+    d->set_height(uint32_t(h));
+    if (encoding == "png") {
+      cv::Mat metres(h, w, CV_32FC1, const_cast<float*>(v.depth.data())), mm;
+      metres.convertTo(mm, CV_16UC1, 1000.0, 0.5);
+      d->set_encoding(v1::DEPTH_ENCODING_PNG16_MM);
+      d->set_data(PngOf(mm));
+    } else {
+      d->set_encoding(v1::DEPTH_ENCODING_FLOAT32_M);
+      d->set_data(std::string(reinterpret_cast<const char*>(v.depth.data()), v.depth.size() * sizeof(float)));
+    }
+  }
+  auto* k = out->mutable_intrinsics();
+  k->set_fx(float(v.intrinsics.fx));
+  k->set_fy(float(v.intrinsics.fy));
+  k->set_cx(float(v.intrinsics.cx));
+  k->set_cy(float(v.intrinsics.cy));
+  for (double x : v.world_from_camera) out->add_extrinsics(float(x));
+}
+
+class ServerSource final : public ActionSource {
+ public:
+  ServerSource(const ServerSourceOptions& o, const ServerPolicyFacts& facts, int worker)
+      : options_(o), facts_(facts), client_(o.target, o.timeout_s),
+        robot_id_(o.robot_id + "-" + std::to_string(worker)) {}
+
+  SourceNeeds needs() const override { return {facts_.needs_images, false}; }
+
+  void reset(const EpisodeInfo& episode) override {
+    if (session_) session_->Close();
+    session_ = client_.OpenSession();
+    episode_ = episode;
+    episode_id_ = ServerEpisodeId(episode);
+    last_sent_step_ = -1;
+  }
+
+  ActionChunk next(std::span<const ObservationFrame> history) override {
+    if (!session_) throw ActionSourceError("server source: next() before reset()");
+    v1::PredictRequest req;
+    req.set_policy(options_.policy);
+    req.set_robot_id(robot_id_);
+    req.set_episode_id(episode_id_);
+    req.set_profile(options_.profile);
+    req.set_experiment(options_.experiment);
+    for (const auto& [name, w] : options_.weights) (*req.mutable_weights())[name] = float(w);
+    if (!options_.sampler.empty()) {
+      const auto colon = options_.sampler.find(':');
+      req.mutable_sampler()->set_kind(options_.sampler.substr(0, colon));
+      if (colon != std::string::npos) req.mutable_sampler()->set_steps(uint32_t(std::stoul(options_.sampler.substr(colon + 1))));
+    }
+    // Only frames the server has not seen: its session holds the rest of the history.
+    int newest = -1;
+    for (const ObservationFrame& f : history) {
+      if (f.step <= last_sent_step_ || f.step == newest) continue;
+      newest = f.step;
+      auto* o = req.add_observations();
+      const auto p = f.Proprio();
+      for (float x : p) o->add_proprio(x);
+      o->set_timestamp(f.time);
+      for (const std::string& cam : facts_.cameras) {
+        const CameraView* v = f.View(cam);
+        if (v != nullptr) FillView(*v, options_.image_encoding, &(*o->mutable_views())[cam]);
+      }
+    }
+    if (req.observations_size() == 0) throw ActionSourceError("server source: no new observation to send");
+    // Seeded from the episode and step, so a rollout is reproducible.
+    req.set_seed(episode_.seed * 1000003ull + uint64_t(newest));
+    v1::PredictResponse resp;
+    grpc::Status s = session_->Predict(req, &resp);
+    if (!s.ok()) {
+      session_.reset();
+      throw ActionSourceError("omnid-server " + options_.target + ": " + std::to_string(int(s.error_code())) + " " +
+                              s.error_message());
+    }
+    last_sent_step_ = newest;
+    if (resp.action_dim() != uint32_t(kActionDim))
+      throw ActionSourceError("policy '" + options_.policy + "' returns " + std::to_string(resp.action_dim()) +
+                              "-D actions; omnid-sim needs 4 (x, y, z, gripper)");
+    ActionChunk chunk;
+    chunk.n_action_steps = int(resp.n_action_steps());
+    chunk.dt = resp.dt();
+    for (uint32_t h = 0; h < resp.horizon(); ++h) {
+      Action a;
+      for (int k = 0; k < kActionDim; ++k) a[size_t(k)] = resp.actions(int(h) * kActionDim + k);
+      chunk.actions.push_back(a);
+    }
+    return chunk;
+  }
+
+ private:
+  ServerSourceOptions options_;
+  ServerPolicyFacts facts_;
+  client::PolicyClient client_;
+  std::string robot_id_, episode_id_;
+  EpisodeInfo episode_;
+  std::unique_ptr<client::PolicySession> session_;
+  int last_sent_step_ = -1;
+};
+
+}  // namespace
+
+std::string ServerEpisodeId(const EpisodeInfo& e) {
+  return e.task + "-" + e.variant + "-" + std::to_string(e.seed);
+}
+
+ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options, std::string* error,
+                                            ServerPolicyFacts* facts_out) {
+  if (options.image_encoding != "raw" && options.image_encoding != "png") {
+    *error = "--image-encoding: expected raw or png, got '" + options.image_encoding + "'";
+    return {};
+  }
+  client::PolicyClient probe(options.target, options.timeout_s);
+  if (!probe.WaitReady(std::min(options.timeout_s, 10.0))) {
+    *error = "cannot reach omnid-server at " + options.target;
+    return {};
+  }
+  v1::PolicyDescription d;
+  if (grpc::Status s = probe.Describe(options.policy, &d); !s.ok()) {
+    *error = "describe " + options.policy + " at " + options.target + ": " + s.error_message();
+    return {};
+  }
+  if (d.action_dim() != uint32_t(kActionDim)) {
+    *error = "policy '" + options.policy + "' has " + std::to_string(d.action_dim()) +
+             "-D actions; omnid-sim needs 4 (x, y, z, gripper)";
+    return {};
+  }
+  ServerPolicyFacts facts;
+  facts.n_obs_steps = int(std::max<uint32_t>(1, d.n_obs_steps()));
+  facts.n_action_steps = int(d.n_action_steps());
+  facts.dt = d.dt();
+  for (const auto& c : d.cameras()) facts.cameras.push_back(c.name());
+  facts.needs_images = !facts.cameras.empty();
+  if (facts_out != nullptr) *facts_out = facts;
+  return [options, facts](int worker) { return std::make_unique<ServerSource>(options, facts, worker); };
 }
 
 }  // namespace omnid::sim

@@ -1,0 +1,45 @@
+"""omnid-sim's closed loop through the real server: Gaussian experts drive the lift task (the task
+is expected to fail; the loop must run end to end: sessions, chunks, latency, JSON)."""
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+
+from omnid_testing import BIN, REPO, Server, require_binary, write_config
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    # config/'s demo policy: two 4-D Gaussian experts that read proprio (4 = eef_pos + gripper).
+    s = Server(write_config(tmp_path_factory.mktemp("sim"), [str(REPO / "config" / "policies" / "gab.yaml")],
+                            model_repository=REPO / "config" / "models"))
+    yield s
+    assert s.stop() == 0
+
+
+def run_sim(*args, timeout=300):
+    sim = require_binary("omnid-sim")
+    return subprocess.run([str(sim)] + list(args), capture_output=True, text=True, timeout=timeout)
+
+
+def test_rollout_through_the_server_runs_the_loop(server, tmp_path):
+    out = tmp_path / "r.json"
+    p = run_sim("rollout", "--task", "lift", "--episodes", "2", "--parallel", "2", "--seed", "3", "--quiet",
+                "--server", server.address, "--policy", "gab", "--weights", "ga=0.3,gb=0.7", "--json", str(out))
+    assert p.returncode == 0, p.stderr
+    r = json.loads(out.read_text())
+    assert r["episodes"] == 2 and 0.0 <= r["success_rate"] <= 1.0
+    assert r["errors"] == 0 and all("error" not in e for e in r["per_episode"])
+    assert r["requests"] >= 2 and r["n_obs_steps"] == 2
+    assert r["latency_ms"]["p50"] > 0
+    # Each worker is one robot: the server saw StreamPredict requests for the policy.
+    assert server.metric("omnid_requests_total", policy="gab", code="OK") >= 2
+
+
+def test_rollout_with_an_unknown_policy_says_so(server):
+    p = run_sim("rollout", "--task", "lift", "--episodes", "1", "--quiet", "--server", server.address,
+                "--policy", "nope")
+    assert p.returncode == 2
+    assert "no policy named 'nope'" in p.stderr
