@@ -1,0 +1,308 @@
+// omnid-bench-expert: latency of one expert plugin's encode and denoising step (predict) at
+// several batch sizes, loaded through the server's own loader, and the FLOP rate reached as a
+// fraction of an Eigen GEMM peak measured in the same run with the same compiler flags.
+//
+//   omnid-bench-expert --expert DIR [--batches 1,8,32,64] [--min-time 0.3] [--threads N]
+//
+// Prints one JSON object. FLOPs are counted from expert.yaml for dp_native experts (the GEMMs of
+// every convolution and linear layer, as docs/training.md defines the network).
+#include <Eigen/Core>
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <iostream>
+#include <random>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "expert_config.h"
+#include "plugin/expert.h"
+#include "plugin/plugin_library.h"
+
+namespace {
+
+using omnid::dp_native::ExpertConfig;
+using Clock = std::chrono::steady_clock;
+
+struct Timing {
+  double min_ms = 0, median_ms = 0;
+  int iters = 0;
+};
+
+template <typename Fn>
+Timing measure(Fn&& fn, double min_time_s) {
+  fn();  // warm-up
+  std::vector<double> ms;
+  const auto start = Clock::now();
+  while (ms.size() < 5 || (std::chrono::duration<double>(Clock::now() - start).count() < min_time_s &&
+                           ms.size() < 2000)) {
+    const auto t0 = Clock::now();
+    fn();
+    ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
+  }
+  std::sort(ms.begin(), ms.end());
+  return {ms.front(), ms[ms.size() / 2], int(ms.size())};
+}
+
+// FLOPs of one row (multiply-add = 2), counted per GEMM.
+double conv1d(int in, int out, int k, int len) { return 2.0 * in * out * k * len; }
+
+double unet_flops(const ExpertConfig& c) {
+  const auto& d = c.unet.down_dims;
+  const int k = c.unet.kernel_size, levels = int(d.size());
+  auto block = [&](int in, int out, int len) {
+    return conv1d(in, out, k, len) + conv1d(out, out, k, len) + (in != out ? conv1d(in, out, 1, len) : 0);
+  };
+  double f = 0;
+  int len = c.horizon, prev = c.action_dim;
+  for (int i = 0; i < levels; ++i) {
+    f += block(prev, d[size_t(i)], len) + block(d[size_t(i)], d[size_t(i)], len);
+    prev = d[size_t(i)];
+    if (i < levels - 1) {
+      len /= 2;
+      f += conv1d(prev, prev, 3, len);
+    }
+  }
+  f += 2 * block(prev, prev, len);
+  for (int j = 0; j < levels - 1; ++j) {
+    const int out = d[size_t(levels - 2 - j)];
+    f += block(2 * d[size_t(levels - 1 - j)], out, len) + block(out, out, len);
+    f += conv1d(out, out, 4, len);  // ConvTranspose1d as one [4 out, in] x [in, len] GEMM
+    len *= 2;
+  }
+  f += conv1d(d[0], d[0], k, c.horizon) + conv1d(d[0], c.action_dim, 1, c.horizon);
+  return f;
+}
+
+int film_dim(const ExpertConfig& c) {
+  const auto& d = c.unet.down_dims;
+  int n = 0;
+  for (size_t i = 0; i < d.size(); ++i) n += 2 * d[i];
+  n += 2 * d.back();
+  for (size_t j = 0; j + 1 < d.size(); ++j) n += 2 * d[d.size() - 2 - j];
+  return c.unet.cond_predict_scale ? 2 * n : n;
+}
+
+double encode_flops(const ExpertConfig& c, int obs_dim) {
+  double step = 0;
+  if (c.has_rgb()) {
+    int h = c.rgb.crop_height, w = c.rgb.crop_width, cin = 3;
+    auto conv = [&](int in, int out, int k, int s) {
+      const int ho = (h + 2 * (k / 2) - k) / s + 1, wo = (w + 2 * (k / 2) - k) / s + 1;
+      return 2.0 * in * out * k * k * ho * wo;
+    };
+    double cam = conv(3, c.rgb.backbone_widths[0], 3, 2);
+    h = (h - 1) / 2 + 1, w = (w - 1) / 2 + 1, cin = c.rgb.backbone_widths[0];
+    for (size_t i = 0; i < c.rgb.backbone_widths.size(); ++i) {
+      const int wd = c.rgb.backbone_widths[i], s = i == 0 ? 1 : 2;
+      cam += conv(cin, wd, 3, s);
+      if (s != 1 || cin != wd) cam += conv(cin, wd, 1, s);
+      h = (h - 1) / s + 1, w = (w - 1) / s + 1;
+      cam += conv(wd, wd, 3, 1);
+      cin = wd;
+    }
+    cam += 2.0 * cin * c.rgb.num_kp * h * w + 2.0 * 2 * c.rgb.num_kp * c.rgb.feature_dim;
+    step += cam * double(c.cameras.size());
+  }
+  if (c.has_points()) {
+    int cin = 3;
+    for (int ch : c.pointcloud.channels) step += 2.0 * cin * ch * c.pointcloud.num_points, cin = ch;
+    step += 2.0 * cin * c.pointcloud.feature_dim;
+  }
+  int cin = c.lowdim_dim();
+  if (cin > 0)
+    for (int m : c.lowdim.mlp_sizes) step += 2.0 * cin * m, cin = m;
+  return step * c.n_obs_steps + 2.0 * obs_dim * film_dim(c);
+}
+
+// Single-thread and all-thread GEMM rates (GFLOP/s) of an m x k by k x n float product.
+double gemm_rate(int m, int k, int n, int threads, double min_time_s) {
+  std::vector<Eigen::MatrixXf> a, b, c;
+  for (int i = 0; i < threads; ++i) {
+    a.push_back(Eigen::MatrixXf::Random(m, k));
+    b.push_back(Eigen::MatrixXf::Random(k, n));
+    c.push_back(Eigen::MatrixXf::Zero(m, n));
+  }
+  auto run = [&](int i, int reps) {
+    for (int r = 0; r < reps; ++r) c[size_t(i)].noalias() = a[size_t(i)] * b[size_t(i)];
+  };
+  const int reps = std::max(1, int(2e8 / (2.0 * m * k * n)));
+  const Timing t = measure(
+      [&] {
+        std::vector<std::thread> ts;
+        for (int i = 1; i < threads; ++i) ts.emplace_back(run, i, reps);
+        run(0, reps);
+        for (auto& th : ts) th.join();
+      },
+      min_time_s);
+  return 2.0 * m * k * n * reps * threads / (t.min_ms * 1e-3) / 1e9;
+}
+
+std::vector<int> parse_list(const std::string& s) {
+  std::vector<int> out;
+  std::stringstream ss(s);
+  std::string item;
+  while (std::getline(ss, item, ',')) out.push_back(std::stoi(item));
+  return out;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string dir;
+  std::vector<int> batches{1, 8, 32, 64};
+  double min_time = 0.3;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto next = [&]() -> std::string {
+      if (i + 1 >= argc) {
+        std::cerr << a << " needs a value\n";
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (a == "--expert") dir = next();
+    else if (a == "--batches") batches = parse_list(next());
+    else if (a == "--min-time") min_time = std::stod(next());
+    else if (a == "--threads") setenv("OMNID_DP_NATIVE_THREADS", next().c_str(), 1);
+    else {
+      std::cerr << "usage: omnid-bench-expert --expert DIR [--batches 1,8,32,64] [--min-time S] "
+                   "[--threads N]\n";
+      return 2;
+    }
+  }
+  if (dir.empty()) {
+    std::cerr << "--expert DIR is required\n";
+    return 2;
+  }
+  const std::string yaml = (std::filesystem::path(dir) / "expert.yaml").string();
+  const std::string exe_dir = std::filesystem::canonical("/proc/self/exe").parent_path().string();
+  std::string plugin;
+  omnid::Status s = omnid::FindPlugin("dp_native", {exe_dir + "/../plugins"}, &plugin);
+  std::shared_ptr<omnid::PluginLibrary> lib;
+  if (s.ok()) s = omnid::PluginLibrary::Open(plugin, &lib);
+  std::unique_ptr<omnid::Expert> expert;
+  if (s.ok()) s = omnid::Expert::Create("bench", lib, yaml, &expert);
+  if (!s.ok()) {
+    std::cerr << s.message() << "\n";
+    return 1;
+  }
+  const ExpertConfig cfg = ExpertConfig::Load(yaml, dir);
+  const auto& spec = expert->spec();
+  const int obs_dim = spec.cond_dim - film_dim(cfg);
+  const double step_flops = unet_flops(cfg), enc_flops = encode_flops(cfg, obs_dim);
+  const char* env_threads = std::getenv("OMNID_DP_NATIVE_THREADS");
+  const int threads = env_threads ? std::atoi(env_threads)
+                                  : int(std::clamp(std::thread::hardware_concurrency(), 1u, 2u));
+
+  // GEMM peak: a square product and one shaped like the U-Net's widest convolution at batch 64.
+  const int wide = cfg.unet.down_dims.back();
+  // Measured before and after the expert's timings; the best of them is the peak (the machine
+  // may be shared, so a single measurement can come out low).
+  double peak1 = 0, peakn = 0;
+  auto measure_peak = [&] {
+    peak1 = std::max({peak1, gemm_rate(256, 256, 256, 1, min_time),
+                      gemm_rate(wide, wide * cfg.unet.kernel_size, 64 * 4, 1, min_time)});
+    peakn = std::max(peakn, threads > 1 ? gemm_rate(256, 256, 256, threads, min_time) : peak1);
+  };
+  measure_peak();
+
+  std::mt19937 rng(1);
+  struct Result {
+    int64_t batch;
+    int threads;
+    Timing encode, step;
+  };
+  std::vector<Result> results;
+  for (size_t bi = 0; bi < batches.size(); ++bi) {
+    const int64_t b = batches[bi];
+    std::vector<std::vector<uint8_t>> u8(spec.inputs.size());
+    std::vector<std::vector<float>> f32(spec.inputs.size());
+    std::vector<omnid_tensor> tensors;
+    for (size_t i = 0; i < spec.inputs.size(); ++i) {
+      const auto& in = spec.inputs[i];
+      omnid_tensor t{};
+      t.name = in.name.c_str();
+      t.shape[0] = b;
+      t.shape[1] = spec.n_obs_steps;
+      const int64_t frames = b * spec.n_obs_steps;
+      if (in.kind == OMNID_INPUT_RGB) {
+        t.dtype = OMNID_DTYPE_U8, t.ndim = 5;
+        t.shape[2] = in.height, t.shape[3] = in.width, t.shape[4] = 3;
+        u8[i].resize(size_t(frames * in.height * in.width * 3));
+        for (auto& v : u8[i]) v = uint8_t(rng() & 0xff);
+        t.data = u8[i].data();
+      } else if (in.kind == OMNID_INPUT_POINTCLOUD) {
+        t.dtype = OMNID_DTYPE_F32, t.ndim = 4;
+        t.shape[2] = in.num_points, t.shape[3] = 3;
+        f32[i].resize(size_t(frames * in.num_points * 3));
+        std::uniform_real_distribution<float> u(0, 1);
+        for (size_t p = 0; p < f32[i].size(); ++p)
+          f32[i][p] = in.bounds_min[p % 3] + (in.bounds_max[p % 3] - in.bounds_min[p % 3]) * u(rng);
+        t.data = f32[i].data();
+      } else {
+        t.dtype = OMNID_DTYPE_F32, t.ndim = 3;
+        t.shape[2] = in.length;
+        f32[i].resize(size_t(frames * in.length));
+        std::uniform_real_distribution<float> u(-0.3f, 0.3f);
+        for (auto& v : f32[i]) v = u(rng);
+        t.data = f32[i].data();
+      }
+      tensors.push_back(t);
+    }
+    std::vector<const char*> ids(size_t(b), "");
+    omnid_observation_batch obs{b, spec.n_obs_steps, int32_t(tensors.size()), tensors.data(),
+                                ids.data(), ids.data()};
+    std::vector<float> cond(size_t(b * spec.cond_dim));
+    const size_t chunk = size_t(spec.horizon * spec.action_dim);
+    std::vector<float> x(size_t(b) * chunk), eps(x.size());
+    std::normal_distribution<float> n01;
+    for (auto& v : x) v = n01(rng);
+    std::vector<int64_t> t(static_cast<size_t>(b));
+    for (auto& v : t) v = int64_t(rng() % uint32_t(spec.schedule.num_train_timesteps));
+    const Timing enc = measure([&] {
+      if (!expert->Encode(obs, cond.data()).ok()) std::exit(1);
+    }, min_time);
+    const Timing step = measure([&] {
+      if (!expert->Predict(b, x.data(), t.data(), cond.data(), eps.data()).ok()) std::exit(1);
+    }, min_time);
+    const int used = int(std::min<int64_t>(threads, b));
+    results.push_back({b, used, enc, step});
+  }
+  measure_peak();
+  std::ostringstream rows;
+  for (size_t bi = 0; bi < results.size(); ++bi) {
+    const auto& [b, used, enc, step] = results[bi];
+    const double peak = used > 1 ? peakn : peak1;
+    // encode hands images and point clouds (row x step x camera) to the threads; low-dim is serial.
+    const int64_t enc_tasks = (cfg.has_rgb() ? int64_t(cfg.cameras.size()) : cfg.has_points() ? 1 : 0) *
+                              b * cfg.n_obs_steps;
+    const double enc_peak = std::min<int64_t>(threads, enc_tasks) > 1 ? peakn : peak1;
+    const double step_rate = step_flops * double(b) / (step.min_ms * 1e-3) / 1e9;
+    const double enc_rate = enc_flops * double(b) / (enc.min_ms * 1e-3) / 1e9;
+    char buf[640];
+    std::snprintf(buf, sizeof(buf),
+                  "%s    {\"batch\": %ld, \"threads\": %d, \"encode_ms\": {\"min\": %.4f, \"median\": %.4f},"
+                  " \"step_ms\": {\"min\": %.4f, \"median\": %.4f}, \"step_gflops\": %.3f,"
+                  " \"step_peak_fraction\": %.3f, \"encode_gflops\": %.3f, \"encode_peak_fraction\": %.3f}",
+                  bi ? ",\n" : "", long(b), used, enc.min_ms, enc.median_ms, step.min_ms,
+                  step.median_ms, step_rate, step_rate / peak, enc_rate, enc_rate / enc_peak);
+    rows << buf;
+  }
+  char peaks[128];
+  if (threads > 1)
+    std::snprintf(peaks, sizeof(peaks), "{\"threads_1\": %.3f, \"threads_%d\": %.3f}", peak1, threads, peakn);
+  else
+    std::snprintf(peaks, sizeof(peaks), "{\"threads_1\": %.3f}", peak1);
+  std::printf(
+      "{\n  \"expert\": \"%s\", \"modality\": \"%s\", \"cond_dim\": %d, \"obs_dim\": %d,\n"
+      "  \"step_mflop_per_row\": %.3f, \"encode_mflop_per_row\": %.3f,\n"
+      "  \"gemm_peak_gflops\": %s,\n  \"rows\": [\n%s\n  ]\n}\n",
+      dir.c_str(), spec.modality.c_str(), spec.cond_dim, obs_dim, step_flops / 1e6, enc_flops / 1e6,
+      peaks, rows.str().c_str());
+  return 0;
+}
