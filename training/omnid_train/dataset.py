@@ -117,6 +117,9 @@ class SequenceDataset:
             for idx in range(-pad_before, n - c.horizon + pad_after + 1):
                 rows.append(start + np.clip(idx + ar, 0, n - 1))
             start += n
+        if not rows:
+            raise ValueError(f"no training windows: episodes of lengths {lengths} are too short for "
+                             f"horizon {c.horizon} with n_action_steps {c.n_action_steps}")
         return np.stack(rows).astype(np.int64)
 
     def __len__(self):
