@@ -1,0 +1,77 @@
+#!/usr/bin/env bash
+# Reproduces every shipped expert from scratch, with fixed seeds: scripted demonstrations from
+# omnid-sim, then one omnid_train run per expert, exported into config/models/<expert>/.
+# Resumable: rerun after an interruption and every step continues where it stopped (demos that
+# exist are kept, training resumes from runs/train/<expert>/checkpoint.pt).
+#
+#   scripts/train-all.sh                 # everything
+#   scripts/train-all.sh lift_pc lift_rgb   # only these experts
+#   OMNID_TRAIN_JOBS=2 OMNID_TIME_LIMIT_MIN=60 scripts/train-all.sh   # two at a time, 60 min each per run
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+build="${OMNID_BUILD_DIR:-$root/build}"
+runs="${OMNID_RUNS_DIR:-$root/runs}"
+demos="${OMNID_DEMOS:-120}"
+jobs="${OMNID_TRAIN_JOBS:-1}"
+limit="${OMNID_TIME_LIMIT_MIN:-90}"
+threads=$(( $(nproc) / jobs )); [ "$threads" -ge 1 ] || threads=1
+mkdir -p "$runs/data" "$runs/train"
+
+# name        task   modality    cameras      steps
+experts=(
+  "lift_state lift  state      -            8000"
+  "lift_pc    lift  pointcloud front,side   4000"
+  "lift_rgb   lift  rgb        front,wrist  3000"
+  "stack_state stack state     -            8000"
+  "stack_pc   stack pointcloud front,side   4000"
+  "stack_rgb  stack rgb        front,wrist  3000"
+)
+
+wanted=("$@")
+want() { [ ${#wanted[@]} -eq 0 ] && return 0; for w in "${wanted[@]}"; do [ "$w" = "$1" ] && return 0; done; return 1; }
+
+[ -x "$build/bin/omnid-sim" ] || bash scripts/build.sh
+
+for task in lift stack; do
+  f="$runs/data/$task.hdf5"
+  if [ ! -f "$f" ]; then
+    echo "== demos: $task ($demos successful episodes, seed 1000)"
+    "$build/bin/omnid-sim" demos --task "$task" --episodes "$demos" --seed 1000 --out "$f.tmp"
+    mv "$f.tmp" "$f"
+  fi
+done
+
+train_one() {
+  local name=$1 task=$2 modality=$3 cameras=$4 steps=$5
+  local dir="$runs/train/$name" dest="config/models/$name"
+  if [ -f "$dir/DONE" ]; then echo "== $name: done"; else
+    local args=(--data "$runs/data/$task.hdf5" --modality "$modality" --out "$dir" --steps "$steps" --seed 0
+                --threads "$threads" --time-limit-min "$limit")
+    [ "$cameras" != "-" ] && args+=(--cameras "$cameras")
+    [ -f "$dir/checkpoint.pt" ] && args+=(--resume)
+    echo "== train $name: $modality on $task, $steps steps (log $dir/train_log.csv)"
+    PYTHONPATH=training nice /usr/bin/python3 -m omnid_train "${args[@]}"
+    # Finished only when the schedule is complete (a time limit checkpoints and stops early).
+    if /usr/bin/python3 -c "import csv,sys; r=list(csv.DictReader(open('$dir/train_log.csv'))); sys.exit(0 if r and int(r[-1]['step'])>=$steps else 1)"; then
+      touch "$dir/DONE"
+    fi
+  fi
+  if [ -f "$dir/weights.safetensors" ]; then
+    mkdir -p "$dest"
+    cp "$dir/expert.yaml" "$dir/weights.safetensors" "$dir/train_log.csv" "$dir/loss.png" "$dest/"
+    [ -f "$dir/eval.json" ] && cp "$dir/eval.json" "$dest/"
+  fi
+}
+
+pids=()
+for e in "${experts[@]}"; do
+  read -r name task modality cameras steps <<< "$e"
+  want "$name" || continue
+  train_one "$name" "$task" "$modality" "$cameras" "$steps" &
+  pids+=($!)
+  while [ "$(jobs -rp | wc -l)" -ge "$jobs" ]; do sleep 5; done
+done
+status=0
+for p in "${pids[@]}"; do wait "$p" || status=1; done
+exit $status
