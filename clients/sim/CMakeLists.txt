@@ -27,6 +27,7 @@ add_library(omnid_sim STATIC
   src/robomimic_writer.cc
   src/pictures.cc
   src/server_source.cc
+  src/sweep.cc
 )
 target_include_directories(omnid_sim PUBLIC include)
 target_include_directories(omnid_sim SYSTEM PRIVATE ${OSMESA_INCLUDE_DIR} ${HDF5_C_INCLUDE_DIRS} ${HDF5_INCLUDE_DIRS})
@@ -56,6 +57,7 @@ if(OMNID_BUILD_TESTS)
     ${_sim_tests}/stats_test.cc
     ${_sim_tests}/pictures_test.cc
     ${_sim_tests}/server_source_test.cc
+    ${_sim_tests}/sweep_test.cc
   )
   target_link_libraries(omnid_sim_tests PRIVATE omnid_sim GTest::gtest_main)
   omnid_warnings(omnid_sim_tests)

@@ -43,3 +43,24 @@ def test_rollout_with_an_unknown_policy_says_so(server):
                 "--policy", "nope")
     assert p.returncode == 2
     assert "no policy named 'nope'" in p.stderr
+
+
+def test_sweep_writes_csv_and_png_for_each_variant_and_weight(server, tmp_path):
+    csv_path, png = tmp_path / "s.csv", tmp_path / "s.png"
+    p = run_sim("sweep", "--server", server.address, "--policy", "gab", "--task", "lift", "--experts", "ga,gb",
+                "--grid", "0.5", "--episodes", "1", "--variant", "nominal,lighting", "--csv", str(csv_path),
+                "--png", str(png))
+    assert p.returncode == 0, p.stderr
+    rows = csv_path.read_text().strip().splitlines()
+    assert rows[0].startswith("variant,w_ga,w_gb,episodes,successes,success_rate,ci95_low,ci95_high")
+    assert len(rows) == 1 + 2 * 3  # header + 2 variants x {0, 0.5, 1}
+    assert [r.split(",")[1] for r in rows[1:4]] == ["0", "0.5", "1"]
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert json.loads(p.stdout)["points"] == 6
+    assert "[6/6] lighting" in p.stderr  # progress per point
+
+
+def test_sweep_refuses_a_grid_that_does_not_reach_one(server, tmp_path):
+    p = run_sim("sweep", "--server", server.address, "--policy", "gab", "--task", "lift", "--experts", "ga,gb",
+                "--grid", "0.3")
+    assert p.returncode != 0 and "--grid" in p.stderr

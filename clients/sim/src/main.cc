@@ -1,12 +1,15 @@
 // omnid-sim: MuJoCo tabletop client. Commands: demos, rollout, render (sweep and ab come later).
+#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <iomanip>
 #include <iostream>
 #include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -16,6 +19,7 @@
 #include "omnid/sim/rollout.h"
 #include "omnid/sim/scripted_expert.h"
 #include "omnid/sim/server_source.h"
+#include "omnid/sim/sweep.h"
 
 namespace sim = omnid::sim;
 using nlohmann::json;
@@ -51,7 +55,12 @@ commands:
   render   --task T [--variant V] [--seed S] [--seeds K] [--out FILE.png] [--image-size PX] [--scale F]
            A picture of every camera (RGB above depth) after reset, one row per seed.
            --variant all --out-dir DIR writes DIR/<variant>.png for every variant.
-  sweep, ab  (not built yet)
+  sweep    --server HOST:PORT --policy P --task T --experts A,B[,C] [--grid 0.1] [--episodes N]
+           [--variant V[,V...]] [--seed S] [--parallel K] [--csv FILE] [--png FILE] [--sampler ddim:10]
+           Every weight point (w_A from 0 to 1; a simplex grid for three experts) rolled out on the
+           same seeds through the server; CSV and a PNG of success (Wilson 95%) against w_A, one
+           curve per variant. Experts of the policy not named get weight 0.
+  ab       (not built yet)
 
 tasks: lift, stack, push
 variants: nominal, background, lighting, camera_shift, distractors, object_color, depth_noise
@@ -386,6 +395,87 @@ int Rollout(const Args& a) {
   return 0;
 }
 
+
+std::vector<std::string> SplitList(const std::string& s) {
+  std::vector<std::string> out;
+  std::stringstream in(s);
+  std::string item;
+  while (std::getline(in, item, ',')) {
+    if (!item.empty()) out.push_back(item);
+  }
+  return out;
+}
+
+int Sweep(const Args& a) {
+  sim::ServerSourceOptions server;
+  server.target = a.Get("server");
+  server.policy = a.Get("policy");
+  server.sampler = a.Get("sampler");
+  if (a.Has("image-encoding")) server.image_encoding = a.Get("image-encoding");
+  if (server.target.empty() || server.policy.empty())
+    throw std::invalid_argument("sweep needs --server HOST:PORT and --policy P");
+  const std::vector<std::string> experts = SplitList(a.Get("experts"));
+  std::string error;
+  const std::vector<sim::WeightPoint> grid = sim::WeightGrid(experts, a.Double("grid", 0.1), &error);
+  if (grid.empty()) throw std::invalid_argument(error);
+  const std::vector<std::string> variants = SplitList(a.Get("variant", "nominal"));
+  if (variants.empty()) throw std::invalid_argument("--variant: expected a list of variants");
+  sim::ServerPolicyFacts facts;
+  if (!sim::MakeServerSourceFactory(server, &error, &facts)) {
+    std::cerr << "omnid-sim: " << error << "\n";
+    return 2;
+  }
+  sim::RolloutOptions opt;
+  opt.episodes = static_cast<int>(a.Int("episodes", 20));
+  opt.seed = a.Seed();
+  opt.parallel = static_cast<int>(a.Int("parallel", 1));
+  opt.n_obs_steps = static_cast<int>(a.Int("n-obs-steps", facts.n_obs_steps));
+  opt.n_action_steps = static_cast<int>(a.Int("n-action-steps", 0));
+  opt.progress = false;
+  if (opt.episodes < 1 || opt.parallel < 1) throw std::invalid_argument("--episodes and --parallel must be >= 1");
+
+  std::vector<sim::SweepResult> results;
+  const size_t total = grid.size() * variants.size();
+  const auto t0 = std::chrono::steady_clock::now();
+  for (const std::string& variant : variants) {
+    Args va = a;
+    va.values["variant"] = variant;
+    const sim::EnvConfig env = EnvFromArgs(va);
+    for (const sim::WeightPoint& point : grid) {
+      server.weights = point;
+      auto factory = sim::MakeServerSourceFactory(server, &error);
+      if (!factory) throw std::runtime_error(error);
+      sim::SweepResult r{variant, point, sim::RunRollouts(env, factory, opt)};
+      ReportFirstError(r.summary);
+      results.push_back(r);
+      std::string w;
+      for (const auto& e : experts) w += (w.empty() ? "" : " ") + e + "=" + std::to_string(point.at(e)).substr(0, 4);
+      const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      std::cerr << "[" << results.size() << "/" << total << "] " << variant << " " << w << "  success "
+                << r.summary.successes << "/" << r.summary.episodes.size() << " [" << std::fixed
+                << std::setprecision(2) << r.summary.wilson_low << ", " << r.summary.wilson_high << "]  "
+                << std::setprecision(0) << elapsed << " s, ~"
+                << elapsed / double(results.size()) * double(total - results.size()) << " s left" << std::endl;
+    }
+  }
+  const std::string csv = a.Get("csv", "sweep.csv"), png = a.Get("png", "sweep.png");
+  if (!sim::WriteSweepCsv(csv, experts, results, &error)) throw std::runtime_error(error);
+  const std::string title = server.policy + " on " + a.Get("task") + ", " + std::to_string(opt.episodes) +
+                            " episodes per point (seed " + std::to_string(opt.seed) + ")";
+  if (!sim::WritePng(png, sim::PlotSweep(experts, results, title))) throw std::runtime_error("cannot write " + png);
+  json best = json::object();
+  for (const std::string& variant : variants) {
+    const sim::SweepResult* b = nullptr;
+    for (const auto& r : results) {
+      if (r.variant == variant && (b == nullptr || r.summary.success_rate > b->summary.success_rate)) b = &r;
+    }
+    best[variant] = {{"weights", b->weights}, {"success_rate", b->summary.success_rate},
+                     {"wilson95", {b->summary.wilson_low, b->summary.wilson_high}}};
+  }
+  std::cout << json({{"csv", csv}, {"png", png}, {"points", results.size()}, {"best", best}}).dump(2) << std::endl;
+  return 0;
+}
+
 int RenderOne(sim::EnvConfig config, const Args& a, const std::string& out) {
   const int seeds = static_cast<int>(a.Int("seeds", 2));
   const std::uint64_t seed = a.Seed();
@@ -434,7 +524,8 @@ int main(int argc, char** argv) {
     if (a.command == "demos") return Demos(a);
     if (a.command == "rollout") return Rollout(a);
     if (a.command == "render") return Render(a);
-    if (a.command == "sweep" || a.command == "ab") {
+    if (a.command == "sweep") return Sweep(a);
+    if (a.command == "ab") {
       std::cerr << "omnid-sim: '" << a.command << "' is not built yet\n";
       return 2;
     }
