@@ -1,0 +1,216 @@
+// `gate_sensor_health`: a gate that measures each sensor's quality from the observation itself and
+// lowers the weight of experts whose sensors are degraded, smoothly.
+//
+// Per camera and request (the newest observation of the history):
+//   RGB:   exposure (mean intensity), clipped fraction (pixels at <= 5 or >= 250), contrast (std
+//          of gray), sharpness (variance of the Laplacian), and frozen stream (the same frame as the
+//          robot's previous request, `frozen_after` times in a row);
+//   depth: valid-pixel fraction and noise (median |d - median3x3(d)| over valid pixels, metres).
+// Each measure maps to a quality in [0, 1] through a linear ramp between a "bad" and a "good"
+// threshold (gate.yaml); a sensor's quality is the minimum of its measures, an expert's weight is
+// its base weight times the minimum quality of the sensors it reads. The server renormalizes.
+#include <yaml-cpp/yaml.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <map>
+#include <mutex>
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+#include <string>
+#include <vector>
+
+#include "omnid_plugin.hpp"
+
+namespace {
+
+// q = 0 at `bad`, 1 at `good`, linear between (either direction).
+struct Ramp {
+  double bad = 0, good = 1;
+  double operator()(double v) const {
+    if (good == bad) return v >= good ? 1.0 : 0.0;
+    return std::clamp((v - bad) / (good - bad), 0.0, 1.0);
+  }
+};
+
+Ramp ReadRamp(const YAML::Node& n, const std::string& key, Ramp fallback) {
+  if (!n || !n[key]) return fallback;
+  const YAML::Node r = n[key];
+  if (!r.IsMap() || !r["bad"] || !r["good"])
+    throw std::runtime_error("gate.yaml: key '" + key + "' needs {bad, good}");
+  return {r["bad"].as<double>(), r["good"].as<double>()};
+}
+
+struct Thresholds {
+  Ramp dark{0.03, 0.15}, bright{0.97, 0.85}, clipped{0.6, 0.2}, contrast{0.01, 0.03}, sharpness{5, 50};
+  Ramp depth_valid{0.3, 0.8}, depth_noise{0.01, 0.002};
+  int frozen_after = 2;  // identical newest frames in a row before a stream counts as frozen
+};
+
+class SensorHealthGate final : public omnid::sdk::Gate {
+ public:
+  explicit SensorHealthGate(const omnid_create_args& args) {
+    const std::string file = args.config_path;
+    YAML::Node cfg = YAML::LoadFile(file);
+    if (!cfg["cameras"] || !cfg["cameras"].IsSequence())
+      throw std::runtime_error(file + ": key 'cameras': expected a list of camera names");
+    for (const auto& c : cfg["cameras"]) cameras_.push_back(c.as<std::string>());
+    h_ = cfg["image_size"] ? cfg["image_size"][0].as<int>() : 84;
+    w_ = cfg["image_size"] ? cfg["image_size"][1].as<int>() : 84;
+    const YAML::Node rgb = cfg["rgb"], depth = cfg["depth"];
+    t_.dark = ReadRamp(rgb, "dark", t_.dark);
+    t_.bright = ReadRamp(rgb, "bright", t_.bright);
+    t_.clipped = ReadRamp(rgb, "clipped", t_.clipped);
+    t_.contrast = ReadRamp(rgb, "contrast", t_.contrast);
+    t_.sharpness = ReadRamp(rgb, "sharpness", t_.sharpness);
+    t_.depth_valid = ReadRamp(depth, "valid", t_.depth_valid);
+    t_.depth_noise = ReadRamp(depth, "noise", t_.depth_noise);
+    if (cfg["frozen_after"]) t_.frozen_after = cfg["frozen_after"].as<int>();
+    use_depth_ = !cfg["use_depth"] || cfg["use_depth"].as<bool>();
+
+    // Which sensors each expert reads: from `experts` in gate.yaml, else from its modality.
+    const YAML::Node map = cfg["experts"];
+    for (int e = 0; e < args.n_experts; ++e) {
+      const std::string name = args.expert_names[e], modality = args.expert_modalities[e];
+      std::vector<std::string> sensors;
+      if (map && map[name]) {
+        for (const auto& s : map[name]) sensors.push_back(s.as<std::string>());
+      } else if (modality == "rgb" || modality == "bev") {
+        for (const auto& c : cameras_) sensors.push_back(c + ".rgb");
+      } else if (modality == "depth" || modality == "pointcloud") {
+        for (const auto& c : cameras_) sensors.push_back(c + ".depth");
+      }
+      for (const auto& s : sensors) {
+        const auto dot = s.rfind('.');
+        if (dot == std::string::npos ||
+            std::find(cameras_.begin(), cameras_.end(), s.substr(0, dot)) == cameras_.end() ||
+            (s.substr(dot + 1) != "rgb" && s.substr(dot + 1) != "depth"))
+          throw std::runtime_error(file + ": expert '" + name + "' reads '" + s +
+                                   "', not a <camera>.rgb or <camera>.depth of the gate's cameras");
+      }
+      expert_sensors_.push_back(sensors);
+      const YAML::Node base = cfg["base_weights"];
+      base_.push_back(base && base[name] ? base[name].as<float>() : 1.0f);
+    }
+    for (const auto& c : cameras_) {
+      names_.push_back(c + ".rgb");
+      if (use_depth_) names_.push_back(c + ".depth");
+    }
+    for (size_t i = 0; i < cameras_.size(); ++i) {
+      specs_.push_back({OMNID_INPUT_RGB, nullptr, cameras_[i].c_str(), h_, w_, 0, 0, {0, 0, 0}, {0, 0, 0}});
+      if (use_depth_)
+        specs_.push_back({OMNID_INPUT_DEPTH, nullptr, cameras_[i].c_str(), h_, w_, 0, 0, {0, 0, 0}, {0, 0, 0}});
+    }
+    for (size_t i = 0; i < specs_.size(); ++i) specs_[i].name = names_[i].c_str();
+    info_.n_inputs = int32_t(specs_.size());
+    info_.inputs = specs_.data();
+    info_.needs_conditions = 0;
+  }
+
+  const omnid_gate_info& info() const override { return info_; }
+
+  void weights(const omnid_observation_batch& obs, const float* const*, float* out) override {
+    const int64_t B = obs.batch, T = obs.n_steps;
+    const size_t E = base_.size();
+    for (int64_t b = 0; b < B; ++b) {
+      std::map<std::string, double> quality;
+      for (const auto& cam : cameras_) {
+        const omnid_tensor& rgb = omnid::sdk::input(obs, cam + ".rgb");
+        const auto* px = static_cast<const uint8_t*>(rgb.data) + (b * T + (T - 1)) * int64_t(h_) * w_ * 3;
+        quality[cam + ".rgb"] = std::min(RgbQuality(px), Frozen(obs.robot_ids[b], cam, px));
+        if (use_depth_) {
+          const omnid_tensor& d = omnid::sdk::input(obs, cam + ".depth");
+          const auto* dp = static_cast<const float*>(d.data) + (b * T + (T - 1)) * int64_t(h_) * w_;
+          quality[cam + ".depth"] = DepthQuality(dp);
+        }
+      }
+      double total = 0;
+      for (size_t e = 0; e < E; ++e) {
+        double q = 1.0;
+        for (const auto& s : expert_sensors_[e]) q = std::min(q, quality.count(s) ? quality[s] : 1.0);
+        out[b * int64_t(E) + int64_t(e)] = float(base_[e] * q);
+        total += out[b * int64_t(E) + int64_t(e)];
+      }
+      // Every sensor degraded: nothing is better than anything else, keep the base weights.
+      if (total <= 1e-6) {
+        for (size_t e = 0; e < E; ++e) out[b * int64_t(E) + int64_t(e)] = base_[e];
+      }
+    }
+  }
+
+ private:
+  double RgbQuality(const uint8_t* px) const {
+    cv::Mat rgb(h_, w_, CV_8UC3, const_cast<uint8_t*>(px)), gray, lap;
+    cv::cvtColor(rgb, gray, cv::COLOR_RGB2GRAY);
+    cv::Scalar mean, stddev;
+    cv::meanStdDev(gray, mean, stddev);
+    int clipped = 0;
+    for (int i = 0; i < h_ * w_; ++i) {
+      const uint8_t r = px[3 * i], g = px[3 * i + 1], bl = px[3 * i + 2];
+      const uint8_t hi = std::max({r, g, bl});
+      clipped += hi >= 250 || hi <= 5;  // a saturated channel, or black
+    }
+    cv::Laplacian(gray, lap, CV_64F);
+    cv::Scalar lm, ls;
+    cv::meanStdDev(lap, lm, ls);
+    const double exposure = mean[0] / 255.0;
+    return std::min({t_.dark(exposure), t_.bright(exposure), t_.clipped(double(clipped) / (h_ * w_)),
+                     t_.contrast(stddev[0] / 255.0), t_.sharpness(ls[0] * ls[0])});
+  }
+
+  double DepthQuality(const float* d) const {
+    cv::Mat depth(h_, w_, CV_32FC1, const_cast<float*>(d)), med;
+    cv::medianBlur(depth, med, 3);
+    int valid = 0;
+    std::vector<float> diffs;
+    diffs.reserve(size_t(h_) * w_);
+    for (int i = 0; i < h_ * w_; ++i) {
+      if (!(d[i] > 0)) continue;
+      ++valid;
+      const float m = med.ptr<float>()[i];
+      if (m > 0) diffs.push_back(std::abs(d[i] - m));
+    }
+    const double fraction = double(valid) / (h_ * w_);
+    double noise = 1.0;
+    if (!diffs.empty()) {
+      std::nth_element(diffs.begin(), diffs.begin() + long(diffs.size() / 2), diffs.end());
+      noise = diffs[diffs.size() / 2];
+    }
+    return std::min(t_.depth_valid(fraction), t_.depth_noise(noise));
+  }
+
+  // 0 once the robot's newest frame of this camera has repeated frozen_after times in a row.
+  double Frozen(const char* robot, const std::string& cam, const uint8_t* px) {
+    if (robot == nullptr || robot[0] == '\0' || t_.frozen_after <= 0) return 1.0;
+    uint64_t h = 14695981039346656037ull;  // FNV-1a
+    for (int i = 0; i < h_ * w_ * 3; ++i) h = (h ^ px[i]) * 1099511628211ull;
+    std::lock_guard<std::mutex> lock(mu_);
+    Stream& s = streams_[std::string(robot) + "/" + cam];
+    s.repeats = s.seen && s.hash == h ? s.repeats + 1 : 0;
+    s.hash = h;
+    s.seen = true;
+    return s.repeats >= t_.frozen_after ? 0.0 : 1.0;
+  }
+
+  struct Stream {
+    bool seen = false;
+    uint64_t hash = 0;
+    int repeats = 0;
+  };
+
+  std::vector<std::string> cameras_, names_;
+  int h_ = 84, w_ = 84;
+  bool use_depth_ = true;
+  Thresholds t_;
+  std::vector<std::vector<std::string>> expert_sensors_;
+  std::vector<float> base_;
+  std::vector<omnid_input_spec> specs_;
+  omnid_gate_info info_{};
+  std::mutex mu_;
+  std::map<std::string, Stream> streams_;  // per robot and camera
+};
+
+}  // namespace
+
+OMNID_GATE_PLUGIN(SensorHealthGate, "gate_sensor_health", "1.0.0", 1)

@@ -1,0 +1,5 @@
+name: health
+experts: [ga, gcam, gdep]
+weights: {ga: 0.2, gcam: 0.4, gdep: 0.4}
+gate: health_gate
+sampler: {kind: ddim, steps: 5}
