@@ -3,6 +3,7 @@
 // fraction of an Eigen GEMM peak measured in the same run with the same compiler flags.
 //
 //   omnid-bench-expert --expert DIR [--batches 1,8,32,64] [--min-time 0.3] [--threads N]
+//                      [--plugin PATH]   (default: libomnid_dp_native.so in ../plugins beside it)
 //
 // Prints one JSON object. FLOPs are counted from expert.yaml for dp_native experts (the GEMMs of
 // every convolution and linear layer, as docs/training.md defines the network).
@@ -156,6 +157,7 @@ int main(int argc, char** argv) {
   std::string dir;
   std::vector<int> batches{1, 8, 32, 64};
   double min_time = 0.3;
+  std::string plugin;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> std::string {
@@ -168,10 +170,11 @@ int main(int argc, char** argv) {
     if (a == "--expert") dir = next();
     else if (a == "--batches") batches = parse_list(next());
     else if (a == "--min-time") min_time = std::stod(next());
+    else if (a == "--plugin") plugin = next();
     else if (a == "--threads") setenv("OMNID_DP_NATIVE_THREADS", next().c_str(), 1);
     else {
       std::cerr << "usage: omnid-bench-expert --expert DIR [--batches 1,8,32,64] [--min-time S] "
-                   "[--threads N]\n";
+                   "[--threads N] [--plugin PATH]\n";
       return 2;
     }
   }
@@ -181,8 +184,8 @@ int main(int argc, char** argv) {
   }
   const std::string yaml = (std::filesystem::path(dir) / "expert.yaml").string();
   const std::string exe_dir = std::filesystem::canonical("/proc/self/exe").parent_path().string();
-  std::string plugin;
-  omnid::Status s = omnid::FindPlugin("dp_native", {exe_dir + "/../plugins"}, &plugin);
+  omnid::Status s;
+  if (plugin.empty()) s = omnid::FindPlugin("dp_native", {exe_dir + "/../plugins"}, &plugin);
   std::shared_ptr<omnid::PluginLibrary> lib;
   if (s.ok()) s = omnid::PluginLibrary::Open(plugin, &lib);
   std::unique_ptr<omnid::Expert> expert;

@@ -6,3 +6,6 @@ target_link_libraries(omnid-bench-expert PRIVATE omnid_server_core Eigen3::Eigen
 target_compile_options(omnid-bench-expert PRIVATE -O3)  # the plugin's flags, for a fair GEMM peak
 add_dependencies(omnid-bench-expert omnid_plugin_dp_native)
 omnid_warnings(omnid-bench-expert)
+if(OMNID_DP_NATIVE_ARCH)
+  target_compile_options(omnid-bench-expert PRIVATE -march=${OMNID_DP_NATIVE_ARCH})
+endif()

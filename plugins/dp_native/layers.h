@@ -14,6 +14,10 @@ namespace omnid::dp_native {
 using Matrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic>;  // column-major
 using Vector = Eigen::VectorXf;
 
+// y = w x. Few columns (a batch of one at the U-Net's deepest level) go column by column as
+// matrix-vector products, which skip the GEMM's packing of w.
+void matmul(const Matrix& w, const Matrix& x, Matrix* y);
+
 // y = x W^T + b on columns: Y = W X + b.
 struct Linear {
   Matrix w;  // [out, in]
