@@ -164,7 +164,8 @@ TEST_P(PyTorchParity, ARowGivesTheSameResultAloneAsInsideTheBatch) {
 
 INSTANTIATE_TEST_SUITE_P(Experts, PyTorchParity,
                          ::testing::Values("state", "rgb", "depth", "pointcloud", "rgb_nonsquare",
-                                           "state_extra", "state_dp_prefix"),
+                                           "state_extra", "state_dp_prefix", "state_default_size",
+                                           "rgb_default_size", "pointcloud_default_size"),
                          [](const ::testing::TestParamInfo<std::string>& p) { return p.param; });
 
 TEST(DeclaredInputs, FollowExpertYaml) {

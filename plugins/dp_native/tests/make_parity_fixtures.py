@@ -4,7 +4,8 @@
 
 DIR/<case>/ gets expert.yaml, weights.safetensors and parity.safetensors (omnid_train.fixtures'
 format). Cases: the four modalities as omnid_train.fixtures builds them, an RGB expert with a
-non-square image and crop, a state expert that also reads an extra key, the state expert with its
+non-square image and crop, a state expert that also reads an extra key, state / rgb / pointcloud
+experts with omnid_train's default (training) sizes, the state expert with its
 U-Net tensors under a Diffusion Policy workspace's `model.` prefix, and a folder with one tensor
 removed (for the refusal test). Without torch it prints SKIP and writes nothing.
 """
@@ -49,6 +50,17 @@ def with_extra(cfg):
     cfg.unet.down_dims = [16, 32, 64]
 
 
+def default_size(modality, seed):
+    cfg = fixtures.ExpertConfig(modality=modality, cameras=list(fixtures.DEFAULT_CAMERAS[modality]))
+    cfg.normalization = fixtures.small_expert("state").cfg.normalization
+    torch.manual_seed(seed)
+    model = fixtures.DiffusionPolicy(cfg)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(torch.randn_like(p) * 0.02)
+    return model.eval()
+
+
 def write_case(root, name, model, batch):
     out = os.path.join(root, name)
     save_expert(model, out, {"note": "random parity fixture"})
@@ -66,6 +78,8 @@ def main():
         write_case(a.out, m, fixtures.small_expert(m, seed=3), batch=3)
     write_case(a.out, "rgb_nonsquare", variant("rgb", 4, nonsquare), batch=2)
     write_case(a.out, "state_extra", variant("state", 5, with_extra), batch=3)
+    for i, m in enumerate(["state", "rgb", "pointcloud"]):
+        write_case(a.out, f"{m}_default_size", default_size(m, 10 + i), batch=2)
 
     # The state expert with the U-Net under `model.` (a DP workspace checkpoint's prefix).
     src, dst = os.path.join(a.out, "state"), os.path.join(a.out, "state_dp_prefix")
