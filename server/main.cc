@@ -24,8 +24,11 @@ namespace {
 
 void Usage() {
   std::cerr << "usage: omnid-server --config FILE [--listen HOST:PORT] [--metrics-listen HOST:PORT]\n"
+               "                    [--no-batching] [--max-batch N]\n"
                "  --listen          gRPC address (overrides server.yaml's listen; port 0 picks one)\n"
-               "  --metrics-listen  Prometheus /metrics address (overrides metrics_listen; '' disables)\n";
+               "  --metrics-listen  Prometheus /metrics address (overrides metrics_listen; '' disables)\n"
+               "  --no-batching     one request at a time (batching.enabled: false), the baseline\n"
+               "  --max-batch N     overrides batching.max_batch\n";
 }
 
 // The folder of this executable, to find plugins built beside it (build/bin -> build/plugins).
@@ -39,7 +42,8 @@ std::string ExeDir() {
 
 int main(int argc, char** argv) {
   std::string config_path, listen, metrics_listen;
-  bool listen_set = false, metrics_set = false;
+  bool listen_set = false, metrics_set = false, no_batching = false;
+  int max_batch = 0;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&](const char* flag) -> std::string {
@@ -52,6 +56,8 @@ int main(int argc, char** argv) {
     if (a == "--config") config_path = value("--config");
     else if (a == "--listen") listen = value("--listen"), listen_set = true;
     else if (a == "--metrics-listen") metrics_listen = value("--metrics-listen"), metrics_set = true;
+    else if (a == "--no-batching") no_batching = true;
+    else if (a == "--max-batch") max_batch = std::atoi(value("--max-batch").c_str());
     else if (a == "--help" || a == "-h") return Usage(), 0;
     else {
       std::cerr << "omnid-server: unknown argument '" << a << "'\n";
@@ -71,6 +77,8 @@ int main(int argc, char** argv) {
   }
   if (listen_set) config.listen = listen;
   if (metrics_set) config.metrics_listen = metrics_listen;
+  if (no_batching) config.batching.enabled = false;
+  if (max_batch > 0) config.batching.max_batch = max_batch;
   config.plugin_dirs.push_back((std::filesystem::path(ExeDir()) / ".." / "plugins").lexically_normal().string());
 
   // Signals are taken by one thread with sigwait; every other thread has them blocked.
