@@ -7,7 +7,8 @@
 //
 // Prints one JSON object. FLOPs are counted from expert.yaml for dp_native experts (the GEMMs of
 // every convolution and linear layer, as docs/training.md defines the network).
-#include <Eigen/Core>
+#include <dlfcn.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -120,27 +121,16 @@ double encode_flops(const ExpertConfig& c, int obs_dim) {
   return step * c.n_obs_steps + 2.0 * obs_dim * film_dim(c);
 }
 
-// Single-thread and all-thread GEMM rates (GFLOP/s) of an m x k by k x n float product.
-double gemm_rate(int m, int k, int n, int threads, double min_time_s) {
-  std::vector<Eigen::MatrixXf> a, b, c;
-  for (int i = 0; i < threads; ++i) {
-    a.push_back(Eigen::MatrixXf::Random(m, k));
-    b.push_back(Eigen::MatrixXf::Random(k, n));
-    c.push_back(Eigen::MatrixXf::Zero(m, n));
+// The GEMM peak module built with the same flags as the plugin library in use (gemm_peak.cc).
+using GemmFn = double (*)(int m, int k, int n, int threads, double min_time_s);
+GemmFn load_gemm(const std::string& isa) {
+  const std::string path = std::string(OMNID_BENCH_GEMM_DIR) + "/libomnid_bench_gemm_" + isa + ".so";
+  void* h = dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);
+  if (h == nullptr) {
+    std::cerr << "cannot open " << path << ": " << dlerror() << "\n";
+    std::exit(1);
   }
-  auto run = [&](int i, int reps) {
-    for (int r = 0; r < reps; ++r) c[size_t(i)].noalias() = a[size_t(i)] * b[size_t(i)];
-  };
-  const int reps = std::max(1, int(2e8 / (2.0 * m * k * n)));
-  const Timing t = measure(
-      [&] {
-        std::vector<std::thread> ts;
-        for (int i = 1; i < threads; ++i) ts.emplace_back(run, i, reps);
-        run(0, reps);
-        for (auto& th : ts) th.join();
-      },
-      min_time_s);
-  return 2.0 * m * k * n * reps * threads / (t.min_ms * 1e-3) / 1e9;
+  return reinterpret_cast<GemmFn>(dlsym(h, "omnid_bench_gemm_gflops"));
 }
 
 std::vector<int> parse_list(const std::string& s) {
@@ -195,6 +185,11 @@ int main(int argc, char** argv) {
     return 1;
   }
   const ExpertConfig cfg = ExpertConfig::Load(yaml, dir);
+  // The plugin's version names the ISA build the server got ("1.0.0+x86-64-v3").
+  const std::string version = lib->table().version ? lib->table().version : "";
+  const std::string isa =
+      version.find('+') == std::string::npos ? "baseline" : version.substr(version.find('+') + 1);
+  const GemmFn gemm_rate = load_gemm(isa);
   const auto& spec = expert->spec();
   const int obs_dim = spec.cond_dim - film_dim(cfg);
   const double step_flops = unet_flops(cfg), enc_flops = encode_flops(cfg, obs_dim);
@@ -302,10 +297,10 @@ int main(int argc, char** argv) {
   else
     std::snprintf(peaks, sizeof(peaks), "{\"threads_1\": %.3f}", peak1);
   std::printf(
-      "{\n  \"expert\": \"%s\", \"modality\": \"%s\", \"cond_dim\": %d, \"obs_dim\": %d,\n"
+      "{\n  \"expert\": \"%s\", \"modality\": \"%s\", \"isa\": \"%s\", \"cond_dim\": %d, \"obs_dim\": %d,\n"
       "  \"step_mflop_per_row\": %.3f, \"encode_mflop_per_row\": %.3f,\n"
       "  \"gemm_peak_gflops\": %s,\n  \"rows\": [\n%s\n  ]\n}\n",
-      dir.c_str(), spec.modality.c_str(), spec.cond_dim, obs_dim, step_flops / 1e6, enc_flops / 1e6,
+      dir.c_str(), spec.modality.c_str(), isa.c_str(), spec.cond_dim, obs_dim, step_flops / 1e6, enc_flops / 1e6,
       peaks, rows.str().c_str());
   return 0;
 }

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "expert_config.h"
+#include "isa_dispatch.h"
 #include "obs_encoder.h"
 #include "omnid_plugin.hpp"
 #include "safetensors_reader.h"
@@ -280,4 +281,21 @@ class DpNativeExpert final : public omnid::sdk::Expert {
 }  // namespace
 }  // namespace omnid::dp_native
 
-OMNID_EXPERT_PLUGIN(omnid::dp_native::DpNativeExpert, "dp_native", "1.0.0", 0)
+#ifndef OMNID_DP_NATIVE_ISA_NAME
+#define OMNID_DP_NATIVE_ISA_NAME "baseline"
+#endif
+#define OMNID_DP_NATIVE_VERSION "1.0.0+" OMNID_DP_NATIVE_ISA_NAME
+
+#ifdef OMNID_DP_NATIVE_DISPATCH
+// The baseline library: its own table, or the x86-64-v3 library's where the CPU runs it.
+extern "C" OMNID_EXPORT const omnid_plugin* omnid_plugin_entry(void) {
+  static const omnid_plugin own{OMNID_ABI_MAJOR, OMNID_ABI_MINOR, OMNID_PLUGIN_EXPERT,
+                                "dp_native", OMNID_DP_NATIVE_VERSION, 0,
+                                &omnid::sdk::ExpertTable<omnid::dp_native::DpNativeExpert>::api,
+                                nullptr};
+  static const omnid_plugin* chosen = omnid::dp_native::choose_isa(&own);
+  return chosen;
+}
+#else
+OMNID_EXPERT_PLUGIN(omnid::dp_native::DpNativeExpert, "dp_native", OMNID_DP_NATIVE_VERSION, 0)
+#endif

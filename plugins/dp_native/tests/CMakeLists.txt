@@ -23,8 +23,13 @@ if(DP_NATIVE_PYTHON)
                    --out ${DP_NATIVE_FIXTURE_DIR})
   set_tests_properties(dp_native_parity_fixtures PROPERTIES FIXTURES_SETUP dp_native_parity)
 endif()
+# OMNID_DP_NATIVE_ISA=baseline keeps the served library on its own (baseline) code; the
+# x86-64-v3 build is tested by path, and the dispatch itself once without the variable.
 gtest_discover_tests(omnid_dp_native_parity_tests TEST_PREFIX "dp_native_parity."
-                     PROPERTIES FIXTURES_REQUIRED dp_native_parity DISCOVERY_TIMEOUT 60)
+                     PROPERTIES FIXTURES_REQUIRED dp_native_parity ENVIRONMENT OMNID_DP_NATIVE_ISA=baseline
+                     DISCOVERY_TIMEOUT 60)
+add_test(NAME dp_native_parity.IsaDispatch.WithoutOverride
+         COMMAND omnid_dp_native_parity_tests --gtest_filter=IsaDispatch.*)
 
 add_executable(omnid_dp_native_unit_tests safetensors_reader_test.cc ../safetensors_reader.cc)
 target_include_directories(omnid_dp_native_unit_tests PRIVATE ..)

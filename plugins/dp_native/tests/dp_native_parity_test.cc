@@ -6,9 +6,11 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <memory>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "plugin/expert.h"
@@ -23,11 +25,29 @@ using dp_native::SafetensorsFile;
 
 constexpr double kTolerance = 1e-4;
 
-std::shared_ptr<PluginLibrary> OpenPlugin() {
+const std::string kFront = std::string(OMNID_PLUGIN_DIR) + "/libomnid_dp_native.so";
+const std::string kV3 = std::string(OMNID_PLUGIN_DIR) + "/dp_native/libomnid_dp_native_x86_64_v3.so";
+
+bool CpuHasV3() {
+#if defined(__x86_64__) && defined(__GNUC__)
+  __builtin_cpu_init();
+  return __builtin_cpu_supports("x86-64-v3");
+#else
+  return false;
+#endif
+}
+
+// The library the server loads (CTest runs these with OMNID_DP_NATIVE_ISA=baseline, so that it
+// keeps its own baseline code) or, for "x86-64-v3", that build directly.
+std::shared_ptr<PluginLibrary> OpenPlugin(const std::string& variant = "front") {
   std::shared_ptr<PluginLibrary> lib;
-  const Status s = PluginLibrary::Open(std::string(OMNID_PLUGIN_DIR) + "/libomnid_dp_native.so", &lib);
+  const Status s = PluginLibrary::Open(variant == "front" ? kFront : kV3, &lib);
   EXPECT_TRUE(s.ok()) << s.message();
   return lib;
+}
+
+bool HaveVariant(const std::string& variant) {
+  return variant == "front" || (CpuHasV3() && fs::exists(kV3));
 }
 
 fs::path FixtureDir(const std::string& name) { return fs::path(DP_NATIVE_FIXTURE_DIR) / name; }
@@ -87,12 +107,14 @@ void MakeInputs(const SafetensorsFile& ref, const ExpertSpec& spec, int64_t rows
   in->batch.episode_ids = in->ids.data();
 }
 
-class PyTorchParity : public ::testing::TestWithParam<std::string> {};
+// (fixture, plugin build)
+class PyTorchParity : public ::testing::TestWithParam<std::tuple<std::string, std::string>> {};
 
 TEST_P(PyTorchParity, ConditionsAndNoisePredictionsMatchTheReference) {
-  const std::string name = GetParam();
+  const auto& [name, variant] = GetParam();
   if (!HaveFixture(name)) GTEST_SKIP() << "no fixture " << FixtureDir(name) << " (torch missing?)";
-  auto lib = OpenPlugin();
+  if (!HaveVariant(variant)) GTEST_SKIP() << "no " << variant << " build or CPU";
+  auto lib = OpenPlugin(variant);
   ASSERT_TRUE(lib);
   std::unique_ptr<Expert> expert;
   const Status s = Expert::Create(name, lib, (FixtureDir(name) / "expert.yaml").string(), &expert);
@@ -124,7 +146,7 @@ TEST_P(PyTorchParity, ConditionsAndNoisePredictionsMatchTheReference) {
   double eps_max = 0;
   for (float v : ref_eps) eps_max = std::max(eps_max, double(std::fabs(v)));
 
-  std::cout << "[parity] " << name << ": cond max abs err " << cond_err << ", eps max abs err "
+  std::cout << "[parity] " << name << " (" << lib->table().version << "): cond max abs err " << cond_err << ", eps max abs err "
             << eps_err << " (|eps| max " << eps_max << ")\n";
   RecordProperty("cond_max_abs_err", std::to_string(cond_err));
   RecordProperty("eps_max_abs_err", std::to_string(eps_err));
@@ -134,9 +156,10 @@ TEST_P(PyTorchParity, ConditionsAndNoisePredictionsMatchTheReference) {
 }
 
 TEST_P(PyTorchParity, ARowGivesTheSameResultAloneAsInsideTheBatch) {
-  const std::string name = GetParam();
+  const auto& [name, variant] = GetParam();
   if (!HaveFixture(name)) GTEST_SKIP() << "no fixture " << FixtureDir(name);
-  auto lib = OpenPlugin();
+  if (!HaveVariant(variant)) GTEST_SKIP() << "no " << variant << " build or CPU";
+  auto lib = OpenPlugin(variant);
   ASSERT_TRUE(lib);
   std::unique_ptr<Expert> expert;
   ASSERT_TRUE(Expert::Create(name, lib, (FixtureDir(name) / "expert.yaml").string(), &expert).ok());
@@ -162,11 +185,31 @@ TEST_P(PyTorchParity, ARowGivesTheSameResultAloneAsInsideTheBatch) {
   EXPECT_LT(MaxAbsDiff(eps_one.data(), first_eps, chunk), 1e-5);
 }
 
-INSTANTIATE_TEST_SUITE_P(Experts, PyTorchParity,
-                         ::testing::Values("state", "rgb", "depth", "pointcloud", "rgb_nonsquare",
-                                           "state_extra", "state_dp_prefix", "state_default_size",
-                                           "rgb_default_size", "pointcloud_default_size"),
-                         [](const ::testing::TestParamInfo<std::string>& p) { return p.param; });
+INSTANTIATE_TEST_SUITE_P(
+    Experts, PyTorchParity,
+    ::testing::Combine(::testing::Values("state", "rgb", "depth", "pointcloud", "rgb_nonsquare",
+                                         "state_extra", "state_dp_prefix", "state_default_size",
+                                         "rgb_default_size", "pointcloud_default_size"),
+                       ::testing::Values("front", "x86-64-v3")),
+    [](const ::testing::TestParamInfo<std::tuple<std::string, std::string>>& p) {
+      std::string v = std::get<1>(p.param) == "front" ? "served" : "x86_64_v3";
+      return std::get<0>(p.param) + "_" + v;
+    });
+
+// Without OMNID_DP_NATIVE_ISA the library the server loads hands out the x86-64-v3 build's table
+// on a CPU that runs it (CTest runs this once without the variable).
+TEST(IsaDispatch, TheServedLibraryPicksTheBuildForTheCpu) {
+  auto lib = OpenPlugin();
+  ASSERT_TRUE(lib);
+  const std::string version = lib->table().version;
+  const char* force = std::getenv("OMNID_DP_NATIVE_ISA");
+  if (force != nullptr && std::string(force) == "baseline")
+    EXPECT_EQ(version, "1.0.0+baseline");
+  else if (CpuHasV3() && fs::exists(kV3))
+    EXPECT_EQ(version, "1.0.0+x86-64-v3");
+  else
+    EXPECT_EQ(version, "1.0.0+baseline");
+}
 
 TEST(DeclaredInputs, FollowExpertYaml) {
   if (!HaveFixture("rgb_nonsquare") || !HaveFixture("pointcloud") || !HaveFixture("state_extra"))

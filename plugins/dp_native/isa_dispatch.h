@@ -1,0 +1,14 @@
+// The plugin is built twice: for the compiler's baseline ISA (libomnid_dp_native.so, which
+// the server loads) and for x86-64-v3 (AVX2 + FMA, dp_native/libomnid_dp_native_x86_64_v3.so
+// beside it). The baseline library's entry hands out the v3 library's table when the CPU has
+// x86-64-v3 and that library loads; otherwise its own. OMNID_DP_NATIVE_ISA=baseline forces its own.
+#pragma once
+
+#include "omnid_plugin.h"
+
+namespace omnid::dp_native {
+
+// Returns the table to expose: the v3 library's or `baseline`. Decided once per load.
+const omnid_plugin* choose_isa(const omnid_plugin* baseline);
+
+}  // namespace omnid::dp_native
