@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# The main job, for now: install, build, start omnid-server on the demo policy of two Gaussian
-# experts (config/server.yaml), call it from omnid-cli and from the Python client, print the
-# composed chunk and the applied weights, stop the server.
+# The main job: install, build, start omnid-server with the shipped experts (config/server.yaml),
+# run a short closed-loop comparison on lift under a shift (the composed policy against each of its
+# single experts), print that table, write a rollout video and a weight-sweep plot, stop the
+# server and say where the files are. Without trained experts it falls back to the Gaussian demo
+# policy: calls from omnid-cli and the Python client, the composed chunk and the applied weights.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -30,6 +32,46 @@ cli="$bin/omnid-cli --server 127.0.0.1:$port"
 echo "== omnid-cli health / list"
 $cli health
 $cli list
+out="${OMNID_DEMO_DIR:-$root/runs/demo}"
+mkdir -p "$out"
+
+if [ -f config/policies/lift.yaml ]; then
+  # The main job: trained experts composed in closed loop on lift under a shift.
+  variant="${OMNID_DEMO_VARIANT:-camera_shift}"
+  episodes="${OMNID_DEMO_EPISODES:-12}"
+  sim="$bin/omnid-sim"
+  experts=$(PYTHONPATH="$OMNID_BUILD_DIR/python" /usr/bin/python3 -c "
+import sys; from omnid_client import PolicyClient
+print(' '.join(e['name'] for e in PolicyClient(sys.argv[1]).describe('lift')['experts']))" "127.0.0.1:$port")
+  echo "== closed loop on lift, variant $variant, $episodes episodes each (same seeds): composed vs single experts"
+  run() {  # name, extra args...
+    local name=$1; shift
+    "$sim" rollout --task lift --variant "$variant" --episodes "$episodes" --seed 7000 --parallel 2 --quiet \
+      --server "127.0.0.1:$port" --policy lift --json "$out/$name.json" "$@" > /dev/null
+  }
+  run composed
+  for e in $experts; do run "$e" --weights "$e=1"; done
+  /usr/bin/python3 - "$out" composed $experts <<'PY'
+import json, sys
+out, names = sys.argv[1], sys.argv[2:]
+print("%-14s %9s %18s %10s %12s" % ("policy", "success", "Wilson 95%", "mean len", "p50 latency"))
+for n in names:
+    r = json.load(open("%s/%s.json" % (out, n)))
+    lo, hi = r["success_rate_wilson95"]
+    print("%-14s %4d/%-4d [%5.2f, %5.2f]   %8.1f %9.1f ms" % (n, r["successes"], r["episodes"], lo, hi,
+          r["mean_episode_length"], r["latency_ms"]["p50"]))
+PY
+  echo "== rollout video of the composed policy"
+  "$sim" rollout --task lift --variant "$variant" --episodes 1 --seed 7000 --quiet --server "127.0.0.1:$port" \
+    --policy lift --video "$out/lift_composed.mp4" --frames "$out/lift_composed.png" --json "$out/video.json" > /dev/null
+  set -- $experts
+  echo "== weight sweep $1 vs $2 (nominal and $variant)"
+  "$sim" sweep --server "127.0.0.1:$port" --policy lift --task lift --experts "$1,$2" --grid 0.25 \
+    --episodes "${OMNID_DEMO_SWEEP_EPISODES:-4}" --variant "nominal,$variant" --seed 7100 --parallel 2 \
+    --csv "$out/sweep.csv" --png "$out/sweep.png" > /dev/null
+  echo "files: $out/{composed,$(echo $experts | tr ' ' ',')}.json, $out/lift_composed.mp4, $out/lift_composed.png, $out/sweep.csv, $out/sweep.png"
+else
+# No trained experts shipped yet: the Gaussian demo policy.
 echo "== omnid-cli predict gab --weights ga=0.3,gb=0.7 (DDIM 10 steps, 200 calls for latency)"
 $cli predict gab --proprio 0,0,0,0 --weights ga=0.3,gb=0.7 --seed 1 --repeat 200
 
@@ -57,6 +99,7 @@ for i in range(200):
 print("python client latency over 200 calls (DDIM 10 steps): p50 %.3f ms  p95 %.3f ms  p99 %.3f ms"
       % tuple(np.percentile(lat, [50, 95, 99])))
 PY
+fi
 
 echo "== stop the server (SIGTERM drains and exits 0)"
 kill -TERM $server_pid

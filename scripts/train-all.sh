@@ -18,14 +18,16 @@ limit="${OMNID_TIME_LIMIT_MIN:-90}"
 threads=$(( $(nproc) / jobs )); [ "$threads" -ge 1 ] || threads=1
 mkdir -p "$runs/data" "$runs/train"
 
+# Steps are below omnid_train's defaults so that all six experts train in one working day on the
+# 2-core machine; the loss curves in config/models/<expert>/loss.png show where each stopped.
 # name        task   modality    cameras      steps
 experts=(
-  "lift_state lift  state      -            8000"
-  "lift_pc    lift  pointcloud front,side   4000"
-  "lift_rgb   lift  rgb        front,wrist  3000"
-  "stack_state stack state     -            8000"
-  "stack_pc   stack pointcloud front,side   4000"
-  "stack_rgb  stack rgb        front,wrist  3000"
+  "lift_state  lift  state      -            4000"
+  "lift_pc     lift  pointcloud front,side   3000"
+  "lift_rgb    lift  rgb        front,wrist  2000"
+  "stack_state stack state      -            4000"
+  "stack_pc    stack pointcloud front,side   3000"
+  "stack_rgb   stack rgb        front,wrist  2000"
 )
 
 wanted=("$@")
@@ -45,6 +47,9 @@ done
 train_one() {
   local name=$1 task=$2 modality=$3 cameras=$4 steps=$5
   local dir="$runs/train/$name" dest="config/models/$name"
+  mkdir -p "$runs/train"
+  if ! mkdir "$dir.lock" 2>/dev/null; then echo "== $name: another run holds $dir.lock, skipped"; return 0; fi
+  trap 'rmdir "$dir.lock" 2>/dev/null' RETURN
   if [ -f "$dir/DONE" ]; then echo "== $name: done"; else
     local args=(--data "$runs/data/$task.hdf5" --modality "$modality" --out "$dir" --steps "$steps" --seed 0
                 --threads "$threads" --time-limit-min "$limit")
