@@ -1,0 +1,719 @@
+// omnid-bench: many simulated robots against one host, closed loop, with real camera frames.
+//
+// For each system (omnid with batching, omnid --no-batching, the PyTorch-eager gRPC server in
+// bench/torch_policy_server.py), image encoding (raw RGB8 + float32 depth, PNG + PNG16 depth) and
+// robot count R, it starts the server itself on loopback ports, runs R robot threads for a fixed
+// time (each sends its next request when its chunk arrives, on its own StreamPredict session or
+// unary calls), and measures chunks/s, client latency percentiles, mean rows per expert predict
+// call (from /metrics deltas) and server CPU (from /proc/<pid>/stat deltas). Prints JSON; writes
+// a PNG of throughput and p99 latency against R with --plot.
+#include <fcntl.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <random>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "omnid/sim/env.h"
+#include "omnid/v1/policy.pb.h"
+#include "policy_client.h"
+
+namespace {
+
+using json = nlohmann::json;
+using Clock = std::chrono::steady_clock;
+namespace fs = std::filesystem;
+namespace v1 = omnid::v1;
+namespace sim = omnid::sim;
+namespace client = omnid::client;
+
+#ifndef OMNID_BENCH_SOURCE_DIR
+#define OMNID_BENCH_SOURCE_DIR "."
+#endif
+
+void Usage() {
+  std::cerr <<
+      "usage: omnid-bench --config SERVER_YAML [options]\n"
+      "  --policy NAME         policy to drive (default: the first the server lists)\n"
+      "  --robots LIST         robot counts, comma-separated (default 1,4,16,64)\n"
+      "  --duration S          measured seconds per (system, encoding, R) point (default 10)\n"
+      "  --warmup S            unmeasured seconds before each point (default 1)\n"
+      "  --systems LIST        of omnid,nobatch,torch (default all three)\n"
+      "  --encodings LIST      of raw,png (default raw,png)\n"
+      "  --sampler KIND:STEPS  e.g. ddim:10, ddpm:100 (default: the policy's)\n"
+      "  --mode stream|unary   one StreamPredict session per robot (default) or unary calls\n"
+      "  --seeds N             lift episodes rendered, cycled (default 4)\n"
+      "  --frames N            frames per episode (default 8)\n"
+      "  --max-batch N         passed to omnid-server\n"
+      "  --json FILE           also write the JSON here\n"
+      "  --plot FILE.png       throughput and p99 latency against R (matplotlib via --python)\n"
+      "  --server-bin PATH     omnid-server (default: beside this binary)\n"
+      "  --torch-server PATH   bench/torch_policy_server.py (default: from the source tree)\n"
+      "  --python PATH         interpreter for the PyTorch server and the plot (/usr/bin/python3)\n"
+      "  --pythonpath P        PYTHONPATH for it (default SRC/training:BUILD/python)\n"
+      "  --torch-threads N     torch.set_num_threads in the PyTorch server (default 2)\n";
+}
+
+std::vector<std::string> Split(const std::string& s, char sep = ',') {
+  std::vector<std::string> out;
+  std::stringstream in(s);
+  std::string item;
+  while (std::getline(in, item, sep))
+    if (!item.empty()) out.push_back(item);
+  return out;
+}
+
+std::string ExeDir() {
+  std::error_code ec;
+  auto p = fs::read_symlink("/proc/self/exe", ec);
+  return ec ? std::string(".") : p.parent_path().string();
+}
+
+std::string ReadFile(const std::string& path) {
+  std::ifstream f(path);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+// ---------------------------------------------------------------------------------------------
+// A child server: spawned with stdout+stderr on a pipe, ports read from its banner.
+
+class ChildServer {
+ public:
+  ~ChildServer() { Stop(); }
+
+  bool Start(const std::vector<std::string>& argv, const std::vector<std::string>& env_add, double timeout_s,
+             std::string* error) {
+    int fds[2];
+    if (pipe(fds) != 0) return *error = "pipe failed", false;
+    pid_ = fork();
+    if (pid_ < 0) return *error = "fork failed", false;
+    if (pid_ == 0) {
+      dup2(fds[1], 1);
+      dup2(fds[1], 2);
+      close(fds[0]);
+      close(fds[1]);
+      sigset_t none;
+      sigemptyset(&none);
+      sigprocmask(SIG_SETMASK, &none, nullptr);
+      for (const auto& e : env_add) putenv(const_cast<char*>(e.c_str()));
+      std::vector<char*> args;
+      for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+      args.push_back(nullptr);
+      execv(args[0], args.data());
+      std::fprintf(stderr, "exec %s failed: %s\n", args[0], std::strerror(errno));
+      _exit(127);
+    }
+    close(fds[1]);
+    fd_ = fds[0];
+    reader_ = std::thread([this] { Read(); });
+    const auto deadline = Clock::now() + std::chrono::duration<double>(timeout_s);
+    std::unique_lock<std::mutex> lock(mu_);
+    while (!serving_ && !eof_ && Clock::now() < deadline) cv_.wait_until(lock, deadline);
+    if (!serving_) {
+      *error = "server " + argv[0] + (eof_ ? " exited" : " did not start serving") + ":\n" + tail_;
+      return false;
+    }
+    return true;
+  }
+
+  void Stop() {
+    if (pid_ > 0) {
+      kill(pid_, SIGTERM);
+      int status = 0;
+      for (int i = 0; i < 300; ++i) {  // up to 30 s for the drain
+        if (waitpid(pid_, &status, WNOHANG) == pid_) {
+          pid_ = -1;
+          break;
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+      }
+      if (pid_ > 0) {
+        kill(pid_, SIGKILL);
+        waitpid(pid_, &status, 0);
+        pid_ = -1;
+      }
+    }
+    if (reader_.joinable()) reader_.join();
+    if (fd_ >= 0) close(fd_), fd_ = -1;
+  }
+
+  pid_t pid() const { return pid_; }
+  std::string address() const { return address_; }
+  int metrics_port() const { return metrics_port_; }
+
+  // utime + stime of the process (all threads), seconds.
+  double CpuSeconds() const {
+    const std::string s = ReadFile("/proc/" + std::to_string(pid_) + "/stat");
+    const auto rp = s.rfind(')');
+    if (rp == std::string::npos) return 0;
+    std::istringstream in(s.substr(rp + 2));
+    std::string field;
+    double utime = 0, stime = 0;
+    // Fields after the name start at 3 (state); utime is 14, stime 15.
+    for (int i = 3; i <= 15 && (in >> field); ++i) {
+      if (i == 14) utime = std::stod(field);
+      if (i == 15) stime = std::stod(field);
+    }
+    return (utime + stime) / double(sysconf(_SC_CLK_TCK));
+  }
+
+ private:
+  void Read() {
+    static const std::regex listen_re(R"(listening on ([0-9.]+):([0-9]+))");
+    static const std::regex metrics_re(R"(metrics on [0-9.]+:([0-9]+))");
+    std::string buf;
+    char chunk[4096];
+    for (;;) {
+      const ssize_t n = read(fd_, chunk, sizeof chunk);
+      if (n <= 0) break;
+      buf.append(chunk, size_t(n));
+      size_t nl;
+      while ((nl = buf.find('\n')) != std::string::npos) {
+        const std::string line = buf.substr(0, nl);
+        buf.erase(0, nl + 1);
+        std::lock_guard<std::mutex> lock(mu_);
+        tail_ += line + "\n";
+        if (tail_.size() > 4000) tail_.erase(0, tail_.size() - 4000);
+        std::smatch m;
+        if (std::regex_search(line, m, listen_re)) address_ = m[1].str() + ":" + m[2].str();
+        if (std::regex_search(line, m, metrics_re)) metrics_port_ = std::stoi(m[1].str());
+        if (line.find(": serving") != std::string::npos) serving_ = true;
+        cv_.notify_all();
+      }
+    }
+    std::lock_guard<std::mutex> lock(mu_);
+    eof_ = true;
+    cv_.notify_all();
+  }
+
+  pid_t pid_ = -1;
+  int fd_ = -1;
+  std::thread reader_;
+  std::mutex mu_;
+  std::condition_variable cv_;
+  bool serving_ = false, eof_ = false;
+  std::string tail_, address_;
+  int metrics_port_ = -1;
+};
+
+// GET http://127.0.0.1:port/metrics with a plain socket.
+std::string HttpGetMetrics(int port) {
+  const int s = socket(AF_INET, SOCK_STREAM, 0);
+  if (s < 0) return "";
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_port = htons(uint16_t(port));
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  std::string out;
+  if (connect(s, reinterpret_cast<sockaddr*>(&addr), sizeof addr) == 0) {
+    const std::string req = "GET /metrics HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n";
+    if (write(s, req.data(), req.size()) == ssize_t(req.size())) {
+      char buf[8192];
+      ssize_t n;
+      while ((n = read(s, buf, sizeof buf)) > 0) out.append(buf, size_t(n));
+    }
+  }
+  close(s);
+  return out;
+}
+
+// Sum/count pairs of the histograms the bench reads, keyed "family|key".
+struct Scrape {
+  std::map<std::string, double> values;
+};
+
+std::string Label(const std::string& line, const std::string& name) {
+  const std::string k = name + "=\"";
+  const auto p = line.find(k);
+  if (p == std::string::npos) return "";
+  const auto e = line.find('"', p + k.size());
+  return line.substr(p + k.size(), e - p - k.size());
+}
+
+Scrape ParseMetrics(const std::string& text) {
+  Scrape s;
+  std::istringstream in(text);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    const auto sp = line.rfind(' ');
+    if (sp == std::string::npos) continue;
+    double v = 0;
+    try {
+      v = std::stod(line.substr(sp + 1));
+    } catch (const std::exception&) {
+      continue;
+    }
+    for (const char* suffix : {"_sum", "_count"}) {
+      const std::string batch = std::string("omnid_expert_batch_size") + suffix + "{";
+      const std::string lat = std::string("omnid_request_latency_seconds") + suffix + "{";
+      if (line.rfind(batch, 0) == 0 && Label(line, "call") == "predict")
+        s.values["batch|" + Label(line, "expert") + suffix] += v;
+      if (line.rfind(batch, 0) == 0 && Label(line, "call") == "encode")
+        s.values["encbatch|" + Label(line, "expert") + suffix] += v;
+      if (line.rfind(lat, 0) == 0) s.values["phase|" + Label(line, "phase") + suffix] += v;
+    }
+  }
+  return s;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Frames: real lift renderings, encoded once per encoding.
+
+struct FrameSet {
+  std::vector<v1::Observation> raw, png;
+};
+
+std::string PngOf(const cv::Mat& m) {
+  std::vector<uchar> buf;
+  cv::imencode(".png", m, buf);
+  return std::string(buf.begin(), buf.end());
+}
+
+void FillView(const sim::CameraView& v, bool png, bool want_rgb, bool want_depth, v1::CameraView* out) {
+  const int w = v.intrinsics.width, h = v.intrinsics.height;
+  if (want_rgb) {
+    auto* img = out->mutable_rgb();
+    img->set_width(uint32_t(w));
+    img->set_height(uint32_t(h));
+    if (png) {
+      cv::Mat rgb(h, w, CV_8UC3, const_cast<uint8_t*>(v.rgb.data())), bgr;
+      cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+      img->set_encoding(v1::IMAGE_ENCODING_PNG);
+      img->set_data(PngOf(bgr));
+    } else {
+      img->set_encoding(v1::IMAGE_ENCODING_RGB8);
+      img->set_data(std::string(reinterpret_cast<const char*>(v.rgb.data()), v.rgb.size()));
+    }
+  }
+  if (want_depth) {
+    auto* d = out->mutable_depth();
+    d->set_width(uint32_t(w));
+    d->set_height(uint32_t(h));
+    if (png) {
+      cv::Mat metres(h, w, CV_32FC1, const_cast<float*>(v.depth.data())), mm;
+      metres.convertTo(mm, CV_16UC1, 1000.0, 0.5);
+      d->set_encoding(v1::DEPTH_ENCODING_PNG16_MM);
+      d->set_data(PngOf(mm));
+    } else {
+      d->set_encoding(v1::DEPTH_ENCODING_FLOAT32_M);
+      d->set_data(std::string(reinterpret_cast<const char*>(v.depth.data()), v.depth.size() * sizeof(float)));
+    }
+  }
+  auto* k = out->mutable_intrinsics();
+  k->set_fx(float(v.intrinsics.fx));
+  k->set_fy(float(v.intrinsics.fy));
+  k->set_cx(float(v.intrinsics.cx));
+  k->set_cy(float(v.intrinsics.cy));
+  for (double x : v.world_from_camera) out->add_extrinsics(float(x));
+}
+
+bool MakeFrames(const v1::PolicyDescription& d, int seeds, int frames, FrameSet* out, std::string* error) {
+  sim::EnvConfig cfg;
+  cfg.task = sim::TaskKind::kLift;
+  cfg.cameras.clear();
+  int width = 84, height = 84;
+  for (const auto& c : d.cameras()) {
+    cfg.cameras.push_back(c.name());
+    if (c.width() > 0) width = int(c.width()), height = int(c.height());
+  }
+  cfg.image_width = width;
+  cfg.image_height = height;
+  const bool images = !cfg.cameras.empty();
+  if (!images) cfg.cameras = {"front"};
+  auto env = sim::TabletopEnv::Create(cfg, error);
+  if (!env) return false;
+  const uint32_t proprio_dim = std::max<uint32_t>(d.proprio_dim(), 4);
+  for (int s = 0; s < seeds; ++s) {
+    env->Reset(uint64_t(1000 + s));
+    std::mt19937 rng{uint32_t(s)};
+    std::uniform_real_distribution<float> step(-0.01f, 0.01f);
+    for (int f = 0; f < frames; ++f) {
+      const sim::ObservationFrame frame = env->Observe(images);
+      for (int e = 0; e < 2; ++e) {
+        v1::Observation o;
+        const auto p = frame.Proprio();
+        for (uint32_t i = 0; i < proprio_dim; ++i) o.add_proprio(i < p.size() ? p[i] : 0.0f);
+        o.set_timestamp(frame.time);
+        for (const auto& c : d.cameras()) {
+          const sim::CameraView* v = frame.View(c.name());
+          if (v == nullptr) return *error = "the simulator has no camera '" + c.name() + "'", false;
+          FillView(*v, e == 1, c.rgb(), c.depth(), &(*o.mutable_views())[c.name()]);
+        }
+        (e == 0 ? out->raw : out->png).push_back(std::move(o));
+      }
+      // Drift the gripper a little so consecutive frames differ, as in a rollout.
+      sim::Action a{frame.eef_pos[0] + step(rng), frame.eef_pos[1] + step(rng), frame.eef_pos[2] + step(rng), 1.0f};
+      env->Step(a);
+    }
+  }
+  return true;
+}
+
+// ---------------------------------------------------------------------------------------------
+// One measured point.
+
+struct PointResult {
+  int64_t chunks = 0, errors = 0;
+  double wall_s = 0;
+  std::vector<double> latency_ms;
+  std::string first_error;
+};
+
+struct RunSpec {
+  std::string address, policy, sampler, mode;
+  const std::vector<v1::Observation>* frames = nullptr;
+  int robots = 1, n_obs_steps = 2;
+  double warmup_s = 1, duration_s = 10;
+};
+
+PointResult RunPoint(const RunSpec& spec) {
+  const auto t_start = Clock::now();
+  const auto t_measure = t_start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(spec.warmup_s));
+  const auto t_end = t_measure + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(spec.duration_s));
+  std::mutex mu;
+  PointResult total;
+  std::vector<std::thread> threads;
+  const auto& frames = *spec.frames;
+  for (int r = 0; r < spec.robots; ++r) {
+    threads.emplace_back([&, r] {
+      client::PolicyClient client(spec.address, 30.0);
+      std::unique_ptr<client::PolicySession> session;
+      PointResult mine;
+      size_t idx = size_t(r) * 7 % frames.size();
+      uint64_t n = 0;
+      bool fresh = true;  // a new session needs the whole history
+      while (Clock::now() < t_end) {
+        v1::PredictRequest req;
+        req.set_policy(spec.policy);
+        req.set_robot_id("bench-" + std::to_string(r));
+        req.set_episode_id("bench-" + std::to_string(r) + "-0");
+        req.set_seed(uint64_t(r) * 1000003ull + n);
+        if (!spec.sampler.empty()) {
+          const auto colon = spec.sampler.find(':');
+          req.mutable_sampler()->set_kind(spec.sampler.substr(0, colon));
+          if (colon != std::string::npos) req.mutable_sampler()->set_steps(uint32_t(std::stoul(spec.sampler.substr(colon + 1))));
+        }
+        const bool stream = spec.mode == "stream";
+        const int send = (!stream || fresh) ? spec.n_obs_steps : 1;
+        for (int k = send - 1; k >= 0; --k)
+          *req.add_observations() = frames[(idx + frames.size() - size_t(k)) % frames.size()];
+        v1::PredictResponse resp;
+        const auto t0 = Clock::now();
+        grpc::Status s;
+        if (stream) {
+          if (!session) session = client.OpenSession();
+          s = session->Predict(req, &resp);
+        } else {
+          s = client.Predict(req, &resp, 30.0);
+        }
+        const auto t1 = Clock::now();
+        const bool measured = t0 >= t_measure && t1 <= t_end;
+        if (s.ok()) {
+          fresh = false;
+          if (measured) {
+            ++mine.chunks;
+            mine.latency_ms.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
+          }
+        } else {
+          ++mine.errors;
+          if (mine.first_error.empty()) mine.first_error = std::to_string(int(s.error_code())) + " " + s.error_message();
+          session.reset();
+          fresh = true;
+          std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        }
+        ++n;
+        idx = (idx + 1) % frames.size();
+      }
+      if (session) session->Close();
+      std::lock_guard<std::mutex> lock(mu);
+      total.chunks += mine.chunks;
+      total.errors += mine.errors;
+      total.latency_ms.insert(total.latency_ms.end(), mine.latency_ms.begin(), mine.latency_ms.end());
+      if (total.first_error.empty()) total.first_error = mine.first_error;
+    });
+  }
+  for (auto& t : threads) t.join();
+  total.wall_s = spec.duration_s;
+  return total;
+}
+
+double Percentile(std::vector<double> v, double q) {
+  if (v.empty()) return std::nan("");
+  std::sort(v.begin(), v.end());
+  const size_t rank = size_t(std::ceil(q * double(v.size())));
+  return v[std::min(v.size() - 1, rank == 0 ? 0 : rank - 1)];
+}
+
+json Num(double x) { return std::isfinite(x) ? json(x) : json(nullptr); }
+
+std::string Loadavg() {
+  std::string s = ReadFile("/proc/loadavg");
+  while (!s.empty() && (s.back() == '\n' || s.back() == ' ')) s.pop_back();
+  return s;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string config, policy, sampler, mode = "stream", json_path, plot_path, server_bin, torch_server,
+                                       python = "/usr/bin/python3", pythonpath;
+  std::vector<int> robots = {1, 4, 16, 64};
+  std::vector<std::string> systems = {"omnid", "nobatch", "torch"}, encodings = {"raw", "png"};
+  double duration = 10, warmup = 1;
+  int seeds = 4, frames = 8, max_batch = 0, torch_threads = 2;
+  try {
+    for (int i = 1; i < argc; ++i) {
+      const std::string a = argv[i];
+      auto value = [&]() -> std::string {
+        if (i + 1 >= argc) throw std::invalid_argument(a + " needs a value");
+        return argv[++i];
+      };
+      if (a == "--config") config = value();
+      else if (a == "--policy") policy = value();
+      else if (a == "--robots") {
+        robots.clear();
+        for (const auto& r : Split(value())) robots.push_back(std::stoi(r));
+      } else if (a == "--duration") duration = std::stod(value());
+      else if (a == "--warmup") warmup = std::stod(value());
+      else if (a == "--systems") systems = Split(value());
+      else if (a == "--encodings") encodings = Split(value());
+      else if (a == "--sampler") sampler = value();
+      else if (a == "--mode") mode = value();
+      else if (a == "--seeds") seeds = std::stoi(value());
+      else if (a == "--frames") frames = std::stoi(value());
+      else if (a == "--max-batch") max_batch = std::stoi(value());
+      else if (a == "--json") json_path = value();
+      else if (a == "--plot") plot_path = value();
+      else if (a == "--server-bin") server_bin = value();
+      else if (a == "--torch-server") torch_server = value();
+      else if (a == "--python") python = value();
+      else if (a == "--pythonpath") pythonpath = value();
+      else if (a == "--torch-threads") torch_threads = std::stoi(value());
+      else if (a == "--help" || a == "-h") return Usage(), 0;
+      else throw std::invalid_argument("unknown argument '" + a + "'");
+    }
+  } catch (const std::exception& e) {
+    std::cerr << "omnid-bench: " << e.what() << "\n";
+    Usage();
+    return 2;
+  }
+  if (config.empty()) return Usage(), 2;
+  for (const auto& s : systems)
+    if (s != "omnid" && s != "nobatch" && s != "torch") return std::cerr << "omnid-bench: unknown system " << s << "\n", 2;
+  for (const auto& e : encodings)
+    if (e != "raw" && e != "png") return std::cerr << "omnid-bench: unknown encoding " << e << "\n", 2;
+  if (mode != "stream" && mode != "unary") return std::cerr << "omnid-bench: --mode stream|unary\n", 2;
+  if (robots.empty() || *std::min_element(robots.begin(), robots.end()) < 1 || duration <= 0 || warmup < 0 || seeds < 1 ||
+      frames < 1)
+    return std::cerr << "omnid-bench: robots, duration, seeds and frames must be positive\n", 2;
+  signal(SIGPIPE, SIG_IGN);
+
+  const std::string exe_dir = ExeDir();
+  if (server_bin.empty()) server_bin = exe_dir + "/omnid-server";
+  if (torch_server.empty()) torch_server = std::string(OMNID_BENCH_SOURCE_DIR) + "/bench/torch_policy_server.py";
+  if (pythonpath.empty())
+    pythonpath = std::string(OMNID_BENCH_SOURCE_DIR) + "/training:" + fs::path(exe_dir + "/../python").lexically_normal().string();
+  const std::string config_abs = fs::absolute(config).string();
+
+  json out;
+  out["machine"] = {{"cores", std::thread::hardware_concurrency()}, {"loadavg_start", Loadavg()}};
+  out["config"] = config;
+  out["mode"] = mode;
+  out["duration_s"] = duration;
+  out["warmup_s"] = warmup;
+  out["robots"] = robots;
+  out["systems"] = systems;
+  out["encodings"] = encodings;
+  out["results"] = json::array();
+
+  v1::PolicyDescription desc;
+  FrameSet frame_set;
+  bool have_frames = false;
+
+  for (const std::string& system : systems) {
+    ChildServer server;
+    std::vector<std::string> args;
+    std::vector<std::string> env;
+    if (system == "torch") {
+      args = {python, torch_server, "--config", config_abs, "--listen", "127.0.0.1:0", "--torch-threads",
+              std::to_string(torch_threads), "--workers", std::to_string(std::max(8, *std::max_element(robots.begin(), robots.end()) + 4))};
+      env = {"PYTHONPATH=" + pythonpath, "PYTHONUNBUFFERED=1"};
+    } else {
+      args = {server_bin, "--config", config_abs, "--listen", "127.0.0.1:0", "--metrics-listen", "127.0.0.1:0"};
+      if (system == "nobatch") args.push_back("--no-batching");
+      if (max_batch > 0) args.insert(args.end(), {"--max-batch", std::to_string(max_batch)});
+    }
+    std::string error;
+    std::cerr << "omnid-bench: starting " << system << std::endl;
+    if (!server.Start(args, env, 120, &error)) {
+      std::cerr << "omnid-bench: " << error << "\n";
+      return 1;
+    }
+    client::PolicyClient probe(server.address(), 30);
+    if (!probe.WaitReady(30)) {
+      std::cerr << "omnid-bench: " << system << " at " << server.address() << " not ready\n";
+      return 1;
+    }
+    if (policy.empty()) {
+      std::vector<std::string> names;
+      if (grpc::Status s = probe.ListPolicies(&names); !s.ok() || names.empty())
+        return std::cerr << "omnid-bench: no policy to drive: " << s.error_message() << "\n", 1;
+      policy = names[0];
+    }
+    if (!have_frames) {
+      if (grpc::Status s = probe.Describe(policy, &desc); !s.ok())
+        return std::cerr << "omnid-bench: describe " << policy << ": " << s.error_message() << "\n", 1;
+      if (!MakeFrames(desc, seeds, frames, &frame_set, &error))
+        return std::cerr << "omnid-bench: rendering frames: " << error << "\n", 1;
+      have_frames = true;
+      out["policy"] = policy;
+      out["sampler"] = sampler.empty() ? std::string("policy default") : sampler;
+      json experts = json::array();
+      for (const auto& e : desc.experts()) experts.push_back({{"name", e.name()}, {"modality", e.modality()}, {"plugin", e.plugin()}});
+      out["experts"] = experts;
+      json cams = json::array();
+      for (const auto& c : desc.cameras())
+        cams.push_back({{"name", c.name()}, {"width", c.width()}, {"height", c.height()}, {"rgb", c.rgb()}, {"depth", c.depth()}});
+      out["cameras"] = cams;
+      out["frames"] = frame_set.raw.size();
+      size_t raw_bytes = 0, png_bytes = 0;
+      for (const auto& o : frame_set.raw) raw_bytes += o.ByteSizeLong();
+      for (const auto& o : frame_set.png) png_bytes += o.ByteSizeLong();
+      out["observation_bytes"] = {{"raw", raw_bytes / frame_set.raw.size()}, {"png", png_bytes / frame_set.png.size()}};
+    }
+    for (const std::string& enc : encodings) {
+      for (int r : robots) {
+        RunSpec spec;
+        spec.address = server.address();
+        spec.policy = policy;
+        spec.sampler = sampler;
+        spec.mode = mode;
+        spec.frames = enc == "png" ? &frame_set.png : &frame_set.raw;
+        spec.robots = r;
+        spec.n_obs_steps = int(std::max<uint32_t>(1, desc.n_obs_steps()));
+        spec.warmup_s = warmup;
+        spec.duration_s = duration;
+        // Deltas over the measured window only: sampled when warm-up ends and when it stops.
+        Scrape before, after;
+        double cpu0 = 0, cpu1 = 0;
+        Clock::time_point w0, w1;
+        std::atomic<bool> sampled{false};
+        std::thread sampler_thread([&] {
+          std::this_thread::sleep_for(std::chrono::duration<double>(warmup));
+          if (server.metrics_port() > 0) before = ParseMetrics(HttpGetMetrics(server.metrics_port()));
+          cpu0 = server.CpuSeconds();
+          w0 = Clock::now();
+          std::this_thread::sleep_for(std::chrono::duration<double>(duration));
+          cpu1 = server.CpuSeconds();
+          w1 = Clock::now();
+          if (server.metrics_port() > 0) after = ParseMetrics(HttpGetMetrics(server.metrics_port()));
+          sampled = true;
+        });
+        std::cerr << "omnid-bench: " << system << " " << enc << " R=" << r << std::flush;
+        PointResult pr = RunPoint(spec);
+        sampler_thread.join();
+        const double wall = std::chrono::duration<double>(w1 - w0).count();
+        json res;
+        res["system"] = system;
+        res["encoding"] = enc;
+        res["robots"] = r;
+        res["chunks"] = pr.chunks;
+        res["errors"] = pr.errors;
+        if (!pr.first_error.empty()) res["first_error"] = pr.first_error;
+        res["chunks_per_s"] = double(pr.chunks) / duration;
+        res["latency_ms"] = {{"p50", Num(Percentile(pr.latency_ms, 0.50))},
+                             {"p95", Num(Percentile(pr.latency_ms, 0.95))},
+                             {"p99", Num(Percentile(pr.latency_ms, 0.99))},
+                             {"max", Num(Percentile(pr.latency_ms, 1.0))}};
+        res["server_cpu_cores"] = wall > 0 ? Num((cpu1 - cpu0) / wall) : json(nullptr);
+        json batch = json::object(), enc_batch = json::object(), phases = json::object();
+        double bsum = 0, bcount = 0;
+        for (const auto& [key, v] : after.values) {
+          if (key.size() < 6 || key.compare(key.size() - 4, 4, "_sum") != 0) continue;
+          const std::string base = key.substr(0, key.size() - 4);
+          const double ds = v - before.values[key];
+          const double dc = after.values[base + "_count"] - before.values[base + "_count"];
+          const auto bar = base.find('|');
+          const std::string kind = base.substr(0, bar), name = base.substr(bar + 1);
+          const json mean = dc > 0 ? json(ds / dc) : json(nullptr);
+          if (kind == "batch") batch[name] = mean, bsum += ds, bcount += dc;
+          else if (kind == "encbatch") enc_batch[name] = mean;
+          else if (kind == "phase") phases[name] = dc > 0 ? json(1000.0 * ds / dc) : json(nullptr);
+        }
+        res["mean_batch_size"] = system == "torch" ? json(nullptr) : batch;
+        res["mean_batch_size_all"] = system == "torch" || bcount == 0 ? json(nullptr) : json(bsum / bcount);
+        res["mean_encode_batch_size"] = system == "torch" ? json(nullptr) : enc_batch;
+        res["server_phase_ms"] = system == "torch" ? json(nullptr) : phases;
+        std::cerr << ": " << res["chunks_per_s"].get<double>() << " chunks/s, p99 " << res["latency_ms"]["p99"]
+                  << " ms, cpu " << res["server_cpu_cores"] << std::endl;
+        out["results"].push_back(res);
+      }
+    }
+    server.Stop();
+  }
+
+  // Ratios per (encoding, R).
+  json ratios = json::array();
+  auto find = [&](const std::string& sys, const std::string& enc, int r) -> const json* {
+    for (const auto& x : out["results"])
+      if (x["system"] == sys && x["encoding"] == enc && x["robots"] == r) return &x;
+    return nullptr;
+  };
+  for (const auto& enc : encodings)
+    for (int r : robots) {
+      const json* o = find("omnid", enc, r);
+      if (o == nullptr) continue;
+      json row = {{"encoding", enc}, {"robots", r}};
+      for (const char* other : {"nobatch", "torch"}) {
+        const json* b = find(other, enc, r);
+        const std::string key = std::string("omnid_vs_") + other;
+        const double ob = b ? (*b)["chunks_per_s"].get<double>() : 0;
+        row[key] = (b && ob > 0) ? json((*o)["chunks_per_s"].get<double>() / ob) : json(nullptr);
+      }
+      ratios.push_back(row);
+    }
+  out["ratios"] = ratios;
+  out["machine"]["loadavg_end"] = Loadavg();
+
+  const std::string text = out.dump(2);
+  if (!json_path.empty()) std::ofstream(json_path) << text << "\n";
+  if (!plot_path.empty()) {
+    const std::string tmp = json_path.empty() ? plot_path + ".json" : json_path;
+    if (json_path.empty()) std::ofstream(tmp) << text << "\n";
+    const std::string script = std::string(OMNID_BENCH_SOURCE_DIR) + "/bench/omnid_bench/plot_bench.py";
+    const std::string cmd = "'" + python + "' '" + script + "' '" + tmp + "' '" + plot_path + "' 1>&2";
+    if (std::system(cmd.c_str()) != 0) std::cerr << "omnid-bench: plotting failed (" << cmd << ")\n";
+    else out["plot"] = plot_path;
+    if (json_path.empty()) fs::remove(tmp);
+  }
+  std::cout << out.dump(2) << std::endl;
+  return 0;
+}
