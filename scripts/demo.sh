@@ -13,7 +13,8 @@ bin="$OMNID_BUILD_DIR/bin"
 echo "== install dependencies"
 bash scripts/install-deps.sh
 echo "== build"
-bash scripts/build.sh > "$OMNID_BUILD_DIR.build.log" 2>&1 || { tail -50 "$OMNID_BUILD_DIR.build.log"; exit 1; }
+mkdir -p "$OMNID_BUILD_DIR"
+bash scripts/build.sh > "$OMNID_BUILD_DIR/build.log" 2>&1 || { tail -50 "$OMNID_BUILD_DIR/build.log"; exit 1; }
 
 port=$(/usr/bin/python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
 mport=$(/usr/bin/python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
