@@ -133,8 +133,10 @@ typedef struct omnid_expert_info {
   float dt;           /* seconds between actions */
   int32_t cond_dim;   /* size of one condition vector */
   omnid_schedule schedule;
-  /* Action normalization: x_norm = 2 (x - min) / (max - min) - 1, per action element. NULL means
-   * the expert works in robot units. The server un-normalizes the composed chunk with these. */
+  /* Action normalization: x_norm = 2 (x - min) / (max - min) - 1 per action element, and
+   * x_norm = x - min where max - min < 1e-4 (a constant dimension, as Diffusion Policy's
+   * normalizer does). NULL means the expert works in robot units. The server un-normalizes the
+   * composed chunk with these. */
   const float* action_min;
   const float* action_max;
   int32_t n_inputs;

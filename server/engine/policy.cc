@@ -161,7 +161,8 @@ void Policy::Unnormalize(float* chunk) const {
   for (int h = 0; h < horizon_; ++h) {
     for (int a = 0; a < action_dim_; ++a) {
       float& v = chunk[h * action_dim_ + a];
-      v = (v + 1.0f) * 0.5f * (action_max_[size_t(a)] - action_min_[size_t(a)]) + action_min_[size_t(a)];
+      const float lo = action_min_[size_t(a)], range = action_max_[size_t(a)] - lo;
+      v = range < 1e-4f ? v + lo : (v + 1.0f) * 0.5f * range + lo;  // see omnid_expert_info
     }
   }
 }
