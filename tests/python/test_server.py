@@ -460,3 +460,22 @@ def test_the_readme_example_plugin_holds_the_newest_position(tmp_path):
     np.testing.assert_allclose(chunks.mean(axis=(0, 1)), p, atol=0.01)
     c.close()
     assert s.stop() == 0
+
+
+def test_beyond_max_inflight_is_resource_exhausted_at_once(tmp_path):
+    from omnid_client.client import _request
+
+    s = Server(write_config(tmp_path, ["slow.yaml", "gab.yaml"], extra="limits: {max_inflight: 2}\n"))
+    c = s.client()
+    futures = [c.stub.Predict.future(_request("slow", state_obs(), seed=i), timeout=20) for i in range(2)]
+    time.sleep(0.1)  # both are in flight (10 steps x 40 ms)
+    t0 = time.time()
+    with pytest.raises(grpc.RpcError) as e:
+        c.predict("gab", state_obs(), seed=1)
+    assert e.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
+    assert "limits.max_inflight" in e.value.details()
+    assert time.time() - t0 < 0.3  # refused at once, not queued
+    assert all(f.result().horizon == 8 for f in futures)
+    assert c.predict("gab", state_obs(), seed=1).actions.shape == (8, 2)  # capacity is back
+    c.close()
+    assert s.stop() == 0
