@@ -10,6 +10,7 @@
 #include <fcntl.h>
 #include <netinet/in.h>
 #include <signal.h>
+#include <sys/resource.h>
 #include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -435,7 +436,9 @@ PointResult RunPoint(const RunSpec& spec) {
           s = client.Predict(req, &resp, 30.0);
         }
         const auto t1 = Clock::now();
-        const bool measured = t0 >= t_measure && t1 <= t_end;
+        // A chunk counts when it arrives inside the measured window (so a system slower than the
+        // window still gets a throughput); its latency is the whole call's.
+        const bool measured = t1 >= t_measure && t1 <= t_end;
         if (s.ok()) {
           fresh = false;
           if (measured) {
@@ -473,6 +476,13 @@ double Percentile(std::vector<double> v, double q) {
 }
 
 json Num(double x) { return std::isfinite(x) ? json(x) : json(nullptr); }
+
+// CPU seconds of this process (the robots' threads: request building, gRPC, protobuf).
+double SelfCpuSeconds() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return double(u.ru_utime.tv_sec + u.ru_stime.tv_sec) + 1e-6 * double(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+}
 
 std::string Loadavg() {
   std::string s = ReadFile("/proc/loadavg");
@@ -544,7 +554,8 @@ int main(int argc, char** argv) {
   const std::string config_abs = fs::absolute(config).string();
 
   json out;
-  out["machine"] = {{"cores", std::thread::hardware_concurrency()}, {"loadavg_start", Loadavg()}};
+  out["machine"] = {{"cores", std::thread::hardware_concurrency()}, {"loadavg_start", Loadavg()},
+                    {"cpu_pressure_start", ReadFile("/proc/pressure/cpu")}};
   out["config"] = config;
   out["mode"] = mode;
   out["duration_s"] = duration;
@@ -623,16 +634,18 @@ int main(int argc, char** argv) {
         spec.duration_s = duration;
         // Deltas over the measured window only: sampled when warm-up ends and when it stops.
         Scrape before, after;
-        double cpu0 = 0, cpu1 = 0;
+        double cpu0 = 0, cpu1 = 0, self0 = 0, self1 = 0;
         Clock::time_point w0, w1;
         std::atomic<bool> sampled{false};
         std::thread sampler_thread([&] {
           std::this_thread::sleep_for(std::chrono::duration<double>(warmup));
           if (server.metrics_port() > 0) before = ParseMetrics(HttpGetMetrics(server.metrics_port()));
           cpu0 = server.CpuSeconds();
+          self0 = SelfCpuSeconds();
           w0 = Clock::now();
           std::this_thread::sleep_for(std::chrono::duration<double>(duration));
           cpu1 = server.CpuSeconds();
+          self1 = SelfCpuSeconds();
           w1 = Clock::now();
           if (server.metrics_port() > 0) after = ParseMetrics(HttpGetMetrics(server.metrics_port()));
           sampled = true;
@@ -654,6 +667,7 @@ int main(int argc, char** argv) {
                              {"p99", Num(Percentile(pr.latency_ms, 0.99))},
                              {"max", Num(Percentile(pr.latency_ms, 1.0))}};
         res["server_cpu_cores"] = wall > 0 ? Num((cpu1 - cpu0) / wall) : json(nullptr);
+        res["client_cpu_cores"] = wall > 0 ? Num((self1 - self0) / wall) : json(nullptr);
         json batch = json::object(), enc_batch = json::object(), phases = json::object();
         double bsum = 0, bcount = 0;
         for (const auto& [key, v] : after.values) {
@@ -702,6 +716,7 @@ int main(int argc, char** argv) {
     }
   out["ratios"] = ratios;
   out["machine"]["loadavg_end"] = Loadavg();
+  out["machine"]["cpu_pressure_end"] = ReadFile("/proc/pressure/cpu");
 
   const std::string text = out.dump(2);
   if (!json_path.empty()) std::ofstream(json_path) << text << "\n";

@@ -21,7 +21,7 @@ def main():
                 continue
             xs = [r["robots"] for r in rows]
             label = "%s, %s" % (LABELS.get(system, system), enc)
-            ax1.plot(xs, [r["chunks_per_s"] for r in rows], styles.get(enc, "-"), marker="o", label=label)
+            ax1.plot(xs, [r["chunks_per_s"] or float("nan") for r in rows], styles.get(enc, "-"), marker="o", label=label)
             ax2.plot(xs, [r["latency_ms"]["p99"] or float("nan") for r in rows], styles.get(enc, "-"), marker="o",
                      label=label)
     robots = sorted({r["robots"] for r in data["results"]})
@@ -32,6 +32,7 @@ def main():
         ax.set_xlabel("robots (closed loop)")
         ax.grid(True, alpha=0.3)
     ax1.set_ylabel("chunks / s")
+    ax1.set_yscale("log")
     ax2.set_ylabel("p99 latency (ms)")
     ax2.set_yscale("log")
     ax2.axhline(100, color="grey", lw=0.8, ls=":")
