@@ -28,6 +28,7 @@ add_library(omnid_sim STATIC
   src/pictures.cc
   src/server_source.cc
   src/sweep.cc
+  src/ab.cc
 )
 target_include_directories(omnid_sim PUBLIC include)
 target_include_directories(omnid_sim SYSTEM PRIVATE ${OSMESA_INCLUDE_DIR} ${HDF5_C_INCLUDE_DIRS} ${HDF5_INCLUDE_DIRS})

@@ -64,3 +64,23 @@ def test_sweep_refuses_a_grid_that_does_not_reach_one(server, tmp_path):
     p = run_sim("sweep", "--server", server.address, "--policy", "gab", "--task", "lift", "--experts", "ga,gb",
                 "--grid", "0.3")
     assert p.returncode != 0 and "--grid" in p.stderr
+
+
+def test_ab_runs_robots_reports_outcomes_and_draws_the_arms(tmp_path):
+    cfg = write_config(tmp_path, [str(REPO / "config" / "policies" / "gab.yaml")],
+                       model_repository=REPO / "config" / "models",
+                       extra="experiments: [%s]\noutcomes_db: %s\n" % (REPO / "tests" / "data" / "sim_experiments",
+                                                                        tmp_path / "o.db"))
+    s = Server(cfg)
+    out, png = tmp_path / "ab.json", tmp_path / "ab.png"
+    p = run_sim("ab", "--server", s.address, "--experiment", "gab_ab", "--task", "lift", "--robots", "2",
+                "--episodes", "4", "--quiet", "--json", str(out), "--png", str(png))
+    assert p.returncode == 0, p.stderr
+    r = json.loads(out.read_text())
+    assert r["reported"] == 4 and r["mode"] == "thompson"
+    assert sum(a["episodes"] for a in r["arms"].values()) == 4
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert "traffic" in p.stdout
+    rep = s.client().get_experiment("gab_ab")
+    assert sum(a["episodes"] for a in rep["arms"].values()) == 4
+    assert s.stop() == 0

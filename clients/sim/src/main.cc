@@ -20,8 +20,12 @@
 #include "omnid/sim/scripted_expert.h"
 #include "omnid/sim/server_source.h"
 #include "omnid/sim/sweep.h"
+#include "omnid/sim/ab.h"
+#include "policy_client.h"
 
 namespace sim = omnid::sim;
+namespace client = omnid::client;
+namespace v1 = omnid::v1;
 using nlohmann::json;
 
 namespace {
@@ -60,7 +64,10 @@ commands:
            Every weight point (w_A from 0 to 1; a simplex grid for three experts) rolled out on the
            same seeds through the server; CSV and a PNG of success (Wilson 95%) against w_A, one
            curve per variant. Experts of the policy not named get weight 0.
-  ab       (not built yet)
+  ab       --server HOST:PORT --experiment E --task T [--robots 16] [--episodes 200] [--variant V]
+           [--seed S] [--json FILE] [--png FILE] [--window 40]
+           Many robots run episodes under an experiment and report each outcome; prints the
+           experiment's report and draws each arm's success and traffic share over time.
 
 tasks: lift, stack, push
 variants: nominal, background, lighting, camera_shift, distractors, object_color, depth_noise
@@ -476,6 +483,117 @@ int Sweep(const Args& a) {
   return 0;
 }
 
+// Reports each finished episode's outcome to the experiment and keeps the timeline.
+class OutcomeReporter final : public sim::EpisodeObserver {
+ public:
+  OutcomeReporter(client::PolicyClient* c, std::string experiment, std::shared_ptr<sim::EpisodeArmLog> log)
+      : client_(c), experiment_(std::move(experiment)), log_(std::move(log)) {}
+  bool WantsImages(int) const override { return false; }
+  void OnStep(int, const sim::ObservationFrame&, const sim::Action&, const sim::TabletopEnv&) override {}
+  void OnEnd(int, const sim::EpisodeResult& r) override {
+    sim::EpisodeArmLog::Entry e;
+    if (!log_->Find(r.seed, &e)) return;  // the episode never got a chunk
+    v1::ReportOutcomeRequest req;
+    req.set_experiment(experiment_);
+    req.set_robot_id(e.robot_id);
+    req.set_episode_id(e.episode_id);
+    req.set_success(r.success);
+    req.set_reward(r.success ? 1.0f : 0.0f);
+    (*req.mutable_metrics())["length"] = r.length;
+    v1::ReportOutcomeResponse resp;
+    grpc::Status s = client_->ReportOutcome(req, &resp);
+    std::lock_guard<std::mutex> lock(mu_);
+    if (!s.ok()) {
+      ++failed_reports_;
+      last_error_ = s.error_message();
+      return;
+    }
+    events_.push_back({e.arm, r.success});
+  }
+  std::vector<sim::AbEvent> events() {
+    std::lock_guard<std::mutex> lock(mu_);
+    return events_;
+  }
+  int failed_reports() const { return failed_reports_; }
+  const std::string& last_error() const { return last_error_; }
+
+ private:
+  client::PolicyClient* client_;
+  std::string experiment_;
+  std::shared_ptr<sim::EpisodeArmLog> log_;
+  std::mutex mu_;
+  std::vector<sim::AbEvent> events_;
+  int failed_reports_ = 0;
+  std::string last_error_;
+};
+
+int Ab(const Args& a) {
+  sim::ServerSourceOptions server;
+  server.target = a.Get("server");
+  server.experiment = a.Get("experiment");
+  if (server.target.empty() || server.experiment.empty())
+    throw std::invalid_argument("ab needs --server HOST:PORT and --experiment E");
+  client::PolicyClient c(server.target);
+  v1::ExperimentReport before;
+  if (grpc::Status s = c.GetExperiment(server.experiment, &before); !s.ok()) {
+    std::cerr << "omnid-sim: experiment " << server.experiment << ": " << s.error_message() << "\n";
+    return 2;
+  }
+  server.policy = before.policy();
+  server.robot_id = a.Get("robot-prefix", "ab-robot");
+  server.arm_log = std::make_shared<sim::EpisodeArmLog>();
+  std::string error;
+  sim::ServerPolicyFacts facts;
+  auto factory = sim::MakeServerSourceFactory(server, &error, &facts);
+  if (!factory) {
+    std::cerr << "omnid-sim: " << error << "\n";
+    return 2;
+  }
+  const sim::EnvConfig env = EnvFromArgs(a);
+  sim::RolloutOptions opt;
+  opt.episodes = static_cast<int>(a.Int("episodes", 200));
+  opt.parallel = static_cast<int>(a.Int("robots", 16));
+  opt.seed = a.Seed();
+  opt.n_obs_steps = facts.n_obs_steps;
+  opt.progress = !a.Has("quiet");
+  OutcomeReporter reporter(&c, server.experiment, server.arm_log);
+  const sim::RolloutSummary s = sim::RunRollouts(env, factory, opt, &reporter);
+  ReportFirstError(s);
+  if (reporter.failed_reports() > 0)
+    std::cerr << "omnid-sim: " << reporter.failed_reports() << " reports failed: " << reporter.last_error() << "\n";
+  v1::ExperimentReport report;
+  if (grpc::Status st = c.GetExperiment(server.experiment, &report); !st.ok()) throw std::runtime_error(st.error_message());
+  std::vector<std::string> arms;
+  json arms_json = json::object();
+  std::cout << "experiment " << report.name() << " (" << report.mode() << ", policy " << report.policy()
+            << ", control " << report.control_arm() << ")\n";
+  std::cout << "arm            episodes  success  Wilson 95%       traffic  p-value  p50 ms\n";
+  for (const auto& arm : report.arms()) {
+    arms.push_back(arm.name());
+    std::printf("%-14s %8lld  %6.3f  [%5.3f, %5.3f]  %6.3f  %7.4f  %6.1f\n", arm.name().c_str(),
+                static_cast<long long>(arm.episodes()), arm.success_rate(), arm.ci95_low(), arm.ci95_high(),
+                arm.traffic_share(), arm.p_value_vs_control(), arm.latency_p50_ms());
+    arms_json[arm.name()] = {{"episodes", arm.episodes()}, {"successes", arm.successes()},
+                             {"success_rate", arm.success_rate()}, {"ci95", {arm.ci95_low(), arm.ci95_high()}},
+                             {"traffic_share", arm.traffic_share()}, {"p_value_vs_control", arm.p_value_vs_control()},
+                             {"latency_p50_ms", arm.latency_p50_ms()}};
+  }
+  const auto events = reporter.events();
+  const std::string png = a.Get("png", "ab.png");
+  const std::string title = report.name() + " on " + a.Get("task") + " (" + a.Get("variant", "nominal") + "), " +
+                            std::to_string(opt.parallel) + " robots";
+  if (!sim::WritePng(png, sim::PlotAb(events, arms, static_cast<int>(a.Int("window", 40)), title)))
+    throw std::runtime_error("cannot write " + png);
+  json timeline = json::array();
+  for (const auto& e : events) timeline.push_back({{"arm", e.arm}, {"success", e.success}});
+  const json out = {{"experiment", report.name()}, {"mode", report.mode()}, {"episodes", s.episodes.size()},
+                    {"reported", events.size()}, {"arms", arms_json}, {"png", png}, {"timeline", timeline}};
+  const std::string path = a.Get("json");
+  if (!path.empty()) std::ofstream(path) << out.dump(2) << "\n";
+  std::cout << "picture: " << png << std::endl;
+  return 0;
+}
+
 int RenderOne(sim::EnvConfig config, const Args& a, const std::string& out) {
   const int seeds = static_cast<int>(a.Int("seeds", 2));
   const std::uint64_t seed = a.Seed();
@@ -525,10 +643,7 @@ int main(int argc, char** argv) {
     if (a.command == "rollout") return Rollout(a);
     if (a.command == "render") return Render(a);
     if (a.command == "sweep") return Sweep(a);
-    if (a.command == "ab") {
-      std::cerr << "omnid-sim: '" << a.command << "' is not built yet\n";
-      return 2;
-    }
+    if (a.command == "ab") return Ab(a);
     std::cerr << "omnid-sim: unknown command '" << a.command << "'\n" << kUsage;
     return 2;
   } catch (const std::invalid_argument& e) {

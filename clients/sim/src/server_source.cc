@@ -149,6 +149,8 @@ class ServerSource final : public ActionSource {
                               s.error_message());
     }
     last_sent_step_ = newest;
+    if (options_.arm_log)
+      options_.arm_log->Record(episode_.seed, {robot_id_, episode_id_, resp.experiment(), resp.arm()});
     if (resp.action_dim() != uint32_t(kActionDim))
       throw ActionSourceError("policy '" + options_.policy + "' returns " + std::to_string(resp.action_dim()) +
                               "-D actions; omnid-sim needs 4 (x, y, z, gripper)");

@@ -4,12 +4,34 @@
 #pragma once
 
 #include <map>
+#include <memory>
+#include <mutex>
 #include <string>
 #include <vector>
 
 #include "omnid/sim/action_source.h"
 
 namespace omnid::sim {
+
+/// Which robot and arm ran each episode, filled by the server sources (for `ab`). Thread-safe.
+struct EpisodeArmLog {
+  struct Entry {
+    std::string robot_id, episode_id, experiment, arm;
+  };
+  void Record(std::uint64_t seed, Entry e) {
+    std::lock_guard<std::mutex> lock(mu);
+    entries[seed] = std::move(e);
+  }
+  bool Find(std::uint64_t seed, Entry* e) {
+    std::lock_guard<std::mutex> lock(mu);
+    auto it = entries.find(seed);
+    if (it == entries.end()) return false;
+    *e = it->second;
+    return true;
+  }
+  std::mutex mu;
+  std::map<std::uint64_t, Entry> entries;  // by episode seed
+};
 
 struct ServerSourceOptions {
   std::string target;  ///< HOST:PORT of omnid-server
@@ -22,6 +44,7 @@ struct ServerSourceOptions {
   std::string sampler;                 ///< "ddim:10", "ddpm" (empty: the policy's)
   std::string image_encoding = "raw";  ///< "raw" or "png" for RGB and depth
   double timeout_s = 30;               ///< per-request deadline
+  std::shared_ptr<EpisodeArmLog> arm_log;  ///< when set, each episode's robot and arm go here
 };
 
 /// What the server says about the policy, for the rollout loop.
