@@ -1,0 +1,395 @@
+"""A learned gate for a policy of frozen experts: soft gating over the experts' conditions.
+
+    PYTHONPATH=training python3 -m omnid_train.gate --experts DIR1,DIR2,DIR3 \
+        --data demos_nominal.hdf5,demos_lighting.hdf5,... --out GATE_DIR [--steps N] [--seed S]
+
+The gate is a small MLP on the concatenation of each expert's observation features (the first
+expert.yaml `cond_dim` entries of its condition, i.e. `load_expert(dir).encode(obs)`), followed by a
+softmax over the experts: the soft gating of Multi-Modal Policy Consensus. It is trained, with the
+experts frozen, on the denoising loss of the composed prediction
+
+    eps = sum_i g_i(obs) eps_i(x_t, t, cond_i),    loss = MSE(eps, true noise)
+
+over demonstrations recorded under several omnid-sim variants, so that it learns which expert to
+trust under each shift. Each expert is dropped at random per row (`--drop-prob`, at least one kept):
+a dropped expert's features are zeroed, its mask bit is 0 and the softmax runs over the rest, as the
+plugin does when the server passes a NULL condition (modality missing).
+
+Network (plugins/gate_learned implements exactly this; docs/gates.md):
+
+    z_i = m_i * (f_i - mean_i) / std_i            f_i: expert i's features, m_i in {0, 1}
+    x   = [z_1, ..., z_E, m_1, ..., m_E]
+    h   = ReLU(layers.k(h)) for every hidden layer, logits = layers.last(h) / temperature
+    g   = softmax over {i : m_i = 1} of logits, 0 elsewhere
+
+GATE_DIR receives gate.yaml, weights.safetensors, train_log.csv, loss.png, eval.json and
+checkpoint.pt (--resume continues from it).
+"""
+import argparse
+import csv
+import json
+import os
+import random
+import time
+from typing import List, Optional, Sequence
+
+import numpy as np
+import torch
+import yaml
+from torch import nn
+
+from .dataset import SequenceDataset
+from .export import load_expert
+from .safetensors_format import load_file_with_metadata, save_file
+
+FORMAT = "omnid-gate-learned/1"
+WEIGHTS = "weights.safetensors"
+CHECKPOINT = "checkpoint.pt"
+LOG = "train_log.csv"
+
+
+class LearnedGate(nn.Module):
+    """features: list of E tensors [B, d_i] (any values where the mask is 0); mask [B, E] in {0,1}."""
+
+    def __init__(self, feature_dims: Sequence[int], hidden: Sequence[int] = (64, 64),
+                 temperature: float = 1.0):
+        super().__init__()
+        self.feature_dims = [int(d) for d in feature_dims]
+        self.hidden = [int(h) for h in hidden]
+        self.temperature = float(temperature)
+        n = len(self.feature_dims)
+        total = sum(self.feature_dims)
+        self.register_buffer("input_mean", torch.zeros(total))
+        self.register_buffer("input_std", torch.ones(total))
+        sizes = [total + n] + self.hidden + [n]
+        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:]))
+        # Start at the uniform mix: the last layer's output is zero.
+        nn.init.zeros_(self.layers[-1].weight)
+        nn.init.zeros_(self.layers[-1].bias)
+
+    @property
+    def n_experts(self) -> int:
+        return len(self.feature_dims)
+
+    def logits(self, features: List[torch.Tensor], mask: torch.Tensor) -> torch.Tensor:
+        parts = []
+        off = 0
+        for i, (f, d) in enumerate(zip(features, self.feature_dims)):
+            z = (f - self.input_mean[off:off + d]) / self.input_std[off:off + d]
+            parts.append(z * mask[:, i:i + 1])
+            off += d
+        h = torch.cat(parts + [mask], dim=1)
+        for layer in self.layers[:-1]:
+            h = torch.relu(layer(h))
+        return self.layers[-1](h) / self.temperature
+
+    def forward(self, features: List[torch.Tensor], mask: torch.Tensor) -> torch.Tensor:
+        logits = self.logits(features, mask)
+        logits = logits.masked_fill(mask <= 0, float("-inf"))
+        return torch.softmax(logits, dim=1).nan_to_num(0.0)
+
+
+def save_gate(gate: LearnedGate, names: Sequence[str], out_dir: str, experts: Optional[Sequence[dict]] = None,
+              training: Optional[dict] = None) -> None:
+    os.makedirs(out_dir, exist_ok=True)
+    tensors = {k: v.detach().to(torch.float32).contiguous() for k, v in gate.state_dict().items()}
+    save_file(tensors, os.path.join(out_dir, WEIGHTS), metadata={"format": FORMAT})
+    d = {"format": FORMAT, "plugin": "gate_learned", "weights": WEIGHTS,
+         "experts": [{"name": str(n), "feature_dim": int(dim)} for n, dim in zip(names, gate.feature_dims)],
+         "hidden": list(gate.hidden), "temperature": gate.temperature}
+    for e, extra in zip(d["experts"], experts or []):
+        e.update({k: v for k, v in extra.items() if k not in e})
+    if training:
+        d["training"] = training
+    tmp = os.path.join(out_dir, "gate.yaml.tmp")
+    with open(tmp, "w") as f:
+        f.write("# omnid learned gate (plugins/gate_learned); docs/gates.md defines every key.\n")
+        yaml.safe_dump(d, f, sort_keys=False, default_flow_style=None, width=100)
+    os.replace(tmp, os.path.join(out_dir, "gate.yaml"))
+
+
+def load_gate(gate_dir: str):
+    """-> (LearnedGate in eval mode, expert names)."""
+    with open(os.path.join(gate_dir, "gate.yaml")) as f:
+        d = yaml.safe_load(f)
+    if d.get("plugin") != "gate_learned":
+        raise ValueError(f"{gate_dir}: plugin is {d.get('plugin')!r}, not gate_learned")
+    names = [e["name"] for e in d["experts"]]
+    gate = LearnedGate([e["feature_dim"] for e in d["experts"]], d.get("hidden", []), d.get("temperature", 1.0))
+    tensors, _ = load_file_with_metadata(os.path.join(gate_dir, d.get("weights", WEIGHTS)))
+    gate.load_state_dict(tensors, strict=True)
+    return gate.eval(), names
+
+
+# ---- training -------------------------------------------------------------------------------------
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(prog="omnid_train.gate", description="Train a learned gate over frozen experts.")
+    ap.add_argument("--experts", required=True, help="comma-separated expert folders (expert.yaml + weights)")
+    ap.add_argument("--names", default=None,
+                    help="comma-separated expert names as the policy lists them (default: folder names)")
+    ap.add_argument("--data", required=True, help="comma-separated HDF5 demo files (one per variant)")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--steps", type=int, default=1500)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--batch-size", type=int, default=64)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--weight-decay", type=float, default=1e-4)
+    ap.add_argument("--hidden", default="64,64", help="hidden layer sizes ('' for a linear gate)")
+    ap.add_argument("--temperature", type=float, default=1.0)
+    ap.add_argument("--drop-prob", type=float, default=0.2, help="per-row probability of dropping each expert")
+    ap.add_argument("--max-demos", type=int, default=None, help="per data file")
+    ap.add_argument("--stats-windows", type=int, default=256, help="windows per file for feature statistics")
+    ap.add_argument("--eval-windows", type=int, default=64, help="windows per file for eval.json (0: none)")
+    ap.add_argument("--log-every", type=int, default=10)
+    ap.add_argument("--ckpt-every", type=int, default=200)
+    ap.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--no-progress", action="store_true")
+    return ap.parse_args(argv)
+
+
+class Data:
+    """Per data file, one SequenceDataset per expert over the same windows."""
+
+    def __init__(self, paths: List[str], experts: list, max_demos: Optional[int]):
+        self.paths = paths
+        self.sets = []  # [file][expert]
+        for p in paths:
+            row = [SequenceDataset(p, e.cfg, max_demos=max_demos) for e in experts]
+            n = {len(d) for d in row}
+            if len(n) != 1:
+                raise SystemExit(f"{p}: the experts see different windows {sorted(n)}; they must share "
+                                 "horizon, n_obs_steps and n_action_steps")
+            self.sets.append(row)
+
+    def batch(self, f: int, ids: np.ndarray, rng: np.random.Generator):
+        obs = [d.batch(ids, rng)[0] for d in self.sets[f]]
+        d0 = self.sets[f][0]
+        actions = torch.from_numpy(d0.data["actions"][d0.windows[ids]])
+        return obs, actions
+
+    def sample(self, n: int, rng: np.random.Generator):
+        """n windows drawn uniformly over files (variants), then windows: -> (obs per expert, actions)."""
+        files = rng.integers(0, len(self.sets), n)
+        obs_parts, act_parts = [], []
+        for f in range(len(self.sets)):
+            k = int((files == f).sum())
+            if k == 0:
+                continue
+            ids = rng.integers(0, len(self.sets[f][0]), k)
+            o, a = self.batch(f, ids, rng)
+            obs_parts.append(o)
+            act_parts.append(a)
+        obs = [{key: torch.cat([p[i][key] for p in obs_parts]) for key in obs_parts[0][i]}
+               for i in range(len(obs_parts[0]))]
+        return obs, torch.cat(act_parts)
+
+
+def check_experts(experts: list, dirs: List[str]) -> None:
+    c0 = experts[0].cfg
+    for e, d in zip(experts[1:], dirs[1:]):
+        c = e.cfg
+        for key in ("horizon", "n_obs_steps", "n_action_steps", "action_dim"):
+            if getattr(c, key) != getattr(c0, key):
+                raise SystemExit(f"{d}: {key} {getattr(c, key)} differs from {dirs[0]}'s {getattr(c0, key)}")
+        if c.schedule.to_dict() != c0.schedule.to_dict():
+            raise SystemExit(f"{d}: schedule differs from {dirs[0]}'s")
+        if c.normalization["action"] != c0.normalization["action"]:
+            raise SystemExit(f"{d}: action normalization differs from {dirs[0]}'s")
+
+
+@torch.no_grad()
+def expert_outputs(experts: list, obs: list, actions: torch.Tensor, gen: torch.Generator):
+    """Features per expert, each expert's eps on a shared (x_t, t), and the true noise."""
+    e0 = experts[0]
+    x0 = e0.normalize_action(actions)
+    noise = torch.randn(x0.shape, generator=gen)
+    t = torch.randint(0, e0.cfg.schedule.num_train_timesteps, (x0.shape[0],), generator=gen)
+    x_t = e0.schedule.add_noise(x0, noise, t)
+    feats, eps = [], []
+    for e, o in zip(experts, obs):
+        f = e.encode(o)
+        feats.append(f)
+        eps.append(e.predict(x_t, t, f))
+    return feats, torch.stack(eps, dim=1), noise  # eps: [B, E, H, A]
+
+
+def drop_mask(b: int, n: int, p: float, gen: torch.Generator) -> torch.Tensor:
+    mask = (torch.rand(b, n, generator=gen) >= p).to(torch.float32)
+    empty = mask.sum(1) == 0
+    if empty.any():
+        keep = torch.randint(0, n, (int(empty.sum()),), generator=gen)
+        mask[empty.nonzero()[:, 0], keep] = 1.0
+    return mask
+
+
+def composed_loss(w: torch.Tensor, eps: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+    mix = (w[:, :, None, None] * eps).sum(1)
+    return ((mix - noise) ** 2).mean()
+
+
+def plot(csv_path: str, png_path: str, names: List[str]) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = list(csv.DictReader(open(csv_path)))
+    steps = [int(r["step"]) for r in rows]
+    fig, (a0, a1) = plt.subplots(1, 2, figsize=(11, 4))
+    a0.plot(steps, [float(r["loss"]) for r in rows], lw=1, label="gated mix")
+    a0.plot(steps, [float(r["uniform_loss"]) for r in rows], lw=1, label="uniform mix")
+    a0.set_xlabel("step"); a0.set_ylabel("epsilon MSE of the composed prediction"); a0.set_yscale("log")
+    a0.grid(True, alpha=0.3); a0.legend()
+    for n in names:
+        a1.plot(steps, [float(r[f"w_{n}"]) for r in rows], lw=1, label=n)
+    a1.set_xlabel("step"); a1.set_ylabel("mean gate weight (training batch)"); a1.set_ylim(0, 1)
+    a1.grid(True, alpha=0.3); a1.legend()
+    fig.suptitle(os.path.basename(os.path.dirname(os.path.abspath(png_path))))
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=100)
+    plt.close(fig)
+
+
+@torch.no_grad()
+def evaluate(gate: LearnedGate, experts: list, data: Data, names: List[str], n: int, seed: int) -> dict:
+    """Per data file (variant): mean gate weights, gated / uniform / single-expert loss on n windows."""
+    out = {}
+    rng = np.random.default_rng(seed + 11)
+    gen = torch.Generator().manual_seed(seed + 11)
+    for f, path in enumerate(data.paths):
+        ids = rng.integers(0, len(data.sets[f][0]), n)
+        obs, actions = data.batch(f, ids, rng)
+        feats, eps, noise = expert_outputs(experts, obs, actions, gen)
+        mask = torch.ones(n, len(experts))
+        w = gate(feats, mask)
+        single = {nm: float(((eps[:, i] - noise) ** 2).mean()) for i, nm in enumerate(names)}
+        out[os.path.basename(path)] = {
+            "mean_weights": {nm: float(w[:, i].mean()) for i, nm in enumerate(names)},
+            "gated_loss": float(composed_loss(w, eps, noise)),
+            "uniform_loss": float(composed_loss(torch.full_like(w, 1.0 / len(experts)), eps, noise)),
+            "single_expert_loss": single}
+    return out
+
+
+def main(argv=None) -> dict:
+    a = parse_args(argv)
+    torch.set_num_threads(max(1, a.threads))
+    dirs = [d for d in a.experts.split(",") if d]
+    paths = [p for p in a.data.split(",") if p]
+    names = [n for n in a.names.split(",")] if a.names else [os.path.basename(os.path.normpath(d)) for d in dirs]
+    if len(names) != len(dirs) or len(set(names)) != len(names):
+        raise SystemExit(f"--names: expected {len(dirs)} distinct names, got {names}")
+    hidden = [int(h) for h in a.hidden.split(",") if h]
+    os.makedirs(a.out, exist_ok=True)
+    ckpt_path, log_path = os.path.join(a.out, CHECKPOINT), os.path.join(a.out, LOG)
+
+    random.seed(a.seed)
+    np.random.seed(a.seed)
+    torch.manual_seed(a.seed)
+    t0 = time.time()
+    experts = [load_expert(d) for d in dirs]
+    for e in experts:
+        for p in e.parameters():
+            p.requires_grad_(False)
+    check_experts(experts, dirs)
+    dims = [e.cond_dim for e in experts]
+    data = Data(paths, experts, a.max_demos)
+    gate = LearnedGate(dims, hidden, a.temperature)
+    opt = torch.optim.AdamW(gate.parameters(), lr=a.lr, weight_decay=a.weight_decay)
+    gen = torch.Generator().manual_seed(a.seed + 1)
+    np_rng = np.random.default_rng(a.seed)
+    step = 0
+    if a.resume and os.path.exists(ckpt_path):
+        ck = torch.load(ckpt_path, map_location="cpu")
+        if ck["names"] != names or ck["dims"] != dims or ck["hidden"] != hidden:
+            raise SystemExit(f"--resume: {ckpt_path} was trained for other experts or sizes")
+        gate.load_state_dict(ck["gate"])
+        opt.load_state_dict(ck["optimizer"])
+        gen.set_state(ck["rng"]["torch_gen"])
+        np_rng.bit_generator.state = ck["rng"]["numpy"]
+        step = ck["step"]
+        rows = list(csv.reader(open(log_path))) if os.path.exists(log_path) else []
+        with open(log_path, "w", newline="") as f:
+            csv.writer(f).writerows(rows[:1] + [r for r in rows[1:] if int(r[0]) <= step])
+    else:
+        if a.resume:
+            print(f"omnid_train.gate: --resume: no {ckpt_path}, starting afresh", flush=True)
+        # Feature statistics for the gate's input normalization, over all files.
+        feats = []
+        for f in range(len(paths)):
+            ids = np_rng.integers(0, len(data.sets[f][0]), a.stats_windows)
+            obs, _ = data.batch(f, ids, np_rng)
+            with torch.no_grad():
+                feats.append(torch.cat([e.encode(o) for e, o in zip(experts, obs)], dim=1))
+        allf = torch.cat(feats)
+        gate.input_mean.copy_(allf.mean(0))
+        gate.input_std.copy_(allf.std(0).clamp_min(1e-3))
+        if os.path.exists(log_path):
+            os.remove(log_path)
+    load_s = time.time() - t0
+
+    new_log = not os.path.exists(log_path)
+    log_f = open(log_path, "a", newline="")
+    log = csv.writer(log_f)
+    if new_log:
+        log.writerow(["step", "loss", "uniform_loss"] + [f"w_{n}" for n in names] + ["elapsed_s"])
+
+    def checkpoint():
+        tmp = ckpt_path + ".tmp"
+        torch.save({"step": step, "gate": gate.state_dict(), "optimizer": opt.state_dict(),
+                    "rng": {"torch_gen": gen.get_state(), "numpy": np_rng.bit_generator.state},
+                    "names": names, "dims": dims, "hidden": hidden}, tmp)
+        os.replace(tmp, ckpt_path)
+
+    bar = None
+    if not a.no_progress:
+        from tqdm import tqdm
+        bar = tqdm(total=a.steps, initial=step, desc="gate", dynamic_ncols=True)
+    t_start = time.time()
+    win_loss, win_uni, win_w = [], [], []
+    gate.train()
+    while step < a.steps:
+        obs, actions = data.sample(a.batch_size, np_rng)
+        feats, eps, noise = expert_outputs(experts, obs, actions, gen)
+        mask = drop_mask(actions.shape[0], len(experts), a.drop_prob, gen)
+        w = gate(feats, mask)
+        loss = composed_loss(w, eps, noise)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        step += 1
+        with torch.no_grad():
+            uni = composed_loss(mask / mask.sum(1, keepdim=True), eps, noise)
+        win_loss.append(loss.item()); win_uni.append(uni.item()); win_w.append(w.detach().mean(0))
+        if step % a.log_every == 0 or step == a.steps:
+            mw = torch.stack(win_w).mean(0)
+            log.writerow([step, f"{np.mean(win_loss):.6g}", f"{np.mean(win_uni):.6g}"] +
+                         [f"{float(v):.4f}" for v in mw] + [f"{time.time() - t_start:.2f}"])
+            log_f.flush()
+            win_loss, win_uni, win_w = [], [], []
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(loss=f"{loss.item():.4f}", uniform=f"{uni.item():.4f}")
+        if step % a.ckpt_every == 0:
+            checkpoint()
+    if bar is not None:
+        bar.close()
+    log_f.close()
+    checkpoint()
+    plot(log_path, os.path.join(a.out, "loss.png"), names)
+    gate.eval()
+    training = {"steps": step, "seed": a.seed, "batch_size": a.batch_size, "lr": a.lr, "drop_prob": a.drop_prob,
+                "data": [os.path.basename(p) for p in paths], "experts": [os.path.basename(os.path.normpath(d)) for d in dirs]}
+    extra = [{"modality": e.cfg.modality} for e in experts]
+    save_gate(gate, names, a.out, extra, training)
+    summary = {"steps": step, "load_s": round(load_s, 2), "train_s_this_run": round(time.time() - t_start, 2)}
+    if a.eval_windows > 0:
+        summary["eval"] = evaluate(gate, experts, data, names, a.eval_windows, a.seed)
+    with open(os.path.join(a.out, "eval.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    print(json.dumps(summary))
+    return summary
+
+
+if __name__ == "__main__":
+    main()
