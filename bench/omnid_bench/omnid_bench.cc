@@ -68,6 +68,8 @@ void Usage() {
       "  --encodings LIST      of raw,png (default raw,png)\n"
       "  --sampler KIND:STEPS  e.g. ddim:10, ddpm:100 (default: the policy's)\n"
       "  --mode stream|unary   one StreamPredict session per robot (default) or unary calls\n"
+      "  --period S            paced robots: each sends at most one request per S seconds (e.g. the\n"
+      "                        chunk's n_action_steps x dt); 0 = back to back (default)\n"
       "  --seeds N             lift episodes rendered, cycled (default 4)\n"
       "  --frames N            frames per episode (default 8)\n"
       "  --max-batch N         passed to omnid-server\n"
@@ -392,7 +394,7 @@ struct RunSpec {
   std::string address, policy, sampler, mode;
   const std::vector<v1::Observation>* frames = nullptr;
   int robots = 1, n_obs_steps = 2;
-  double warmup_s = 1, duration_s = 10;
+  double warmup_s = 1, duration_s = 10, period_s = 0;
 };
 
 PointResult RunPoint(const RunSpec& spec) {
@@ -454,6 +456,12 @@ PointResult RunPoint(const RunSpec& spec) {
         }
         ++n;
         idx = (idx + 1) % frames.size();
+        if (spec.period_s > 0) {
+          // Paced: the next observation is due one period after this request was sent (a late
+          // chunk is followed at once, as a robot that ran out of actions would do).
+          const auto next = t0 + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(spec.period_s));
+          std::this_thread::sleep_until(std::min(next, t_end));
+        }
       }
       if (session) session->Close();
       std::lock_guard<std::mutex> lock(mu);
@@ -497,7 +505,7 @@ int main(int argc, char** argv) {
                                        python = "/usr/bin/python3", pythonpath;
   std::vector<int> robots = {1, 4, 16, 64};
   std::vector<std::string> systems = {"omnid", "nobatch", "torch"}, encodings = {"raw", "png"};
-  double duration = 10, warmup = 1;
+  double duration = 10, warmup = 1, period = 0;
   int seeds = 4, frames = 8, max_batch = 0, torch_threads = 2;
   try {
     for (int i = 1; i < argc; ++i) {
@@ -513,6 +521,7 @@ int main(int argc, char** argv) {
         for (const auto& r : Split(value())) robots.push_back(std::stoi(r));
       } else if (a == "--duration") duration = std::stod(value());
       else if (a == "--warmup") warmup = std::stod(value());
+      else if (a == "--period") period = std::stod(value());
       else if (a == "--systems") systems = Split(value());
       else if (a == "--encodings") encodings = Split(value());
       else if (a == "--sampler") sampler = value();
@@ -558,6 +567,8 @@ int main(int argc, char** argv) {
                     {"cpu_pressure_start", ReadFile("/proc/pressure/cpu")}};
   out["config"] = config;
   out["mode"] = mode;
+  out["period_s"] = period;
+  out["torch_threads"] = torch_threads;
   out["duration_s"] = duration;
   out["warmup_s"] = warmup;
   out["robots"] = robots;
@@ -632,6 +643,7 @@ int main(int argc, char** argv) {
         spec.n_obs_steps = int(std::max<uint32_t>(1, desc.n_obs_steps()));
         spec.warmup_s = warmup;
         spec.duration_s = duration;
+        spec.period_s = period;
         // Deltas over the measured window only: sampled when warm-up ends and when it stops.
         Scrape before, after;
         double cpu0 = 0, cpu1 = 0, self0 = 0, self1 = 0;
