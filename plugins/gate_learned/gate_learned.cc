@@ -60,6 +60,10 @@ class LearnedGate final : public omnid::sdk::Gate {
         for (int i = 0; i < args.n_experts; ++i) have += std::string(i ? ", " : "") + args.expert_names[i];
         throw std::runtime_error(file + ": expert '" + name + "' is not in the policy (its experts: " + have + ")");
       }
+      if (e["modality"] && args.expert_modalities != nullptr && args.expert_modalities[it->second] != nullptr &&
+          e["modality"].as<std::string>() != args.expert_modalities[it->second])
+        throw std::runtime_error(file + ": expert '" + name + "' was a " + e["modality"].as<std::string>() +
+                                 " expert in training, the policy's is " + args.expert_modalities[it->second]);
       const int cond_dim = args.expert_cond_dims[it->second];
       if (dim <= 0 || dim > cond_dim)
         throw std::runtime_error(file + ": expert '" + name + "': feature_dim " + std::to_string(dim) +

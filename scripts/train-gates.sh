@@ -1,0 +1,81 @@
+#!/usr/bin/env bash
+# Trains the shipped learned gate config/models/lift_gate (plugin gate_learned, docs/gates.md) over
+# the trained lift experts that exist (config/models/lift_state, lift_pc, lift_rgb; at least two),
+# on lift demonstrations recorded under every omnid-sim variant, with fixed seeds.
+# Resumable and idempotent: demos that exist are kept; training resumes from
+# runs/train/lift_gate/checkpoint.pt; a finished gate is only retrained when its experts changed.
+#
+#   scripts/train-gates.sh
+#   OMNID_GATE_DEMOS=6 OMNID_GATE_STEPS=800 scripts/train-gates.sh    # smaller
+#   OMNID_MODELS_DIR=/elsewhere OMNID_RUNS_DIR=/tmp/runs scripts/train-gates.sh  # other folders
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+build="${OMNID_BUILD_DIR:-$root/build}"
+runs="${OMNID_RUNS_DIR:-$root/runs}"
+demos="${OMNID_GATE_DEMOS:-10}"      # successful episodes per variant
+steps="${OMNID_GATE_STEPS:-1500}"
+threads="${OMNID_GATE_THREADS:-$(nproc)}"
+models="${OMNID_MODELS_DIR:-config/models}"   # the experts' folders; the gate goes beside them
+variants=(nominal background lighting camera_shift distractors object_color depth_noise)
+name=lift_gate
+dir="$runs/train/$name"
+dest="$models/$name"
+mkdir -p "$runs/data" "$runs/train"
+
+experts=()
+for e in lift_state lift_pc lift_rgb; do
+  [ -f "$models/$e/expert.yaml" ] && [ -f "$models/$e/weights.safetensors" ] && experts+=("$models/$e")
+done
+if [ ${#experts[@]} -lt 2 ]; then
+  echo "train-gates: need at least two trained lift experts in $models (have ${#experts[@]}); run scripts/train-all.sh first" >&2
+  exit 1
+fi
+echo "== gate $name over: ${experts[*]}"
+
+[ -x "$build/bin/omnid-sim" ] || bash scripts/build.sh
+
+# One demo file per variant; seeds 3000, 3100, ... (disjoint from train-all.sh's 1000).
+data=()
+for i in "${!variants[@]}"; do
+  v=${variants[$i]}
+  f="$runs/data/lift_gate_${v}_${demos}.hdf5"
+  if [ ! -f "$f" ]; then
+    echo "== demos: lift, variant $v ($demos successful episodes, seed $((3000 + 100 * i)))"
+    "$build/bin/omnid-sim" demos --task lift --variant "$v" --episodes "$demos" --seed $((3000 + 100 * i)) \
+      --out "$f.tmp"
+    mv "$f.tmp" "$f"
+  fi
+  data+=("$f")
+done
+
+# What the gate was trained from: the experts' weights and the schedule. A change restarts it.
+stamp=$( { for e in "${experts[@]}"; do echo "$e"; sha256sum < "$e/weights.safetensors"; done
+           echo "steps=$steps demos=$demos ${variants[*]}"; } | sha256sum | cut -d' ' -f1)
+if [ -f "$dir/STAMP" ] && [ "$(cat "$dir/STAMP")" != "$stamp" ]; then
+  echo "== $name: the experts or the schedule changed since $dir was trained; starting afresh"
+  rm -rf "$dir"
+fi
+mkdir -p "$dir"
+echo "$stamp" > "$dir/STAMP"
+
+if [ -f "$dir/DONE" ]; then
+  echo "== $name: done"
+else
+  joined() { local IFS=,; echo "$*"; }
+  args=(--experts "$(joined "${experts[@]}")" --data "$(joined "${data[@]}")" --out "$dir"
+        --steps "$steps" --seed 0 --threads "$threads")
+  [ -f "$dir/checkpoint.pt" ] && args+=(--resume)
+  echo "== train $name: $steps steps (log $dir/train_log.csv)"
+  PYTHONPATH=training nice /usr/bin/python3 -m omnid_train.gate "${args[@]}"
+  if /usr/bin/python3 -c "import csv,sys; r=list(csv.DictReader(open('$dir/train_log.csv'))); sys.exit(0 if r and int(r[-1]['step'])>=$steps else 1)"; then
+    touch "$dir/DONE"
+  fi
+fi
+
+if [ -f "$dir/DONE" ] && [ -f "$dir/gate.yaml" ]; then
+  mkdir -p "$dest"
+  cp "$dir/gate.yaml" "$dir/weights.safetensors" "$dir/train_log.csv" "$dir/loss.png" "$dest/"
+  [ -f "$dir/eval.json" ] && cp "$dir/eval.json" "$dest/"
+  echo "== $name: exported to $dest (a policy uses it with 'gate: $name')"
+fi
