@@ -6,7 +6,7 @@
 # runs/train/lift_gate/checkpoint.pt; a finished gate is only retrained when its experts changed.
 #
 #   scripts/train-gates.sh
-#   OMNID_GATE_DEMOS=6 OMNID_GATE_STEPS=800 scripts/train-gates.sh    # smaller
+#   OMNID_GATE_DEMOS=6 OMNID_GATE_STEPS=300 scripts/train-gates.sh    # smaller
 #   OMNID_MODELS_DIR=/elsewhere OMNID_RUNS_DIR=/tmp/runs scripts/train-gates.sh  # other folders
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -14,8 +14,9 @@ cd "$root"
 build="${OMNID_BUILD_DIR:-$root/build}"
 runs="${OMNID_RUNS_DIR:-$root/runs}"
 demos="${OMNID_GATE_DEMOS:-10}"      # successful episodes per variant
-steps="${OMNID_GATE_STEPS:-1500}"
-threads="${OMNID_GATE_THREADS:-$(nproc)}"
+steps="${OMNID_GATE_STEPS:-800}"
+threads="${OMNID_GATE_THREADS:-2}"
+limit="${OMNID_TIME_LIMIT_MIN:-90}"   # per session: checkpoint, export and stop; rerun to finish
 models="${OMNID_MODELS_DIR:-config/models}"   # the experts' folders; the gate goes beside them
 variants=(nominal background lighting camera_shift distractors object_color depth_noise)
 name=lift_gate
@@ -64,7 +65,7 @@ if [ -f "$dir/DONE" ]; then
 else
   joined() { local IFS=,; echo "$*"; }
   args=(--experts "$(joined "${experts[@]}")" --data "$(joined "${data[@]}")" --out "$dir"
-        --steps "$steps" --seed 0 --threads "$threads")
+        --steps "$steps" --seed 0 --threads "$threads" --time-limit-min "$limit")
   [ -f "$dir/checkpoint.pt" ] && args+=(--resume)
   echo "== train $name: $steps steps (log $dir/train_log.csv)"
   PYTHONPATH=training nice /usr/bin/python3 -m omnid_train.gate "${args[@]}"

@@ -130,9 +130,9 @@ def parse_args(argv=None):
                     help="comma-separated expert names as the policy lists them (default: folder names)")
     ap.add_argument("--data", required=True, help="comma-separated HDF5 demo files (one per variant)")
     ap.add_argument("--out", required=True)
-    ap.add_argument("--steps", type=int, default=1500)
+    ap.add_argument("--steps", type=int, default=800)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--batch-size", type=int, default=64)
+    ap.add_argument("--batch-size", type=int, default=32)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--weight-decay", type=float, default=1e-4)
     ap.add_argument("--hidden", default="64,64", help="hidden layer sizes ('' for a linear gate)")
@@ -144,6 +144,8 @@ def parse_args(argv=None):
     ap.add_argument("--log-every", type=int, default=10)
     ap.add_argument("--ckpt-every", type=int, default=200)
     ap.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    ap.add_argument("--time-limit-min", type=float, default=0.0,
+                    help="past M minutes of training, checkpoint, export and stop (--resume goes on); 0 = none")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
@@ -348,7 +350,12 @@ def main(argv=None) -> dict:
     t_start = time.time()
     win_loss, win_uni, win_w = [], [], []
     gate.train()
+    deadline = t_start + a.time_limit_min * 60 if a.time_limit_min > 0 else float("inf")
     while step < a.steps:
+        if time.time() > deadline:
+            print(f"omnid_train.gate: --time-limit-min {a.time_limit_min} reached at step {step} of {a.steps}; "
+                  "exporting; --resume finishes the schedule", flush=True)
+            break
         obs, actions = data.sample(a.batch_size, np_rng)
         feats, eps, noise = expert_outputs(experts, obs, actions, gen)
         mask = drop_mask(actions.shape[0], len(experts), a.drop_prob, gen)
