@@ -39,7 +39,7 @@ struct Instance {
 
 // Creates the gate for a policy whose experts are `order` (indices into kNames) with these cond dims.
 std::unique_ptr<Instance> Create(const std::string& name, const std::vector<int>& order,
-                                 const std::vector<int32_t>& cond_dims) {
+                                 const std::vector<int32_t>& cond_dims, const char* modality = "state") {
   auto in = std::make_unique<Instance>();
   const omnid::Status s = omnid::PluginLibrary::Open(kPlugin, &in->lib);
   EXPECT_TRUE(s.ok()) << s.message();
@@ -51,7 +51,7 @@ std::unique_ptr<Instance> Create(const std::string& name, const std::vector<int>
   std::vector<int32_t> dims;
   for (int i : order) {
     names.push_back(kNames[size_t(i)].c_str());
-    modalities.push_back("state");
+    modalities.push_back(modality);
     dims.push_back(cond_dims[size_t(i)]);
   }
   omnid_create_args args{};
@@ -156,6 +156,14 @@ TEST(Create, RefusesAPolicyWhoseExpertsDoNotMatch) {
   ASSERT_TRUE(two);
   EXPECT_EQ(two->gate, nullptr);
   EXPECT_NE(two->error.find("3 experts"), std::string::npos) << two->error;
+}
+
+TEST(Create, RefusesAnotherModalityThanInTraining) {
+  if (!fs::exists(CaseDir("mlp") / "gate.yaml")) GTEST_SKIP() << "no fixture";
+  auto in = Create("mlp", {0, 1, 2}, {5, 7, 3}, "rgb");
+  ASSERT_TRUE(in);
+  EXPECT_EQ(in->gate, nullptr);
+  EXPECT_NE(in->error.find("was a state expert in training, the policy's is rgb"), std::string::npos) << in->error;
 }
 
 TEST(Create, RefusesAnExpertNameThePolicyLacks) {

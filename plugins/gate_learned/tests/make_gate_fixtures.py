@@ -38,7 +38,7 @@ def write_case(out: str, name: str, seed: int, batch: int = 5) -> None:
         gate.input_mean.copy_(torch.randn(gate.input_mean.shape, generator=g))
         gate.input_std.copy_(torch.rand(gate.input_std.shape, generator=g) + 0.5)
     d = os.path.join(out, name)
-    save_gate(gate, NAMES, d)
+    save_gate(gate, NAMES, d, [{"modality": "state"}] * len(dims))
     ref, names = load_gate(d)  # what the plugin reads, through the exported files
     assert names == NAMES
     conds = [torch.randn(batch, f + x, generator=g) * 2 for f, x in zip(dims, extra)]
