@@ -54,10 +54,11 @@ def test_render_writes_a_png_per_variant(tmp_path):
     (["rollout", "--task", "juggle", "--oracle"], "unknown task"),
     (["rollout", "--task", "lift", "--episodes", "many", "--oracle"], "expected an integer"),
     (["rollout", "--task", "lift"], "--oracle or --server"),
-    (["rollout", "--task", "lift", "--server", "localhost:1", "--policy", "p"], "not built yet"),
+    (["rollout", "--task", "lift", "--server", "127.0.0.1:1", "--policy", "p"], "cannot reach omnid-server"),
     (["rollout", "--task", "lift", "--server", "localhost:1", "--policy", "p", "--weights", "a"],
      "name=weight"),
-    (["sweep"], "not built yet"),
+    (["sweep"], "sweep needs --server HOST:PORT"),
+    (["ab", "--task", "lift"], "ab needs --server HOST:PORT"),
 ])
 def test_bad_command_lines_exit_2_with_a_reason(args, message):
     r = run(*args, check=False)

@@ -188,7 +188,7 @@ ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options, 
     return {};
   }
   client::PolicyClient probe(options.target, options.timeout_s);
-  if (!probe.WaitReady(std::min(options.timeout_s, 10.0))) {
+  if (!probe.WaitReady(std::min(options.timeout_s, 5.0))) {
     *error = "cannot reach omnid-server at " + options.target;
     return {};
   }
