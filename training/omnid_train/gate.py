@@ -231,13 +231,14 @@ def composed_loss(w: torch.Tensor, eps: torch.Tensor, noise: torch.Tensor) -> to
     return ((mix - noise) ** 2).mean()
 
 
-def plot(csv_path: str, png_path: str, names: List[str]) -> None:
+def plot(csv_path: str, png_path: str, names: List[str], evaluation: Optional[dict] = None) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     rows = list(csv.DictReader(open(csv_path)))
     steps = [int(r["step"]) for r in rows]
-    fig, (a0, a1) = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = plt.subplots(1, 3 if evaluation else 2, figsize=(16 if evaluation else 11, 4))
+    a0, a1 = axes[0], axes[1]
     a0.plot(steps, [float(r["loss"]) for r in rows], lw=1, label="gated mix")
     a0.plot(steps, [float(r["uniform_loss"]) for r in rows], lw=1, label="uniform mix")
     a0.set_xlabel("step"); a0.set_ylabel("epsilon MSE of the composed prediction"); a0.set_yscale("log")
@@ -246,6 +247,17 @@ def plot(csv_path: str, png_path: str, names: List[str]) -> None:
         a1.plot(steps, [float(r[f"w_{n}"]) for r in rows], lw=1, label=n)
     a1.set_xlabel("step"); a1.set_ylabel("mean gate weight (training batch)"); a1.set_ylim(0, 1)
     a1.grid(True, alpha=0.3); a1.legend()
+    if evaluation:  # per data file (variant): the mean weights the trained gate gives
+        a2 = axes[2]
+        files = list(evaluation)
+        bottom = np.zeros(len(files))
+        for n in names:
+            v = np.array([evaluation[f]["mean_weights"][n] for f in files])
+            a2.bar(range(len(files)), v, bottom=bottom, label=n)
+            bottom += v
+        a2.set_xticks(range(len(files)))
+        a2.set_xticklabels([os.path.splitext(f)[0] for f in files], rotation=30, ha="right", fontsize=8)
+        a2.set_ylabel("mean gate weight (eval windows)"); a2.set_ylim(0, 1); a2.legend(fontsize=8)
     fig.suptitle(os.path.basename(os.path.dirname(os.path.abspath(png_path))))
     fig.tight_layout()
     fig.savefig(png_path, dpi=100)
@@ -383,7 +395,6 @@ def main(argv=None) -> dict:
         bar.close()
     log_f.close()
     checkpoint()
-    plot(log_path, os.path.join(a.out, "loss.png"), names)
     gate.eval()
     training = {"steps": step, "seed": a.seed, "batch_size": a.batch_size, "lr": a.lr, "drop_prob": a.drop_prob,
                 "data": [os.path.basename(p) for p in paths], "experts": [os.path.basename(os.path.normpath(d)) for d in dirs]}
@@ -394,6 +405,7 @@ def main(argv=None) -> dict:
         summary["eval"] = evaluate(gate, experts, data, names, a.eval_windows, a.seed)
     with open(os.path.join(a.out, "eval.json"), "w") as f:
         json.dump(summary, f, indent=2)
+    plot(log_path, os.path.join(a.out, "loss.png"), names, summary.get("eval"))
     print(json.dumps(summary))
     return summary
 
