@@ -69,7 +69,8 @@ void Usage() {
       "  --sampler KIND:STEPS  e.g. ddim:10, ddpm:100 (default: the policy's)\n"
       "  --mode stream|unary   one StreamPredict session per robot (default) or unary calls\n"
       "  --period S            paced robots: each sends at most one request per S seconds (e.g. the\n"
-      "                        chunk's n_action_steps x dt); 0 = back to back (default)\n"
+      "                        chunk's n_action_steps x dt), starts staggered over one period;\n"
+      "                        0 = back to back, closed loop at full speed (default)\n"
       "  --seeds N             lift episodes rendered, cycled (default 4)\n"
       "  --frames N            frames per episode (default 8)\n"
       "  --max-batch N         passed to omnid-server\n"
@@ -413,6 +414,9 @@ PointResult RunPoint(const RunSpec& spec) {
       size_t idx = size_t(r) * 7 % frames.size();
       uint64_t n = 0;
       bool fresh = true;  // a new session needs the whole history
+      // Paced robots start evenly staggered over one period: real control loops are not in phase.
+      if (spec.period_s > 0)
+        std::this_thread::sleep_for(std::chrono::duration<double>(spec.period_s * double(r) / double(spec.robots)));
       while (Clock::now() < t_end) {
         v1::PredictRequest req;
         req.set_policy(spec.policy);
