@@ -8,6 +8,8 @@
 #   scripts/train-gates.sh
 #   OMNID_GATE_DEMOS=6 OMNID_GATE_STEPS=300 scripts/train-gates.sh    # smaller
 #   OMNID_MODELS_DIR=/elsewhere OMNID_RUNS_DIR=/tmp/runs scripts/train-gates.sh  # other folders
+# The gate's expert names are those config/policies/lift.yaml (OMNID_GATE_POLICY) gives the expert
+# folders, else the folder names.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -32,7 +34,21 @@ if [ ${#experts[@]} -lt 2 ]; then
   echo "train-gates: need at least two trained lift experts in $models (have ${#experts[@]}); run scripts/train-all.sh first" >&2
   exit 1
 fi
-echo "== gate $name over: ${experts[*]}"
+# The names the lift policy gives these experts (config/policies/lift.yaml, if it exists), else
+# the folder names: the gate matches the policy's experts by name.
+names=$(/usr/bin/python3 - "${OMNID_GATE_POLICY:-config/policies/lift.yaml}" "${experts[@]}" <<'PY'
+import os, sys
+policy, dirs = sys.argv[1], sys.argv[2:]
+by_model = {}
+if os.path.exists(policy):
+    import yaml
+    for e in (yaml.safe_load(open(policy)) or {}).get("experts", []):
+        name, model = (e, e) if isinstance(e, str) else (e["name"], e.get("model", e["name"]))
+        by_model[model] = name
+print(",".join(by_model.get(os.path.basename(d), os.path.basename(d)) for d in dirs))
+PY
+)
+echo "== gate $name over: ${experts[*]} (as $names)"
 
 [ -x "$build/bin/omnid-sim" ] || bash scripts/build.sh
 
@@ -52,7 +68,7 @@ done
 
 # What the gate was trained from: the experts' weights and the schedule. A change restarts it.
 stamp=$( { for e in "${experts[@]}"; do echo "$e"; sha256sum < "$e/weights.safetensors"; done
-           echo "steps=$steps demos=$demos ${variants[*]}"; } | sha256sum | cut -d' ' -f1)
+           echo "names=$names steps=$steps demos=$demos ${variants[*]}"; } | sha256sum | cut -d' ' -f1)
 if [ -f "$dir/STAMP" ] && [ "$(cat "$dir/STAMP")" != "$stamp" ]; then
   echo "== $name: the experts or the schedule changed since $dir was trained; starting afresh"
   rm -rf "$dir"
@@ -64,8 +80,8 @@ if [ -f "$dir/DONE" ]; then
   echo "== $name: done"
 else
   joined() { local IFS=,; echo "$*"; }
-  args=(--experts "$(joined "${experts[@]}")" --data "$(joined "${data[@]}")" --out "$dir"
-        --steps "$steps" --seed 0 --threads "$threads" --time-limit-min "$limit")
+  args=(--experts "$(joined "${experts[@]}")" --names "$names" --data "$(joined "${data[@]}")" --out "$dir"
+        --steps "$steps" --seed 0 --threads "$threads" --time-limit-min "$limit" --ckpt-every 50)
   [ -f "$dir/checkpoint.pt" ] && args+=(--resume)
   echo "== train $name: $steps steps (log $dir/train_log.csv)"
   PYTHONPATH=training nice /usr/bin/python3 -m omnid_train.gate "${args[@]}"
