@@ -12,6 +12,7 @@
 #include <memory>
 #include <numeric>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "plugin/plugin_library.h"
@@ -142,6 +143,43 @@ TEST_P(Parity, WeightsMatchTheReferenceForEveryDropPattern) {
 
 INSTANTIATE_TEST_SUITE_P(Gates, Parity, ::testing::Values("mlp", "linear", "wide"),
                          [](const ::testing::TestParamInfo<std::string>& p) { return p.param; });
+
+// The plugin declares itself thread-safe: concurrent calls on one instance give the same weights.
+TEST(ThreadSafety, ConcurrentCallsOnOneInstanceAgree) {
+  if (!fs::exists(CaseDir("wide") / "parity.safetensors")) GTEST_SKIP() << "no fixture";
+  const SafetensorsFile ref = SafetensorsFile::Read((CaseDir("wide") / "parity.safetensors").string());
+  const auto cd64 = ref.ints("cond_dims");
+  const std::vector<int32_t> cond_dims(cd64.begin(), cd64.end());
+  std::vector<std::vector<float>> conds;
+  for (int i = 0; i < 3; ++i) conds.push_back(ref.floats("cond." + std::to_string(i)));
+  const auto want = ref.floats("weights.none");
+  const int64_t B = ref.entry("cond.0").shape[0];
+  auto g = Create("wide", {0, 1, 2}, cond_dims);
+  ASSERT_TRUE(g && g->gate) << (g ? g->error : "");
+  const std::vector<const float*> ptrs{conds[0].data(), conds[1].data(), conds[2].data()};
+  std::vector<double> worst(8, 0.0);
+  std::vector<int> failures(8, 0);
+  std::vector<std::thread> threads;
+  for (size_t k = 0; k < worst.size(); ++k) {
+    threads.emplace_back([&, k] {
+      char buf[256];
+      omnid_error err{buf, sizeof(buf)};
+      omnid_observation_batch obs{};
+      obs.batch = B;
+      obs.n_steps = 2;
+      std::vector<float> out(size_t(B * 3));
+      for (int it = 0; it < 200; ++it) {
+        if (g->lib->table().gate->weights(g->gate, &obs, ptrs.data(), out.data(), &err) != OMNID_OK) ++failures[k];
+        for (size_t i = 0; i < out.size(); ++i) worst[k] = std::max(worst[k], double(std::fabs(out[i] - want[i])));
+      }
+    });
+  }
+  for (auto& t : threads) t.join();
+  for (size_t k = 0; k < worst.size(); ++k) {
+    EXPECT_EQ(failures[k], 0);
+    EXPECT_LT(worst[k], kTolerance);
+  }
+}
 
 TEST(Create, RefusesAPolicyWhoseExpertsDoNotMatch) {
   if (!fs::exists(CaseDir("mlp") / "gate.yaml")) GTEST_SKIP() << "no fixture";
