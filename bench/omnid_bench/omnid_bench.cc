@@ -584,8 +584,17 @@ int main(int argc, char** argv) {
   FrameSet frame_set;
   bool have_frames = false;
 
+  // Servers are stopped (SIGTERM, drain, exit) in the background while the next one starts.
+  struct Joiner {
+    std::vector<std::thread> threads;
+    ~Joiner() {
+      for (auto& t : threads)
+        if (t.joinable()) t.join();
+    }
+  } stoppers;
   for (const std::string& system : systems) {
-    ChildServer server;
+    auto server_ptr = std::make_unique<ChildServer>();
+    ChildServer& server = *server_ptr;
     std::vector<std::string> args;
     std::vector<std::string> env;
     if (system == "torch") {
@@ -707,8 +716,9 @@ int main(int argc, char** argv) {
         out["results"].push_back(res);
       }
     }
-    server.Stop();
+    stoppers.threads.emplace_back([s = std::move(server_ptr)] { s->Stop(); });
   }
+  for (auto& t : stoppers.threads) t.join();
 
   // Ratios per (encoding, R).
   json ratios = json::array();
