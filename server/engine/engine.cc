@@ -489,13 +489,19 @@ void Engine::EncodeJoined(std::vector<Job*>& joined) {
             fail);
       }
     }
-    // Gate: weights per row from its inputs (and the conditions), then renormalized.
+    // Gate: weights per row from its inputs (and the conditions), then renormalized. Rows are
+    // grouped by which experts have a condition, so a row missing an expert does not hide that
+    // expert's condition from the other rows.
     if (policy->gate() != nullptr) {
-      std::vector<Job*> rows;
+      std::map<std::vector<bool>, std::vector<Job*>> by_pattern;
       for (Job* j : jobs) {
-        if (!j->failed && j->needs_gate) rows.push_back(j);
+        if (j->failed || !j->needs_gate) continue;
+        std::vector<bool> pattern(E);
+        for (size_t e = 0; e < E; ++e) pattern[e] = j->available[e] && !j->cond[e].empty();
+        by_pattern[pattern].push_back(j);
       }
-      RunIsolated(
+      for (auto& [pattern, rows] : by_pattern) {
+        RunIsolated(
           rows,
           [&](const std::vector<Job*>& part) {
             std::vector<const std::vector<PreparedInput>*> in;
@@ -531,6 +537,7 @@ void Engine::EncodeJoined(std::vector<Job*>& joined) {
             return Status::Ok();
           },
           fail);
+      }
     }
   }
   const double encode_s = Seconds(Clock::now() - start);
