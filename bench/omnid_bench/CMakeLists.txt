@@ -7,6 +7,9 @@ if(TARGET omnid_sim)
   target_compile_definitions(omnid-bench PRIVATE OMNID_BENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   omnid_warnings(omnid-bench)
   add_dependencies(omnid-bench omnid-server)
+  if(TARGET omnid_client_python)  # build/python: the stubs bench/torch_policy_server.py imports
+    add_dependencies(omnid-bench omnid_client_python)
+  endif()
 
   if(OMNID_BUILD_TESTS)
     set(_bench_python /usr/bin/python3)

@@ -3,7 +3,8 @@
     bench_smoke_test.py OMNID_BENCH SERVER_YAML
 
 Checks that the JSON carries every field docs/performance.md reads, for all three systems (omnid,
-omnid --no-batching, the PyTorch-eager server) and both encodings. No timing thresholds.
+omnid --no-batching, the PyTorch-eager server) and both encodings, and that the plot is written.
+No timing thresholds.
 """
 import json
 import os
@@ -16,13 +17,16 @@ def main():
     bench, config = sys.argv[1], sys.argv[2]
     with tempfile.TemporaryDirectory() as tmp:
         out_json = os.path.join(tmp, "bench.json")
+        out_png = os.path.join(tmp, "bench.png")
         cmd = [bench, "--config", config, "--robots", "1,2", "--duration", "1", "--warmup", "0.1",
-               "--seeds", "1", "--frames", "2", "--json", out_json]
+               "--seeds", "1", "--frames", "2", "--json", out_json, "--plot", out_png]
         p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, timeout=100)
         sys.stderr.write(p.stderr)
         assert p.returncode == 0, "omnid-bench exited %d" % p.returncode
         printed = json.loads(p.stdout)
         written = json.load(open(out_json))
+        assert os.path.getsize(out_png) > 1000, "no plot written"
+        assert printed.get("plot") == out_png, printed.get("plot")
     assert printed["results"] == written["results"]
     d = printed
     for key in ("machine", "policy", "experts", "sampler", "mode", "duration_s", "robots", "results", "ratios",
