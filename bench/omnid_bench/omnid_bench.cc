@@ -41,6 +41,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "omnid/sim/env.h"
+#include "omnid/sim/server_source.h"
 #include "omnid/v1/policy.pb.h"
 #include "policy_client.h"
 
@@ -295,50 +296,6 @@ struct FrameSet {
   std::vector<v1::Observation> raw, png;
 };
 
-std::string PngOf(const cv::Mat& m) {
-  std::vector<uchar> buf;
-  cv::imencode(".png", m, buf);
-  return std::string(buf.begin(), buf.end());
-}
-
-void FillView(const sim::CameraView& v, bool png, bool want_rgb, bool want_depth, v1::CameraView* out) {
-  const int w = v.intrinsics.width, h = v.intrinsics.height;
-  if (want_rgb) {
-    auto* img = out->mutable_rgb();
-    img->set_width(uint32_t(w));
-    img->set_height(uint32_t(h));
-    if (png) {
-      cv::Mat rgb(h, w, CV_8UC3, const_cast<uint8_t*>(v.rgb.data())), bgr;
-      cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-      img->set_encoding(v1::IMAGE_ENCODING_PNG);
-      img->set_data(PngOf(bgr));
-    } else {
-      img->set_encoding(v1::IMAGE_ENCODING_RGB8);
-      img->set_data(std::string(reinterpret_cast<const char*>(v.rgb.data()), v.rgb.size()));
-    }
-  }
-  if (want_depth) {
-    auto* d = out->mutable_depth();
-    d->set_width(uint32_t(w));
-    d->set_height(uint32_t(h));
-    if (png) {
-      cv::Mat metres(h, w, CV_32FC1, const_cast<float*>(v.depth.data())), mm;
-      metres.convertTo(mm, CV_16UC1, 1000.0, 0.5);
-      d->set_encoding(v1::DEPTH_ENCODING_PNG16_MM);
-      d->set_data(PngOf(mm));
-    } else {
-      d->set_encoding(v1::DEPTH_ENCODING_FLOAT32_M);
-      d->set_data(std::string(reinterpret_cast<const char*>(v.depth.data()), v.depth.size() * sizeof(float)));
-    }
-  }
-  auto* k = out->mutable_intrinsics();
-  k->set_fx(float(v.intrinsics.fx));
-  k->set_fy(float(v.intrinsics.fy));
-  k->set_cx(float(v.intrinsics.cx));
-  k->set_cy(float(v.intrinsics.cy));
-  for (double x : v.world_from_camera) out->add_extrinsics(float(x));
-}
-
 bool MakeFrames(const v1::PolicyDescription& d, int seeds, int frames, FrameSet* out, std::string* error) {
   sim::EnvConfig cfg;
   cfg.task = sim::TaskKind::kLift;
@@ -369,7 +326,7 @@ bool MakeFrames(const v1::PolicyDescription& d, int seeds, int frames, FrameSet*
         for (const auto& c : d.cameras()) {
           const sim::CameraView* v = frame.View(c.name());
           if (v == nullptr) return *error = "the simulator has no camera '" + c.name() + "'", false;
-          FillView(*v, e == 1, c.rgb(), c.depth(), &(*o.mutable_views())[c.name()]);
+          sim::FillObservationView(*v, e == 1, c.rgb(), c.depth(), &(*o.mutable_views())[c.name()]);
         }
         (e == 0 ? out->raw : out->png).push_back(std::move(o));
       }

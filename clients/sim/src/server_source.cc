@@ -56,13 +56,15 @@ std::string PngOf(const cv::Mat& m) {
   return std::string(buf.begin(), buf.end());
 }
 
-void FillView(const CameraView& v, const std::string& encoding, v1::CameraView* out) {
+}  // namespace
+
+void FillObservationView(const CameraView& v, bool png, bool want_rgb, bool want_depth, v1::CameraView* out) {
   const int w = v.intrinsics.width, h = v.intrinsics.height;
-  if (!v.rgb.empty()) {
+  if (want_rgb && !v.rgb.empty()) {
     auto* img = out->mutable_rgb();
     img->set_width(uint32_t(w));
     img->set_height(uint32_t(h));
-    if (encoding == "png") {
+    if (png) {
       cv::Mat rgb(h, w, CV_8UC3, const_cast<uint8_t*>(v.rgb.data())), bgr;
       cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
       img->set_encoding(v1::IMAGE_ENCODING_PNG);
@@ -72,11 +74,11 @@ void FillView(const CameraView& v, const std::string& encoding, v1::CameraView* 
       img->set_data(std::string(reinterpret_cast<const char*>(v.rgb.data()), v.rgb.size()));
     }
   }
-  if (!v.depth.empty()) {
+  if (want_depth && !v.depth.empty()) {
     auto* d = out->mutable_depth();
     d->set_width(uint32_t(w));
     d->set_height(uint32_t(h));
-    if (encoding == "png") {
+    if (png) {
       cv::Mat metres(h, w, CV_32FC1, const_cast<float*>(v.depth.data())), mm;
       metres.convertTo(mm, CV_16UC1, 1000.0, 0.5);
       d->set_encoding(v1::DEPTH_ENCODING_PNG16_MM);
@@ -93,6 +95,8 @@ void FillView(const CameraView& v, const std::string& encoding, v1::CameraView* 
   k->set_cy(float(v.intrinsics.cy));
   for (double x : v.world_from_camera) out->add_extrinsics(float(x));
 }
+
+namespace {
 
 class ServerSource final : public ActionSource {
  public:
@@ -133,9 +137,11 @@ class ServerSource final : public ActionSource {
       const auto p = f.Proprio();
       for (float x : p) o->add_proprio(x);
       o->set_timestamp(f.time);
-      for (const std::string& cam : facts_.cameras) {
-        const CameraView* v = f.View(cam);
-        if (v != nullptr) FillView(*v, options_.image_encoding, &(*o->mutable_views())[cam]);
+      for (size_t c = 0; c < facts_.cameras.size(); ++c) {
+        const CameraView* v = f.View(facts_.cameras[c]);
+        if (v != nullptr)
+          FillObservationView(*v, options_.image_encoding == "png", facts_.camera_rgb[c], facts_.camera_depth[c],
+                              &(*o->mutable_views())[facts_.cameras[c]]);
       }
     }
     if (req.observations_size() == 0) throw ActionSourceError("server source: no new observation to send");
@@ -206,7 +212,11 @@ ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options, 
   facts.n_obs_steps = int(std::max<uint32_t>(1, d.n_obs_steps()));
   facts.n_action_steps = int(d.n_action_steps());
   facts.dt = d.dt();
-  for (const auto& c : d.cameras()) facts.cameras.push_back(c.name());
+  for (const auto& c : d.cameras()) {
+    facts.cameras.push_back(c.name());
+    facts.camera_rgb.push_back(c.rgb());
+    facts.camera_depth.push_back(c.depth());
+  }
   facts.needs_images = !facts.cameras.empty();
   if (facts_out != nullptr) *facts_out = facts;
   return [options, facts](int worker) { return std::make_unique<ServerSource>(options, facts, worker); };

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "omnid/sim/action_source.h"
+#include "omnid/v1/policy.pb.h"
 
 namespace omnid::sim {
 
@@ -53,8 +54,14 @@ struct ServerPolicyFacts {
   int n_action_steps = 0;
   double dt = 0;
   bool needs_images = false;
-  std::vector<std::string> cameras;
+  std::vector<std::string> cameras;  ///< the views the policy reads ...
+  std::vector<bool> camera_rgb;       ///< ... with their RGB
+  std::vector<bool> camera_depth;     ///< ... and their depth
 };
+
+/// One simulator view as a request's CameraView: RGB and/or depth (raw, or PNG and 16-bit PNG
+/// millimetres when `png`), intrinsics and world-from-camera extrinsics.
+void FillObservationView(const CameraView& v, bool png, bool rgb, bool depth, v1::CameraView* out);
 
 /// Parses "name=w,name=w" (weights must be finite numbers, names unique). Empty text gives {}.
 bool ParseWeights(const std::string& text, std::map<std::string, double>* weights,
