@@ -11,7 +11,9 @@ batching:
   max_batch: 64        # rows per expert call
   max_delay_us: 200    # an idle engine waits this long for company
 threads:
-  preprocess: 2
+  preprocess: 2        # validate and decode requests
+  encode: 1            # encode and gate joined requests beside the denoising loop (0: on it)
+  engine: 1            # threads for one tick's expert calls (dp_native already uses 2 per call)
 limits:
   max_request_bytes: 33554432
   max_views: 8

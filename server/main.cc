@@ -96,7 +96,7 @@ int main(int argc, char** argv) {
     std::cerr << "omnid-server: cannot serve metrics on " << config.metrics_listen << ": " << e.what() << "\n";
     return 1;
   }
-  omnid::Engine engine(config.batching, config.limits, config.threads.preprocess, &metrics);
+  omnid::Engine engine(config.batching, config.limits, config.threads, &metrics);
   omnid::PolicyService service(&engine);
 
   grpc::EnableDefaultHealthCheckService(true);

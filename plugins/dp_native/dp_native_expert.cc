@@ -297,5 +297,5 @@ extern "C" OMNID_EXPORT const omnid_plugin* omnid_plugin_entry(void) {
   return chosen;
 }
 #else
-OMNID_EXPERT_PLUGIN(omnid::dp_native::DpNativeExpert, "dp_native", OMNID_DP_NATIVE_VERSION, 0)
+OMNID_EXPERT_PLUGIN(omnid::dp_native::DpNativeExpert, "dp_native", OMNID_DP_NATIVE_VERSION, 1)
 #endif

@@ -1,6 +1,7 @@
 // ThreadPool: a fixed set of worker threads that, with the calling thread, run the indices of one
-// job at a time. run() is called from one thread at a time (the plugin is not thread-safe; the
-// server serializes calls per instance).
+// job at a time. run() may be called from several threads at once (the plugin is thread-safe, so
+// the server may encode one batch while it predicts another): a caller that finds the workers
+// busy with another job runs its own job alone on its thread instead of waiting.
 #pragma once
 
 #include <atomic>
@@ -36,7 +37,8 @@ class ThreadPool {
   // exception any of them threw.
   void run(int n, const std::function<void(int)>& fn) {
     if (n <= 0) return;
-    if (n == 1 || workers_.empty()) {
+    std::unique_lock<std::mutex> owner(run_mu_, std::try_to_lock);
+    if (n == 1 || workers_.empty() || !owner.owns_lock()) {
       for (int i = 0; i < n; ++i) fn(i);
       return;
     }
@@ -89,6 +91,7 @@ class ThreadPool {
   }
 
   std::vector<std::thread> workers_;
+  std::mutex run_mu_;  // held by the caller whose job the workers run
   std::mutex mu_;
   std::condition_variable wake_, done_;
   const std::function<void(int)>* job_ = nullptr;

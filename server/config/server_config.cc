@@ -150,8 +150,10 @@ Status LoadServerConfig(const std::string& path, ServerConfig* out) {
     }
     if (const YAML::Node t = y["threads"]) {
       if (!t.IsMap()) r.Fail("threads", "a mapping", t);
-      r.OnlyKeys(t, "threads", {"preprocess"});
+      r.OnlyKeys(t, "threads", {"preprocess", "encode", "engine"});
       if (t["preprocess"]) c.threads.preprocess = int(r.Int(t["preprocess"], "threads.preprocess", 1, 256));
+      if (t["encode"]) c.threads.encode = int(r.Int(t["encode"], "threads.encode", 0, 64));
+      if (t["engine"]) c.threads.engine = int(r.Int(t["engine"], "threads.engine", 1, 64));
     }
     if (const YAML::Node l = y["limits"]) {
       if (!l.IsMap()) r.Fail("limits", "a mapping", l);

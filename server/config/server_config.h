@@ -20,6 +20,8 @@ struct BatchingConfig {
 
 struct ThreadsConfig {
   int preprocess = 2;  // threads that validate and decode requests
+  int encode = 1;      // threads that encode joined requests (0: encode on the engine thread)
+  int engine = 1;      // threads that run one tick's expert calls (experts in parallel)
 };
 
 struct LimitsConfig {

@@ -144,11 +144,20 @@ Status SamplerFrom(const Policy& p, const v1::PredictRequest& r, const LimitsCon
 
 }  // namespace
 
-Engine::Engine(const BatchingConfig& batching, const LimitsConfig& limits, int preprocess_threads,
+Engine::Engine(const BatchingConfig& batching, const LimitsConfig& limits, const ThreadsConfig& threads,
                Metrics* metrics)
-    : batching_(batching), limits_(limits), metrics_(metrics) {
-  for (int i = 0; i < std::max(1, preprocess_threads); ++i)
+    : batching_(batching),
+      limits_(limits),
+      encode_stage_(batching.enabled && threads.encode > 0),
+      metrics_(metrics) {
+  for (int i = 0; i < std::max(1, threads.preprocess); ++i)
     preprocess_threads_.emplace_back([this] { PreprocessLoop(); });
+  if (encode_stage_) {
+    for (int i = 0; i < threads.encode; ++i) encode_threads_.emplace_back([this] { EncodeLoop(); });
+  }
+  if (batching.enabled) {
+    for (int i = 1; i < threads.engine; ++i) tick_threads_.emplace_back([this] { TickWorkerLoop(); });
+  }
   engine_thread_ = std::thread([this] { EngineLoop(); });
 }
 
@@ -234,9 +243,17 @@ void Engine::Stop() {
     stopping_ = true;
   }
   preprocess_cv_.notify_all();
+  encode_cv_.notify_all();
   engine_cv_.notify_all();
   for (auto& t : preprocess_threads_) t.join();
+  for (auto& t : encode_threads_) t.join();
   if (engine_thread_.joinable()) engine_thread_.join();
+  {
+    std::lock_guard<std::mutex> lock(tick_mu_);
+    tick_stop_ = true;
+  }
+  tick_cv_.notify_all();
+  for (auto& t : tick_threads_) t.join();
 }
 
 void Engine::PreprocessLoop() {
@@ -268,13 +285,60 @@ void Engine::PreprocessLoop() {
     job->preprocess_s = Seconds(job->prepared - start);
     {
       std::lock_guard<std::mutex> lock(mu_);
-      --preparing_;
       if (s.ok()) {
         job->order = next_order_++;
-        ready_queue_.push_back(job);
+        if (encode_stage_) {
+          encode_queue_.push_back(job);  // still counted in preparing_ until encoded
+        } else {
+          --preparing_;
+          ready_queue_.push_back(job);
+        }
+      } else {
+        --preparing_;
       }
     }
     if (!s.ok()) Finish(job, s);
+    if (s.ok() && encode_stage_) encode_cv_.notify_one();
+    else engine_cv_.notify_one();
+  }
+}
+
+namespace {
+// Higher priority first, then arrival order.
+void SortByPriority(std::vector<Job*>* jobs) {
+  std::stable_sort(jobs->begin(), jobs->end(), [](const Job* a, const Job* b) {
+    if (a->req->priority() != b->req->priority()) return a->req->priority() > b->req->priority();
+    return a->order < b->order;
+  });
+}
+}  // namespace
+
+void Engine::EncodeLoop() {
+  for (;;) {
+    std::vector<Job*> batch;
+    {
+      std::unique_lock<std::mutex> lock(mu_);
+      encode_cv_.wait(lock, [&] { return stopping_ || !encode_queue_.empty(); });
+      if (stopping_) {
+        std::vector<Job*> left = std::move(encode_queue_);
+        encode_queue_.clear();
+        preparing_ -= int(left.size());
+        lock.unlock();
+        for (Job* j : left) Finish(j, Status(StatusCode::kUnavailable, "server is shutting down"));
+        return;
+      }
+      SortByPriority(&encode_queue_);
+      const size_t take = std::min(size_t(batching_.max_batch), encode_queue_.size());
+      batch.assign(encode_queue_.begin(), encode_queue_.begin() + long(take));
+      encode_queue_.erase(encode_queue_.begin(), encode_queue_.begin() + long(take));
+    }
+    const int taken = int(batch.size());
+    EncodeJoined(batch);  // finishes and deletes the rows that failed
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      preparing_ -= taken;
+      ready_queue_.insert(ready_queue_.end(), batch.begin(), batch.end());
+    }
     engine_cv_.notify_one();
   }
 }
@@ -425,18 +489,19 @@ void Engine::EngineLoop() {
       const size_t capacity = batching_.enabled ? (active.size() < max_batch ? max_batch - active.size() : 0)
                                                 : (active.empty() ? 1 : 0);
       if (capacity > 0 && !ready_queue_.empty()) {
-        std::stable_sort(ready_queue_.begin(), ready_queue_.end(), [](const Job* a, const Job* b) {
-          if (a->req->priority() != b->req->priority()) return a->req->priority() > b->req->priority();
-          return a->order < b->order;
-        });
+        SortByPriority(&ready_queue_);
         const size_t take = std::min(capacity, ready_queue_.size());
         joined.assign(ready_queue_.begin(), ready_queue_.begin() + long(take));
         ready_queue_.erase(ready_queue_.begin(), ready_queue_.begin() + long(take));
       }
     }
     if (!joined.empty()) {
-      EncodeJoined(joined);
-      for (Job* j : joined) active.push_back(j);
+      if (!encode_stage_) EncodeJoined(joined);
+      const auto now = Clock::now();
+      for (Job* j : joined) {
+        j->joined = now;
+        active.push_back(j);
+      }
     }
     if (!active.empty()) Tick(active);
   }
@@ -444,7 +509,6 @@ void Engine::EngineLoop() {
 
 void Engine::EncodeJoined(std::vector<Job*>& joined) {
   const auto start = Clock::now();
-  for (Job* j : joined) j->joined = start;
   auto fail = [this](Job* j, const Status& s) {
     if (!j->failed) {
       j->failed = true;
@@ -541,6 +605,7 @@ void Engine::EncodeJoined(std::vector<Job*>& joined) {
     }
   }
   const double encode_s = Seconds(Clock::now() - start);
+  metrics_->EngineStage("encode", encode_s);
   for (Job* j : joined) {
     if (j->failed) continue;
     j->encode_s = encode_s;
@@ -574,11 +639,13 @@ void Engine::Tick(std::vector<Job*>& active) {
   if (active.empty()) return;
   metrics_->EngineRows(int(active.size()));
 
-  auto fail = [this](Job* j, const Status& s) {
-    if (!j->failed) {
-      j->failed = true;
-      Finish(j, s);
-    }
+  // Failures are collected and applied after every call of the tick, so that calls of different
+  // experts can run in parallel on the tick workers.
+  std::mutex failures_mu;
+  std::vector<std::pair<Job*, Status>> failures;
+  auto fail = [&](Job* j, const Status& s) {
+    std::lock_guard<std::mutex> lock(failures_mu);
+    failures.emplace_back(j, s);
   };
   std::map<std::pair<Policy*, size_t>, std::vector<Job*>> groups;
   for (Job* j : active) {
@@ -586,44 +653,53 @@ void Engine::Tick(std::vector<Job*>& active) {
       if (j->uses(e)) groups[{j->policy.get(), e}].push_back(j);
     }
   }
+  std::vector<std::function<void()>> tasks;
   for (auto& [key, rows] : groups) {
     Policy* policy = key.first;
     const size_t e = key.second;
-    Expert& ex = policy->expert(e);
-    const size_t n = size_t(policy->horizon()) * policy->action_dim();
-    const size_t cd = size_t(std::max(ex.spec().cond_dim, 0));
     for (size_t begin = 0; begin < rows.size(); begin += size_t(batching_.max_batch)) {
-      std::vector<Job*> chunk;
-      for (size_t k = begin; k < std::min(rows.size(), begin + size_t(batching_.max_batch)); ++k) {
-        if (!rows[k]->failed) chunk.push_back(rows[k]);
-      }
-      RunIsolated(
-          chunk,
-          [&](const std::vector<Job*>& part) {
-            const size_t B = part.size();
-            std::vector<float> x(B * n), cond(B * cd), out(B * n);
-            std::vector<int64_t> t(B);
-            for (size_t k = 0; k < B; ++k) {
-              std::copy(part[k]->x.begin(), part[k]->x.end(), x.begin() + long(k * n));
-              std::copy(part[k]->cond[e].begin(), part[k]->cond[e].end(), cond.begin() + long(k * cd));
-              t[k] = part[k]->scheduler->timesteps()[size_t(part[k]->step)];
-            }
-            metrics_->ExpertCall(policy->name(), ex.name(), "predict", int(B));
-            if (Status s = ex.Predict(int64_t(B), x.data(), t.data(), cond.data(), out.data()); !s.ok())
-              return s;
-            for (size_t k = 0; k < B; ++k) {
-              for (size_t i = 0; i < n; ++i) {
-                if (!std::isfinite(out[k * n + i]))
-                  return Internal("expert '" + ex.name() + "' predicted a non-finite value");
+      std::vector<Job*> chunk(rows.begin() + long(begin),
+                              rows.begin() + long(std::min(rows.size(), begin + size_t(batching_.max_batch))));
+      tasks.emplace_back([this, policy, e, chunk = std::move(chunk), &fail] {
+        Expert& ex = policy->expert(e);
+        const size_t n = size_t(policy->horizon()) * policy->action_dim();
+        const size_t cd = size_t(std::max(ex.spec().cond_dim, 0));
+        RunIsolated(
+            chunk,
+            [&](const std::vector<Job*>& part) {
+              const size_t B = part.size();
+              std::vector<float> x(B * n), cond(B * cd), out(B * n);
+              std::vector<int64_t> t(B);
+              for (size_t k = 0; k < B; ++k) {
+                std::copy(part[k]->x.begin(), part[k]->x.end(), x.begin() + long(k * n));
+                std::copy(part[k]->cond[e].begin(), part[k]->cond[e].end(), cond.begin() + long(k * cd));
+                t[k] = part[k]->scheduler->timesteps()[size_t(part[k]->step)];
               }
-              part[k]->out[e].assign(out.begin() + long(k * n), out.begin() + long((k + 1) * n));
-            }
-            return Status::Ok();
-          },
-          fail);
+              metrics_->ExpertCall(policy->name(), ex.name(), "predict", int(B));
+              if (Status s = ex.Predict(int64_t(B), x.data(), t.data(), cond.data(), out.data()); !s.ok())
+                return s;
+              for (size_t k = 0; k < B; ++k) {
+                for (size_t i = 0; i < n; ++i) {
+                  if (!std::isfinite(out[k * n + i]))
+                    return Internal("expert '" + ex.name() + "' predicted a non-finite value");
+                }
+                part[k]->out[e].assign(out.begin() + long(k * n), out.begin() + long((k + 1) * n));
+              }
+              return Status::Ok();
+            },
+            fail);
+      });
+    }
+  }
+  RunTickTasks(tasks);
+  for (auto& [j, s] : failures) {
+    if (!j->failed) {
+      j->failed = true;
+      Finish(j, s);
     }
   }
   const double tick_s = Seconds(Clock::now() - start);
+  metrics_->EngineStage("denoise", tick_s);
   for (Job*& j : active) {
     if (j->failed) {
       delete j;
@@ -645,6 +721,41 @@ void Engine::Tick(std::vector<Job*>& active) {
     }
   }
   active.erase(std::remove(active.begin(), active.end(), nullptr), active.end());
+}
+
+void Engine::RunTickTasks(const std::vector<std::function<void()>>& tasks) {
+  if (tick_threads_.empty() || tasks.size() <= 1) {
+    for (const auto& t : tasks) t();
+    return;
+  }
+  std::unique_lock<std::mutex> lock(tick_mu_);
+  tick_tasks_ = &tasks;
+  tick_next_ = 0;
+  tick_pending_ = tasks.size();
+  tick_cv_.notify_all();
+  while (tick_next_ < tasks.size()) {
+    const size_t i = tick_next_++;
+    lock.unlock();
+    tasks[i]();
+    lock.lock();
+    --tick_pending_;
+  }
+  tick_done_cv_.wait(lock, [&] { return tick_pending_ == 0; });
+  tick_tasks_ = nullptr;
+}
+
+void Engine::TickWorkerLoop() {
+  std::unique_lock<std::mutex> lock(tick_mu_);
+  for (;;) {
+    tick_cv_.wait(lock, [&] { return tick_stop_ || (tick_tasks_ != nullptr && tick_next_ < tick_tasks_->size()); });
+    if (tick_stop_) return;
+    const auto* tasks = tick_tasks_;
+    const size_t i = tick_next_++;
+    lock.unlock();
+    (*tasks)[i]();
+    lock.lock();
+    if (--tick_pending_ == 0) tick_done_cv_.notify_all();
+  }
 }
 
 void Engine::Finish(Job* job, const Status& status) {

@@ -1,11 +1,14 @@
 // Engine: runs Predict requests with step-level continuous batching.
 //
-// A request is validated and decoded on a preprocess thread, then joins the engine loop. Each
-// engine tick, (1) newly joined requests are encoded, batched per expert, and gated; (2) every
-// expert runs once on all in-flight rows that use it, whatever their timestep, sampler or
-// weights; (3) each request's composer and scheduler step. Requests leave when done, cancelled
-// or past their deadline. A request's result depends only on the request and its seed: batching
-// never changes it (plugins must treat rows independently).
+// A request is validated and decoded on a preprocess thread (threads.preprocess). Prepared
+// requests are encoded in batches per expert and gated on the encode stage (threads.encode), so
+// encoding overlaps the denoising of the requests already in flight; then they join the engine
+// loop. Each engine tick (1) every expert runs once on all in-flight rows that use it, whatever
+// their timestep, sampler or weights (with threads.engine > 1, different experts' calls run in
+// parallel), and (2) each request's composer and scheduler step. Requests leave when done,
+// cancelled or past their deadline. With batching off, one request at a time is encoded and
+// denoised on the engine thread, as servers without batching work. A request's result depends
+// only on the request and its seed: batching never changes it (plugins treat rows independently).
 //
 // Thread safety: Submit may be called from any thread; `done` callbacks run on engine threads.
 #pragma once
@@ -44,7 +47,7 @@ class Engine {
   using DoneFn = std::function<void(const Status&)>;
   using CancelledFn = std::function<bool()>;
 
-  Engine(const BatchingConfig& batching, const LimitsConfig& limits, int preprocess_threads,
+  Engine(const BatchingConfig& batching, const LimitsConfig& limits, const ThreadsConfig& threads,
          Metrics* metrics);
   ~Engine();
 
@@ -67,7 +70,11 @@ class Engine {
 
  private:
   void PreprocessLoop();
+  void EncodeLoop();
   void EngineLoop();
+  void TickWorkerLoop();
+  // Runs tasks[0..n) on the tick workers and the calling thread; returns when all are done.
+  void RunTickTasks(const std::vector<std::function<void()>>& tasks);
   Status Prepare(Job& job);
   void EncodeJoined(std::vector<Job*>& joined);
   void Tick(std::vector<Job*>& active);
@@ -75,6 +82,7 @@ class Engine {
 
   const BatchingConfig batching_;
   const LimitsConfig limits_;
+  const bool encode_stage_;  // batching on and threads.encode > 0
   Metrics* metrics_;
 
   mutable std::mutex policies_mu_;
@@ -84,15 +92,25 @@ class Engine {
 
   std::mutex mu_;
   std::condition_variable preprocess_cv_, engine_cv_;
+  std::condition_variable encode_cv_;
   std::deque<Job*> preprocess_queue_;
-  std::vector<Job*> ready_queue_;  // prepared, waiting to join the engine loop
-  int preparing_ = 0;              // submitted and not yet prepared (or failed)
+  std::vector<Job*> encode_queue_;  // prepared, waiting for the encode stage
+  std::vector<Job*> ready_queue_;   // prepared (and encoded, with the encode stage), waiting to join
+  int preparing_ = 0;               // submitted and not yet ready to join (or failed)
   uint64_t next_order_ = 0;        // arrival order among equal priorities
   bool stopping_ = false;
   std::atomic<int> inflight_{0};
 
-  std::vector<std::thread> preprocess_threads_;
+  std::vector<std::thread> preprocess_threads_, encode_threads_;
   std::thread engine_thread_;
+
+  // Tick workers: run one tick's per-expert calls in parallel (threads.engine - 1 of them).
+  std::mutex tick_mu_;
+  std::condition_variable tick_cv_, tick_done_cv_;
+  const std::vector<std::function<void()>>* tick_tasks_ = nullptr;
+  size_t tick_next_ = 0, tick_pending_ = 0;
+  bool tick_stop_ = false;
+  std::vector<std::thread> tick_threads_;
 };
 
 }  // namespace omnid

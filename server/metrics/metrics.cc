@@ -16,6 +16,7 @@ struct Metrics::Families {
   pm::Family<pm::Counter>* expert_calls;
   pm::Family<pm::Histogram>* expert_batch;
   pm::Family<pm::Histogram>* tick_rows;
+  pm::Family<pm::Histogram>* tick_seconds;
   pm::Family<pm::Counter>* exp_requests;
   pm::Family<pm::Counter>* exp_outcomes;
   pm::Family<pm::Counter>* exp_reward;
@@ -50,6 +51,11 @@ Metrics::Metrics() : registry_(std::make_shared<pm::Registry>()), f_(new Familie
                        .Name("omnid_engine_tick_rows")
                        .Help("Requests advanced by one engine tick")
                        .Register(*registry_);
+  f_->tick_seconds = &pm::BuildHistogram()
+                          .Name("omnid_engine_tick_seconds")
+                          .Help("Wall time of one engine tick (stage=denoise: every expert call of the tick) "
+                                "or one encode batch (stage=encode)")
+                          .Register(*registry_);
   f_->exp_requests = &pm::BuildCounter()
                           .Name("omnid_experiment_requests_total")
                           .Help("Predict requests served under an experiment arm")
@@ -108,6 +114,10 @@ void Metrics::ExpertCall(const std::string& policy, const std::string& expert, c
 void Metrics::InflightAdd(double delta) { f_->inflight->Increment(delta); }
 
 void Metrics::EngineRows(int rows) { f_->tick_rows->Add({}, kBatchBuckets).Observe(rows); }
+
+void Metrics::EngineStage(const char* stage, double seconds) {
+  f_->tick_seconds->Add({{"stage", stage}}, kLatencyBuckets).Observe(seconds);
+}
 
 void Metrics::PoliciesLoaded(int n) { f_->policies->Set(n); }
 

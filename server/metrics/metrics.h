@@ -29,6 +29,8 @@ class Metrics {
                   int batch);
   void InflightAdd(double delta);
   void EngineRows(int rows);  // rows advanced in one engine tick
+  // Wall time of one engine tick's expert calls ("denoise") or of one encode-stage batch ("encode").
+  void EngineStage(const char* stage, double seconds);
   void PoliciesLoaded(int n);
   // Per experiment and arm, so several replicas can be summed.
   void ExperimentRequest(const std::string& experiment, const std::string& arm);

@@ -26,13 +26,19 @@ v1::PredictRequest Request(uint64_t seed, float wa = 0.5f, float proprio0 = 0.0f
   return r;
 }
 
-class EngineTest : public ::testing::Test {
+// Parameter: {threads.encode, threads.engine}: encoding on the engine thread or on the encode
+// stage, and one tick's expert calls on one thread or in parallel.
+class EngineTest : public ::testing::TestWithParam<std::pair<int, int>> {
  protected:
   void SetUp() override {
     BatchingConfig b;
     b.max_batch = 64;
     b.max_delay_us = 20000;  // long enough that concurrent submissions share ticks
-    engine_ = std::make_unique<Engine>(b, LimitsConfig(), 2, &metrics_);
+    ThreadsConfig threads;
+    threads.preprocess = 2;
+    threads.encode = GetParam().first;
+    threads.engine = GetParam().second;
+    engine_ = std::make_unique<Engine>(b, LimitsConfig(), threads, &metrics_);
     std::map<std::string, std::shared_ptr<Policy>> p;
     p["gab"] = MustLoad("policies/gab.yaml");
     p["faulty"] = MustLoad("policies/faulty.yaml");
@@ -56,7 +62,7 @@ class EngineTest : public ::testing::Test {
   std::unique_ptr<Engine> engine_;
 };
 
-TEST_F(EngineTest, SameRequestAndSeedGiveTheSameChunk) {
+TEST_P(EngineTest, SameRequestAndSeedGiveTheSameChunk) {
   auto a = RunAll({Request(11)});
   auto b = RunAll({Request(11)});
   auto c = RunAll({Request(12)});
@@ -66,7 +72,7 @@ TEST_F(EngineTest, SameRequestAndSeedGiveTheSameChunk) {
   EXPECT_FALSE(std::equal(a[0].second.actions().begin(), a[0].second.actions().end(), c[0].second.actions().begin()));
 }
 
-TEST_F(EngineTest, BatchingNeverChangesAResult) {
+TEST_P(EngineTest, BatchingNeverChangesAResult) {
   const v1::PredictRequest probe = Request(42, 0.3f);
   const auto alone = RunAll({probe});
   ASSERT_TRUE(alone[0].first.ok());
@@ -90,7 +96,7 @@ TEST_F(EngineTest, BatchingNeverChangesAResult) {
   for (const auto& [s, r] : together) EXPECT_TRUE(s.ok()) << s.message();
 }
 
-TEST_F(EngineTest, APluginErrorFailsOnlyItsOwnRequest) {
+TEST_P(EngineTest, APluginErrorFailsOnlyItsOwnRequest) {
   // The faulty expert fails predict for rows whose proprio[0] == 13; they share a batch.
   std::vector<v1::PredictRequest> reqs;
   for (int i = 0; i < 6; ++i) {
@@ -110,13 +116,13 @@ TEST_F(EngineTest, APluginErrorFailsOnlyItsOwnRequest) {
   }
 }
 
-TEST_F(EngineTest, UnknownPolicyIsNotFound) {
+TEST_P(EngineTest, UnknownPolicyIsNotFound) {
   v1::PredictRequest r = Request(1);
   r.set_policy("nope");
   EXPECT_EQ(RunAll({r})[0].first.code(), StatusCode::kNotFound);
 }
 
-TEST_F(EngineTest, PastDeadlineStopsTheWork) {
+TEST_P(EngineTest, PastDeadlineStopsTheWork) {
   v1::PredictRequest r = Request(1);
   v1::PredictResponse resp;
   std::promise<Status> done;
@@ -125,7 +131,7 @@ TEST_F(EngineTest, PastDeadlineStopsTheWork) {
   EXPECT_EQ(done.get_future().get().code(), StatusCode::kDeadlineExceeded);
 }
 
-TEST_F(EngineTest, CancelledRequestStops) {
+TEST_P(EngineTest, CancelledRequestStops) {
   v1::PredictRequest r = Request(1);
   v1::PredictResponse resp;
   std::promise<Status> done;
@@ -134,7 +140,7 @@ TEST_F(EngineTest, CancelledRequestStops) {
   EXPECT_EQ(done.get_future().get().code(), StatusCode::kCancelled);
 }
 
-TEST_F(EngineTest, ReportsAppliedWeightsAndTheirSource) {
+TEST_P(EngineTest, ReportsAppliedWeightsAndTheirSource) {
   v1::PredictRequest r = Request(3);
   r.clear_weights();
   r.set_profile("mostly_b");
@@ -143,6 +149,15 @@ TEST_F(EngineTest, ReportsAppliedWeightsAndTheirSource) {
   EXPECT_EQ(out[0].second.weight_source(), "profile");
   EXPECT_FLOAT_EQ(out[0].second.applied_weights().at("gb"), 0.75f);
 }
+
+
+INSTANTIATE_TEST_SUITE_P(Threads, EngineTest,
+                         ::testing::Values(std::make_pair(0, 1), std::make_pair(1, 1), std::make_pair(1, 2),
+                                           std::make_pair(2, 3)),
+                         [](const auto& test) {
+                           return "encode" + std::to_string(test.param.first) + "_engine" +
+                                  std::to_string(test.param.second);
+                         });
 
 }  // namespace
 }  // namespace omnid
