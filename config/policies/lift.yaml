@@ -1,8 +1,9 @@
 # lift: three experts trained by scripts/train-all.sh on the same 120 scripted demonstrations.
-# Default weights are a first guess, not yet chosen by a sweep (omnid-sim sweep; docs/results.md).
+# Default weights from the sweep lift_pc vs lift_rgb (lift_state 0) in docs/results.md: 0.6 / 0.4 had
+# the best mean success over nominal and camera_shift (20 episodes a point, seeds 9100-9119).
 name: lift
 experts: [lift_rgb, lift_pc, lift_state]
-weights: {lift_rgb: 0.4, lift_pc: 0.4, lift_state: 0.2}
+weights: {lift_rgb: 0.4, lift_pc: 0.6, lift_state: 0.0}
 profiles:
   vision: {lift_rgb: 0.5, lift_pc: 0.5}
   rgb_only: {lift_rgb: 1.0}

@@ -1,5 +1,7 @@
 #include "experiment/outcome_store.h"
 
+#include <filesystem>
+
 #include <sqlite3.h>
 
 namespace omnid {
@@ -45,6 +47,11 @@ Status OutcomeStore::Exec(const std::string& sql) {
 
 Status OutcomeStore::Open(const std::string& path, std::unique_ptr<OutcomeStore>* out) {
   auto s = std::unique_ptr<OutcomeStore>(new OutcomeStore());
+  // The database's folder is made on first use (the shipped config keeps it under runs/).
+  const std::filesystem::path parent = std::filesystem::path(path).parent_path();
+  std::error_code ec;
+  if (!parent.empty()) std::filesystem::create_directories(parent, ec);
+  if (ec) return Internal("outcomes database " + path + ": cannot create its folder: " + ec.message());
   if (sqlite3_open_v2(path.c_str(), &s->db_, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX,
                       nullptr) != SQLITE_OK)
     return Internal("outcomes database " + path + ": cannot open: " + sqlite3_errmsg(s->db_));

@@ -42,6 +42,24 @@ TEST(Env, RenderedFramesAreReproducible) {
   }
 }
 
+TEST(Env, ACameraSubsetRendersOnlyThoseCamerasAndTheSameImages) {
+  auto all = MakeEnv(TaskKind::kLift, Variant::kDepthNoise);
+  auto some = MakeEnv(TaskKind::kLift, Variant::kDepthNoise);
+  all->Reset(5);
+  some->Reset(5);
+  // Two frames, so that the second frame's depth noise would show a stream shared between cameras.
+  for (int k = 0; k < 2; ++k) {
+    const ObservationFrame f = all->Observe(true);
+    const ObservationFrame g = some->Observe(true, {"side"});
+    ASSERT_EQ(g.views.size(), 1u);
+    ASSERT_NE(f.View("side"), nullptr);
+    ASSERT_NE(g.View("side"), nullptr);
+    EXPECT_EQ(g.View("front"), nullptr);
+    EXPECT_EQ(g.View("side")->rgb, f.View("side")->rgb);
+    EXPECT_EQ(g.View("side")->depth, f.View("side")->depth) << "frame " << k;
+  }
+}
+
 TEST(Env, ObjectLayoutOfASeedIsTheSameInEveryVariant) {
   auto nominal = MakeEnv(TaskKind::kStack);
   nominal->Reset(11);

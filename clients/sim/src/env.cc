@@ -159,7 +159,9 @@ void TabletopEnv::Reset(std::uint64_t seed) {
   mj_resetData(model_, data_);
   std::mt19937_64 layout(SeedFor(seed, SeedStream::kLayout));
   std::mt19937_64 look(SeedFor(seed, SeedStream::kVariant));
-  noise_rng_.seed(SeedFor(seed, SeedStream::kSensorNoise));
+  noise_rng_.assign(camera_ids_.size(), std::mt19937_64());
+  for (size_t c = 0; c < noise_rng_.size(); ++c)
+    noise_rng_[c].seed(SeedFor(seed, SeedStream::kSensorNoise) + 0x9E3779B97F4A7C15ull * c);
   PlaceObjects(layout);
   ApplyVariant(look);
   mj_forward(model_, data_);
@@ -341,7 +343,7 @@ void TabletopEnv::Step(const Action& action) {
   ++step_;
 }
 
-ObservationFrame TabletopEnv::Observe(bool with_images) {
+ObservationFrame TabletopEnv::Observe(bool with_images, const std::vector<std::string>& cameras) {
   ObservationFrame f;
   f.step = step_;
   f.time = data_->time;
@@ -371,17 +373,20 @@ ObservationFrame TabletopEnv::Observe(bool with_images) {
           OffscreenRenderer::Create(model_, config_.image_width, config_.image_height, &error);
       if (!renderer_) throw std::runtime_error("renderer: " + error);
     }
-    for (int cam : camera_ids_) {
+    for (size_t c = 0; c < camera_ids_.size(); ++c) {
+      if (!cameras.empty() &&
+          std::find(cameras.begin(), cameras.end(), config_.cameras[c]) == cameras.end())
+        continue;
       CameraView v;
-      renderer_->Render(model_, data_, cam, &v);
-      if (config_.variant == Variant::kDepthNoise) ApplyDepthNoise(&v);
+      renderer_->Render(model_, data_, camera_ids_[c], &v);
+      if (config_.variant == Variant::kDepthNoise) ApplyDepthNoise(&v, noise_rng_[c]);
       f.views.push_back(std::move(v));
     }
   }
   return f;
 }
 
-void TabletopEnv::ApplyDepthNoise(CameraView* view) {
+void TabletopEnv::ApplyDepthNoise(CameraView* view, std::mt19937_64& rng) {
   // Structured-light style: noise grows with distance squared; readings vanish at depth edges
   // (more often) and at random pixels. A missing reading is 0.
   const int w = view->intrinsics.width, h = view->intrinsics.height;
@@ -398,8 +403,8 @@ void TabletopEnv::ApplyDepthNoise(CameraView* view) {
       if (c > 0) edge = std::max(edge, std::fabs(z - clean[r * w + c - 1]));
       if (c + 1 < w) edge = std::max(edge, std::fabs(z - clean[r * w + c + 1]));
       const float sigma = 0.001f + 0.004f * z * z;
-      const float noisy = z + sigma * gauss(noise_rng_);
-      const float drop = u(noise_rng_);
+      const float noisy = z + sigma * gauss(rng);
+      const float drop = u(rng);
       const bool dropped = drop < 0.02f || (edge > 0.02f && drop < 0.6f);
       d[r * w + c] = dropped ? 0.f : noisy;
     }

@@ -45,7 +45,11 @@ EpisodeResult RunEpisode(TabletopEnv& env, ActionSource& source, const RolloutOp
   EpisodeResult result;
   result.index = index;
   result.seed = seed;
-  const bool images = source.needs().images || (observer && observer->WantsImages(index));
+  const SourceNeeds needs = source.needs();
+  const bool observer_images = observer && observer->WantsImages(index);
+  const bool images = needs.images || observer_images;
+  // Only the cameras the source reads, unless an observer (video, frame grid) wants them all.
+  const std::vector<std::string> cameras = observer_images ? std::vector<std::string>{} : needs.cameras;
   const int n_obs = std::max(1, options.n_obs_steps);
   std::future<TimedChunk> pending;
   try {
@@ -59,7 +63,7 @@ EpisodeResult RunEpisode(TabletopEnv& env, ActionSource& source, const RolloutOp
     source.reset(info);
     if (observer) observer->OnBegin(index, env);
 
-    std::deque<ObservationFrame> history(n_obs, env.Observe(images));
+    std::deque<ObservationFrame> history(n_obs, env.Observe(images, cameras));
     std::vector<Action> plan;  // actions still to execute, plan_pos onwards
     size_t plan_pos = 0;
     int pending_step = -1;  // step whose observation the pending early request used
@@ -122,7 +126,7 @@ EpisodeResult RunEpisode(TabletopEnv& env, ActionSource& source, const RolloutOp
       env.Step(action);
       success = env.Success();
       history.pop_front();
-      history.push_back(env.Observe(images));
+      history.push_back(env.Observe(images, cameras));
     }
     result.success = success;
     result.length = env.step_count();

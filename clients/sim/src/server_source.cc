@@ -3,6 +3,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <map>
 #include <memory>
 #include <sstream>
 
@@ -104,7 +105,7 @@ class ServerSource final : public ActionSource {
       : options_(o), facts_(facts), client_(o.target, o.timeout_s),
         robot_id_(o.robot_id + "-" + std::to_string(worker)) {}
 
-  SourceNeeds needs() const override { return {facts_.needs_images, false}; }
+  SourceNeeds needs() const override { return {facts_.needs_images, false, facts_.cameras}; }
 
   void reset(const EpisodeInfo& episode) override {
     if (session_) session_->Close();
@@ -212,10 +213,37 @@ ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options, 
   facts.n_obs_steps = int(std::max<uint32_t>(1, d.n_obs_steps()));
   facts.n_action_steps = int(d.n_action_steps());
   facts.dt = d.dt();
-  for (const auto& c : d.cameras()) {
+  // With fixed weights (--weights, or a --profile) only the experts with a non-zero weight run, so
+  // only their cameras are rendered and sent; otherwise (the policy's defaults, a gate or an
+  // experiment decide) every camera the policy reads.
+  std::map<std::string, float> fixed;
+  if (options.experiment.empty()) {
+    if (!options.weights.empty()) {
+      for (const auto& [name, w] : options.weights) fixed[name] = float(w);
+    } else if (!options.profile.empty() && d.profiles().count(options.profile)) {
+      for (const auto& [name, w] : d.profiles().at(options.profile).weights()) fixed[name] = w;
+    }
+  }
+  auto add_camera = [&facts](const v1::CameraSpec& c) {
+    for (size_t i = 0; i < facts.cameras.size(); ++i) {
+      if (facts.cameras[i] == c.name()) {
+        facts.camera_rgb[i] = facts.camera_rgb[i] || c.rgb();
+        facts.camera_depth[i] = facts.camera_depth[i] || c.depth();
+        return;
+      }
+    }
     facts.cameras.push_back(c.name());
     facts.camera_rgb.push_back(c.rgb());
     facts.camera_depth.push_back(c.depth());
+  };
+  if (fixed.empty()) {
+    for (const auto& c : d.cameras()) add_camera(c);
+  } else {
+    for (const auto& e : d.experts()) {
+      auto it = fixed.find(e.name());
+      if (it == fixed.end() || it->second == 0.0f) continue;
+      for (const auto& c : e.cameras()) add_camera(c);
+    }
   }
   facts.needs_images = !facts.cameras.empty();
   if (facts_out != nullptr) *facts_out = facts;

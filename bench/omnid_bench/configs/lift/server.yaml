@@ -7,5 +7,5 @@ plugin_dirs: []
 model_repository: ../../../../config/models
 policies: [policies/lift1.yaml, policies/lift2.yaml, policies/lift3.yaml]
 batching: {enabled: true, max_batch: 64, max_delay_us: 200}
-threads: {preprocess: 2}
+threads: {preprocess: 2, encode: 1, engine: 1}
 limits: {max_inflight: 256}

@@ -43,6 +43,7 @@ struct EpisodeInfo {
 struct SourceNeeds {
   bool images = true;
   bool privileged_state = false;
+  std::vector<std::string> cameras;  ///< with images: only these cameras (empty: every camera)
 };
 
 /// Contract: one instance serves one environment at a time and is called from one thread at a

@@ -40,9 +40,11 @@ class TabletopEnv {
   void Reset(std::uint64_t seed);
   /// Applies one action for one control step (kSubsteps physics steps).
   void Step(const Action& action);
-  /// The frame at the current state. Rendering is skipped when with_images is false.
+  /// The frame at the current state. Rendering is skipped when with_images is false; `cameras`
+  /// (when not empty) renders only those of the configured cameras. Each camera's sensor noise
+  /// has its own stream, so a camera's images do not depend on which others are rendered.
   /// Fails (throws std::runtime_error) only when rendering was asked and no GL context exists.
-  ObservationFrame Observe(bool with_images);
+  ObservationFrame Observe(bool with_images, const std::vector<std::string>& cameras = {});
 
   bool Success() const;
   int step_count() const { return step_; }
@@ -71,7 +73,7 @@ class TabletopEnv {
   void CaptureNominal();
   void ApplyVariant(std::mt19937_64& rng);
   void PlaceObjects(std::mt19937_64& rng);
-  void ApplyDepthNoise(CameraView* view);
+  void ApplyDepthNoise(CameraView* view, std::mt19937_64& rng);
   bool InContact(int geom_a_body, int geom_b_body) const;
   std::array<double, 3> BodyPos(int body) const;
 
@@ -82,7 +84,7 @@ class TabletopEnv {
   std::unique_ptr<OffscreenRenderer> renderer_;
   int step_ = 0;
   std::uint64_t seed_ = 0;
-  std::mt19937_64 noise_rng_;
+  std::vector<std::mt19937_64> noise_rng_;  // per configured camera
   std::array<double, 2> push_target_{};
 
   // ids resolved once

@@ -1,0 +1,67 @@
+#!/usr/bin/env bash
+# The MCDP-style results table (docs/results.md): every single expert and the chosen compositions
+# of a task's policy, on every omnid-sim variant, N closed-loop episodes per cell on the same seeds,
+# through omnid-server with the shipped experts (config/server.yaml).
+#
+#   scripts/results.sh                       # lift, 50 episodes per cell, every variant
+#   OMNID_RESULTS_EPISODES=20 OMNID_RESULTS_VARIANTS="nominal camera_shift" scripts/results.sh
+#   scripts/results.sh lift_pc composed      # only these columns
+#
+# Resumable: a cell whose JSON exists is kept (delete it to rerun). Cells go to
+# runs/results/<task>/<variant>/<column>.json; at the end the table is printed
+# (python3 -m omnid_train.results_table), which docs/results.md records.
+# Columns: each expert alone (--weights E=1), "composed" = the policy's default weights,
+# "gated" = the gated policy <task>_gated (if config/policies/<task>_gated.yaml exists).
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+build="${OMNID_BUILD_DIR:-$root/build}"
+task="${OMNID_RESULTS_TASK:-lift}"
+episodes="${OMNID_RESULTS_EPISODES:-50}"
+seed="${OMNID_RESULTS_SEED:-20000}"
+variants=(${OMNID_RESULTS_VARIANTS:-nominal background lighting camera_shift distractors object_color depth_noise})
+out="${OMNID_RESULTS_DIR:-$root/runs/results}/$task"
+[ -x "$build/bin/omnid-server" ] || bash scripts/build.sh
+
+port=$(/usr/bin/python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
+log="$(mktemp -t omnid-results-server.XXXXXX.log)"
+"$build/bin/omnid-server" --config config/server.yaml --listen "127.0.0.1:$port" --metrics-listen "" > "$log" 2>&1 &
+server_pid=$!
+trap 'kill -TERM $server_pid 2>/dev/null || true; wait $server_pid 2>/dev/null || true' EXIT
+for _ in $(seq 300); do
+  grep -q "omnid-server: serving" "$log" && break
+  kill -0 $server_pid 2>/dev/null || { cat "$log"; exit 1; }
+  sleep 0.1
+done
+
+experts=$(PYTHONPATH="$build/python" /usr/bin/python3 -c "
+import sys; from omnid_client import PolicyClient
+print(' '.join(e['name'] for e in PolicyClient(sys.argv[1]).describe(sys.argv[2])['experts']))" "127.0.0.1:$port" "$task")
+columns=($experts composed)
+[ -f "config/policies/${task}_gated.yaml" ] && columns+=(gated)
+wanted=("$@")
+want() { [ ${#wanted[@]} -eq 0 ] && return 0; for w in "${wanted[@]}"; do [ "$w" = "$1" ] && return 0; done; return 1; }
+
+total=0; for v in "${variants[@]}"; do for c in "${columns[@]}"; do want "$c" && total=$((total + 1)); done; done
+n=0
+for v in "${variants[@]}"; do
+  mkdir -p "$out/$v"
+  for c in "${columns[@]}"; do
+    want "$c" || continue
+    n=$((n + 1))
+    f="$out/$v/$c.json"
+    if [ -f "$f" ]; then echo "[$n/$total] $v $c: kept $f"; continue; fi
+    args=(--task "$task" --variant "$v" --episodes "$episodes" --seed "$seed" --parallel 2 --quiet
+          --server "127.0.0.1:$port")
+    case "$c" in
+      composed) args+=(--policy "$task") ;;
+      gated) args+=(--policy "${task}_gated") ;;
+      *) args+=(--policy "$task" --weights "$c=1") ;;
+    esac
+    start=$(date +%s)
+    "$build/bin/omnid-sim" rollout "${args[@]}" --json "$f.tmp" > /dev/null
+    mv "$f.tmp" "$f"
+    echo "[$n/$total] $v $c: $(/usr/bin/python3 -c "import json,sys; r=json.load(open(sys.argv[1])); lo,hi=r['success_rate_wilson95']; print('%d/%d [%.2f, %.2f]' % (r['successes'], r['episodes'], lo, hi))" "$f"), $(( $(date +%s) - start )) s"
+  done
+done
+PYTHONPATH=training /usr/bin/python3 -m omnid_train.results_table "$out"

@@ -1,0 +1,112 @@
+"""The results table of scripts/results.sh as markdown: one row per variant, one column per policy.
+
+    python3 -m omnid_train.results_table runs/results/lift [--png table.png]
+
+Reads <dir>/<variant>/<column>.json (omnid-sim rollout JSON). Each cell is successes/episodes, the
+rate in percent and its Wilson 95% interval. The last two columns compare the composed (and gated)
+policy with the best single expert of the same row, in percentage points.
+"""
+
+import argparse
+import json
+import os
+import sys
+
+VARIANTS = ["nominal", "background", "lighting", "camera_shift", "distractors", "object_color",
+            "depth_noise"]
+COMBINED = ["composed", "gated"]
+
+
+def load(directory):
+    cells = {}
+    for variant in sorted(os.listdir(directory)):
+        vdir = os.path.join(directory, variant)
+        if not os.path.isdir(vdir):
+            continue
+        for name in sorted(os.listdir(vdir)):
+            if name.endswith(".json"):
+                with open(os.path.join(vdir, name)) as f:
+                    cells[(variant, name[:-5])] = json.load(f)
+    return cells
+
+
+def order(cells):
+    variants = [v for v in VARIANTS if any(k[0] == v for k in cells)]
+    variants += sorted({k[0] for k in cells} - set(variants))
+    columns = sorted({k[1] for k in cells} - set(COMBINED))
+    columns += [c for c in COMBINED if any(k[1] == c for k in cells)]
+    return variants, columns
+
+
+def cell_text(r):
+    lo, hi = r["success_rate_wilson95"]
+    return "%d/%d (%.0f%%) [%.0f, %.0f]" % (r["successes"], r["episodes"], 100 * r["success_rate"],
+                                           100 * lo, 100 * hi)
+
+
+def table(cells):
+    variants, columns = order(cells)
+    singles = [c for c in columns if c not in COMBINED]
+    combined = [c for c in columns if c in COMBINED]
+    head = ["variant"] + columns + ["%s - best single" % c for c in combined]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for v in variants:
+        row = [v]
+        for c in columns:
+            r = cells.get((v, c))
+            row.append(cell_text(r) if r else "")
+        best = max((cells[(v, c)]["success_rate"] for c in singles if (v, c) in cells), default=None)
+        for c in combined:
+            r = cells.get((v, c))
+            row.append("%+.0f" % (100 * (r["success_rate"] - best)) if r and best is not None else "")
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def plot(cells, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    variants, columns = order(cells)
+    fig, ax = plt.subplots(figsize=(1.6 * len(variants) + 2, 3.6))
+    width = 0.8 / max(1, len(columns))
+    for i, c in enumerate(columns):
+        xs, ys, lo, hi = [], [], [], []
+        for k, v in enumerate(variants):
+            r = cells.get((v, c))
+            if not r:
+                continue
+            a, b = r["success_rate_wilson95"]
+            xs.append(k + (i - (len(columns) - 1) / 2) * width)
+            ys.append(r["success_rate"])
+            lo.append(r["success_rate"] - a)
+            hi.append(b - r["success_rate"])
+        ax.bar(xs, ys, width, yerr=[lo, hi], capsize=2, label=c)
+    ax.set_xticks(range(len(variants)))
+    ax.set_xticklabels(variants, rotation=20)
+    ax.set_ylabel("success (Wilson 95%)")
+    ax.set_ylim(0, 1)
+    ax.legend(fontsize=8, ncol=len(columns))
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dir")
+    ap.add_argument("--png", help="also draw the table as grouped bars")
+    args = ap.parse_args(argv)
+    cells = load(args.dir)
+    if not cells:
+        print("no results in %s" % args.dir, file=sys.stderr)
+        return 1
+    print(table(cells))
+    if args.png:
+        plot(cells, args.png)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
