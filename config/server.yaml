@@ -6,6 +6,8 @@ metrics_listen: 0.0.0.0:9464
 plugin_dirs: [../build/plugins]
 model_repository: models
 policies: [policies]
+experiments: [experiments]      # A/B experiments (config/experiments/<name>.yaml)
+outcomes_db: ../runs/outcomes.sqlite   # reported episode outcomes (SQLite, WAL); bandits rebuild from it
 batching:
   enabled: true
   max_batch: 64        # rows per expert call

@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # Trains the shipped learned gate config/models/lift_gate (plugin gate_learned, docs/gates.md) over
-# the trained lift experts that exist (config/models/lift_state, lift_pc, lift_rgb; at least two),
-# on lift demonstrations recorded under every omnid-sim variant, with fixed seeds.
+# the trained lift experts of OMNID_GATE_EXPERTS that exist (default lift_pc and lift_rgb: the
+# experts of config/policies/lift_gated.yaml; at least two), on lift demonstrations recorded under
+# every omnid-sim variant, with fixed seeds. The blind proprio expert lift_state is left out by
+# default: it has the lowest denoising loss on the demos (it fits their average motion) yet fails
+# in closed loop, so a gate trained on the denoising loss would lean on it (docs/gates.md).
 # Resumable and idempotent: demos that exist are kept; training resumes from
 # runs/train/lift_gate/checkpoint.pt; a finished gate is only retrained when its experts changed.
 #
@@ -27,7 +30,7 @@ dest="$models/$name"
 mkdir -p "$runs/data" "$runs/train"
 
 experts=()
-for e in lift_state lift_pc lift_rgb; do
+for e in ${OMNID_GATE_EXPERTS:-lift_pc lift_rgb}; do
   [ -f "$models/$e/expert.yaml" ] && [ -f "$models/$e/weights.safetensors" ] && experts+=("$models/$e")
 done
 if [ ${#experts[@]} -lt 2 ]; then
