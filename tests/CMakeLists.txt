@@ -16,8 +16,9 @@ add_executable(omnid_unit_tests
   unit/observation_test.cc
   unit/config_test.cc
   unit/engine_test.cc
-  unit/experiment_test.cc)
-target_link_libraries(omnid_unit_tests PRIVATE omnid_server_core GTest::gtest_main)
+  unit/experiment_test.cc
+  unit/sdk_safetensors_test.cc)
+target_link_libraries(omnid_unit_tests PRIVATE omnid_server_core nlohmann_json::nlohmann_json GTest::gtest_main)
 target_compile_definitions(omnid_unit_tests PRIVATE
   OMNID_PLUGIN_DIR="${OMNID_PLUGIN_OUTPUT_DIR}"
   OMNID_TEST_PLUGIN_DIR="${OMNID_TEST_PLUGIN_DIR}"

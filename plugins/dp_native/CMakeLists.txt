@@ -2,13 +2,12 @@
 include(CheckCXXCompilerFlag)
 set(OMNID_DP_NATIVE_SOURCES
   ${CMAKE_CURRENT_SOURCE_DIR}/dp_native_expert.cc
-  ${CMAKE_CURRENT_SOURCE_DIR}/safetensors_reader.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/weight_loader.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/expert_config.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/layers.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/obs_encoder.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/unet.cc)
-set(OMNID_DP_NATIVE_LIBRARIES Eigen3::Eigen yaml-cpp Threads::Threads ${CMAKE_DL_LIBS})
+set(OMNID_DP_NATIVE_LIBRARIES Eigen3::Eigen yaml-cpp nlohmann_json::nlohmann_json Threads::Threads ${CMAKE_DL_LIBS})
 
 # The network runs in tight loops: -O3 whatever the build type. The server loads the baseline
 # build (the compiler's default ISA, so it runs wherever the build runs); on x86-64 a second build

@@ -13,7 +13,6 @@
 #include "isa_dispatch.h"
 #include "obs_encoder.h"
 #include "omnid_plugin.hpp"
-#include "safetensors_reader.h"
 #include "thread_pool.h"
 #include "unet.h"
 

@@ -6,9 +6,13 @@
 #include <string>
 #include <vector>
 
-#include "safetensors_reader.h"
+#include "omnid_safetensors.hpp"
 
 namespace omnid::dp_native {
+
+using omnid::sdk::SafetensorsFile;
+using omnid::sdk::shape_string;
+using omnid::sdk::TensorEntry;
 
 class WeightLoader {
  public:

@@ -20,7 +20,7 @@
 #include <vector>
 
 #include "omnid_plugin.hpp"
-#include "safetensors_file.h"
+#include "omnid_safetensors.hpp"
 
 namespace {
 
@@ -87,7 +87,7 @@ class LearnedGate final : public omnid::sdk::Gate {
 
     const std::string weights = cfg["weights"] ? cfg["weights"].as<std::string>() : "weights.safetensors";
     const std::string wpath = (std::filesystem::path(args.model_dir) / weights).string();
-    const auto st = gate_learned::SafetensorsFile::Read(wpath);
+    const auto st = omnid::sdk::SafetensorsFile::Read(wpath);
     auto tensor = [&](const std::string& name, std::vector<int64_t> shape) {
       const auto& e = st.entry(name);
       if (e.shape != shape) {

@@ -42,6 +42,23 @@ TEST(ServerConfig, BadValueNamesFileKeyAndExpectation) {
   EXPECT_EQ(s.message(), file + ": key 'batching.max_batch': expected an integer, got 'lots'");
 }
 
+TEST(ServerConfig, ThreadsOfEveryStage) {
+  const std::string base = "model_repository: " + DataDir() + "/models\n";
+  ServerConfig c;
+  ASSERT_TRUE(LoadServerConfig(WriteTemp("t0.yaml", base), &c).ok());
+  EXPECT_EQ(c.threads.preprocess, 2);
+  EXPECT_EQ(c.threads.encode, 1);
+  EXPECT_EQ(c.threads.engine, 1);
+  ASSERT_TRUE(LoadServerConfig(WriteTemp("t1.yaml", base + "threads: {preprocess: 3, encode: 0, engine: 4}\n"), &c).ok());
+  EXPECT_EQ(c.threads.preprocess, 3);
+  EXPECT_EQ(c.threads.encode, 0);
+  EXPECT_EQ(c.threads.engine, 4);
+  const std::string file = WriteTemp("t2.yaml", base + "threads: {engine: 0}\n");
+  Status s = LoadServerConfig(file, &c);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.message().find("key 'threads.engine'"), std::string::npos) << s.message();
+}
+
 TEST(ServerConfig, UnknownKeyIsRefused) {
   const std::string file = WriteTemp("typo.yaml", "model_repository: " + DataDir() + "/models\nbatchin: {}\n");
   ServerConfig c;

@@ -8,9 +8,9 @@ else()
   find_program(DP_NATIVE_PYTHON python3)
 endif()
 
-add_executable(omnid_dp_native_parity_tests dp_native_parity_test.cc ../safetensors_reader.cc)
+add_executable(omnid_dp_native_parity_tests dp_native_parity_test.cc)
 target_include_directories(omnid_dp_native_parity_tests PRIVATE ..)
-target_link_libraries(omnid_dp_native_parity_tests PRIVATE omnid_server_core yaml-cpp GTest::gtest_main)
+target_link_libraries(omnid_dp_native_parity_tests PRIVATE omnid_server_core yaml-cpp nlohmann_json::nlohmann_json GTest::gtest_main)
 target_compile_definitions(omnid_dp_native_parity_tests PRIVATE
   OMNID_PLUGIN_DIR="${OMNID_PLUGIN_OUTPUT_DIR}" DP_NATIVE_FIXTURE_DIR="${DP_NATIVE_FIXTURE_DIR}")
 add_dependencies(omnid_dp_native_parity_tests omnid_plugin_dp_native)
@@ -30,9 +30,3 @@ gtest_discover_tests(omnid_dp_native_parity_tests TEST_PREFIX "dp_native_parity.
                      DISCOVERY_TIMEOUT 60)
 add_test(NAME dp_native_parity.IsaDispatch.WithoutOverride
          COMMAND omnid_dp_native_parity_tests --gtest_filter=IsaDispatch.*)
-
-add_executable(omnid_dp_native_unit_tests safetensors_reader_test.cc ../safetensors_reader.cc)
-target_include_directories(omnid_dp_native_unit_tests PRIVATE ..)
-target_link_libraries(omnid_dp_native_unit_tests PRIVATE yaml-cpp GTest::gtest_main)
-omnid_warnings(omnid_dp_native_unit_tests)
-gtest_discover_tests(omnid_dp_native_unit_tests TEST_PREFIX "dp_native." DISCOVERY_TIMEOUT 60)

@@ -15,13 +15,13 @@
 
 #include "plugin/expert.h"
 #include "plugin/plugin_library.h"
-#include "safetensors_reader.h"
+#include "omnid_safetensors.hpp"
 
 namespace omnid {
 namespace {
 
 namespace fs = std::filesystem;
-using dp_native::SafetensorsFile;
+using omnid::sdk::SafetensorsFile;
 
 constexpr double kTolerance = 1e-4;
 

@@ -7,9 +7,9 @@ else()
   find_program(GATE_LEARNED_PYTHON python3)
 endif()
 
-add_executable(omnid_gate_learned_parity_tests gate_learned_parity_test.cc ../safetensors_file.cc)
+add_executable(omnid_gate_learned_parity_tests gate_learned_parity_test.cc)
 target_include_directories(omnid_gate_learned_parity_tests PRIVATE ..)
-target_link_libraries(omnid_gate_learned_parity_tests PRIVATE omnid_server_core yaml-cpp Threads::Threads GTest::gtest_main)
+target_link_libraries(omnid_gate_learned_parity_tests PRIVATE omnid_server_core yaml-cpp nlohmann_json::nlohmann_json Threads::Threads GTest::gtest_main)
 target_compile_definitions(omnid_gate_learned_parity_tests PRIVATE
   OMNID_PLUGIN_DIR="${OMNID_PLUGIN_OUTPUT_DIR}" GATE_LEARNED_FIXTURE_DIR="${GATE_LEARNED_FIXTURE_DIR}")
 add_dependencies(omnid_gate_learned_parity_tests omnid_plugin_gate_learned)

@@ -16,12 +16,12 @@
 #include <vector>
 
 #include "plugin/plugin_library.h"
-#include "safetensors_file.h"
+#include "omnid_safetensors.hpp"
 
 namespace {
 
 namespace fs = std::filesystem;
-using gate_learned::SafetensorsFile;
+using omnid::sdk::SafetensorsFile;
 
 constexpr double kTolerance = 1e-5;
 const std::string kPlugin = std::string(OMNID_PLUGIN_DIR) + "/libomnid_gate_learned.so";
@@ -97,7 +97,7 @@ TEST_P(Parity, WeightsMatchTheReferenceForEveryDropPattern) {
     EXPECT_EQ(info.needs_conditions, 1);
     double worst = 0;
     int patterns = 0;
-    for (const auto& [key, entry] : ref.entries()) {
+    for (const auto& [key, entry] : ref.tensors()) {
       if (key.rfind("weights.", 0) != 0) continue;
       const std::string drop = key.substr(8);
       std::vector<bool> dropped(size_t(E), false);

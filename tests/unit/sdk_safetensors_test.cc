@@ -1,6 +1,6 @@
-// The plugin's safetensors reader on hand-written files: any tensor order, gaps, metadata and
+// The plugin SDK's safetensors reader (plugins/sdk/omnid_safetensors.hpp) on hand-written files: any tensor order, gaps, metadata and
 // dtype conversion are accepted; files that lie about their sizes are refused with the cause.
-#include "safetensors_reader.h"
+#include "omnid_safetensors.hpp"
 
 #include <gtest/gtest.h>
 
@@ -11,7 +11,7 @@
 #include <string>
 #include <vector>
 
-namespace omnid::dp_native {
+namespace omnid::sdk {
 namespace {
 
 std::string WriteFile(const std::string& name, const std::string& header, const std::string& data) {
@@ -39,7 +39,7 @@ TEST(SafetensorsReader, ReadsTensorsInAnyOrderWithGapsAndMetadata) {
       R"("b":{"dtype":"F16","shape":[1,2],"data_offsets":[4,8]},)"
       R"("bf":{"dtype":"BF16","shape":[],"data_offsets":[20,22]},)"
       R"("t":{"dtype":"I64","shape":[2],"data_offsets":[22,38]}}   )";
-  const auto f = SafetensorsFile::Read(WriteFile("dp_native_st_ok.safetensors", header, data));
+  const auto f = SafetensorsFile::Read(WriteFile("omnid_sdk_st_ok.safetensors", header, data));
   EXPECT_EQ(f.metadata().at("format"), "omnid-dp-native/1");
   EXPECT_EQ(f.floats("z.a"), (std::vector<float>{1.5f, -2.0f, 3.25f}));
   EXPECT_EQ(f.entry("b").shape, (std::vector<int64_t>{1, 2}));
@@ -50,7 +50,7 @@ TEST(SafetensorsReader, ReadsTensorsInAnyOrderWithGapsAndMetadata) {
 
 TEST(SafetensorsReader, RefusesOffsetsThatDoNotMatchTheShape) {
   const std::string header = R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[0,4]}})";
-  const auto path = WriteFile("dp_native_st_bad.safetensors", header, std::string(8, '\0'));
+  const auto path = WriteFile("omnid_sdk_st_bad.safetensors", header, std::string(8, '\0'));
   try {
     SafetensorsFile::Read(path);
     FAIL() << "accepted";
@@ -62,11 +62,11 @@ TEST(SafetensorsReader, RefusesOffsetsThatDoNotMatchTheShape) {
 
 TEST(SafetensorsReader, RefusesATruncatedFile) {
   const std::string header = R"({"a":{"dtype":"F32","shape":[4],"data_offsets":[0,16]}})";
-  const auto path = WriteFile("dp_native_st_trunc.safetensors", header, std::string(8, '\0'));
+  const auto path = WriteFile("omnid_sdk_st_trunc.safetensors", header, std::string(8, '\0'));
   EXPECT_THROW(SafetensorsFile::Read(path), std::runtime_error);
-  const auto path2 = WriteFile("dp_native_st_hdr.safetensors", std::string(64, '{'), "");
+  const auto path2 = WriteFile("omnid_sdk_st_hdr.safetensors", std::string(64, '{'), "");
   EXPECT_THROW(SafetensorsFile::Read(path2), std::runtime_error);
 }
 
 }  // namespace
-}  // namespace omnid::dp_native
+}  // namespace omnid::sdk
