@@ -16,18 +16,11 @@ echo "== build"
 mkdir -p "$OMNID_BUILD_DIR"
 bash scripts/build.sh > "$OMNID_BUILD_DIR/build.log" 2>&1 || { tail -50 "$OMNID_BUILD_DIR/build.log"; exit 1; }
 
-port=$(/usr/bin/python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
-mport=$(/usr/bin/python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
-log="$(mktemp -t omnid-demo-server.XXXXXX.log)"
-echo "== start omnid-server on 127.0.0.1:$port (metrics :$mport, log $log)"
-"$bin/omnid-server" --config config/server.yaml --listen "127.0.0.1:$port" --metrics-listen "127.0.0.1:$mport" > "$log" 2>&1 &
-server_pid=$!
-trap 'kill -TERM $server_pid 2>/dev/null || true' EXIT
-for _ in $(seq 100); do
-  grep -q "omnid-server: serving" "$log" && break
-  kill -0 $server_pid 2>/dev/null || { cat "$log"; exit 1; }
-  sleep 0.1
-done
+source scripts/lib/server.sh
+mport=$(omnid_free_port)
+omnid_start_server "$bin" config/server.yaml --metrics-listen "127.0.0.1:$mport"
+port=$OMNID_PORT
+echo "== omnid-server on 127.0.0.1:$port (metrics :$mport, log $OMNID_SERVER_LOG)"
 cli="$bin/omnid-cli --server 127.0.0.1:$port"
 
 echo "== omnid-cli health / list"
@@ -103,6 +96,6 @@ PY
 fi
 
 echo "== stop the server (SIGTERM drains and exits 0)"
-kill -TERM $server_pid
-wait $server_pid && echo "omnid-server exited 0"
+kill -TERM $OMNID_SERVER_PID
+wait $OMNID_SERVER_PID && echo "omnid-server exited 0"
 trap - EXIT

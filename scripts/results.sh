@@ -23,16 +23,9 @@ variants=(${OMNID_RESULTS_VARIANTS:-nominal background lighting camera_shift dis
 out="${OMNID_RESULTS_DIR:-$root/runs/results}/$task"
 [ -x "$build/bin/omnid-server" ] || bash scripts/build.sh
 
-port=$(/usr/bin/python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
-log="$(mktemp -t omnid-results-server.XXXXXX.log)"
-"$build/bin/omnid-server" --config config/server.yaml --listen "127.0.0.1:$port" --metrics-listen "" > "$log" 2>&1 &
-server_pid=$!
-trap 'kill -TERM $server_pid 2>/dev/null || true; wait $server_pid 2>/dev/null || true' EXIT
-for _ in $(seq 300); do
-  grep -q "omnid-server: serving" "$log" && break
-  kill -0 $server_pid 2>/dev/null || { cat "$log"; exit 1; }
-  sleep 0.1
-done
+source scripts/lib/server.sh
+omnid_start_server "$build/bin" config/server.yaml --metrics-listen ""
+port=$OMNID_PORT
 
 experts=$(PYTHONPATH="$build/python" /usr/bin/python3 -c "
 import sys; from omnid_client import PolicyClient
