@@ -37,15 +37,18 @@ if [ -f config/policies/lift.yaml ]; then
   experts=$(PYTHONPATH="$OMNID_BUILD_DIR/python" /usr/bin/python3 -c "
 import sys; from omnid_client import PolicyClient
 print(' '.join(e['name'] for e in PolicyClient(sys.argv[1]).describe('lift')['experts']))" "127.0.0.1:$port")
+  rows="composed $experts"
+  [ -f config/policies/lift_gated.yaml ] && rows="$rows gated"
   echo "== closed loop on lift, variant $variant, $episodes episodes each (same seeds): composed vs single experts"
-  run() {  # name, extra args...
-    local name=$1; shift
+  run() {  # name, policy, extra args...
+    local name=$1 policy=$2; shift 2
     "$sim" rollout --task lift --variant "$variant" --episodes "$episodes" --seed 7000 --parallel 2 --quiet \
-      --server "127.0.0.1:$port" --policy lift --json "$out/$name.json" "$@" > /dev/null
+      --server "127.0.0.1:$port" --policy "$policy" --json "$out/$name.json" "$@" > /dev/null
   }
-  run composed
-  for e in $experts; do run "$e" --weights "$e=1"; done
-  /usr/bin/python3 - "$out" composed $experts <<'PY'
+  run composed lift
+  for e in $experts; do run "$e" lift --weights "$e=1"; done
+  case " $rows " in *" gated "*) run gated lift_gated ;; esac
+  /usr/bin/python3 - "$out" $rows <<'PY'
 import json, sys
 out, names = sys.argv[1], sys.argv[2:]
 print("%-14s %9s %18s %10s %12s" % ("policy", "success", "Wilson 95%", "mean len", "p50 latency"))
@@ -63,7 +66,7 @@ PY
   "$sim" sweep --server "127.0.0.1:$port" --policy lift --task lift --experts "$1,$2" --grid 0.25 \
     --episodes "${OMNID_DEMO_SWEEP_EPISODES:-4}" --variant "nominal,$variant" --seed 7100 --parallel 2 \
     --csv "$out/sweep.csv" --png "$out/sweep.png" > /dev/null
-  echo "files: $out/{composed,$(echo $experts | tr ' ' ',')}.json, $out/lift_composed.mp4, $out/lift_composed.png, $out/sweep.csv, $out/sweep.png"
+  echo "files: $out/{$(echo $rows | tr ' ' ',')}.json, $out/lift_composed.mp4, $out/lift_composed.png, $out/sweep.csv, $out/sweep.png"
 else
 # No trained experts shipped yet: the Gaussian demo policy.
 echo "== omnid-cli predict gab --weights ga=0.3,gb=0.7 (DDIM 10 steps, 200 calls for latency)"

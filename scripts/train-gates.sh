@@ -9,7 +9,7 @@
 # runs/train/lift_gate/checkpoint.pt; a finished gate is only retrained when its experts changed.
 #
 #   scripts/train-gates.sh
-#   OMNID_GATE_DEMOS=6 OMNID_GATE_STEPS=300 scripts/train-gates.sh    # smaller
+#   OMNID_GATE_DEMOS=6 OMNID_GATE_STEPS=300 scripts/train-gates.sh    # smaller (the shipped gate: 10 demos, 500 steps)
 #   OMNID_MODELS_DIR=/elsewhere OMNID_RUNS_DIR=/tmp/runs scripts/train-gates.sh  # other folders
 # The gate's expert names are those config/policies/lift.yaml (OMNID_GATE_POLICY) gives the expert
 # folders, else the folder names.
@@ -19,7 +19,7 @@ cd "$root"
 build="${OMNID_BUILD_DIR:-$root/build}"
 runs="${OMNID_RUNS_DIR:-$root/runs}"
 demos="${OMNID_GATE_DEMOS:-10}"      # successful episodes per variant
-steps="${OMNID_GATE_STEPS:-800}"
+steps="${OMNID_GATE_STEPS:-500}"
 threads="${OMNID_GATE_THREADS:-2}"
 limit="${OMNID_TIME_LIMIT_MIN:-90}"   # per session: checkpoint, export and stop; rerun to finish
 models="${OMNID_MODELS_DIR:-config/models}"   # the experts' folders; the gate goes beside them

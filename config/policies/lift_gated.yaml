@@ -1,0 +1,10 @@
+# lift_gated: the lift policy's two camera experts, weighted per request by the learned gate
+# config/models/lift_gate (plugin gate_learned, trained by scripts/train-gates.sh on demos under
+# every omnid-sim variant). The response's applied_weights are the gate's; weight_source "gate".
+# A request's own weights, an experiment arm or (when the gate cannot run) these defaults win.
+name: lift_gated
+experts: [lift_rgb, lift_pc]
+weights: {lift_rgb: 0.4, lift_pc: 0.6}
+gate: lift_gate
+sampler: {kind: ddim, steps: 10}
+composition: convex
