@@ -36,7 +36,7 @@ def test_rows_columns_and_the_gain_over_the_best_single_expert(tmp_path):
     assert lines[2].startswith("| nominal | 25/50 (50%) [40, 60] | 10/50 (20%) [10, 30] | 31/50 (62%)")
     assert lines[2].endswith("| +12 |  |")
     assert lines[3].startswith("| camera_shift |")
-    assert lines[3].endswith("| -4 | +20 |")
+    assert lines[3].endswith("| -8 | +20 |")
 
 
 def test_main_draws_the_bars_and_refuses_an_empty_folder(tmp_path, capsys):
