@@ -285,6 +285,8 @@ void Engine::PreprocessLoop() {
     job->preprocess_s = Seconds(job->prepared - start);
     {
       std::lock_guard<std::mutex> lock(mu_);
+      // The next stage may have drained its queue and returned already: fail here instead.
+      if (s.ok() && stopping_) s = Status(StatusCode::kUnavailable, "server is shutting down");
       if (s.ok()) {
         job->order = next_order_++;
         if (encode_stage_) {
@@ -334,10 +336,16 @@ void Engine::EncodeLoop() {
     }
     const int taken = int(batch.size());
     EncodeJoined(batch);  // finishes and deletes the rows that failed
+    bool stopped;
     {
       std::lock_guard<std::mutex> lock(mu_);
       preparing_ -= taken;
-      ready_queue_.insert(ready_queue_.end(), batch.begin(), batch.end());
+      stopped = stopping_;  // then the engine loop may have drained its queue and returned
+      if (!stopped) ready_queue_.insert(ready_queue_.end(), batch.begin(), batch.end());
+    }
+    if (stopped) {
+      for (Job* j : batch) Finish(j, Status(StatusCode::kUnavailable, "server is shutting down"));
+      continue;
     }
     engine_cv_.notify_one();
   }

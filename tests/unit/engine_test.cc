@@ -140,6 +140,27 @@ TEST_P(EngineTest, CancelledRequestStops) {
   EXPECT_EQ(done.get_future().get().code(), StatusCode::kCancelled);
 }
 
+TEST_P(EngineTest, StopAnswersEveryRequestExactlyOnce) {
+  // Requests caught in every stage (queued, preparing, encoding, denoising) when Stop comes are
+  // answered, either done or UNAVAILABLE, and none twice (a promise set twice would throw).
+  std::vector<v1::PredictRequest> reqs;
+  for (int i = 0; i < 48; ++i) reqs.push_back(Request(uint64_t(100 + i)));
+  std::vector<v1::PredictResponse> resp(reqs.size());
+  std::vector<std::promise<Status>> done(reqs.size());
+  for (size_t i = 0; i < reqs.size(); ++i) {
+    engine_->Submit(&reqs[i], &resp[i], Engine::Clock::time_point::max(), nullptr,
+                    [&done, i](const Status& s) { done[i].set_value(s); });
+  }
+  engine_->Stop();
+  for (size_t i = 0; i < reqs.size(); ++i) {
+    auto f = done[i].get_future();
+    ASSERT_EQ(f.wait_for(std::chrono::seconds(10)), std::future_status::ready) << "request " << i;
+    const Status s = f.get();
+    EXPECT_TRUE(s.ok() || s.code() == StatusCode::kUnavailable) << s.message();
+  }
+  EXPECT_EQ(engine_->inflight(), 0);
+}
+
 TEST_P(EngineTest, ReportsAppliedWeightsAndTheirSource) {
   v1::PredictRequest r = Request(3);
   r.clear_weights();
