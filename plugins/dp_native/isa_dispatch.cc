@@ -11,15 +11,6 @@ namespace {
 
 constexpr const char* kV3Library = "dp_native/libomnid_dp_native_x86_64_v3.so";
 
-bool cpu_has_v3() {
-#if defined(__x86_64__) && defined(__GNUC__)
-  __builtin_cpu_init();
-  return __builtin_cpu_supports("x86-64-v3");
-#else
-  return false;
-#endif
-}
-
 }  // namespace
 
 const omnid_plugin* choose_isa(const omnid_plugin* baseline) {

@@ -8,6 +8,16 @@
 
 namespace omnid::dp_native {
 
+// Whether this CPU runs x86-64-v3 code (always false off x86-64). The parity tests ask it too.
+inline bool cpu_has_v3() {
+#if defined(__x86_64__) && defined(__GNUC__)
+  __builtin_cpu_init();
+  return __builtin_cpu_supports("x86-64-v3");
+#else
+  return false;
+#endif
+}
+
 // Returns the table to expose: the v3 library's or `baseline`. Decided once per load.
 const omnid_plugin* choose_isa(const omnid_plugin* baseline);
 

@@ -13,6 +13,7 @@
 #include <tuple>
 #include <vector>
 
+#include "isa_dispatch.h"
 #include "plugin/expert.h"
 #include "plugin/plugin_library.h"
 #include "omnid_safetensors.hpp"
@@ -28,14 +29,6 @@ constexpr double kTolerance = 1e-4;
 const std::string kFront = std::string(OMNID_PLUGIN_DIR) + "/libomnid_dp_native.so";
 const std::string kV3 = std::string(OMNID_PLUGIN_DIR) + "/dp_native/libomnid_dp_native_x86_64_v3.so";
 
-bool CpuHasV3() {
-#if defined(__x86_64__) && defined(__GNUC__)
-  __builtin_cpu_init();
-  return __builtin_cpu_supports("x86-64-v3");
-#else
-  return false;
-#endif
-}
 
 // The library the server loads (CTest runs these with OMNID_DP_NATIVE_ISA=baseline, so that it
 // keeps its own baseline code) or, for "x86-64-v3", that build directly.
@@ -47,7 +40,7 @@ std::shared_ptr<PluginLibrary> OpenPlugin(const std::string& variant = "front") 
 }
 
 bool HaveVariant(const std::string& variant) {
-  return variant == "front" || (CpuHasV3() && fs::exists(kV3));
+  return variant == "front" || (dp_native::cpu_has_v3() && fs::exists(kV3));
 }
 
 fs::path FixtureDir(const std::string& name) { return fs::path(DP_NATIVE_FIXTURE_DIR) / name; }
@@ -205,7 +198,7 @@ TEST(IsaDispatch, TheServedLibraryPicksTheBuildForTheCpu) {
   const char* force = std::getenv("OMNID_DP_NATIVE_ISA");
   if (force != nullptr && std::string(force) == "baseline")
     EXPECT_EQ(version, "1.0.0+baseline");
-  else if (CpuHasV3() && fs::exists(kV3))
+  else if (dp_native::cpu_has_v3() && fs::exists(kV3))
     EXPECT_EQ(version, "1.0.0+x86-64-v3");
   else
     EXPECT_EQ(version, "1.0.0+baseline");
