@@ -5,6 +5,7 @@
 #
 #   scripts/results.sh                       # lift, 50 episodes per cell, every variant
 #   OMNID_RESULTS_EPISODES=20 OMNID_RESULTS_VARIANTS="nominal camera_shift" scripts/results.sh
+#   OMNID_RESULTS_TASK=stack OMNID_RESULTS_PARALLEL=4 scripts/results.sh
 #   scripts/results.sh lift_pc composed      # only these columns
 #
 # Resumable: a cell whose JSON exists is kept (delete it to rerun). Cells go to
@@ -19,6 +20,7 @@ build="${OMNID_BUILD_DIR:-$root/build}"
 task="${OMNID_RESULTS_TASK:-lift}"
 episodes="${OMNID_RESULTS_EPISODES:-50}"
 seed="${OMNID_RESULTS_SEED:-20000}"
+parallel="${OMNID_RESULTS_PARALLEL:-2}"   # episodes in flight; a cell's result does not depend on it
 variants=(${OMNID_RESULTS_VARIANTS:-nominal background lighting camera_shift distractors object_color depth_noise})
 out="${OMNID_RESULTS_DIR:-$root/runs/results}/$task"
 [ -x "$build/bin/omnid-server" ] || bash scripts/build.sh
@@ -44,7 +46,7 @@ for v in "${variants[@]}"; do
     n=$((n + 1))
     f="$out/$v/$c.json"
     if [ -f "$f" ]; then echo "[$n/$total] $v $c: kept $f"; continue; fi
-    args=(--task "$task" --variant "$v" --episodes "$episodes" --seed "$seed" --parallel 2 --quiet
+    args=(--task "$task" --variant "$v" --episodes "$episodes" --seed "$seed" --parallel "$parallel" --quiet
           --server "127.0.0.1:$port")
     case "$c" in
       composed) args+=(--policy "$task") ;;

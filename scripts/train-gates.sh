@@ -1,18 +1,19 @@
 #!/usr/bin/env bash
-# Trains the shipped learned gate config/models/lift_gate (plugin gate_learned, docs/gates.md) over
-# the trained lift experts of OMNID_GATE_EXPERTS that exist (default lift_pc and lift_rgb: the
-# experts of config/policies/lift_gated.yaml; at least two), on lift demonstrations recorded under
-# every omnid-sim variant, with fixed seeds. The blind proprio expert lift_state is left out by
-# default: it has the lowest denoising loss on the demos (it fits their average motion) yet fails
-# in closed loop, so a gate trained on the denoising loss would lean on it (docs/gates.md).
-# Resumable and idempotent: demos that exist are kept; training resumes from
-# runs/train/lift_gate/checkpoint.pt; a finished gate is only retrained when its experts changed.
+# Trains the shipped learned gate of a task, config/models/<task>_gate (plugin gate_learned,
+# docs/gates.md), over the trained experts of OMNID_GATE_EXPERTS that exist (default <task>_pc and
+# <task>_rgb: the experts of config/policies/<task>_gated.yaml; at least two), on demonstrations of
+# the task recorded under every omnid-sim variant, with fixed seeds. The blind proprio expert
+# <task>_state is left out by default: it has the lowest denoising loss on the demos (it fits their
+# average motion) yet fails in closed loop, so a gate trained on the denoising loss would lean on it
+# (docs/gates.md). Resumable and idempotent: demos that exist are kept; training resumes from
+# runs/train/<task>_gate/checkpoint.pt; a finished gate is only retrained when its experts changed.
 #
-#   scripts/train-gates.sh
-#   OMNID_GATE_DEMOS=6 OMNID_GATE_STEPS=300 scripts/train-gates.sh    # smaller (the shipped gate: 10 demos, 500 steps)
-#   OMNID_MODELS_DIR=/elsewhere OMNID_RUNS_DIR=/tmp/runs scripts/train-gates.sh  # other folders
-# The gate's expert names are those config/policies/lift.yaml (OMNID_GATE_POLICY) gives the expert
-# folders, else the folder names.
+#   scripts/train-gates.sh                 # lift_gate, then stack_gate (each if its experts exist)
+#   scripts/train-gates.sh stack           # only stack_gate
+#   OMNID_GATE_DEMOS=6 OMNID_GATE_STEPS=300 scripts/train-gates.sh lift   # smaller (shipped: 10 demos, 500 steps)
+#   OMNID_MODELS_DIR=/elsewhere OMNID_RUNS_DIR=/tmp/runs scripts/train-gates.sh lift  # other folders
+# The gate's expert names are those config/policies/<task>.yaml (OMNID_GATE_POLICY) gives the
+# expert folders, else the folder names.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -24,22 +25,25 @@ threads="${OMNID_GATE_THREADS:-2}"
 limit="${OMNID_TIME_LIMIT_MIN:-90}"   # per session: checkpoint, export and stop; rerun to finish
 models="${OMNID_MODELS_DIR:-config/models}"   # the experts' folders; the gate goes beside them
 variants=(nominal background lighting camera_shift distractors object_color depth_noise)
-name=lift_gate
-dir="$runs/train/$name"
-dest="$models/$name"
 mkdir -p "$runs/data" "$runs/train"
 
-experts=()
-for e in ${OMNID_GATE_EXPERTS:-lift_pc lift_rgb}; do
-  [ -f "$models/$e/expert.yaml" ] && [ -f "$models/$e/weights.safetensors" ] && experts+=("$models/$e")
-done
-if [ ${#experts[@]} -lt 2 ]; then
-  echo "train-gates: need at least two trained lift experts in $models (have ${#experts[@]}); run scripts/train-all.sh first" >&2
-  exit 1
-fi
-# The names the lift policy gives these experts (config/policies/lift.yaml, if it exists), else
-# the folder names: the gate matches the policy's experts by name.
-names=$(/usr/bin/python3 - "${OMNID_GATE_POLICY:-config/policies/lift.yaml}" "${experts[@]}" <<'PY'
+train_gate() {
+  local task=$1
+  local name=${task}_gate
+  local dir="$runs/train/$name" dest="$models/$name"
+  local experts=() names stamp data=()
+
+  experts=()
+  for e in ${OMNID_GATE_EXPERTS:-${task}_pc ${task}_rgb}; do
+    [ -f "$models/$e/expert.yaml" ] && [ -f "$models/$e/weights.safetensors" ] && experts+=("$models/$e")
+  done
+  if [ ${#experts[@]} -lt 2 ]; then
+    echo "train-gates: need at least two trained $task experts in $models (have ${#experts[@]}); run scripts/train-all.sh first" >&2
+    return 1
+  fi
+  # The names the task's policy gives these experts (config/policies/<task>.yaml, if it exists), else
+  # the folder names: the gate matches the policy's experts by name.
+  names=$(/usr/bin/python3 - "${OMNID_GATE_POLICY:-config/policies/$task.yaml}" "${experts[@]}" <<'PY'
 import os, sys
 policy, dirs = sys.argv[1], sys.argv[2:]
 by_model = {}
@@ -50,52 +54,63 @@ if os.path.exists(policy):
         by_model[model] = name
 print(",".join(by_model.get(os.path.basename(d), os.path.basename(d)) for d in dirs))
 PY
-)
-echo "== gate $name over: ${experts[*]} (as $names)"
+  )
+  echo "== gate $name over: ${experts[*]} (as $names)"
 
-[ -x "$build/bin/omnid-sim" ] || bash scripts/build.sh
+  [ -x "$build/bin/omnid-sim" ] || bash scripts/build.sh
 
-# One demo file per variant; seeds 3000, 3100, ... (disjoint from train-all.sh's 1000).
-data=()
-for i in "${!variants[@]}"; do
-  v=${variants[$i]}
-  f="$runs/data/lift_gate_${v}_${demos}.hdf5"
-  if [ ! -f "$f" ]; then
-    echo "== demos: lift, variant $v ($demos successful episodes, seed $((3000 + 100 * i)))"
-    "$build/bin/omnid-sim" demos --task lift --variant "$v" --episodes "$demos" --seed $((3000 + 100 * i)) \
-      --out "$f.tmp"
-    mv "$f.tmp" "$f"
+  # One demo file per variant; seeds 3000, 3100, ... (disjoint from train-all.sh's 1000).
+  data=()
+  for i in "${!variants[@]}"; do
+    v=${variants[$i]}
+    f="$runs/data/${task}_gate_${v}_${demos}.hdf5"
+    if [ ! -f "$f" ]; then
+      echo "== demos: $task, variant $v ($demos successful episodes, seed $((3000 + 100 * i)))"
+      "$build/bin/omnid-sim" demos --task "$task" --variant "$v" --episodes "$demos" --seed $((3000 + 100 * i)) \
+        --out "$f.tmp"
+      mv "$f.tmp" "$f"
+    fi
+    data+=("$f")
+  done
+
+  # What the gate was trained from: the experts' weights and the schedule. A change restarts it.
+  stamp=$( { for e in "${experts[@]}"; do echo "$e"; sha256sum < "$e/weights.safetensors"; done
+             echo "names=$names steps=$steps demos=$demos ${variants[*]}"; } | sha256sum | cut -d' ' -f1)
+  if [ -f "$dir/STAMP" ] && [ "$(cat "$dir/STAMP")" != "$stamp" ]; then
+    echo "== $name: the experts or the schedule changed since $dir was trained; starting afresh"
+    rm -rf "$dir"
   fi
-  data+=("$f")
-done
+  mkdir -p "$dir"
+  echo "$stamp" > "$dir/STAMP"
 
-# What the gate was trained from: the experts' weights and the schedule. A change restarts it.
-stamp=$( { for e in "${experts[@]}"; do echo "$e"; sha256sum < "$e/weights.safetensors"; done
-           echo "names=$names steps=$steps demos=$demos ${variants[*]}"; } | sha256sum | cut -d' ' -f1)
-if [ -f "$dir/STAMP" ] && [ "$(cat "$dir/STAMP")" != "$stamp" ]; then
-  echo "== $name: the experts or the schedule changed since $dir was trained; starting afresh"
-  rm -rf "$dir"
-fi
-mkdir -p "$dir"
-echo "$stamp" > "$dir/STAMP"
+  if [ -f "$dir/DONE" ]; then
+    echo "== $name: done"
+  else
+    joined() { local IFS=,; echo "$*"; }
+    args=(--experts "$(joined "${experts[@]}")" --names "$names" --data "$(joined "${data[@]}")" --out "$dir"
+          --steps "$steps" --seed 0 --threads "$threads" --time-limit-min "$limit" --ckpt-every 50)
+    [ -f "$dir/checkpoint.pt" ] && args+=(--resume)
+    echo "== train $name: $steps steps (log $dir/train_log.csv)"
+    PYTHONPATH=training nice /usr/bin/python3 -m omnid_train.gate "${args[@]}"
+    if /usr/bin/python3 -c "import csv,sys; r=list(csv.DictReader(open('$dir/train_log.csv'))); sys.exit(0 if r and int(r[-1]['step'])>=$steps else 1)"; then
+      touch "$dir/DONE"
+    fi
+  fi
 
-if [ -f "$dir/DONE" ]; then
-  echo "== $name: done"
+  if [ -f "$dir/DONE" ] && [ -f "$dir/gate.yaml" ]; then
+    mkdir -p "$dest"
+    cp "$dir/gate.yaml" "$dir/weights.safetensors" "$dir/train_log.csv" "$dir/loss.png" "$dest/"
+    [ -f "$dir/eval.json" ] && cp "$dir/eval.json" "$dest/"
+    echo "== $name: exported to $dest (a policy uses it with 'gate: $name')"
+  fi
+}
+
+tasks=("$@")
+if [ ${#tasks[@]} -gt 0 ]; then
+  for t in "${tasks[@]}"; do train_gate "$t"; done
 else
-  joined() { local IFS=,; echo "$*"; }
-  args=(--experts "$(joined "${experts[@]}")" --names "$names" --data "$(joined "${data[@]}")" --out "$dir"
-        --steps "$steps" --seed 0 --threads "$threads" --time-limit-min "$limit" --ckpt-every 50)
-  [ -f "$dir/checkpoint.pt" ] && args+=(--resume)
-  echo "== train $name: $steps steps (log $dir/train_log.csv)"
-  PYTHONPATH=training nice /usr/bin/python3 -m omnid_train.gate "${args[@]}"
-  if /usr/bin/python3 -c "import csv,sys; r=list(csv.DictReader(open('$dir/train_log.csv'))); sys.exit(0 if r and int(r[-1]['step'])>=$steps else 1)"; then
-    touch "$dir/DONE"
-  fi
-fi
-
-if [ -f "$dir/DONE" ] && [ -f "$dir/gate.yaml" ]; then
-  mkdir -p "$dest"
-  cp "$dir/gate.yaml" "$dir/weights.safetensors" "$dir/train_log.csv" "$dir/loss.png" "$dest/"
-  [ -f "$dir/eval.json" ] && cp "$dir/eval.json" "$dest/"
-  echo "== $name: exported to $dest (a policy uses it with 'gate: $name')"
+  # Every task whose camera experts are trained (lift always ships them).
+  for t in lift stack; do
+    if [ -f "$models/${t}_pc/weights.safetensors" ] || [ "$t" = lift ]; then train_gate "$t"; fi
+  done
 fi

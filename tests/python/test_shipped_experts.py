@@ -1,17 +1,36 @@
-"""The shipped, trained experts (config/models, config/policies) served by the real server and
-driven in closed loop by omnid-sim. The pipeline must work; success is not asserted here
-(docs/results.md has the measured rates)."""
+"""The shipped, trained experts (config/models, config/policies) served by the real server on the
+shipped config/server.yaml and driven in closed loop by omnid-sim. The pipeline must work; success
+is not asserted here (docs/results.md has the measured rates)."""
 from __future__ import annotations
 
 import json
 import subprocess
 
 import pytest
+import yaml
 
-from omnid_testing import BUILD, REPO, Server, require_binary, write_config
+from omnid_testing import BUILD, REPO, Server, require_binary
 
-POLICY = REPO / "config" / "policies" / "lift.yaml"
-GATED = REPO / "config" / "policies" / "lift_gated.yaml"
+CONFIG = REPO / "config"
+POLICY = CONFIG / "policies" / "lift.yaml"
+STACK = CONFIG / "policies" / "stack.yaml"
+
+
+def shipped_config(directory):
+    """config/server.yaml as shipped, with its relative paths made absolute, loopback ports and the
+    outcomes database in `directory` (so that the test writes nothing into the checkout)."""
+    cfg = yaml.safe_load((CONFIG / "server.yaml").read_text())
+    here = lambda p: str((CONFIG / p).resolve())  # noqa: E731
+    cfg["plugin_dirs"] = [here(p) for p in cfg.get("plugin_dirs", [])] + [str(BUILD / "plugins")]
+    cfg["model_repository"] = here(cfg["model_repository"])
+    cfg["policies"] = [here(p) for p in cfg["policies"]]
+    cfg["experiments"] = [here(p) for p in cfg.get("experiments", [])]
+    cfg["outcomes_db"] = str(directory / "outcomes.sqlite")
+    cfg["listen"] = "127.0.0.1:0"
+    cfg["metrics_listen"] = "127.0.0.1:0"
+    out = directory / "server.yaml"
+    out.write_text(yaml.safe_dump(cfg))
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -20,10 +39,27 @@ def server(tmp_path_factory):
         pytest.skip("no trained lift policy shipped (scripts/train-all.sh makes it)")
     if not (BUILD / "plugins" / "libomnid_dp_native.so").exists():
         pytest.skip("dp_native plugin not built")
-    policies = [str(POLICY)] + ([str(GATED)] if GATED.exists() else [])
-    s = Server(write_config(tmp_path_factory.mktemp("shipped"), policies, model_repository=REPO / "config" / "models"))
+    s = Server(shipped_config(tmp_path_factory.mktemp("shipped")))
     yield s
     assert s.stop() == 0
+
+
+def rollout(server, tmp_path, task, policy, *args, episodes=2, variant="nominal"):
+    sim = require_binary("omnid-sim")
+    out = tmp_path / ("%s.json" % policy)
+    p = subprocess.run([str(sim), "rollout", "--task", task, "--variant", variant, "--episodes", str(episodes),
+                        "--parallel", "2", "--quiet", "--seed", "11", "--server", server.address, "--policy", policy,
+                        "--json", str(out)] + list(args), capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    r = json.loads(out.read_text())
+    assert r["episodes"] == episodes and r["errors"] == 0, r
+    assert r["requests"] >= episodes
+    return r
+
+
+def test_the_shipped_server_yaml_serves_every_shipped_policy(server):
+    shipped = {yaml.safe_load(f.read_text())["name"] for f in (CONFIG / "policies").glob("*.yaml")}
+    assert set(server.client().list_policies()) == shipped
 
 
 def test_lift_policy_describes_its_trained_experts(server):
@@ -33,33 +69,28 @@ def test_lift_policy_describes_its_trained_experts(server):
 
 
 def test_a_few_closed_loop_episodes_of_the_composed_and_a_single_expert(server, tmp_path):
-    sim = require_binary("omnid-sim")
     names = [e["name"] for e in server.client().describe("lift")["experts"]]
-    for args in ([], ["--weights", "%s=1" % names[0]]):
-        out = tmp_path / "r.json"
-        p = subprocess.run([str(sim), "rollout", "--task", "lift", "--episodes", "2", "--parallel", "2", "--quiet",
-                            "--seed", "11", "--server", server.address, "--policy", "lift", "--json", str(out)] + args,
-                           capture_output=True, text=True, timeout=600)
-        assert p.returncode == 0, p.stderr
-        r = json.loads(out.read_text())
-        assert r["episodes"] == 2 and r["errors"] == 0, r
-        assert r["requests"] >= 2
+    rollout(server, tmp_path, "lift", "lift")
+    rollout(server, tmp_path, "lift", "lift", "--weights", "%s=1" % names[0])
 
 
-def test_the_gated_policy_runs_its_learned_gate_in_closed_loop(server, tmp_path):
-    if not GATED.exists():
-        pytest.skip("no gated lift policy shipped (scripts/train-gates.sh makes its gate)")
-    sim = require_binary("omnid-sim")
-    d = server.client().describe("lift_gated")
-    assert d["gate"] == "lift_gate"
-    before = server.metric("omnid_expert_calls_total", policy="lift_gated", expert="lift_gate", call="gate")
-    out = tmp_path / "g.json"
-    p = subprocess.run([str(sim), "rollout", "--task", "lift", "--variant", "depth_noise", "--episodes", "1", "--quiet",
-                        "--seed", "11", "--server", server.address, "--policy", "lift_gated", "--json", str(out)],
-                       capture_output=True, text=True, timeout=600)
-    assert p.returncode == 0, p.stderr
-    r = json.loads(out.read_text())
-    assert r["episodes"] == 1 and r["errors"] == 0, r
+@pytest.mark.parametrize("task", ["lift", "stack"])
+def test_the_gated_policy_runs_its_learned_gate_in_closed_loop(server, tmp_path, task):
+    policy = "%s_gated" % task
+    if not (CONFIG / "policies" / ("%s.yaml" % policy)).exists():
+        pytest.skip("no gated %s policy shipped (scripts/train-gates.sh makes its gate)" % task)
+    d = server.client().describe(policy)
+    assert d["gate"] == "%s_gate" % task
+    before = server.metric("omnid_expert_calls_total", policy=policy, expert=d["gate"], call="gate")
+    r = rollout(server, tmp_path, task, policy, episodes=1, variant="depth_noise")
     # Every request of the episode was weighted by the gate.
-    after = server.metric("omnid_expert_calls_total", policy="lift_gated", expert="lift_gate", call="gate")
+    after = server.metric("omnid_expert_calls_total", policy=policy, expert=d["gate"], call="gate")
     assert after - before >= r["requests"]
+
+
+def test_the_stack_policy_runs_its_trained_experts_in_closed_loop(server, tmp_path):
+    if not STACK.exists():
+        pytest.skip("no trained stack policy shipped (scripts/train-all.sh makes its experts)")
+    d = server.client().describe("stack")
+    assert d["action_dim"] == 4 and all(e["plugin"] == "dp_native" for e in d["experts"])
+    rollout(server, tmp_path, "stack", "stack", episodes=1)
