@@ -20,12 +20,14 @@ mkdir -p "$runs/data" "$runs/train"
 
 # Steps are below omnid_train's defaults so that all six experts train in one working day on the
 # 2-core machine; the loss curves in config/models/<expert>/loss.png show where each stopped.
+# stack_state gets 2000 steps: lift_state's loss was flat from step 2000 (0.053) to 4000 (0.046),
+# and a blind expert is the weak parent whatever its steps.
 # name        task   modality    cameras      steps
 experts=(
   "lift_state  lift  state      -            4000"
   "lift_pc     lift  pointcloud front,side   3000"
   "lift_rgb    lift  rgb        front,wrist  2000"
-  "stack_state stack state      -            4000"
+  "stack_state stack state      -            2000"
   "stack_pc    stack pointcloud front,side   3000"
   "stack_rgb   stack rgb        front,wrist  2000"
 )
