@@ -56,7 +56,9 @@ for v in "${variants[@]}"; do
     start=$(date +%s)
     "$build/bin/omnid-sim" rollout "${args[@]}" --json "$f.tmp" > /dev/null
     mv "$f.tmp" "$f"
-    echo "[$n/$total] $v $c: $(/usr/bin/python3 -c "import json,sys; r=json.load(open(sys.argv[1])); lo,hi=r['success_rate_wilson95']; print('%d/%d [%.2f, %.2f]' % (r['successes'], r['episodes'], lo, hi))" "$f"), $(( $(date +%s) - start )) s"
+    echo "[$n/$total] $v $c: $(/usr/bin/python3 -c "import json,sys; r=json.load(open(sys.argv[1])); lo,hi=r['success_rate_wilson95']; print('%d/%d [%.2f, %.2f], %s %d' % (r['successes'], r['episodes'], lo, hi, r.get('subgoal', 'subgoal'), r.get('subgoals', -1)))" "$f"), $(( $(date +%s) - start )) s"
   done
 done
 PYTHONPATH=training /usr/bin/python3 -m omnid_train.results_table "$out"
+echo "The same episodes, counting those that reached the task's first stage (lift grasp, stack pick):"
+PYTHONPATH=training /usr/bin/python3 -m omnid_train.results_table "$out" --subgoal

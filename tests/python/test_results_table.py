@@ -47,3 +47,17 @@ def test_main_draws_the_bars_and_refuses_an_empty_folder(tmp_path, capsys):
     assert "| nominal | 1/2 (50%)" in capsys.readouterr().out
     (tmp_path / "empty").mkdir()
     assert results_table.main([str(tmp_path / "empty")]) == 1
+
+
+def test_subgoal_counts_the_first_stage_and_leaves_older_cells_empty(tmp_path):
+    cell(tmp_path / "nominal" / "stack_pc.json", 0, 10)
+    r = json.loads((tmp_path / "nominal" / "stack_pc.json").read_text())
+    r.update(subgoal="pick", subgoals=4, subgoal_rate_wilson95=[0.17, 0.69])
+    (tmp_path / "nominal" / "stack_pc.json").write_text(json.dumps(r))
+    cell(tmp_path / "nominal" / "stack_rgb.json", 1, 10)  # written before omnid-sim had subgoals
+    cell(tmp_path / "nominal" / "composed.json", 1, 10)
+    cells = results_table.load(str(tmp_path))
+    success = results_table.table(cells).splitlines()[2]
+    assert success == ("| nominal | 0/10 (0%) [0, 10] | 1/10 (10%) [0, 20] | 1/10 (10%) [0, 20] | +0 |")
+    pick = results_table.table(cells, subgoal=True).splitlines()[2]
+    assert pick == "| nominal | 4/10 (40%) [17, 69] |  |  |  |"

@@ -139,6 +139,36 @@ TEST(Env, StackSucceedsWhenRedRestsOnBlueAndIsReleased) {
   EXPECT_FALSE(env->Success());
 }
 
+TEST(Env, SubgoalIsAGraspForLiftAndAHeldRaisedRedCubeForStack) {
+  auto lift = MakeEnv(TaskKind::kLift);
+  lift->Reset(0);
+  lift->SetObjectPose("cube", {0.0, 0.0, kCubeHalf});
+  lift->SetGripper({-0.2, -0.2, 0.3}, 0.08);
+  lift->Forward();
+  EXPECT_FALSE(lift->SubgoalReached());
+  lift->SetGripper({0.0, 0.0, kCubeHalf}, 2 * kCubeHalf - 0.002);  // both fingers squeeze it
+  lift->Forward();
+  EXPECT_TRUE(lift->SubgoalReached());
+  EXPECT_FALSE(lift->Success());
+
+  auto stack = MakeEnv(TaskKind::kStack);
+  stack->Reset(0);
+  stack->SetObjectPose("cube_blue", {0.1, 0.1, kCubeHalf});
+  stack->SetObjectPose("cube_red", {0.0, 0.0, kCubeHalf});
+  stack->SetGripper({0.0, 0.0, kCubeHalf}, 2 * kCubeHalf - 0.002);  // held on the table: not yet
+  stack->Forward();
+  EXPECT_FALSE(stack->SubgoalReached());
+  stack->SetObjectPose("cube_red", {0.0, 0.0, kCubeHalf + 0.03});
+  stack->SetGripper({0.0, 0.0, kCubeHalf + 0.03}, 2 * kCubeHalf - 0.002);  // held 3 cm up
+  stack->Forward();
+  EXPECT_TRUE(stack->SubgoalReached());
+  stack->SetGripper({-0.2, -0.2, 0.3}, 0.08);  // raised but not held (a cube in the air)
+  stack->Forward();
+  EXPECT_FALSE(stack->SubgoalReached());
+  EXPECT_EQ(SubgoalName(TaskKind::kStack), "pick");
+  EXPECT_EQ(SubgoalName(TaskKind::kLift), "grasp");
+}
+
 TEST(Env, PushSucceedsWhenTheCubeIsInTheTargetRegion) {
   auto env = MakeEnv(TaskKind::kPush);
   env->Reset(5);

@@ -57,6 +57,7 @@ TEST(Rollout, ExecutesNActionStepsOfEachChunk) {
   o.n_action_steps = 4;
   const EpisodeResult r = RunOne(source, o, &log);
   EXPECT_EQ(r.length, MaxSteps(TaskKind::kLift));
+  EXPECT_FALSE(r.subgoal);  // the echo policy never closes on the cube
   ASSERT_EQ(source.asked_at.size(), static_cast<size_t>((r.length + 3) / 4));
   for (size_t i = 0; i < source.asked_at.size(); ++i)
     EXPECT_EQ(source.asked_at[i], 4 * static_cast<int>(i));
@@ -144,6 +145,8 @@ TEST(Rollout, OracleSolvesLiftStackAndPush) {
   for (TaskKind task : {TaskKind::kLift, TaskKind::kStack, TaskKind::kPush}) {
     const RolloutSummary s = Oracle(task, 6, 1);
     EXPECT_GE(s.successes, 5) << TaskName(task);
+    EXPECT_GE(s.subgoals, s.successes) << TaskName(task);  // a success has passed the first stage
+    for (const EpisodeResult& e : s.episodes) EXPECT_TRUE(!e.success || e.subgoal);
     EXPECT_EQ(s.failed_with_error, 0);
     EXPECT_LE(s.wilson_low, s.success_rate);
     EXPECT_GE(s.wilson_high, s.success_rate);

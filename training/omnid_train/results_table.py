@@ -1,10 +1,12 @@
 """The results table of scripts/results.sh as markdown: one row per variant, one column per policy.
 
-    python3 -m omnid_train.results_table runs/results/lift [--png table.png]
+    python3 -m omnid_train.results_table runs/results/lift [--png table.png] [--subgoal]
 
 Reads <dir>/<variant>/<column>.json (omnid-sim rollout JSON). Each cell is successes/episodes, the
 rate in percent and its Wilson 95% interval. The last two columns compare the composed (and gated)
-policy with the best single expert of the same row, in percentage points.
+policy with the best single expert of the same row, in percentage points. With --subgoal the
+cells count the episodes that reached the task's first stage instead (omnid-sim's "subgoal":
+lift "grasp", stack "pick"); cells recorded before omnid-sim reported it stay empty.
 """
 
 import argparse
@@ -38,13 +40,25 @@ def order(cells):
     return variants, columns
 
 
-def cell_text(r):
-    lo, hi = r["success_rate_wilson95"]
-    return "%d/%d (%.0f%%) [%.0f, %.0f]" % (r["successes"], r["episodes"], 100 * r["success_rate"],
-                                           100 * lo, 100 * hi)
+def metric(r, subgoal=False):
+    """(count, episodes, rate, wilson low, wilson high) of success or of the subgoal; None when the
+    cell does not have it."""
+    if r is None:
+        return None
+    key, interval = ("subgoals", "subgoal_rate_wilson95") if subgoal else ("successes", "success_rate_wilson95")
+    if key not in r:
+        return None
+    n = r["episodes"]
+    lo, hi = r[interval]
+    return r[key], n, (r[key] / n if n else 0.0), lo, hi
 
 
-def table(cells):
+def cell_text(m):
+    k, n, rate, lo, hi = m
+    return "%d/%d (%.0f%%) [%.0f, %.0f]" % (k, n, 100 * rate, 100 * lo, 100 * hi)
+
+
+def table(cells, subgoal=False):
     variants, columns = order(cells)
     singles = [c for c in columns if c not in COMBINED]
     combined = [c for c in columns if c in COMBINED]
@@ -52,18 +66,17 @@ def table(cells):
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for v in variants:
         row = [v]
+        m = {c: metric(cells.get((v, c)), subgoal) for c in columns}
         for c in columns:
-            r = cells.get((v, c))
-            row.append(cell_text(r) if r else "")
-        best = max((cells[(v, c)]["success_rate"] for c in singles if (v, c) in cells), default=None)
+            row.append(cell_text(m[c]) if m[c] else "")
+        best = max((m[c][2] for c in singles if m[c]), default=None)
         for c in combined:
-            r = cells.get((v, c))
-            row.append("%+.0f" % (100 * (r["success_rate"] - best)) if r and best is not None else "")
+            row.append("%+.0f" % (100 * (m[c][2] - best)) if m[c] and best is not None else "")
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
 
-def plot(cells, path):
+def plot(cells, path, subgoal=False):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -75,18 +88,19 @@ def plot(cells, path):
     for i, c in enumerate(columns):
         xs, ys, lo, hi = [], [], [], []
         for k, v in enumerate(variants):
-            r = cells.get((v, c))
-            if not r:
+            m = metric(cells.get((v, c)), subgoal)
+            if not m:
                 continue
-            a, b = r["success_rate_wilson95"]
+            _, _, rate, a, b = m
             xs.append(k + (i - (len(columns) - 1) / 2) * width)
-            ys.append(r["success_rate"])
-            lo.append(r["success_rate"] - a)
-            hi.append(b - r["success_rate"])
+            ys.append(rate)
+            lo.append(rate - a)
+            hi.append(b - rate)
         ax.bar(xs, ys, width, yerr=[lo, hi], capsize=2, label=c)
     ax.set_xticks(range(len(variants)))
     ax.set_xticklabels(variants, rotation=20)
-    ax.set_ylabel("success (Wilson 95%)")
+    name = next((r.get("subgoal") for r in cells.values() if r.get("subgoal")), "subgoal")
+    ax.set_ylabel("%s (Wilson 95%%)" % (name if subgoal else "success"))
     ax.set_ylim(0, 1)
     ax.legend(fontsize=8, ncol=len(columns))
     fig.tight_layout()
@@ -97,14 +111,16 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dir")
     ap.add_argument("--png", help="also draw the table as grouped bars")
+    ap.add_argument("--subgoal", action="store_true",
+                    help="count episodes that reached the task's first stage (lift grasp, stack pick)")
     args = ap.parse_args(argv)
     cells = load(args.dir)
     if not cells:
         print("no results in %s" % args.dir, file=sys.stderr)
         return 1
-    print(table(cells))
+    print(table(cells, args.subgoal))
     if args.png:
-        plot(cells, args.png)
+        plot(cells, args.png, args.subgoal)
     return 0
 
 

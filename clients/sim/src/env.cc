@@ -450,6 +450,17 @@ bool TabletopEnv::Success() const {
   return false;
 }
 
+bool TabletopEnv::SubgoalReached() const {
+  const int object = object_bodies_[0];
+  const bool left = InContact(object, body_finger_l_), right = InContact(object, body_finger_r_);
+  switch (config_.task) {
+    case TaskKind::kLift: return left && right;
+    case TaskKind::kStack: return (left || right) && BodyPos(object)[2] - kCubeHalf >= 0.02;
+    case TaskKind::kPush: return left || right;
+  }
+  return false;
+}
+
 std::vector<double> TabletopEnv::State() const {
   std::vector<double> s;
   s.reserve(1 + model_->nq + model_->nv);

@@ -365,7 +365,11 @@ int Rollout(const Args& a) {
 
   json episodes = json::array();
   for (const auto& e : s.episodes) {
-    json j = {{"index", e.index}, {"seed", e.seed}, {"success", e.success}, {"length", e.length}};
+    json j = {{"index", e.index},
+              {"seed", e.seed},
+              {"success", e.success},
+              {"subgoal", e.subgoal},
+              {"length", e.length}};
     if (!e.error.empty()) j["error"] = e.error;
     episodes.push_back(j);
   }
@@ -378,6 +382,9 @@ int Rollout(const Args& a) {
       {"successes", s.successes},
       {"success_rate", s.success_rate},
       {"success_rate_wilson95", {s.wilson_low, s.wilson_high}},
+      {"subgoal", sim::SubgoalName(env.task)},
+      {"subgoals", s.subgoals},
+      {"subgoal_rate_wilson95", {s.subgoal_wilson_low, s.subgoal_wilson_high}},
       {"mean_episode_length", s.mean_length},
       {"latency_ms",
        {{"p50", s.latency_p50_ms}, {"p95", s.latency_p95_ms}, {"p99", s.latency_p99_ms}}},

@@ -73,7 +73,7 @@ EpisodeResult RunEpisode(TabletopEnv& env, ActionSource& source, const RolloutOp
     };
     std::deque<Dated> ensemble;
 
-    bool success = false;
+    bool success = false, subgoal = false;
     while (env.step_count() < env.max_steps() && !success) {
       const int step = env.step_count();
       Action action{};
@@ -125,10 +125,12 @@ EpisodeResult RunEpisode(TabletopEnv& env, ActionSource& source, const RolloutOp
       if (observer) observer->OnStep(index, history.back(), action, env);
       env.Step(action);
       success = env.Success();
+      subgoal = subgoal || success || env.SubgoalReached();
       history.pop_front();
       history.push_back(env.Observe(images, cameras));
     }
     result.success = success;
+    result.subgoal = subgoal;
     result.length = env.step_count();
   } catch (const std::exception& e) {
     result.error = e.what();
@@ -189,6 +191,7 @@ RolloutSummary RunRollouts(const EnvConfig& env_config, const ActionSourceFactor
     if (!done[i]) continue;
     EpisodeResult& r = results[i];
     s.successes += r.success ? 1 : 0;
+    s.subgoals += r.subgoal ? 1 : 0;
     s.failed_with_error += r.error.empty() ? 0 : 1;
     length_sum += r.length;
     latencies.insert(latencies.end(), r.latency_ms.begin(), r.latency_ms.end());
@@ -197,6 +200,7 @@ RolloutSummary RunRollouts(const EnvConfig& env_config, const ActionSourceFactor
   const int n = static_cast<int>(s.episodes.size());
   s.success_rate = n ? static_cast<double>(s.successes) / n : 0.0;
   std::tie(s.wilson_low, s.wilson_high) = WilsonInterval(s.successes, n);
+  std::tie(s.subgoal_wilson_low, s.subgoal_wilson_high) = WilsonInterval(s.subgoals, n);
   s.mean_length = n ? length_sum / n : 0.0;
   s.requests = static_cast<int>(latencies.size());
   s.latency_p50_ms = Percentile(latencies, 50);

@@ -108,6 +108,15 @@ int MaxSteps(TaskKind task) {
   return 200;
 }
 
+std::string_view SubgoalName(TaskKind task) {
+  switch (task) {
+    case TaskKind::kLift: return "grasp";
+    case TaskKind::kStack: return "pick";
+    case TaskKind::kPush: return "contact";
+  }
+  return "contact";
+}
+
 std::vector<std::string> TaskObjects(TaskKind task) {
   if (task == TaskKind::kStack) return {"cube_red", "cube_blue"};
   return {"cube"};

@@ -47,6 +47,10 @@ class TabletopEnv {
   ObservationFrame Observe(bool with_images, const std::vector<std::string>& cameras = {});
 
   bool Success() const;
+  /// Whether the state shows the task's first stage (SubgoalName): lift "grasp", both fingers
+  /// touch the cube; stack "pick", the red cube is held (a finger touches it) with its bottom at
+  /// least 2 cm above the table; push "contact", a finger touches the cube.
+  bool SubgoalReached() const;
   int step_count() const { return step_; }
   int max_steps() const { return MaxSteps(config_.task); }
   const EnvConfig& config() const { return config_; }

@@ -35,6 +35,7 @@ struct EpisodeResult {
   int index = 0;
   std::uint64_t seed = 0;
   bool success = false;
+  bool subgoal = false;            ///< the task's first stage was reached (or it succeeded)
   int length = 0;                  ///< control steps taken
   std::string error;               ///< set when the source or renderer failed
   std::vector<double> latency_ms;  ///< one entry per ActionSource::next call
@@ -59,6 +60,8 @@ struct RolloutSummary {
   std::vector<EpisodeResult> episodes;  ///< in index order
   int successes = 0;
   double success_rate = 0, wilson_low = 0, wilson_high = 0;
+  int subgoals = 0;  ///< episodes that reached the task's first stage (SubgoalName)
+  double subgoal_wilson_low = 0, subgoal_wilson_high = 0;
   double mean_length = 0;
   double latency_p50_ms = 0, latency_p95_ms = 0, latency_p99_ms = 0;
   int requests = 0;

@@ -36,6 +36,9 @@ inline constexpr double kControlDt = kTimestep * kSubsteps;
 
 /// Episode cap, in control steps.
 int MaxSteps(TaskKind task);
+/// The name of the task's first stage, which omnid-sim reports beside success as partial credit
+/// (TabletopEnv::SubgoalReached): lift "grasp", stack "pick", push "contact".
+std::string_view SubgoalName(TaskKind task);
 
 /// The task objects whose poses are privileged state ("cube" for lift and push; "cube_red" and
 /// "cube_blue" for stack).
