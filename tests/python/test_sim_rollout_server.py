@@ -53,6 +53,7 @@ def test_sweep_writes_csv_and_png_for_each_variant_and_weight(server, tmp_path):
     assert p.returncode == 0, p.stderr
     rows = csv_path.read_text().strip().splitlines()
     assert rows[0].startswith("variant,w_ga,w_gb,episodes,successes,success_rate,ci95_low,ci95_high")
+    assert rows[0].endswith(",errors,subgoals")
     assert len(rows) == 1 + 2 * 3  # header + 2 variants x {0, 0.5, 1}
     assert [r.split(",")[1] for r in rows[1:4]] == ["0", "0.5", "1"]
     assert png.read_bytes()[:4] == b"\x89PNG"

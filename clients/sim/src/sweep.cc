@@ -134,14 +134,14 @@ bool WriteSweepCsv(const std::string& path, const std::vector<std::string>& expe
   }
   f << "variant";
   for (const auto& e : experts) f << ",w_" << e;
-  f << ",episodes,successes,success_rate,ci95_low,ci95_high,mean_length,latency_p50_ms,latency_p95_ms,errors\n";
+  f << ",episodes,successes,success_rate,ci95_low,ci95_high,mean_length,latency_p50_ms,latency_p95_ms,errors,subgoals\n";
   for (const auto& r : results) {
     f << r.variant;
     for (const auto& e : experts) f << "," << r.weights.at(e);
     const auto& s = r.summary;
     f << "," << s.episodes.size() << "," << s.successes << "," << s.success_rate << "," << s.wilson_low << ","
       << s.wilson_high << "," << s.mean_length << "," << s.latency_p50_ms << "," << s.latency_p95_ms << ","
-      << s.failed_with_error << "\n";
+      << s.failed_with_error << "," << s.subgoals << "\n";
   }
   return bool(f);
 }
