@@ -60,6 +60,27 @@ TEST(Env, ACameraSubsetRendersOnlyThoseCamerasAndTheSameImages) {
   }
 }
 
+TEST(Env, SkippingAFramesImagesLeavesLaterImagesAsIfItWasRendered) {
+  auto rendered = MakeEnv(TaskKind::kLift, Variant::kDepthNoise);
+  auto skipped = MakeEnv(TaskKind::kLift, Variant::kDepthNoise);
+  auto unadvanced = MakeEnv(TaskKind::kLift, Variant::kDepthNoise);
+  for (auto* e : {rendered.get(), skipped.get(), unadvanced.get()}) e->Reset(8);
+  for (int k = 0; k < 3; ++k) {
+    rendered->Observe(true, {"front", "side"});
+    EXPECT_TRUE(skipped->Observe(false).views.empty());
+    skipped->SkipImages({"front", "side"});
+    unadvanced->Observe(false);
+  }
+  const ObservationFrame a = rendered->Observe(true, {"front", "side"});
+  const ObservationFrame b = skipped->Observe(true, {"front", "side"});
+  const ObservationFrame c = unadvanced->Observe(true, {"front", "side"});
+  for (const char* cam : {"front", "side"}) {
+    EXPECT_EQ(a.View(cam)->depth, b.View(cam)->depth) << cam;
+    // Without SkipImages the noise stream is behind: the frame differs (the check can fail).
+    EXPECT_NE(a.View(cam)->depth, c.View(cam)->depth) << cam;
+  }
+}
+
 TEST(Env, ObjectLayoutOfASeedIsTheSameInEveryVariant) {
   auto nominal = MakeEnv(TaskKind::kStack);
   nominal->Reset(11);

@@ -141,6 +141,55 @@ RolloutSummary Oracle(TaskKind task, int episodes, int parallel, std::uint64_t s
       c, [task](int) { return std::make_unique<ScriptedExpert>(task); }, o);
 }
 
+// Reads the front camera: records, at every request, the depth of every frame it was given.
+class DepthRecorder final : public ActionSource {
+ public:
+  SourceNeeds needs() const override {
+    return {.images = true, .privileged_state = false, .cameras = {"front"}};
+  }
+  void reset(const EpisodeInfo&) override {}
+  ActionChunk next(std::span<const ObservationFrame> history) override {
+    std::vector<std::vector<float>> frames;
+    for (const ObservationFrame& f : history) {
+      const CameraView* v = f.View("front");
+      frames.push_back(v ? v->depth : std::vector<float>{});
+    }
+    seen.push_back(std::move(frames));
+    ActionChunk c;
+    for (int k = 0; k < 8; ++k) c.actions.push_back({0.01f * k, 0.f, 0.15f, 1.f});
+    return c;
+  }
+  std::vector<std::vector<std::vector<float>>> seen;
+};
+
+class EveryFrame final : public EpisodeObserver {
+ public:
+  bool WantsImages(int) const override { return true; }
+  void OnStep(int, const ObservationFrame&, const Action&, const TabletopEnv&) override {}
+  void OnEnd(int, const EpisodeResult&) override {}
+};
+
+TEST(Rollout, RequestsSeeTheSameImagesWhenOnlyTheFramesTheyReadAreRendered) {
+  RolloutOptions o;
+  o.n_obs_steps = 3;
+  o.n_action_steps = 8;
+  auto lazy_env = testing::MakeEnv(TaskKind::kLift, Variant::kDepthNoise);
+  auto full_env = testing::MakeEnv(TaskKind::kLift, Variant::kDepthNoise);
+  DepthRecorder lazy, full;
+  EveryFrame observer;  // an observer that wants images makes every frame render
+  RunEpisode(*lazy_env, lazy, o, 0, 21, nullptr);
+  RunEpisode(*full_env, full, o, 0, 21, &observer);
+  ASSERT_EQ(lazy.seen.size(), full.seen.size());
+  ASSERT_GT(lazy.seen.size(), 3u);
+  for (size_t q = 0; q < lazy.seen.size(); ++q) {
+    ASSERT_EQ(lazy.seen[q].size(), 3u);
+    for (size_t k = 0; k < 3; ++k) {
+      EXPECT_FALSE(lazy.seen[q][k].empty()) << "request " << q << " frame " << k;
+      EXPECT_EQ(lazy.seen[q][k], full.seen[q][k]) << "request " << q << " frame " << k;
+    }
+  }
+}
+
 TEST(Rollout, OracleSolvesLiftStackAndPush) {
   for (TaskKind task : {TaskKind::kLift, TaskKind::kStack, TaskKind::kPush}) {
     const RolloutSummary s = Oracle(task, 6, 1);

@@ -386,6 +386,22 @@ ObservationFrame TabletopEnv::Observe(bool with_images, const std::vector<std::s
   return f;
 }
 
+void TabletopEnv::SkipImages(const std::vector<std::string>& cameras) {
+  if (config_.variant != Variant::kDepthNoise) return;  // the only per-frame randomness
+  for (size_t c = 0; c < camera_ids_.size(); ++c) {
+    if (!cameras.empty() &&
+        std::find(cameras.begin(), cameras.end(), config_.cameras[c]) == cameras.end())
+      continue;
+    // The noise draws per pixel do not depend on the depth values: the same draws on a blank
+    // frame of the camera's size leave the stream where rendering would.
+    CameraView blank;
+    blank.intrinsics.width = config_.image_width;
+    blank.intrinsics.height = config_.image_height;
+    blank.depth.assign(static_cast<size_t>(config_.image_width) * config_.image_height, 0.f);
+    ApplyDepthNoise(&blank, noise_rng_[c]);
+  }
+}
+
 void TabletopEnv::ApplyDepthNoise(CameraView* view, std::mt19937_64& rng) {
   // Structured-light style: noise grows with distance squared; readings vanish at depth edges
   // (more often) and at random pixels. A missing reading is 0.

@@ -51,6 +51,12 @@ EpisodeResult RunEpisode(TabletopEnv& env, ActionSource& source, const RolloutOp
   // Only the cameras the source reads, unless an observer (video, frame grid) wants them all.
   const std::vector<std::string> cameras = observer_images ? std::vector<std::string>{} : needs.cameras;
   const int n_obs = std::max(1, options.n_obs_steps);
+  // Rendering dominates an episode's cost. When the next request's step is known (one chunk at
+  // a time: no early request, no temporal ensembling, no observer wanting every frame), only
+  // the n_obs frames that request reads are rendered; the others skip their images but advance
+  // the sensor noise as rendering would, so the episode is the same as one rendering them all.
+  const bool lazy_images = needs.images && !observer_images && options.temporal_ensemble_k < 0 &&
+                           options.early_request <= 0;
   std::future<TimedChunk> pending;
   try {
     env.Reset(seed);
@@ -127,7 +133,11 @@ EpisodeResult RunEpisode(TabletopEnv& env, ActionSource& source, const RolloutOp
       success = env.Success();
       subgoal = subgoal || success || env.SubgoalReached();
       history.pop_front();
-      history.push_back(env.Observe(images, cameras));
+      // The next request comes once the `left` planned actions are taken: it reads this frame
+      // only if it is among its last n_obs.
+      const bool read = !lazy_images || static_cast<int>(plan.size() - plan_pos) < n_obs;
+      history.push_back(env.Observe(images && read, cameras));
+      if (images && !read) env.SkipImages(cameras);
     }
     result.success = success;
     result.subgoal = subgoal;

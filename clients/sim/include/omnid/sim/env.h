@@ -45,6 +45,10 @@ class TabletopEnv {
   /// has its own stream, so a camera's images do not depend on which others are rendered.
   /// Fails (throws std::runtime_error) only when rendering was asked and no GL context exists.
   ObservationFrame Observe(bool with_images, const std::vector<std::string>& cameras = {});
+  /// Advances the sensor-noise streams of `cameras` (all when empty) exactly as rendering them
+  /// in Observe would, without rendering: a caller that skips the images of a frame nobody reads
+  /// keeps every later image identical to a run that rendered every frame.
+  void SkipImages(const std::vector<std::string>& cameras = {});
 
   bool Success() const;
   /// Whether the state shows the task's first stage (SubgoalName): lift "grasp", both fingers
