@@ -1,0 +1,41 @@
+# omnid native Diffusion Policy expert; docs/training.md defines every key.
+format: omnid-dp-native/1
+plugin: dp_native
+modality: state
+cameras: []
+weights: weights.safetensors
+weights_prefix: {unet: noise_pred_net., obs_encoder: obs_encoder.}
+cond_dim: 128
+proprio_keys: [eef_pos, gripper]
+inputs:
+- {kind: proprio, name: proprio, length: 4}
+action_dim: 4
+proprio_dim: 4
+extra_dims: {}
+horizon: 16
+n_obs_steps: 2
+n_action_steps: 8
+dt: 0.1
+unet:
+  diffusion_step_embed_dim: 64
+  down_dims: [32, 64, 128]
+  kernel_size: 5
+  n_groups: 8
+  cond_predict_scale: true
+lowdim:
+  proprio_keys: [eef_pos, gripper]
+  use_proprio: true
+  extra_keys: []
+  mlp_sizes: [64, 64]
+schedule: {num_train_timesteps: 100, beta_schedule: squaredcos_cap_v2, beta_start: 0.0001, beta_end: 0.02,
+  prediction_type: epsilon, clip_sample: true, clip_sample_range: 1.0, variance_type: fixed_small}
+normalization:
+  action:
+    min: [-0.10277338325977325, -0.10485007613897324, 0.011710275895893574, -1.0]
+    max: [0.10329550504684448, 0.10238753259181976, 0.23845307528972626, 1.0]
+  proprio:
+    min: [-0.10173728317022324, -0.10479416698217392, 0.010564547032117844, 0.04128223657608032]
+    max: [0.10328634828329086, 0.10236334800720215, 0.23981468379497528, 0.07999999821186066]
+  extra: {}
+training: {steps: 2000, total_steps: 2000, batch_size: 256, seed: 0, lr: 0.0001, warmup_steps: 200, ema_power: 0.75,
+  dataset: stack.hdf5, episodes: 120, windows: 6142, parameters: 1342628}

@@ -1,0 +1,10 @@
+# stack_gated: the stack policy's two camera experts, weighted per request by the learned gate
+# config/models/stack_gate (plugin gate_learned, trained by scripts/train-gates.sh stack on demos
+# under every omnid-sim variant). The response's applied_weights are the gate's; weight_source "gate".
+# A request's own weights, an experiment arm or (when the gate cannot run) these defaults win.
+name: stack_gated
+experts: [stack_rgb, stack_pc]
+weights: {stack_rgb: 0.5, stack_pc: 0.5}
+gate: stack_gate
+sampler: {kind: ddim, steps: 10}
+composition: convex
