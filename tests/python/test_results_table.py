@@ -41,6 +41,9 @@ def test_rows_columns_and_the_gain_over_the_best_single_expert(tmp_path):
 
 def test_main_draws_the_bars_and_refuses_an_empty_folder(tmp_path, capsys):
     cell(tmp_path / "r" / "nominal" / "a.json", 1, 2)
+    # omnid-sim's Wilson bound for 0 successes can come out a hair above 0 (6.9e-18).
+    (tmp_path / "r" / "nominal" / "b.json").write_text(json.dumps(
+        {"successes": 0, "episodes": 50, "success_rate": 0.0, "success_rate_wilson95": [6.938893903907228e-18, 0.0713]}))
     png = tmp_path / "t.png"
     assert results_table.main([str(tmp_path / "r"), "--png", str(png)]) == 0
     assert png.stat().st_size > 1000

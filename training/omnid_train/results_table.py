@@ -94,8 +94,8 @@ def plot(cells, path, subgoal=False):
             _, _, rate, a, b = m
             xs.append(k + (i - (len(columns) - 1) / 2) * width)
             ys.append(rate)
-            lo.append(rate - a)
-            hi.append(b - rate)
+            lo.append(max(0.0, rate - a))  # the interval's rounding can put a bound past the rate
+            hi.append(max(0.0, b - rate))
         ax.bar(xs, ys, width, yerr=[lo, hi], capsize=2, label=c)
     ax.set_xticks(range(len(variants)))
     ax.set_xticklabels(variants, rotation=20)
