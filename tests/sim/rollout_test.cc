@@ -15,7 +15,9 @@ namespace {
 class StepEchoSource final : public ActionSource {
  public:
   explicit StepEchoSource(int horizon) : horizon_(horizon) {}
-  SourceNeeds needs() const override { return {.images = false, .privileged_state = false, .cameras = {}}; }
+  SourceNeeds needs() const override {
+    return {.images = false, .privileged_state = false, .cameras = {}};
+  }
   void reset(const EpisodeInfo&) override {}
   ActionChunk next(std::span<const ObservationFrame> history) override {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -110,7 +112,9 @@ TEST(Rollout, TemporalEnsemblingAsksEveryStepAndAveragesOverlappingChunks) {
 
 class FailingSource final : public ActionSource {
  public:
-  SourceNeeds needs() const override { return {.images = false, .privileged_state = false, .cameras = {}}; }
+  SourceNeeds needs() const override {
+    return {.images = false, .privileged_state = false, .cameras = {}};
+  }
   void reset(const EpisodeInfo&) override {}
   ActionChunk next(std::span<const ObservationFrame>) override {
     throw ActionSourceError("server went away");

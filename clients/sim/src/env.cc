@@ -374,9 +374,7 @@ ObservationFrame TabletopEnv::Observe(bool with_images, const std::vector<std::s
       if (!renderer_) throw std::runtime_error("renderer: " + error);
     }
     for (size_t c = 0; c < camera_ids_.size(); ++c) {
-      if (!cameras.empty() &&
-          std::find(cameras.begin(), cameras.end(), config_.cameras[c]) == cameras.end())
-        continue;
+      if (!Selected(cameras, c)) continue;
       CameraView v;
       renderer_->Render(model_, data_, camera_ids_[c], &v);
       if (config_.variant == Variant::kDepthNoise) ApplyDepthNoise(&v, noise_rng_[c]);
@@ -386,12 +384,15 @@ ObservationFrame TabletopEnv::Observe(bool with_images, const std::vector<std::s
   return f;
 }
 
+bool TabletopEnv::Selected(const std::vector<std::string>& cameras, size_t c) const {
+  return cameras.empty() ||
+         std::find(cameras.begin(), cameras.end(), config_.cameras[c]) != cameras.end();
+}
+
 void TabletopEnv::SkipImages(const std::vector<std::string>& cameras) {
   if (config_.variant != Variant::kDepthNoise) return;  // the only per-frame randomness
   for (size_t c = 0; c < camera_ids_.size(); ++c) {
-    if (!cameras.empty() &&
-        std::find(cameras.begin(), cameras.end(), config_.cameras[c]) == cameras.end())
-      continue;
+    if (!Selected(cameras, c)) continue;
     // The noise draws per pixel do not depend on the depth values: the same draws on a blank
     // frame of the camera's size leave the stream where rendering would.
     CameraView blank;

@@ -49,7 +49,8 @@ EpisodeResult RunEpisode(TabletopEnv& env, ActionSource& source, const RolloutOp
   const bool observer_images = observer && observer->WantsImages(index);
   const bool images = needs.images || observer_images;
   // Only the cameras the source reads, unless an observer (video, frame grid) wants them all.
-  const std::vector<std::string> cameras = observer_images ? std::vector<std::string>{} : needs.cameras;
+  const std::vector<std::string> cameras =
+      observer_images ? std::vector<std::string>{} : needs.cameras;
   const int n_obs = std::max(1, options.n_obs_steps);
   // Rendering dominates an episode's cost. When the next request's step is known (one chunk at
   // a time: no early request, no temporal ensembling, no observer wanting every frame), only

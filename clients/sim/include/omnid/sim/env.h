@@ -82,6 +82,8 @@ class TabletopEnv {
   void ApplyVariant(std::mt19937_64& rng);
   void PlaceObjects(std::mt19937_64& rng);
   void ApplyDepthNoise(CameraView* view, std::mt19937_64& rng);
+  /// Whether configured camera `c` is among `cameras` (all are when it is empty).
+  bool Selected(const std::vector<std::string>& cameras, size_t c) const;
   bool InContact(int geom_a_body, int geom_b_body) const;
   std::array<double, 3> BodyPos(int body) const;
 
