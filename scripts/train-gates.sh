@@ -33,7 +33,6 @@ train_gate() {
   local dir="$runs/train/$name" dest="$models/$name"
   local experts=() names stamp data=()
 
-  experts=()
   for e in ${OMNID_GATE_EXPERTS:-${task}_pc ${task}_rgb}; do
     [ -f "$models/$e/expert.yaml" ] && [ -f "$models/$e/weights.safetensors" ] && experts+=("$models/$e")
   done
