@@ -12,7 +12,11 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 build="${OMNID_BUILD_DIR:-$root/build}"
 runs="${OMNID_RUNS_DIR:-$root/runs}"
-demos="${OMNID_DEMOS:-120}"
+# Successful scripted demos per task (seed 1000). Stack gets more: its episodes have three stages
+# (pick, carry, place) against lift's one, and 120 demos left its experts picking in under 12 %
+# of episodes (docs/results.md).
+lift_demos="${OMNID_DEMOS:-120}"
+stack_demos="${OMNID_DEMOS:-200}"
 jobs="${OMNID_TRAIN_JOBS:-1}"
 limit="${OMNID_TIME_LIMIT_MIN:-90}"
 threads=$(( $(nproc) / jobs )); [ "$threads" -ge 1 ] || threads=1
@@ -39,9 +43,10 @@ want() { [ ${#wanted[@]} -eq 0 ] && return 0; for w in "${wanted[@]}"; do [ "$w"
 
 for task in lift stack; do
   f="$runs/data/$task.hdf5"
+  n="${task}_demos"; n="${!n}"
   if [ ! -f "$f" ]; then
-    echo "== demos: $task ($demos successful episodes, seed 1000)"
-    "$build/bin/omnid-sim" demos --task "$task" --episodes "$demos" --seed 1000 --out "$f.tmp"
+    echo "== demos: $task ($n successful episodes, seed 1000)"
+    "$build/bin/omnid-sim" demos --task "$task" --episodes "$n" --seed 1000 --parallel "$(nproc)" --out "$f.tmp"
     mv "$f.tmp" "$f"
   fi
 done

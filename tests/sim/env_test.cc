@@ -135,27 +135,27 @@ TEST(Env, StackSucceedsWhenRedRestsOnBlueAndIsReleased) {
   auto env = MakeEnv(TaskKind::kStack);
   env->Reset(0);
   EXPECT_FALSE(env->Success());
-  env->SetObjectPose("cube_blue", {0.02, 0.03, kCubeHalf});
-  env->SetObjectPose("cube_red", {0.025, 0.028, 3 * kCubeHalf - 0.0005});
+  env->SetObjectPose("cube_blue", {0.02, 0.03, kBaseHalf});
+  env->SetObjectPose("cube_red", {0.025, 0.028, 2 * kBaseHalf + kCubeHalf - 0.0005});
   env->SetGripper({-0.2, -0.2, 0.3}, 0.08);
   env->Forward();
   EXPECT_TRUE(env->Success());
 
   // Still held: fingers squeeze the red cube.
-  env->SetGripper({0.025, 0.028, 3 * kCubeHalf}, 2 * kCubeHalf - 0.002);
+  env->SetGripper({0.025, 0.028, 2 * kBaseHalf + kCubeHalf}, 2 * kCubeHalf - 0.002);
   env->Forward();
   EXPECT_FALSE(env->Success());
 
   // Blue on red is the wrong way round.
   env->SetGripper({-0.2, -0.2, 0.3}, 0.08);
   env->SetObjectPose("cube_red", {0.02, 0.03, kCubeHalf});
-  env->SetObjectPose("cube_blue", {0.02, 0.03, 3 * kCubeHalf - 0.0005});
+  env->SetObjectPose("cube_blue", {0.02, 0.03, 2 * kCubeHalf + kBaseHalf - 0.0005});
   env->Forward();
   EXPECT_FALSE(env->Success());
 
   // Side by side.
-  env->SetObjectPose("cube_blue", {0.02, 0.03, kCubeHalf});
-  env->SetObjectPose("cube_red", {0.02, 0.08, kCubeHalf});
+  env->SetObjectPose("cube_blue", {0.02, 0.03, kBaseHalf});
+  env->SetObjectPose("cube_red", {0.02, 0.1, kCubeHalf});
   env->Forward();
   EXPECT_FALSE(env->Success());
 }
@@ -174,7 +174,7 @@ TEST(Env, SubgoalIsAGraspForLiftAndAHeldRaisedRedCubeForStack) {
 
   auto stack = MakeEnv(TaskKind::kStack);
   stack->Reset(0);
-  stack->SetObjectPose("cube_blue", {0.1, 0.1, kCubeHalf});
+  stack->SetObjectPose("cube_blue", {0.1, 0.1, kBaseHalf});
   stack->SetObjectPose("cube_red", {0.0, 0.0, kCubeHalf});
   stack->SetGripper({0.0, 0.0, kCubeHalf}, 2 * kCubeHalf - 0.002);  // held on the table: not yet
   stack->Forward();

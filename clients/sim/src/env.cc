@@ -169,12 +169,12 @@ void TabletopEnv::Reset(std::uint64_t seed) {
 
 void TabletopEnv::PlaceObjects(std::mt19937_64& rng) {
   const double pi = M_PI;
-  auto place = [&](int body, double x, double y, double yaw) {
+  auto place = [&](int body, double x, double y, double yaw, double half = kCubeHalf) {
     const int adr = model_->jnt_qposadr[model_->body_jntadr[body]];
     mjtNum* q = data_->qpos + adr;
     q[0] = x;
     q[1] = y;
-    q[2] = kCubeHalf;
+    q[2] = half;
     const auto quat = YawQuat(yaw);
     std::copy(quat.begin(), quat.end(), q + 3);
   };
@@ -194,7 +194,7 @@ void TabletopEnv::PlaceObjects(std::mt19937_64& rng) {
         y1 = Uniform(rng, -0.1, 0.1);
       } while (std::hypot(x0 - x1, y0 - y1) < 0.1);
       place(object_bodies_[0], x0, y0, yaw());
-      place(object_bodies_[1], x1, y1, yaw());
+      place(object_bodies_[1], x1, y1, yaw(), kBaseHalf);
       break;
     }
     case TaskKind::kPush: {
@@ -451,7 +451,7 @@ bool TabletopEnv::Success() const {
       const auto red = BodyPos(object_bodies_[0]);
       const auto blue = BodyPos(object_bodies_[1]);
       const double dz = red[2] - blue[2];
-      const bool on_top = std::fabs(dz - 2 * kCubeHalf) < 0.005 &&
+      const bool on_top = std::fabs(dz - (kCubeHalf + kBaseHalf)) < 0.005 &&
                           std::hypot(red[0] - blue[0], red[1] - blue[1]) < kCubeHalf;
       const bool touching = InContact(object_bodies_[0], object_bodies_[1]);
       const bool released = !InContact(object_bodies_[0], body_finger_l_) &&

@@ -115,7 +115,7 @@ void ScriptedExpert::Begin(Phase phase, const ObservationFrame& f) {
     }
     case Phase::kLower: {
       const Vec3 red = PosOf(f, "cube_red"), blue = PosOf(f, "cube_blue"), e = Eef(f);
-      const double red_goal_z = blue[2] + 2 * kCubeHalf + Draw(0.004, 0.009);
+      const double red_goal_z = blue[2] + kBaseHalf + kCubeHalf + Draw(0.004, 0.009);
       Segment({blue[0] + e[0] - red[0], blue[1] + e[1] - red[1], red_goal_z + e[2] - red[2]},
               Steps(8, 12));
       break;

@@ -59,11 +59,13 @@ std::string Camera(const std::string& name, const Vec3& pos, const Vec3& target,
   return buf;
 }
 
-std::string Cube(const std::string& name, const char* rgba) {
+std::string Cube(const std::string& name, const char* rgba, double half = kCubeHalf) {
   std::ostringstream s;
-  s << "<body name=\"" << name << "\" pos=\"0 0 " << kCubeHalf << "\">"
+  s << "<body name=\"" << name << "\" pos=\"0 0 " << half << "\">"
     << "<freejoint name=\"" << name << "\"/>"
-    << "<geom name=\"" << name << "\" class=\"cube\" rgba=\"" << rgba << "\"/></body>\n";
+    << "<geom name=\"" << name << "\" class=\"cube\" rgba=\"" << rgba << "\"";
+  if (half != kCubeHalf) s << " size=\"" << half << " " << half << " " << half << "\"";
+  s << "/></body>\n";
   return s.str();
 }
 
@@ -209,7 +211,7 @@ std::string BuildMjcf(TaskKind task, Variant variant, int image_size_hint) {
   </body>
 )";
   if (task == TaskKind::kStack) {
-    x << Cube("cube_red", "0.85 0.12 0.12 1") << Cube("cube_blue", "0.12 0.28 0.88 1");
+    x << Cube("cube_red", "0.85 0.12 0.12 1") << Cube("cube_blue", "0.12 0.28 0.88 1", kBaseHalf);
   } else {
     x << Cube("cube", "0.85 0.12 0.12 1");
   }

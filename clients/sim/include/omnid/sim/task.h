@@ -52,6 +52,9 @@ std::string BuildMjcf(TaskKind task, Variant variant, int image_size_hint = 84);
 
 /// Cube half-size in metres; cubes are 5 cm.
 inline constexpr double kCubeHalf = 0.025;
+/// Half-size of stack's blue base block: 7 cm, larger and taller than the red cube, so that shape
+/// alone (a colourless point cloud) tells the block to pick from the block to stack it on.
+inline constexpr double kBaseHalf = 0.035;
 /// Finger travel per finger (m); the opening between fingers is 0 .. 2 * kFingerTravel.
 inline constexpr double kFingerTravel = 0.04;
 /// Push task: the cube succeeds when its centre is within this radius of the target centre.
