@@ -26,11 +26,14 @@ mkdir -p "$runs/data" "$runs/train"
 # 2-core machine; the loss curves in config/models/<expert>/loss.png show where each stopped.
 # stack_state gets 2000 steps: lift_state's loss was flat from step 2000 (0.053) to 4000 (0.046),
 # and a blind expert is the weak parent whatever its steps.
+# lift_rgb gets a warm restart to 5000: at 2000 its loss was still falling and its first chunk
+# landed a median 6.6 cm from the cube (the probe, docs/training.md) against lift_pc's 1.0 cm;
+# at 5000 it lands 1.0 cm from it.
 # name        task   modality    cameras      steps
 experts=(
   "lift_state  lift  state      -            4000"
   "lift_pc     lift  pointcloud front,side   3000"
-  "lift_rgb    lift  rgb        front,wrist  2000"
+  "lift_rgb    lift  rgb        front,wrist  2000,5000"
   "stack_state stack state      -            2000"
   "stack_pc    stack pointcloud front,side   3000"
   "stack_rgb   stack rgb        front,wrist  2000"
@@ -51,23 +54,35 @@ for task in lift stack; do
   fi
 done
 
+last_step() {
+  [ -f "$1/train_log.csv" ] || { echo 0; return; }
+  /usr/bin/python3 -c "import csv,sys; r=list(csv.DictReader(open(sys.argv[1]))); print(int(r[-1]['step']) if r else 0)" "$1/train_log.csv"
+}
+
 train_one() {
   local name=$1 task=$2 modality=$3 cameras=$4 steps=$5
   local dir="$runs/train/$name" dest="config/models/$name"
   mkdir -p "$runs/train"
   if ! mkdir "$dir.lock" 2>/dev/null; then echo "== $name: another run holds $dir.lock, skipped"; return 0; fi
   trap 'rmdir "$dir.lock" 2>/dev/null' RETURN
+  # steps "2000,5000" is a warm restart: a 2000-step cosine schedule, then --resume on a new
+  # 5000-step schedule from that checkpoint (the LR comes back up and decays again).
+  local last=0 s
   if [ -f "$dir/DONE" ]; then echo "== $name: done"; else
-    local args=(--data "$runs/data/$task.hdf5" --modality "$modality" --out "$dir" --steps "$steps" --seed 0
-                --threads "$threads" --time-limit-min "$limit")
-    [ "$cameras" != "-" ] && args+=(--cameras "$cameras")
-    [ -f "$dir/checkpoint.pt" ] && args+=(--resume)
-    echo "== train $name: $modality on $task, $steps steps (log $dir/train_log.csv)"
-    PYTHONPATH=training nice /usr/bin/python3 -m omnid_train "${args[@]}"
-    # Finished only when the schedule is complete (a time limit checkpoints and stops early).
-    if /usr/bin/python3 -c "import csv,sys; r=list(csv.DictReader(open('$dir/train_log.csv'))); sys.exit(0 if r and int(r[-1]['step'])>=$steps else 1)"; then
-      touch "$dir/DONE"
-    fi
+    for s in ${steps//,/ }; do
+      last=$(last_step "$dir")
+      [ "$last" -ge "$s" ] && continue
+      local args=(--data "$runs/data/$task.hdf5" --modality "$modality" --out "$dir" --steps "$s" --seed 0
+                  --threads "$threads" --time-limit-min "$limit")
+      [ "$cameras" != "-" ] && args+=(--cameras "$cameras")
+      [ -f "$dir/checkpoint.pt" ] && args+=(--resume)
+      echo "== train $name: $modality on $task, to step $s (log $dir/train_log.csv)"
+      PYTHONPATH=training nice /usr/bin/python3 -m omnid_train "${args[@]}"
+      # A stage is finished only when its schedule is complete (a time limit checkpoints and
+      # stops early; the next run resumes the same stage).
+      [ "$(last_step "$dir")" -ge "$s" ] || break
+    done
+    [ "$(last_step "$dir")" -ge "${steps##*,}" ] && touch "$dir/DONE"
   fi
   if [ -f "$dir/weights.safetensors" ]; then
     mkdir -p "$dest"

@@ -4,7 +4,7 @@
 # A request's own weights, an experiment arm or (when the gate cannot run) these defaults win.
 name: lift_gated
 experts: [lift_rgb, lift_pc]
-weights: {lift_rgb: 0.4, lift_pc: 0.6}
+weights: {lift_rgb: 0.5, lift_pc: 0.5}
 gate: lift_gate
 sampler: {kind: ddim, steps: 10}
 composition: convex

@@ -47,5 +47,5 @@ normalization:
     min: [-0.10288479924201965, -0.10479416698217392, 0.010564547032117844, 0.0409894622862339]
     max: [0.1018364280462265, 0.10155942291021347, 0.2394876778125763, 0.07999999821186066]
   extra: {}
-training: {steps: 2000, total_steps: 2000, batch_size: 64, seed: 0, lr: 0.0001, warmup_steps: 200, ema_power: 0.75,
+training: {steps: 5000, total_steps: 5000, batch_size: 64, seed: 0, lr: 0.0001, warmup_steps: 200, ema_power: 0.75,
   dataset: lift.hdf5, episodes: 120, windows: 2568, parameters: 1968644}
