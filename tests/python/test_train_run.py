@@ -119,3 +119,26 @@ def test_time_limit_exports_early_and_resume_finishes_the_schedule(demos, tmp_pa
     assert summary["steps"] < 12 and summary["total_steps"] == 12
     assert os.path.exists(os.path.join(out, "weights.safetensors"))
     assert main(args + ["--resume"])["steps"] == 12
+
+
+def test_resume_with_more_steps_is_a_warm_restart(demos, tmp_path):
+    """scripts/train-all.sh's "2000,5000": a finished schedule resumed with a larger --steps goes on
+    from its checkpoint on the new cosine schedule, so the LR comes back up from 0 and decays again."""
+    out = str(tmp_path / "warm")
+    args = ["--data", demos, "--modality", "state", "--out", out, "--batch-size", "4", "--log-every", "1",
+            "--warmup-steps", "0"] + COMMON
+    assert main(args + ["--steps", "6"])["steps"] == 6
+    first = torch.load(os.path.join(out, "checkpoint.pt"))
+    assert main(args + ["--steps", "12", "--resume"])["steps"] == 12
+    with open(os.path.join(out, "train_log.csv")) as f:
+        rows = [(int(r["step"]), float(r["lr"])) for r in csv.DictReader(f)]
+    assert [s for s, _ in rows] == list(range(1, 13))  # one log, the first run's rows kept
+    lr = dict(rows)
+    assert lr[6] == 0.0  # the first schedule ran out
+    # the new schedule picks up at step 7 of 12 of its cosine, back up from 0, and decays to 0
+    assert lr[7] == pytest.approx(1e-4 * 0.5 * (1 + np.cos(np.pi * 7 / 12)), rel=1e-3)
+    assert lr[7] > lr[9] > lr[11] > lr[12] == 0.0
+    second = torch.load(os.path.join(out, "checkpoint.pt"))
+    assert first["step"] == 6 and second["step"] == 12 and second["args"]["total_steps"] == 12
+    with open(os.path.join(out, "expert.yaml")) as f:
+        assert yaml.safe_load(f)["training"]["steps"] == 12
