@@ -29,14 +29,17 @@ mkdir -p "$runs/data" "$runs/train"
 # lift_rgb gets a warm restart to 5000: at 2000 its loss was still falling and its first chunk
 # landed a median 6.6 cm from the cube (the probe, docs/training.md) against lift_pc's 1.0 cm;
 # at 5000 it lands 1.0 cm from it.
+# stack_rgb and stack_pc get the same warm restart, to 6000: stack_rgb's chunk went from 10.6 cm
+# to 6.3 cm from the red cube and its picks from 2 to 29 of 350 episodes; stack_pc's probe did
+# not move (9.5 -> 10.1 cm; docs/training.md, docs/results.md).
 # name        task   modality    cameras      steps
 experts=(
   "lift_state  lift  state      -            4000"
   "lift_pc     lift  pointcloud front,side   3000"
   "lift_rgb    lift  rgb        front,wrist  2000,5000"
   "stack_state stack state      -            2000"
-  "stack_pc    stack pointcloud front,side   3000"
-  "stack_rgb   stack rgb        front,wrist  2000"
+  "stack_pc    stack pointcloud front,side   3000,6000"
+  "stack_rgb   stack rgb        front,wrist  2000,6000"
 )
 
 wanted=("$@")

@@ -49,5 +49,5 @@ normalization:
     min: [-0.10315101593732834, -0.10479416698217392, 0.009954960085451603, 0.04128223657608032]
     max: [0.10526790469884872, 0.10253873467445374, 0.23981468379497528, 0.07999999821186066]
   extra: {}
-training: {steps: 3000, total_steps: 3000, batch_size: 64, seed: 0, lr: 0.0001, warmup_steps: 300, ema_power: 0.75,
+training: {steps: 6000, total_steps: 6000, batch_size: 64, seed: 0, lr: 0.0001, warmup_steps: 300, ema_power: 0.75,
   dataset: stack.hdf5, episodes: 200, windows: 10194, parameters: 1591396}
