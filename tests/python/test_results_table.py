@@ -64,3 +64,64 @@ def test_subgoal_counts_the_first_stage_and_leaves_older_cells_empty(tmp_path):
     assert success == ("| nominal | 0/10 (0%) [0, 10] | 1/10 (10%) [0, 20] | 1/10 (10%) [0, 20] | +0 |")
     pick = results_table.table(cells, subgoal=True).splitlines()[2]
     assert pick == "| nominal | 4/10 (40%) [17, 69] |  |  |  |"
+
+
+def rollout(path, seeds, wins, subgoals=None):
+    """A rollout JSON with per-episode records: episode seed s succeeded iff s is in wins."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    per = [{"seed": s, "success": s in wins, "subgoal": s in (subgoals or wins)} for s in seeds]
+    k, n = sum(e["success"] for e in per), len(per)
+    g = sum(e["subgoal"] for e in per)
+    path.write_text(json.dumps({"successes": k, "episodes": n, "success_rate": k / n, "subgoals": g,
+                                "success_rate_wilson95": list(results_table.wilson(k, n)),
+                                "subgoal_rate_wilson95": list(results_table.wilson(g, n)),
+                                "per_episode": per}))
+
+
+def test_wilson_matches_omnid_sim():
+    # docs/results/lift/nominal/lift_pc.json: omnid-sim's interval for 24 of 50.
+    lo, hi = results_table.wilson(24, 50)
+    assert abs(lo - 0.347971) < 1e-6 and abs(hi - 0.614883) < 1e-6
+    assert results_table.wilson(0, 50)[0] < 1e-12
+    assert results_table.wilson(0, 0) == (0.0, 1.0)
+
+
+def test_folders_on_other_seeds_are_pooled_and_an_overlap_is_refused(tmp_path):
+    a, b = tmp_path / "s100", tmp_path / "s200"
+    rollout(a / "nominal" / "pc.json", range(100, 110), {100, 101, 102})
+    rollout(b / "nominal" / "pc.json", range(200, 210), {200})
+    rollout(a / "nominal" / "composed.json", range(100, 110), {100, 101, 102, 103, 104})
+    cells = results_table.pool([str(a), str(b)])
+    pc = cells[("nominal", "pc")]
+    assert (pc["successes"], pc["episodes"], len(pc["per_episode"])) == (4, 20, 20)
+    assert pc["success_rate_wilson95"] == list(results_table.wilson(4, 20))
+    # A cell only one folder has is kept as it is.
+    assert cells[("nominal", "composed")]["episodes"] == 10
+    rollout(tmp_path / "again" / "nominal" / "pc.json", range(105, 115), set())
+    try:
+        results_table.pool([str(a), str(tmp_path / "again")])
+    except ValueError as e:
+        assert "repeats episode seed 105" in str(e) and "nominal/pc.json" in str(e)
+    else:
+        raise AssertionError("overlapping seeds were pooled")
+    assert results_table.main([str(a), str(tmp_path / "again")]) == 1
+
+
+def test_paired_compares_episode_by_episode_with_the_best_single(tmp_path, capsys):
+    seeds = range(20)
+    # The best single expert wins seeds 0-9; the composition wins 0-7 and 10-19 (10 won only by it,
+    # 2 only by the expert): exact two-sided sign test over 12 discordant pairs.
+    rollout(tmp_path / "nominal" / "rgb.json", seeds, set(range(10)))
+    rollout(tmp_path / "nominal" / "pc.json", seeds, set(range(5)))
+    rollout(tmp_path / "nominal" / "composed.json", seeds, set(range(8)) | set(range(10, 20)))
+    w, l, p = results_table.mcnemar(json.loads((tmp_path / "nominal" / "composed.json").read_text()),
+                                    json.loads((tmp_path / "nominal" / "rgb.json").read_text()))
+    assert (w, l) == (10, 2)
+    assert abs(p - 2 * (1 + 12 + 66) / 2 ** 12) < 1e-12
+    assert results_table.main([str(tmp_path), "--paired"]) == 0
+    out = capsys.readouterr().out
+    assert "| +40.0 (10:2, p 0.039) |" in out
+    # Without per-episode records there is nothing to pair: the gain alone.
+    cell(tmp_path / "plain" / "nominal" / "pc.json", 5, 10)
+    cell(tmp_path / "plain" / "nominal" / "composed.json", 6, 10)
+    assert "| +10.0 |" in results_table.table(results_table.load(str(tmp_path / "plain")), paired=True)
