@@ -7,6 +7,7 @@
 #   OMNID_RESULTS_EPISODES=20 OMNID_RESULTS_VARIANTS="nominal camera_shift" scripts/results.sh
 #   OMNID_RESULTS_TASK=stack OMNID_RESULTS_PARALLEL=4 scripts/results.sh
 #   scripts/results.sh lift_pc composed      # only these columns
+#   OMNID_RESULTS_SAMPLER=ddim:50 scripts/results.sh   # every cell with this sampler
 #
 # Resumable: a cell whose JSON exists is kept (delete it to rerun). Cells go to
 # runs/results/<task>/<variant>/<column>.json; at the end the table is printed
@@ -21,6 +22,7 @@ task="${OMNID_RESULTS_TASK:-lift}"
 episodes="${OMNID_RESULTS_EPISODES:-50}"
 seed="${OMNID_RESULTS_SEED:-20000}"
 parallel="${OMNID_RESULTS_PARALLEL:-2}"   # episodes in flight; a cell's result does not depend on it
+sampler="${OMNID_RESULTS_SAMPLER:-}"      # e.g. ddim:50; empty: each policy's own sampler
 variants=(${OMNID_RESULTS_VARIANTS:-nominal background lighting camera_shift distractors object_color depth_noise})
 out="${OMNID_RESULTS_DIR:-$root/runs/results}/$task"
 [ -x "$build/bin/omnid-server" ] || bash scripts/build.sh
@@ -48,6 +50,7 @@ for v in "${variants[@]}"; do
     if [ -f "$f" ]; then echo "[$n/$total] $v $c: kept $f"; continue; fi
     args=(--task "$task" --variant "$v" --episodes "$episodes" --seed "$seed" --parallel "$parallel" --quiet
           --server "127.0.0.1:$port")
+    [ -n "$sampler" ] && args+=(--sampler "$sampler")
     case "$c" in
       composed) args+=(--policy "$task") ;;
       gated) args+=(--policy "${task}_gated") ;;

@@ -10,5 +10,7 @@ profiles:
   rgb_only: {lift_rgb: 1.0}
   pc_only: {lift_pc: 1.0}
   state_only: {lift_state: 1.0}
-sampler: {kind: ddim, steps: 10}
+# 50 DDIM steps: the step count with the best success of the experts alone and composed on nominal
+# (5 to 100 steps, seeds 20000-20049, scripts/sampler-steps.sh; docs/results.md).
+sampler: {kind: ddim, steps: 50}
 composition: convex

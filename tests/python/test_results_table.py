@@ -125,3 +125,24 @@ def test_paired_compares_episode_by_episode_with_the_best_single(tmp_path, capsy
     cell(tmp_path / "plain" / "nominal" / "pc.json", 5, 10)
     cell(tmp_path / "plain" / "nominal" / "composed.json", 6, 10)
     assert "| +10.0 |" in results_table.table(results_table.load(str(tmp_path / "plain")), paired=True)
+
+
+def test_sampler_steps_rows_are_step_counts_in_order_and_other_variants_are_ignored(tmp_path, capsys):
+    from omnid_train import sampler_steps
+
+    cell(tmp_path / "ddim50" / "lift" / "nominal" / "lift_pc.json", 30, 50)
+    cell(tmp_path / "ddim50" / "lift" / "nominal" / "composed.json", 44, 50)
+    cell(tmp_path / "ddim10" / "lift" / "nominal" / "lift_pc.json", 25, 50)
+    cell(tmp_path / "ddim10" / "lift" / "nominal" / "composed.json", 34, 50)
+    cell(tmp_path / "ddim10" / "lift" / "lighting" / "lift_pc.json", 1, 50)  # another variant
+    cell(tmp_path / "ddim20" / "stack" / "nominal" / "stack_pc.json", 2, 50)  # another task
+    (tmp_path / "notes").mkdir()  # not a ddim<K> folder
+    png = tmp_path / "steps.png"
+    assert sampler_steps.main([str(tmp_path), "--png", str(png)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "| DDIM steps | lift_pc | composed |"
+    # 10 before 50 (numeric order, not the folders' names), and no ddim20 row: it has no lift.
+    assert lines[2] == "| 10 | 25/50 (50%) [40, 60] | 34/50 (68%) [58, 78] |"
+    assert lines[3] == "| 50 | 30/50 (60%) [50, 70] | 44/50 (88%) [78, 98] |"
+    assert len(lines) == 4 and png.stat().st_size > 1000
+    assert sampler_steps.main([str(tmp_path), "--variant", "background"]) == 1
