@@ -1,10 +1,11 @@
 # lift: three experts trained by scripts/train-all.sh on the same 120 scripted demonstrations.
-# Default weights from the sweep lift_pc vs lift_rgb (lift_state 0) in docs/results.md: 0.5 / 0.5 had
-# the best mean success over the five variants whose depth is clean (grid 0.1, 50 episodes a point,
-# seeds 20000-20049). Under distractors and depth noise lift_rgb alone is best: lift_gated.
+# Default weights from the sweep lift_pc vs lift_rgb (lift_state 0) at 50 DDIM steps in
+# docs/results.md: lift_pc 0.4 / lift_rgb 0.6 had the best mean success over the five variants whose
+# depth is clean (grid 0.1, 50 episodes a point, seeds 20000-20049). Under distractors and depth
+# noise lift_rgb alone is best: lift_gated.
 name: lift
 experts: [lift_rgb, lift_pc, lift_state]
-weights: {lift_rgb: 0.5, lift_pc: 0.5, lift_state: 0.0}
+weights: {lift_rgb: 0.6, lift_pc: 0.4, lift_state: 0.0}
 profiles:
   vision: {lift_rgb: 0.5, lift_pc: 0.5}
   rgb_only: {lift_rgb: 1.0}

@@ -146,3 +146,15 @@ def test_sampler_steps_rows_are_step_counts_in_order_and_other_variants_are_igno
     assert lines[3] == "| 50 | 30/50 (60%) [50, 70] | 44/50 (88%) [78, 98] |"
     assert len(lines) == 4 and png.stat().st_size > 1000
     assert sampler_steps.main([str(tmp_path), "--variant", "background"]) == 1
+
+
+def test_composed_variants_are_combined_columns_not_single_experts(tmp_path):
+    cell(tmp_path / "nominal" / "lift_pc.json", 20, 50)
+    cell(tmp_path / "nominal" / "lift_rgb.json", 25, 50)
+    cell(tmp_path / "nominal" / "composed.json", 30, 50)
+    cell(tmp_path / "nominal" / "composed_w0.5.json", 40, 50)  # would be the "best single" if single
+    cell(tmp_path / "nominal" / "gated.json", 35, 50)
+    lines = results_table.table(results_table.load(str(tmp_path))).splitlines()
+    assert lines[0] == ("| variant | lift_pc | lift_rgb | composed | composed_w0.5 | gated | composed - best single |"
+                        " composed_w0.5 - best single | gated - best single |")
+    assert lines[2].endswith("| +10 | +30 | +20 |")

@@ -5,7 +5,8 @@
 
 Reads <dir>/<variant>/<column>.json (omnid-sim rollout JSON). Each cell is successes/episodes, the
 rate in percent and its Wilson 95% interval. The last two columns compare the composed (and gated)
-policy with the best single expert of the same row, in percentage points. With --subgoal the
+policy with the best single expert of the same row, in percentage points; a column named
+composed_<x> or gated_<x> (the same policy with other weights, say) counts as combined too. With --subgoal the
 cells count the episodes that reached the task's first stage instead (omnid-sim's "subgoal":
 lift "grasp", stack "pick"); cells recorded before omnid-sim reported it stay empty.
 
@@ -27,6 +28,11 @@ import sys
 VARIANTS = ["nominal", "background", "lighting", "camera_shift", "distractors", "object_color",
             "depth_noise"]
 COMBINED = ["composed", "gated"]
+
+
+def is_combined(column):
+    """composed, gated, and their variants named <kind>_<anything> (composed_w0.5: other weights)."""
+    return any(column == c or column.startswith(c + "_") for c in COMBINED)
 
 
 def load(directory):
@@ -102,8 +108,11 @@ def mcnemar(a, b, subgoal=False):
 def order(cells):
     variants = [v for v in VARIANTS if any(k[0] == v for k in cells)]
     variants += sorted({k[0] for k in cells} - set(variants))
-    columns = sorted({k[1] for k in cells} - set(COMBINED))
-    columns += [c for c in COMBINED if any(k[1] == c for k in cells)]
+    names = {k[1] for k in cells}
+    columns = sorted(c for c in names if not is_combined(c))
+    for kind in COMBINED:  # composed first, then its variants, then gated and its variants
+        columns += [kind] if kind in names else []
+        columns += sorted(c for c in names if c.startswith(kind + "_"))
     return variants, columns
 
 
@@ -127,8 +136,8 @@ def cell_text(m):
 
 def table(cells, subgoal=False, paired=False):
     variants, columns = order(cells)
-    singles = [c for c in columns if c not in COMBINED]
-    combined = [c for c in columns if c in COMBINED]
+    singles = [c for c in columns if not is_combined(c)]
+    combined = [c for c in columns if is_combined(c)]
     head = ["variant"] + columns + ["%s - best single" % c for c in combined]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for v in variants:
