@@ -5,6 +5,7 @@
 #
 #   scripts/sampler-steps.sh                 # lift, nominal, seeds 20000-20049, 5 10 20 50 100 steps
 #   OMNID_STEPS_VARIANT=lighting scripts/sampler-steps.sh 10 50
+#   OMNID_RESULTS_TASK=stack OMNID_STEPS_COLUMNS="stack_pc stack_rgb composed" scripts/sampler-steps.sh
 #
 # Resumable like results.sh (a cell whose JSON exists is kept). Cells go to
 # runs/sampler_steps/ddim<K>/<task>/<variant>/<column>.json.

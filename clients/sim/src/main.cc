@@ -377,7 +377,9 @@ int Rollout(const Args& a) {
       {"task", sim::TaskName(env.task)},
       {"variant", sim::VariantName(env.variant)},
       {"source", source_name},
-      {"sampler", a.Has("sampler") ? a.Get("sampler") : std::string(a.Has("server") ? "policy default" : "none")},
+      {"sampler", a.Has("sampler")  ? a.Get("sampler")
+                  : a.Has("server") ? std::string("policy default")
+                                    : std::string("none")},
       {"seed", opt.seed},
       {"episodes", static_cast<int>(s.episodes.size())},
       {"successes", s.successes},
