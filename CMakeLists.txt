@@ -39,6 +39,7 @@ find_package(yaml-cpp REQUIRED)
 find_package(prometheus-cpp CONFIG REQUIRED)
 find_package(nlohmann_json REQUIRED)
 find_package(SQLite3 REQUIRED)
+find_package(CLI11 CONFIG REQUIRED)
 
 if(OMNID_BUILD_TESTS)
   enable_testing()

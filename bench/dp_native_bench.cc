@@ -40,8 +40,9 @@ Timing measure(Fn&& fn, double min_time_s) {
   fn();  // warm-up
   std::vector<double> ms;
   const auto start = Clock::now();
-  while (ms.size() < 5 || (std::chrono::duration<double>(Clock::now() - start).count() < min_time_s &&
-                           ms.size() < 2000)) {
+  while (ms.size() < 5 ||
+         (std::chrono::duration<double>(Clock::now() - start).count() < min_time_s &&
+          ms.size() < 2000)) {
     const auto t0 = Clock::now();
     fn();
     ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
@@ -51,13 +52,16 @@ Timing measure(Fn&& fn, double min_time_s) {
 }
 
 // FLOPs of one row (multiply-add = 2), counted per GEMM.
-double conv1d(int in, int out, int k, int len) { return 2.0 * in * out * k * len; }
+double conv1d(int in, int out, int k, int len) {
+  return 2.0 * in * out * k * len;
+}
 
 double unet_flops(const ExpertConfig& c) {
   const auto& d = c.unet.down_dims;
   const int k = c.unet.kernel_size, levels = int(d.size());
   auto block = [&](int in, int out, int len) {
-    return conv1d(in, out, k, len) + conv1d(out, out, k, len) + (in != out ? conv1d(in, out, 1, len) : 0);
+    return conv1d(in, out, k, len) + conv1d(out, out, k, len) +
+           (in != out ? conv1d(in, out, 1, len) : 0);
   };
   double f = 0;
   int len = c.horizon, prev = c.action_dim;
@@ -124,7 +128,8 @@ double encode_flops(const ExpertConfig& c, int obs_dim) {
 // The GEMM peak module built with the same flags as the plugin library in use (gemm_peak.cc).
 using GemmFn = double (*)(int m, int k, int n, int threads, double min_time_s);
 GemmFn load_gemm(const std::string& isa) {
-  const std::string path = std::string(OMNID_BENCH_GEMM_DIR) + "/libomnid_bench_gemm_" + isa + ".so";
+  const std::string path =
+      std::string(OMNID_BENCH_GEMM_DIR) + "/libomnid_bench_gemm_" + isa + ".so";
   void* h = dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);
   if (h == nullptr) {
     std::cerr << "cannot open " << path << ": " << dlerror() << "\n";
@@ -157,11 +162,16 @@ int main(int argc, char** argv) {
       }
       return argv[++i];
     };
-    if (a == "--expert") dir = next();
-    else if (a == "--batches") batches = parse_list(next());
-    else if (a == "--min-time") min_time = std::stod(next());
-    else if (a == "--plugin") plugin = next();
-    else if (a == "--threads") setenv("OMNID_DP_NATIVE_THREADS", next().c_str(), 1);
+    if (a == "--expert")
+      dir = next();
+    else if (a == "--batches")
+      batches = parse_list(next());
+    else if (a == "--min-time")
+      min_time = std::stod(next());
+    else if (a == "--plugin")
+      plugin = next();
+    else if (a == "--threads")
+      setenv("OMNID_DP_NATIVE_THREADS", next().c_str(), 1);
     else {
       std::cerr << "usage: omnid-bench-expert --expert DIR [--batches 1,8,32,64] [--min-time S] "
                    "[--threads N] [--plugin PATH]\n";
@@ -253,8 +263,8 @@ int main(int argc, char** argv) {
       tensors.push_back(t);
     }
     std::vector<const char*> ids(size_t(b), "");
-    omnid_observation_batch obs{b, spec.n_obs_steps, int32_t(tensors.size()), tensors.data(),
-                                ids.data(), ids.data()};
+    omnid_observation_batch obs{
+        b, spec.n_obs_steps, int32_t(tensors.size()), tensors.data(), ids.data(), ids.data()};
     std::vector<float> cond(size_t(b * spec.cond_dim));
     const size_t chunk = size_t(spec.horizon * spec.action_dim);
     std::vector<float> x(size_t(b) * chunk), eps(x.size());
@@ -262,12 +272,16 @@ int main(int argc, char** argv) {
     for (auto& v : x) v = n01(rng);
     std::vector<int64_t> t(static_cast<size_t>(b));
     for (auto& v : t) v = int64_t(rng() % uint32_t(spec.schedule.num_train_timesteps));
-    const Timing enc = measure([&] {
-      if (!expert->Encode(obs, cond.data()).ok()) std::exit(1);
-    }, min_time);
-    const Timing step = measure([&] {
-      if (!expert->Predict(b, x.data(), t.data(), cond.data(), eps.data()).ok()) std::exit(1);
-    }, min_time);
+    const Timing enc = measure(
+        [&] {
+          if (!expert->Encode(obs, cond.data()).ok()) std::exit(1);
+        },
+        min_time);
+    const Timing step = measure(
+        [&] {
+          if (!expert->Predict(b, x.data(), t.data(), cond.data(), eps.data()).ok()) std::exit(1);
+        },
+        min_time);
     const int used = int(std::min<int64_t>(threads, b));
     results.push_back({b, used, enc, step});
   }
@@ -277,30 +291,35 @@ int main(int argc, char** argv) {
     const auto& [b, used, enc, step] = results[bi];
     const double peak = used > 1 ? peakn : peak1;
     // encode hands images and point clouds (row x step x camera) to the threads; low-dim is serial.
-    const int64_t enc_tasks = (cfg.has_rgb() ? int64_t(cfg.cameras.size()) : cfg.has_points() ? 1 : 0) *
+    const int64_t enc_tasks = (cfg.has_rgb()      ? int64_t(cfg.cameras.size())
+                               : cfg.has_points() ? 1
+                                                  : 0) *
                               b * cfg.n_obs_steps;
     const double enc_peak = std::min<int64_t>(threads, enc_tasks) > 1 ? peakn : peak1;
     const double step_rate = step_flops * double(b) / (step.min_ms * 1e-3) / 1e9;
     const double enc_rate = enc_flops * double(b) / (enc.min_ms * 1e-3) / 1e9;
     char buf[640];
-    std::snprintf(buf, sizeof(buf),
-                  "%s    {\"batch\": %ld, \"threads\": %d, \"encode_ms\": {\"min\": %.4f, \"median\": %.4f},"
-                  " \"step_ms\": {\"min\": %.4f, \"median\": %.4f}, \"step_gflops\": %.3f,"
-                  " \"step_peak_fraction\": %.3f, \"encode_gflops\": %.3f, \"encode_peak_fraction\": %.3f}",
-                  bi ? ",\n" : "", long(b), used, enc.min_ms, enc.median_ms, step.min_ms,
-                  step.median_ms, step_rate, step_rate / peak, enc_rate, enc_rate / enc_peak);
+    std::snprintf(
+        buf, sizeof(buf),
+        "%s    {\"batch\": %ld, \"threads\": %d, \"encode_ms\": {\"min\": %.4f, \"median\": %.4f},"
+        " \"step_ms\": {\"min\": %.4f, \"median\": %.4f}, \"step_gflops\": %.3f,"
+        " \"step_peak_fraction\": %.3f, \"encode_gflops\": %.3f, \"encode_peak_fraction\": %.3f}",
+        bi ? ",\n" : "", long(b), used, enc.min_ms, enc.median_ms, step.min_ms, step.median_ms,
+        step_rate, step_rate / peak, enc_rate, enc_rate / enc_peak);
     rows << buf;
   }
   char peaks[128];
   if (threads > 1)
-    std::snprintf(peaks, sizeof(peaks), "{\"threads_1\": %.3f, \"threads_%d\": %.3f}", peak1, threads, peakn);
+    std::snprintf(peaks, sizeof(peaks), "{\"threads_1\": %.3f, \"threads_%d\": %.3f}", peak1,
+                  threads, peakn);
   else
     std::snprintf(peaks, sizeof(peaks), "{\"threads_1\": %.3f}", peak1);
   std::printf(
-      "{\n  \"expert\": \"%s\", \"modality\": \"%s\", \"isa\": \"%s\", \"cond_dim\": %d, \"obs_dim\": %d,\n"
+      "{\n  \"expert\": \"%s\", \"modality\": \"%s\", \"isa\": \"%s\", \"cond_dim\": %d, "
+      "\"obs_dim\": %d,\n"
       "  \"step_mflop_per_row\": %.3f, \"encode_mflop_per_row\": %.3f,\n"
       "  \"gemm_peak_gflops\": %s,\n  \"rows\": [\n%s\n  ]\n}\n",
-      dir.c_str(), spec.modality.c_str(), isa.c_str(), spec.cond_dim, obs_dim, step_flops / 1e6, enc_flops / 1e6,
-      peaks, rows.str().c_str());
+      dir.c_str(), spec.modality.c_str(), isa.c_str(), spec.cond_dim, obs_dim, step_flops / 1e6,
+      enc_flops / 1e6, peaks, rows.str().c_str());
   return 0;
 }

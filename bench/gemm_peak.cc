@@ -24,8 +24,8 @@ extern "C" __attribute__((visibility("default"))) double omnid_bench_gemm_gflops
   using Clock = std::chrono::steady_clock;
   double best = 1e30;
   const auto start = Clock::now();
-  for (int it = 0; it < 6 || std::chrono::duration<double>(Clock::now() - start).count() < min_time_s;
-       ++it) {
+  for (int it = 0;
+       it < 6 || std::chrono::duration<double>(Clock::now() - start).count() < min_time_s; ++it) {
     const auto t0 = Clock::now();
     std::vector<std::thread> ts;
     for (int i = 1; i < threads; ++i) ts.emplace_back(run, i);

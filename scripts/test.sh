@@ -8,6 +8,8 @@ export OMNID_BUILD_DIR="${OMNID_BUILD_DIR:-$root/build}"
 
 echo "== install dependencies"
 bash scripts/install-deps.sh
+echo "== format (clang-format --check)"
+bash scripts/format.sh --check
 echo "== build ($OMNID_BUILD_DIR)"
 bash scripts/build.sh
 echo "== ctest"

@@ -6,6 +6,7 @@
 #
 #   scripts/train-all.sh                 # everything
 #   scripts/train-all.sh lift_pc lift_rgb   # only these experts
+#   scripts/train-all.sh --demos-only       # only the demonstrations (runs/data/<task>.hdf5)
 #   OMNID_TRAIN_JOBS=2 OMNID_TIME_LIMIT_MIN=60 scripts/train-all.sh   # two at a time, 60 min each per run
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -19,7 +20,7 @@ lift_demos="${OMNID_DEMOS:-120}"
 stack_demos="${OMNID_DEMOS:-200}"
 jobs="${OMNID_TRAIN_JOBS:-1}"
 limit="${OMNID_TIME_LIMIT_MIN:-90}"
-threads=$(( $(nproc) / jobs )); [ "$threads" -ge 1 ] || threads=1
+threads="${OMNID_TRAIN_THREADS:-$(( $(nproc) / jobs ))}"; [ "$threads" -ge 1 ] || threads=1
 mkdir -p "$runs/data" "$runs/train"
 
 # Steps are below omnid_train's defaults so that all six experts train in one working day on the
@@ -32,6 +33,8 @@ mkdir -p "$runs/data" "$runs/train"
 # stack_rgb and stack_pc get the same warm restart, to 6000: stack_rgb's chunk went from 10.6 cm
 # to 6.3 cm from the red cube and its picks from 2 to 29 of 350 episodes; stack_pc's probe did
 # not move (9.5 -> 10.1 cm; docs/training.md, docs/results.md).
+# lift_bev and stack_bev: OmniD's BEV encoder over all three views (docs/training.md, "BEV
+# expert"), batch 32 (omnid_train's bev default).
 # name        task   modality    cameras      steps
 experts=(
   "lift_state  lift  state      -            4000"
@@ -40,14 +43,29 @@ experts=(
   "stack_state stack state      -            2000"
   "stack_pc    stack pointcloud front,side   3000,6000"
   "stack_rgb   stack rgb        front,wrist  2000,6000"
+  "lift_bev    lift  bev        front,side,wrist  3000"
+  "stack_bev   stack bev        front,side,wrist  3000"
 )
 
+demos_only=0
+if [ "${1:-}" = "--demos-only" ]; then demos_only=1; shift; fi
 wanted=("$@")
 want() { [ ${#wanted[@]} -eq 0 ] && return 0; for w in "${wanted[@]}"; do [ "$w" = "$1" ] && return 0; done; return 1; }
 
 [ -x "$build/bin/omnid-sim" ] || bash scripts/build.sh
 
+task_wanted() {  # a task whose demos some wanted expert (or --demos-only) needs
+  [ "$demos_only" = 1 ] && return 0
+  local e name task rest
+  for e in "${experts[@]}"; do
+    read -r name task rest <<< "$e"
+    [ "$task" = "$1" ] && want "$name" && return 0
+  done
+  return 1
+}
+
 for task in lift stack; do
+  task_wanted "$task" || continue
   f="$runs/data/$task.hdf5"
   n="${task}_demos"; n="${!n}"
   if [ ! -f "$f" ]; then
@@ -56,6 +74,8 @@ for task in lift stack; do
     mv "$f.tmp" "$f"
   fi
 done
+
+[ "$demos_only" = 1 ] && exit 0
 
 last_step() {
   [ -f "$1/train_log.csv" ] || { echo 0; return; }

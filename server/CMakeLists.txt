@@ -2,16 +2,26 @@
 add_library(omnid_server_core STATIC
   config/server_config.cc
   plugin/plugin_library.cc
+  plugin/plugin_object.cc
   plugin/expert.cc
+  plugin/gate.cc
   engine/composer.cc
   engine/scheduler.cc
+  engine/sampler.cc
   engine/observation.cc
   engine/policy.cc
-  engine/engine.cc
+  engine/weights.cc
+  engine/planner.cc
+  engine/input_batch.cc
+  engine/batcher.cc
+  engine/encode_stage.cc
+  engine/tick.cc
   metrics/metrics.cc
   experiment/experiment.cc
   experiment/outcome_store.cc
-  service/policy_service.cc)
+  service/mapping.cc
+  service/policy_service.cc
+  service/server_state.cc)
 target_include_directories(omnid_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
                                                     ${CMAKE_SOURCE_DIR}/plugins/sdk)
 target_link_libraries(omnid_server_core PUBLIC
@@ -22,5 +32,5 @@ target_link_libraries(omnid_server_core PUBLIC
 omnid_warnings(omnid_server_core)
 
 add_executable(omnid-server main.cc)
-target_link_libraries(omnid-server PRIVATE omnid_server_core gRPC::grpc++_reflection)
+target_link_libraries(omnid-server PRIVATE omnid_server_core gRPC::grpc++_reflection CLI11::CLI11)
 omnid_warnings(omnid-server)

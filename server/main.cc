@@ -6,30 +6,18 @@
 #include <grpcpp/health_check_service_interface.h>
 #include <signal.h>
 
-#include <cstdio>
+#include <CLI/CLI.hpp>
 #include <filesystem>
 #include <iostream>
-#include <map>
 #include <string>
-#include <unistd.h>
 
 #include "config/server_config.h"
-#include "engine/engine.h"
-#include "engine/policy.h"
-#include "experiment/experiment.h"
+#include "engine/batcher.h"
 #include "metrics/metrics.h"
 #include "service/policy_service.h"
+#include "service/server_state.h"
 
 namespace {
-
-void Usage() {
-  std::cerr << "usage: omnid-server --config FILE [--listen HOST:PORT] [--metrics-listen HOST:PORT]\n"
-               "                    [--no-batching] [--max-batch N]\n"
-               "  --listen          gRPC address (overrides server.yaml's listen; port 0 picks one)\n"
-               "  --metrics-listen  Prometheus /metrics address (overrides metrics_listen; '' disables)\n"
-               "  --no-batching     one request at a time (batching.enabled: false), the baseline\n"
-               "  --max-batch N     overrides batching.max_batch\n";
-}
 
 // The folder of this executable, to find plugins built beside it (build/bin -> build/plugins).
 std::string ExeDir() {
@@ -38,54 +26,72 @@ std::string ExeDir() {
   return ec ? std::string(".") : p.parent_path().string();
 }
 
+struct Options {
+  std::string config, listen, metrics_listen;
+  bool no_batching = false;
+  int max_batch = 0;
+};
+
+int ParseOptions(int argc, char** argv, Options* o, CLI::App* app) {
+  app->add_option("--config", o->config, "server.yaml")->required();
+  app->add_option("--listen", o->listen,
+                  "gRPC address (overrides server.yaml's listen; port 0 picks one)");
+  app->add_option("--metrics-listen", o->metrics_listen,
+                  "Prometheus /metrics address (overrides metrics_listen; '' disables)");
+  app->add_flag("--no-batching", o->no_batching,
+                "one request at a time (batching.enabled: false), the baseline");
+  app->add_option("--max-batch", o->max_batch, "overrides batching.max_batch")
+      ->check(CLI::PositiveNumber);
+  try {
+    app->parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app->exit(e) == 0 ? 0 : 2;
+  }
+  return -1;
+}
+
+// Serves until SIGTERM or SIGINT; SIGHUP reloads the configuration.
+void ServeUntilSignal(omnid::ServerState& state, const sigset_t& signals) {
+  for (;;) {
+    int sig = 0;
+    sigwait(&signals, &sig);
+    if (sig != SIGHUP) {
+      std::cout << "omnid-server: signal " << sig << ", draining" << std::endl;
+      return;
+    }
+    const omnid::Status s = state.Reload();
+    if (s.ok())
+      std::cout << "omnid-server: reloaded, generation " << state.generation_id() << std::endl;
+    else
+      std::cerr << "omnid-server: reload failed, generation " << state.generation_id()
+                << " keeps serving: " << s.message() << std::endl;
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string config_path, listen, metrics_listen;
-  bool listen_set = false, metrics_set = false, no_batching = false;
-  int max_batch = 0;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    auto value = [&](const char* flag) -> std::string {
-      if (i + 1 >= argc) {
-        std::cerr << "omnid-server: " << flag << " needs a value\n";
-        std::exit(2);
-      }
-      return argv[++i];
-    };
-    if (a == "--config") config_path = value("--config");
-    else if (a == "--listen") listen = value("--listen"), listen_set = true;
-    else if (a == "--metrics-listen") metrics_listen = value("--metrics-listen"), metrics_set = true;
-    else if (a == "--no-batching") no_batching = true;
-    else if (a == "--max-batch") max_batch = std::atoi(value("--max-batch").c_str());
-    else if (a == "--help" || a == "-h") return Usage(), 0;
-    else {
-      std::cerr << "omnid-server: unknown argument '" << a << "'\n";
-      Usage();
-      return 2;
-    }
-  }
-  if (config_path.empty()) {
-    Usage();
-    return 2;
-  }
-
+  Options opt;
+  CLI::App app{"omnid-server: serves composable robot diffusion policies over gRPC"};
+  if (int rc = ParseOptions(argc, argv, &opt, &app); rc >= 0) return rc;
   omnid::ServerConfig config;
-  if (omnid::Status s = omnid::LoadServerConfig(config_path, &config); !s.ok()) {
+  if (omnid::Status s = omnid::LoadServerConfig(opt.config, &config); !s.ok()) {
     std::cerr << "omnid-server: bad configuration: " << s.message() << "\n";
     return 2;
   }
-  if (listen_set) config.listen = listen;
-  if (metrics_set) config.metrics_listen = metrics_listen;
-  if (no_batching) config.batching.enabled = false;
-  if (max_batch > 0) config.batching.max_batch = max_batch;
-  config.plugin_dirs.push_back((std::filesystem::path(ExeDir()) / ".." / "plugins").lexically_normal().string());
+  if (app.count("--listen")) config.listen = opt.listen;
+  if (app.count("--metrics-listen")) config.metrics_listen = opt.metrics_listen;
+  if (opt.no_batching) config.batching.enabled = false;
+  if (opt.max_batch > 0) config.batching.max_batch = opt.max_batch;
+  config.plugin_dirs.push_back(
+      (std::filesystem::path(ExeDir()) / ".." / "plugins").lexically_normal().string());
 
   // Signals are taken by one thread with sigwait; every other thread has them blocked.
   sigset_t signals;
   sigemptyset(&signals);
   sigaddset(&signals, SIGTERM);
   sigaddset(&signals, SIGINT);
+  sigaddset(&signals, SIGHUP);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
 
   omnid::Metrics metrics;
@@ -93,85 +99,57 @@ int main(int argc, char** argv) {
   try {
     metrics_port = metrics.Serve(config.metrics_listen);
   } catch (const std::exception& e) {
-    std::cerr << "omnid-server: cannot serve metrics on " << config.metrics_listen << ": " << e.what() << "\n";
+    std::cerr << "omnid-server: cannot serve metrics on " << config.metrics_listen << ": "
+              << e.what() << "\n";
     return 1;
   }
-  omnid::Engine engine(config.batching, config.limits, config.threads, &metrics);
-  omnid::PolicyService service(&engine);
+  omnid::Batcher batcher(config.batching, config.limits, config.threads, &metrics);
+  omnid::ServerState state(config, opt.config, &metrics, &batcher);
+  // Everything the service reads is in place before the port opens.
+  if (omnid::Status s = state.Start(); !s.ok()) {
+    std::cerr << "omnid-server: " << s.message() << "\n";
+    batcher.Stop();
+    return 1;
+  }
+  for (const auto& name : batcher.generation()->Names())
+    std::cout << "omnid-server: loaded policy '" << name << "'\n";
+  omnid::PolicyService service(&batcher);
+  service.SetExperimentHandlers(state.Handlers());
 
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
   int port = 0;
   builder.AddListeningPort(config.listen, grpc::InsecureServerCredentials(), &port);
-  // The transport accepts somewhat more than the limit so oversized requests get a clear
-  // INVALID_ARGUMENT from the engine rather than a bare transport error.
-  const long long transport_max = std::min<long long>(config.limits.max_request_bytes * 2 + (1 << 20), INT32_MAX);
-  builder.SetMaxReceiveMessageSize(int(transport_max));
+  // The transport refuses messages over the limit itself, before they are buffered whole.
+  builder.SetMaxReceiveMessageSize(
+      int(std::min<long long>(config.limits.max_request_bytes, INT32_MAX)));
   builder.RegisterService(&service);
   std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
   if (server == nullptr || port == 0) {
     std::cerr << "omnid-server: cannot listen on " << config.listen << "\n";
+    batcher.Stop();
     return 1;
   }
+  // Policies are loaded before the port opens, so the server is SERVING from its first call.
   auto* health = server->GetHealthCheckService();
-  const std::string service_name = omnid::v1::PolicyService::service_full_name();
-  health->SetServingStatus(false);
-  health->SetServingStatus(service_name, false);
+  health->SetServingStatus(omnid::v1::PolicyService::service_full_name(), true);
+  health->SetServingStatus(true);
   const std::string host = config.listen.substr(0, config.listen.rfind(':'));
   std::cout << "omnid-server: listening on " << host << ":" << port;
-  if (metrics_port > 0) std::cout << ", metrics on " << config.metrics_listen.substr(0, config.metrics_listen.rfind(':')) << ":" << metrics_port;
+  if (metrics_port > 0)
+    std::cout << ", metrics on "
+              << config.metrics_listen.substr(0, config.metrics_listen.rfind(':')) << ":"
+              << metrics_port;
   std::cout << std::endl;
-
-  std::map<std::string, std::shared_ptr<omnid::Policy>> policies;
-  for (const auto& pc : config.policies) {
-    std::shared_ptr<omnid::Policy> p;
-    if (omnid::Status s = omnid::Policy::Load(pc, config.plugin_dirs, &p); !s.ok()) {
-      std::cerr << "omnid-server: cannot load policy from " << pc.file << ": " << s.message() << "\n";
-      server->Shutdown(std::chrono::system_clock::now());
-      engine.Stop();
-      return 1;
-    }
-    std::cout << "omnid-server: loaded policy '" << p->name() << "' (" << p->num_experts() << " experts)" << std::endl;
-    policies[p->name()] = std::move(p);
-  }
-  std::unique_ptr<omnid::ExperimentRegistry> experiments;
-  if (omnid::Status s = omnid::ExperimentRegistry::Create(config.experiment_files, config.outcomes_db, policies,
-                                                          &metrics, &experiments);
-      !s.ok()) {
-    std::cerr << "omnid-server: cannot load experiments: " << s.message() << "\n";
-    server->Shutdown(std::chrono::system_clock::now());
-    engine.Stop();
-    return 1;
-  }
-  if (!config.experiment_files.empty()) {
-    omnid::ExperimentRegistry* reg = experiments.get();
-    engine.SetArmResolver([reg](const omnid::Policy& p, const omnid::v1::PredictRequest& r, bool* in_arm,
-                                std::vector<float>* w, std::string* e, std::string* a) {
-      return reg->ResolveArm(p, r, in_arm, w, e, a);
-    });
-    omnid::ExperimentHandlers h;
-    h.report = [reg](const auto& r, auto* out) { return reg->ReportOutcome(r, out); };
-    h.get = [reg](const auto& r, auto* out) { return reg->GetExperiment(r, out); };
-    h.latency = [reg](const std::string& e, const std::string& a, double ms) { reg->RecordLatency(e, a, ms); };
-    service.SetExperimentHandlers(std::move(h));
-    std::cout << "omnid-server: " << config.experiment_files.size() << " experiments, outcomes in "
-              << (config.outcomes_db.empty() ? std::string("memory") : config.outcomes_db) << std::endl;
-  }
-  metrics.PoliciesLoaded(int(policies.size()));
-  engine.SetPolicies(std::move(policies));
-  health->SetServingStatus(service_name, true);
-  health->SetServingStatus(true);
   std::cout << "omnid-server: serving" << std::endl;
 
-  int sig = 0;
-  sigwait(&signals, &sig);
-  std::cout << "omnid-server: signal " << sig << ", draining" << std::endl;
+  ServeUntilSignal(state, signals);
   health->SetServingStatus(false);
   const auto drain = std::chrono::system_clock::now() +
                      std::chrono::milliseconds(int64_t(config.limits.drain_timeout_s * 1000));
   server->Shutdown(drain);
-  engine.Stop();
+  batcher.Stop();
   std::cout << "omnid-server: stopped" << std::endl;
   return 0;
 }

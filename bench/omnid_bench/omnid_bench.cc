@@ -18,8 +18,8 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
-#include <condition_variable>
 #include <cmath>
+#include <condition_variable>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -28,6 +28,9 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <optional>
 #include <random>
 #include <regex>
@@ -35,10 +38,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <nlohmann/json.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 
 #include "omnid/sim/env.h"
 #include "omnid/sim/server_source.h"
@@ -59,29 +58,31 @@ namespace client = omnid::client;
 #endif
 
 void Usage() {
-  std::cerr <<
-      "usage: omnid-bench --config SERVER_YAML [options]\n"
-      "  --policy NAME         policy to drive (default: the first the server lists)\n"
-      "  --robots LIST         robot counts, comma-separated (default 1,4,16,64)\n"
-      "  --duration S          measured seconds per (system, encoding, R) point (default 10)\n"
-      "  --warmup S            unmeasured seconds before each point (default 1)\n"
-      "  --systems LIST        of omnid,nobatch,torch (default all three)\n"
-      "  --encodings LIST      of raw,png (default raw,png)\n"
-      "  --sampler KIND:STEPS  e.g. ddim:10, ddpm:100 (default: the policy's)\n"
-      "  --mode stream|unary   one StreamPredict session per robot (default) or unary calls\n"
-      "  --period S            paced robots: each sends at most one request per S seconds (e.g. the\n"
-      "                        chunk's n_action_steps x dt), starts staggered over one period;\n"
-      "                        0 = back to back, closed loop at full speed (default)\n"
-      "  --seeds N             lift episodes rendered, cycled (default 4)\n"
-      "  --frames N            frames per episode (default 8)\n"
-      "  --max-batch N         passed to omnid-server\n"
-      "  --json FILE           also write the JSON here\n"
-      "  --plot FILE.png       throughput and p99 latency against R (matplotlib via --python)\n"
-      "  --server-bin PATH     omnid-server (default: beside this binary)\n"
-      "  --torch-server PATH   bench/torch_policy_server.py (default: from the source tree)\n"
-      "  --python PATH         interpreter for the PyTorch server and the plot (/usr/bin/python3)\n"
-      "  --pythonpath P        PYTHONPATH for it (default SRC/training:BUILD/python)\n"
-      "  --torch-threads N     torch.set_num_threads in the PyTorch server (default 2)\n";
+  std::cerr
+      << "usage: omnid-bench --config SERVER_YAML [options]\n"
+         "  --policy NAME         policy to drive (default: the first the server lists)\n"
+         "  --robots LIST         robot counts, comma-separated (default 1,4,16,64)\n"
+         "  --duration S          measured seconds per (system, encoding, R) point (default 10)\n"
+         "  --warmup S            unmeasured seconds before each point (default 1)\n"
+         "  --systems LIST        of omnid,nobatch,torch (default all three)\n"
+         "  --encodings LIST      of raw,png (default raw,png)\n"
+         "  --sampler KIND:STEPS  e.g. ddim:10, ddpm:100 (default: the policy's)\n"
+         "  --mode stream|unary   one StreamPredict session per robot (default) or unary calls\n"
+         "  --period S            paced robots: each sends at most one request per S seconds (e.g. "
+         "the\n"
+         "                        chunk's n_action_steps x dt), starts staggered over one period;\n"
+         "                        0 = back to back, closed loop at full speed (default)\n"
+         "  --seeds N             lift episodes rendered, cycled (default 4)\n"
+         "  --frames N            frames per episode (default 8)\n"
+         "  --max-batch N         passed to omnid-server\n"
+         "  --json FILE           also write the JSON here\n"
+         "  --plot FILE.png       throughput and p99 latency against R (matplotlib via --python)\n"
+         "  --server-bin PATH     omnid-server (default: beside this binary)\n"
+         "  --torch-server PATH   bench/torch_policy_server.py (default: from the source tree)\n"
+         "  --python PATH         interpreter for the PyTorch server and the plot "
+         "(/usr/bin/python3)\n"
+         "  --pythonpath P        PYTHONPATH for it (default SRC/training:BUILD/python)\n"
+         "  --torch-threads N     torch.set_num_threads in the PyTorch server (default 2)\n";
 }
 
 std::vector<std::string> Split(const std::string& s, char sep = ',') {
@@ -113,8 +114,8 @@ class ChildServer {
  public:
   ~ChildServer() { Stop(); }
 
-  bool Start(const std::vector<std::string>& argv, const std::vector<std::string>& env_add, double timeout_s,
-             std::string* error) {
+  bool Start(const std::vector<std::string>& argv, const std::vector<std::string>& env_add,
+             double timeout_s, std::string* error) {
     int fds[2];
     if (pipe(fds) != 0) return *error = "pipe failed", false;
     pid_ = fork();
@@ -296,7 +297,8 @@ struct FrameSet {
   std::vector<v1::Observation> raw, png;
 };
 
-bool MakeFrames(const v1::PolicyDescription& d, int seeds, int frames, FrameSet* out, std::string* error) {
+bool MakeFrames(const v1::PolicyDescription& d, int seeds, int frames, FrameSet* out,
+                std::string* error) {
   sim::EnvConfig cfg;
   cfg.task = sim::TaskKind::kLift;
   cfg.cameras.clear();
@@ -331,7 +333,8 @@ bool MakeFrames(const v1::PolicyDescription& d, int seeds, int frames, FrameSet*
         (e == 0 ? out->raw : out->png).push_back(std::move(o));
       }
       // Drift the gripper a little so consecutive frames differ, as in a rollout.
-      sim::Action a{frame.eef_pos[0] + step(rng), frame.eef_pos[1] + step(rng), frame.eef_pos[2] + step(rng), 1.0f};
+      sim::Action a{frame.eef_pos[0] + step(rng), frame.eef_pos[1] + step(rng),
+                    frame.eef_pos[2] + step(rng), 1.0f};
       env->Step(a);
     }
   }
@@ -357,8 +360,10 @@ struct RunSpec {
 
 PointResult RunPoint(const RunSpec& spec) {
   const auto t_start = Clock::now();
-  const auto t_measure = t_start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(spec.warmup_s));
-  const auto t_end = t_measure + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(spec.duration_s));
+  const auto t_measure = t_start + std::chrono::duration_cast<Clock::duration>(
+                                       std::chrono::duration<double>(spec.warmup_s));
+  const auto t_end = t_measure + std::chrono::duration_cast<Clock::duration>(
+                                     std::chrono::duration<double>(spec.duration_s));
   std::mutex mu;
   PointResult total;
   std::vector<std::thread> threads;
@@ -373,7 +378,8 @@ PointResult RunPoint(const RunSpec& spec) {
       bool fresh = true;  // a new session needs the whole history
       // Paced robots start evenly staggered over one period: real control loops are not in phase.
       if (spec.period_s > 0)
-        std::this_thread::sleep_for(std::chrono::duration<double>(spec.period_s * double(r) / double(spec.robots)));
+        std::this_thread::sleep_for(
+            std::chrono::duration<double>(spec.period_s * double(r) / double(spec.robots)));
       while (Clock::now() < t_end) {
         v1::PredictRequest req;
         req.set_policy(spec.policy);
@@ -383,7 +389,8 @@ PointResult RunPoint(const RunSpec& spec) {
         if (!spec.sampler.empty()) {
           const auto colon = spec.sampler.find(':');
           req.mutable_sampler()->set_kind(spec.sampler.substr(0, colon));
-          if (colon != std::string::npos) req.mutable_sampler()->set_steps(uint32_t(std::stoul(spec.sampler.substr(colon + 1))));
+          if (colon != std::string::npos)
+            req.mutable_sampler()->set_steps(uint32_t(std::stoul(spec.sampler.substr(colon + 1))));
         }
         const bool stream = spec.mode == "stream";
         const int send = (!stream || fresh) ? spec.n_obs_steps : 1;
@@ -410,7 +417,8 @@ PointResult RunPoint(const RunSpec& spec) {
           }
         } else {
           ++mine.errors;
-          if (mine.first_error.empty()) mine.first_error = std::to_string(int(s.error_code())) + " " + s.error_message();
+          if (mine.first_error.empty())
+            mine.first_error = std::to_string(int(s.error_code())) + " " + s.error_message();
           session.reset();
           fresh = true;
           std::this_thread::sleep_for(std::chrono::milliseconds(50));
@@ -420,7 +428,8 @@ PointResult RunPoint(const RunSpec& spec) {
         if (spec.period_s > 0) {
           // Paced: the next observation is due one period after this request was sent (a late
           // chunk is followed at once, as a robot that ran out of actions would do).
-          const auto next = t0 + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(spec.period_s));
+          const auto next = t0 + std::chrono::duration_cast<Clock::duration>(
+                                     std::chrono::duration<double>(spec.period_s));
           std::this_thread::sleep_until(std::min(next, t_end));
         }
       }
@@ -428,7 +437,8 @@ PointResult RunPoint(const RunSpec& spec) {
       std::lock_guard<std::mutex> lock(mu);
       total.chunks += mine.chunks;
       total.errors += mine.errors;
-      total.latency_ms.insert(total.latency_ms.end(), mine.latency_ms.begin(), mine.latency_ms.end());
+      total.latency_ms.insert(total.latency_ms.end(), mine.latency_ms.begin(),
+                              mine.latency_ms.end());
       if (total.first_error.empty()) total.first_error = mine.first_error;
     });
   }
@@ -444,13 +454,16 @@ double Percentile(std::vector<double> v, double q) {
   return v[std::min(v.size() - 1, rank == 0 ? 0 : rank - 1)];
 }
 
-json Num(double x) { return std::isfinite(x) ? json(x) : json(nullptr); }
+json Num(double x) {
+  return std::isfinite(x) ? json(x) : json(nullptr);
+}
 
 // CPU seconds of this process (the robots' threads: request building, gRPC, protobuf).
 double SelfCpuSeconds() {
   rusage u{};
   getrusage(RUSAGE_SELF, &u);
-  return double(u.ru_utime.tv_sec + u.ru_stime.tv_sec) + 1e-6 * double(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+  return double(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
+         1e-6 * double(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
 }
 
 std::string Loadavg() {
@@ -462,8 +475,8 @@ std::string Loadavg() {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string config, policy, sampler, mode = "stream", json_path, plot_path, server_bin, torch_server,
-                                       python = "/usr/bin/python3", pythonpath;
+  std::string config, policy, sampler, mode = "stream", json_path, plot_path, server_bin,
+                                       torch_server, python = "/usr/bin/python3", pythonpath;
   std::vector<int> robots = {1, 4, 16, 64};
   std::vector<std::string> systems = {"omnid", "nobatch", "torch"}, encodings = {"raw", "png"};
   double duration = 10, warmup = 1, period = 0;
@@ -475,30 +488,51 @@ int main(int argc, char** argv) {
         if (i + 1 >= argc) throw std::invalid_argument(a + " needs a value");
         return argv[++i];
       };
-      if (a == "--config") config = value();
-      else if (a == "--policy") policy = value();
+      if (a == "--config")
+        config = value();
+      else if (a == "--policy")
+        policy = value();
       else if (a == "--robots") {
         robots.clear();
         for (const auto& r : Split(value())) robots.push_back(std::stoi(r));
-      } else if (a == "--duration") duration = std::stod(value());
-      else if (a == "--warmup") warmup = std::stod(value());
-      else if (a == "--period") period = std::stod(value());
-      else if (a == "--systems") systems = Split(value());
-      else if (a == "--encodings") encodings = Split(value());
-      else if (a == "--sampler") sampler = value();
-      else if (a == "--mode") mode = value();
-      else if (a == "--seeds") seeds = std::stoi(value());
-      else if (a == "--frames") frames = std::stoi(value());
-      else if (a == "--max-batch") max_batch = std::stoi(value());
-      else if (a == "--json") json_path = value();
-      else if (a == "--plot") plot_path = value();
-      else if (a == "--server-bin") server_bin = value();
-      else if (a == "--torch-server") torch_server = value();
-      else if (a == "--python") python = value();
-      else if (a == "--pythonpath") pythonpath = value();
-      else if (a == "--torch-threads") torch_threads = std::stoi(value());
-      else if (a == "--help" || a == "-h") return Usage(), 0;
-      else throw std::invalid_argument("unknown argument '" + a + "'");
+      } else if (a == "--duration")
+        duration = std::stod(value());
+      else if (a == "--warmup")
+        warmup = std::stod(value());
+      else if (a == "--period")
+        period = std::stod(value());
+      else if (a == "--systems")
+        systems = Split(value());
+      else if (a == "--encodings")
+        encodings = Split(value());
+      else if (a == "--sampler")
+        sampler = value();
+      else if (a == "--mode")
+        mode = value();
+      else if (a == "--seeds")
+        seeds = std::stoi(value());
+      else if (a == "--frames")
+        frames = std::stoi(value());
+      else if (a == "--max-batch")
+        max_batch = std::stoi(value());
+      else if (a == "--json")
+        json_path = value();
+      else if (a == "--plot")
+        plot_path = value();
+      else if (a == "--server-bin")
+        server_bin = value();
+      else if (a == "--torch-server")
+        torch_server = value();
+      else if (a == "--python")
+        python = value();
+      else if (a == "--pythonpath")
+        pythonpath = value();
+      else if (a == "--torch-threads")
+        torch_threads = std::stoi(value());
+      else if (a == "--help" || a == "-h")
+        return Usage(), 0;
+      else
+        throw std::invalid_argument("unknown argument '" + a + "'");
     }
   } catch (const std::exception& e) {
     std::cerr << "omnid-bench: " << e.what() << "\n";
@@ -507,24 +541,30 @@ int main(int argc, char** argv) {
   }
   if (config.empty()) return Usage(), 2;
   for (const auto& s : systems)
-    if (s != "omnid" && s != "nobatch" && s != "torch") return std::cerr << "omnid-bench: unknown system " << s << "\n", 2;
+    if (s != "omnid" && s != "nobatch" && s != "torch")
+      return std::cerr << "omnid-bench: unknown system " << s << "\n", 2;
   for (const auto& e : encodings)
-    if (e != "raw" && e != "png") return std::cerr << "omnid-bench: unknown encoding " << e << "\n", 2;
-  if (mode != "stream" && mode != "unary") return std::cerr << "omnid-bench: --mode stream|unary\n", 2;
-  if (robots.empty() || *std::min_element(robots.begin(), robots.end()) < 1 || duration <= 0 || warmup < 0 || seeds < 1 ||
-      frames < 1)
+    if (e != "raw" && e != "png")
+      return std::cerr << "omnid-bench: unknown encoding " << e << "\n", 2;
+  if (mode != "stream" && mode != "unary")
+    return std::cerr << "omnid-bench: --mode stream|unary\n", 2;
+  if (robots.empty() || *std::min_element(robots.begin(), robots.end()) < 1 || duration <= 0 ||
+      warmup < 0 || seeds < 1 || frames < 1)
     return std::cerr << "omnid-bench: robots, duration, seeds and frames must be positive\n", 2;
   signal(SIGPIPE, SIG_IGN);
 
   const std::string exe_dir = ExeDir();
   if (server_bin.empty()) server_bin = exe_dir + "/omnid-server";
-  if (torch_server.empty()) torch_server = std::string(OMNID_BENCH_SOURCE_DIR) + "/bench/torch_policy_server.py";
+  if (torch_server.empty())
+    torch_server = std::string(OMNID_BENCH_SOURCE_DIR) + "/bench/torch_policy_server.py";
   if (pythonpath.empty())
-    pythonpath = std::string(OMNID_BENCH_SOURCE_DIR) + "/training:" + fs::path(exe_dir + "/../python").lexically_normal().string();
+    pythonpath = std::string(OMNID_BENCH_SOURCE_DIR) +
+                 "/training:" + fs::path(exe_dir + "/../python").lexically_normal().string();
   const std::string config_abs = fs::absolute(config).string();
 
   json out;
-  out["machine"] = {{"cores", std::thread::hardware_concurrency()}, {"loadavg_start", Loadavg()},
+  out["machine"] = {{"cores", std::thread::hardware_concurrency()},
+                    {"loadavg_start", Loadavg()},
                     {"cpu_pressure_start", ReadFile("/proc/pressure/cpu")}};
   out["config"] = config;
   out["mode"] = mode;
@@ -555,11 +595,20 @@ int main(int argc, char** argv) {
     std::vector<std::string> args;
     std::vector<std::string> env;
     if (system == "torch") {
-      args = {python, torch_server, "--config", config_abs, "--listen", "127.0.0.1:0", "--torch-threads",
-              std::to_string(torch_threads), "--workers", std::to_string(std::max(8, *std::max_element(robots.begin(), robots.end()) + 4))};
+      args = {python,
+              torch_server,
+              "--config",
+              config_abs,
+              "--listen",
+              "127.0.0.1:0",
+              "--torch-threads",
+              std::to_string(torch_threads),
+              "--workers",
+              std::to_string(std::max(8, *std::max_element(robots.begin(), robots.end()) + 4))};
       env = {"PYTHONPATH=" + pythonpath, "PYTHONUNBUFFERED=1"};
     } else {
-      args = {server_bin, "--config", config_abs, "--listen", "127.0.0.1:0", "--metrics-listen", "127.0.0.1:0"};
+      args = {server_bin,    "--config",         config_abs,   "--listen",
+              "127.0.0.1:0", "--metrics-listen", "127.0.0.1:0"};
       if (system == "nobatch") args.push_back("--no-batching");
       if (max_batch > 0) args.insert(args.end(), {"--max-batch", std::to_string(max_batch)});
     }
@@ -582,24 +631,31 @@ int main(int argc, char** argv) {
     }
     if (!have_frames) {
       if (grpc::Status s = probe.Describe(policy, &desc); !s.ok())
-        return std::cerr << "omnid-bench: describe " << policy << ": " << s.error_message() << "\n", 1;
+        return std::cerr << "omnid-bench: describe " << policy << ": " << s.error_message() << "\n",
+               1;
       if (!MakeFrames(desc, seeds, frames, &frame_set, &error))
         return std::cerr << "omnid-bench: rendering frames: " << error << "\n", 1;
       have_frames = true;
       out["policy"] = policy;
       out["sampler"] = sampler.empty() ? std::string("policy default") : sampler;
       json experts = json::array();
-      for (const auto& e : desc.experts()) experts.push_back({{"name", e.name()}, {"modality", e.modality()}, {"plugin", e.plugin()}});
+      for (const auto& e : desc.experts())
+        experts.push_back({{"name", e.name()}, {"modality", e.modality()}, {"plugin", e.plugin()}});
       out["experts"] = experts;
       json cams = json::array();
       for (const auto& c : desc.cameras())
-        cams.push_back({{"name", c.name()}, {"width", c.width()}, {"height", c.height()}, {"rgb", c.rgb()}, {"depth", c.depth()}});
+        cams.push_back({{"name", c.name()},
+                        {"width", c.width()},
+                        {"height", c.height()},
+                        {"rgb", c.rgb()},
+                        {"depth", c.depth()}});
       out["cameras"] = cams;
       out["frames"] = frame_set.raw.size();
       size_t raw_bytes = 0, png_bytes = 0;
       for (const auto& o : frame_set.raw) raw_bytes += o.ByteSizeLong();
       for (const auto& o : frame_set.png) png_bytes += o.ByteSizeLong();
-      out["observation_bytes"] = {{"raw", raw_bytes / frame_set.raw.size()}, {"png", png_bytes / frame_set.png.size()}};
+      out["observation_bytes"] = {{"raw", raw_bytes / frame_set.raw.size()},
+                                  {"png", png_bytes / frame_set.png.size()}};
     }
     for (const std::string& enc : encodings) {
       for (int r : robots) {
@@ -621,7 +677,8 @@ int main(int argc, char** argv) {
         std::atomic<bool> sampled{false};
         std::thread sampler_thread([&] {
           std::this_thread::sleep_for(std::chrono::duration<double>(warmup));
-          if (server.metrics_port() > 0) before = ParseMetrics(HttpGetMetrics(server.metrics_port()));
+          if (server.metrics_port() > 0)
+            before = ParseMetrics(HttpGetMetrics(server.metrics_port()));
           cpu0 = server.CpuSeconds();
           self0 = SelfCpuSeconds();
           w0 = Clock::now();
@@ -629,7 +686,8 @@ int main(int argc, char** argv) {
           cpu1 = server.CpuSeconds();
           self1 = SelfCpuSeconds();
           w1 = Clock::now();
-          if (server.metrics_port() > 0) after = ParseMetrics(HttpGetMetrics(server.metrics_port()));
+          if (server.metrics_port() > 0)
+            after = ParseMetrics(HttpGetMetrics(server.metrics_port()));
           sampled = true;
         });
         std::cerr << "omnid-bench: " << system << " " << enc << " R=" << r << std::flush;
@@ -660,16 +718,21 @@ int main(int argc, char** argv) {
           const auto bar = base.find('|');
           const std::string kind = base.substr(0, bar), name = base.substr(bar + 1);
           const json mean = dc > 0 ? json(ds / dc) : json(nullptr);
-          if (kind == "batch") batch[name] = mean, bsum += ds, bcount += dc;
-          else if (kind == "encbatch") enc_batch[name] = mean;
-          else if (kind == "phase") phases[name] = dc > 0 ? json(1000.0 * ds / dc) : json(nullptr);
+          if (kind == "batch")
+            batch[name] = mean, bsum += ds, bcount += dc;
+          else if (kind == "encbatch")
+            enc_batch[name] = mean;
+          else if (kind == "phase")
+            phases[name] = dc > 0 ? json(1000.0 * ds / dc) : json(nullptr);
         }
         res["mean_batch_size"] = system == "torch" ? json(nullptr) : batch;
-        res["mean_batch_size_all"] = system == "torch" || bcount == 0 ? json(nullptr) : json(bsum / bcount);
+        res["mean_batch_size_all"] =
+            system == "torch" || bcount == 0 ? json(nullptr) : json(bsum / bcount);
         res["mean_encode_batch_size"] = system == "torch" ? json(nullptr) : enc_batch;
         res["server_phase_ms"] = system == "torch" ? json(nullptr) : phases;
-        std::cerr << ": " << res["chunks_per_s"].get<double>() << " chunks/s, p99 " << res["latency_ms"]["p99"]
-                  << " ms, cpu " << res["server_cpu_cores"] << std::endl;
+        std::cerr << ": " << res["chunks_per_s"].get<double>() << " chunks/s, p99 "
+                  << res["latency_ms"]["p99"] << " ms, cpu " << res["server_cpu_cores"]
+                  << std::endl;
         out["results"].push_back(res);
       }
     }
@@ -706,10 +769,14 @@ int main(int argc, char** argv) {
   if (!plot_path.empty()) {
     const std::string tmp = json_path.empty() ? plot_path + ".json" : json_path;
     if (json_path.empty()) std::ofstream(tmp) << text << "\n";
-    const std::string script = std::string(OMNID_BENCH_SOURCE_DIR) + "/bench/omnid_bench/plot_bench.py";
-    const std::string cmd = "'" + python + "' '" + script + "' '" + tmp + "' '" + plot_path + "' 1>&2";
-    if (std::system(cmd.c_str()) != 0) std::cerr << "omnid-bench: plotting failed (" << cmd << ")\n";
-    else out["plot"] = plot_path;
+    const std::string script =
+        std::string(OMNID_BENCH_SOURCE_DIR) + "/bench/omnid_bench/plot_bench.py";
+    const std::string cmd =
+        "'" + python + "' '" + script + "' '" + tmp + "' '" + plot_path + "' 1>&2";
+    if (std::system(cmd.c_str()) != 0)
+      std::cerr << "omnid-bench: plotting failed (" << cmd << ")\n";
+    else
+      out["plot"] = plot_path;
     if (json_path.empty()) fs::remove(tmp);
   }
   std::cout << out.dump(2) << std::endl;

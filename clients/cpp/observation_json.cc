@@ -23,8 +23,8 @@ std::string Resolve(const std::string& base, const std::string& p) {
   return path.string();
 }
 
-std::string ParseObservation(const nlohmann::json& j, const std::string& base, const std::string& where,
-                             v1::Observation* o) {
+std::string ParseObservation(const nlohmann::json& j, const std::string& base,
+                             const std::string& where, v1::Observation* o) {
   if (!j.is_object()) return where + ": expected an object";
   if (j.contains("proprio")) {
     for (const auto& v : j["proprio"]) o->add_proprio(v.get<float>());
@@ -35,11 +35,14 @@ std::string ParseObservation(const nlohmann::json& j, const std::string& base, c
       v1::CameraView& view = (*o->mutable_views())[name];
       const std::string vw = where + ".views." + name;
       if (v.contains("rgb")) {
-        if (auto e = ImageFromFile(Resolve(base, v["rgb"].get<std::string>()), view.mutable_rgb()); !e.empty())
+        if (auto e = ImageFromFile(Resolve(base, v["rgb"].get<std::string>()), view.mutable_rgb());
+            !e.empty())
           return vw + ".rgb: " + e;
       }
       if (v.contains("depth")) {
-        if (auto e = DepthFromFile(Resolve(base, v["depth"].get<std::string>()), view.mutable_depth()); !e.empty())
+        if (auto e =
+                DepthFromFile(Resolve(base, v["depth"].get<std::string>()), view.mutable_depth());
+            !e.empty())
           return vw + ".depth: " + e;
       }
       if (v.contains("intrinsics")) {

@@ -44,8 +44,8 @@ commands:
 )";
 
 int Fail(const std::string& what, const grpc::Status& s) {
-  std::cerr << "omnid-cli: " << what << " failed: " << s.error_code() << " "
-            << s.error_message() << "\n";
+  std::cerr << "omnid-cli: " << what << " failed: " << s.error_code() << " " << s.error_message()
+            << "\n";
   return 1;
 }
 
@@ -152,7 +152,11 @@ int Predict(PolicyClient& client, const std::string& policy, const std::vector<s
     } else if (a == "--composition") {
       const std::string m = value();
       v1::CompositionMode mode;
-      if (!v1::CompositionMode_Parse("COMPOSITION_MODE_" + std::string(m == "l2" ? "L2" : m == "linear" ? "LINEAR" : m == "convex" ? "CONVEX" : m), &mode)) {
+      if (!v1::CompositionMode_Parse("COMPOSITION_MODE_" + std::string(m == "l2"       ? "L2"
+                                                                       : m == "linear" ? "LINEAR"
+                                                                       : m == "convex" ? "CONVEX"
+                                                                                       : m),
+                                     &mode)) {
         std::cerr << "omnid-cli: --composition expects convex, linear or l2\n";
         return 2;
       }
@@ -176,7 +180,8 @@ int Predict(PolicyClient& client, const std::string& policy, const std::vector<s
     // A single observation on the command line fills the policy's whole history.
     v1::PolicyDescription d;
     if (auto s = client.Describe(policy, &d); !s.ok()) return Fail("describe", s);
-    for (uint32_t i = 0; i < std::max<uint32_t>(1, d.n_obs_steps()); ++i) *req.add_observations() = single;
+    for (uint32_t i = 0; i < std::max<uint32_t>(1, d.n_obs_steps()); ++i)
+      *req.add_observations() = single;
   }
   v1::PredictResponse resp;
   std::vector<double> latencies_ms;
@@ -184,7 +189,8 @@ int Predict(PolicyClient& client, const std::string& policy, const std::vector<s
     resp.Clear();
     const auto t0 = std::chrono::steady_clock::now();
     grpc::Status s = client.Predict(req, &resp);
-    latencies_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    latencies_ms.push_back(
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
     if (!s.ok()) return Fail("predict", s);
   }
   nlohmann::json out;
@@ -196,14 +202,18 @@ int Predict(PolicyClient& client, const std::string& policy, const std::vector<s
   out["actions"] = rows;
   out["n_action_steps"] = resp.n_action_steps();
   out["dt"] = resp.dt();
-  out["applied_weights"] = std::map<std::string, float>(resp.applied_weights().begin(), resp.applied_weights().end());
+  out["applied_weights"] =
+      std::map<std::string, float>(resp.applied_weights().begin(), resp.applied_weights().end());
   out["weight_source"] = resp.weight_source();
-  out["skipped_experts"] = std::vector<std::string>(resp.skipped_experts().begin(), resp.skipped_experts().end());
+  out["skipped_experts"] =
+      std::vector<std::string>(resp.skipped_experts().begin(), resp.skipped_experts().end());
   out["experiment"] = resp.experiment();
   out["arm"] = resp.arm();
   out["seed"] = resp.seed();
-  out["timings_us"] = {{"queue", resp.timings().queue_us()},     {"preprocess", resp.timings().preprocess_us()},
-                       {"encode", resp.timings().encode_us()},   {"denoise", resp.timings().denoise_us()},
+  out["timings_us"] = {{"queue", resp.timings().queue_us()},
+                       {"preprocess", resp.timings().preprocess_us()},
+                       {"encode", resp.timings().encode_us()},
+                       {"denoise", resp.timings().denoise_us()},
                        {"total", resp.timings().total_us()}};
   if (repeat > 1) {
     out["client_latency_ms"] = {{"requests", repeat},

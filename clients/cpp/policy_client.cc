@@ -6,9 +6,12 @@
 
 namespace omnid::client {
 
-PolicySession::~PolicySession() { Close(); }
+PolicySession::~PolicySession() {
+  Close();
+}
 
-grpc::Status PolicySession::Predict(const v1::PredictRequest& request, v1::PredictResponse* response) {
+grpc::Status PolicySession::Predict(const v1::PredictRequest& request,
+                                    v1::PredictResponse* response) {
   if (closed_) return grpc::Status(grpc::StatusCode::FAILED_PRECONDITION, "session is closed");
   if (!stream_->Write(request) || !stream_->Read(response)) {
     closed_ = true;

@@ -161,8 +161,7 @@ class DpNativeExpert final : public omnid::sdk::Expert {
         rgb_[size_t(k.index)].forward(images[size_t(k.index)] + size_t(frame) * image_size,
                                       dst + k.index * cfg_.rgb.feature_dim);
       } else {
-        points_->forward(cloud + frame * np * 3, np,
-                         dst + int(rgb_.size()) * cfg_.rgb.feature_dim);
+        points_->forward(cloud + frame * np * 3, np, dst + int(rgb_.size()) * cfg_.rgb.feature_dim);
       }
     });
     if (lowdim_) encode_lowdim(obs, &feats);
@@ -250,7 +249,8 @@ class DpNativeExpert final : public omnid::sdk::Expert {
       const auto* v = static_cast<const float*>(t.data);
       for (int64_t f = 0; f < batch * steps; ++f)
         for (int i = 0; i < len; ++i)
-          x(row + i, f) = v[f * len + i] * low_scale_[size_t(row + i)] + low_offset_[size_t(row + i)];
+          x(row + i, f) =
+              v[f * len + i] * low_scale_[size_t(row + i)] + low_offset_[size_t(row + i)];
       row += len;
     };
     if (cfg_.lowdim.use_proprio) add("proprio", cfg_.proprio_dim);
@@ -288,8 +288,12 @@ class DpNativeExpert final : public omnid::sdk::Expert {
 #ifdef OMNID_DP_NATIVE_DISPATCH
 // The baseline library: its own table, or the x86-64-v3 library's where the CPU runs it.
 extern "C" OMNID_EXPORT const omnid_plugin* omnid_plugin_entry(void) {
-  static const omnid_plugin own{OMNID_ABI_MAJOR, OMNID_ABI_MINOR, OMNID_PLUGIN_EXPERT,
-                                "dp_native", OMNID_DP_NATIVE_VERSION, 0,
+  static const omnid_plugin own{OMNID_ABI_MAJOR,
+                                OMNID_ABI_MINOR,
+                                OMNID_PLUGIN_EXPERT,
+                                "dp_native",
+                                OMNID_DP_NATIVE_VERSION,
+                                0,
                                 &omnid::sdk::ExpertTable<omnid::dp_native::DpNativeExpert>::api,
                                 nullptr};
   static const omnid_plugin* chosen = omnid::dp_native::choose_isa(&own);

@@ -134,8 +134,8 @@ ExpertConfig ExpertConfig::Load(const std::string& path, const std::string& mode
     positive(r, "rgb.backbone_widths", c.rgb.backbone_widths);
     positive(r, "rgb.num_kp", c.rgb.num_kp);
     positive(r, "rgb.feature_dim", c.rgb.feature_dim);
-    if (c.rgb.crop_height <= 0 || c.rgb.crop_height > c.rgb.image_height ||
-        c.rgb.crop_width <= 0 || c.rgb.crop_width > c.rgb.image_width)
+    if (c.rgb.crop_height <= 0 || c.rgb.crop_height > c.rgb.image_height || c.rgb.crop_width <= 0 ||
+        c.rgb.crop_width > c.rgb.image_width)
       r.fail("rgb", "crop must be positive and fit the image size");
   }
   if (c.has_points()) {
@@ -146,7 +146,8 @@ ExpertConfig ExpertConfig::Load(const std::string& path, const std::string& mode
     r.opt(n, "bounds_min", "pointcloud", &lo);
     r.opt(n, "bounds_max", "pointcloud", &hi);
     if (lo.size() != 3 || hi.size() != 3) r.fail("pointcloud.bounds_min", "needs 3 values");
-    for (int k = 0; k < 3; ++k) c.pointcloud.bounds_min[k] = lo[k], c.pointcloud.bounds_max[k] = hi[k];
+    for (int k = 0; k < 3; ++k)
+      c.pointcloud.bounds_min[k] = lo[k], c.pointcloud.bounds_max[k] = hi[k];
     r.opt(n, "pointnet_channels", "pointcloud", &c.pointcloud.channels);
     r.opt(n, "feature_dim", "pointcloud", &c.pointcloud.feature_dim);
     if (c.cameras.empty()) r.fail("cameras", "a point-cloud expert needs at least one camera");

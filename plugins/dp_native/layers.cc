@@ -61,7 +61,8 @@ void GroupNorm::apply(Matrix* x, int len) const {
       const float var = (sub - mean).square().sum() / n;
       const float inv = 1.0f / std::sqrt(var + kNormEps);
       scale.segment(g * cs, cs) = gamma.segment(g * cs, cs).array() * inv;
-      shift.segment(g * cs, cs) = beta.segment(g * cs, cs).array() - mean * scale.segment(g * cs, cs);
+      shift.segment(g * cs, cs) =
+          beta.segment(g * cs, cs).array() - mean * scale.segment(g * cs, cs);
     }
     seg.array() = (seg.array().colwise() * scale).colwise() + shift;
   }
@@ -181,7 +182,8 @@ void Conv2d::apply(const Matrix& x, int h, int w_, Matrix* y, Matrix* cols) cons
           if (iy < 0 || iy >= h || ix < 0 || ix >= w_)
             std::memset(dst, 0, sizeof(float) * size_t(in));
           else
-            std::memcpy(dst, x.data() + Eigen::Index(iy * w_ + ix) * in, sizeof(float) * size_t(in));
+            std::memcpy(dst, x.data() + Eigen::Index(iy * w_ + ix) * in,
+                        sizeof(float) * size_t(in));
         }
       }
     }
@@ -195,6 +197,8 @@ void mish_inplace(float* x, Eigen::Index n) {
   a = (a > 20.0f).select(a, a * m / (m + 2.0f));
 }
 
-void relu_inplace(Matrix* x) { *x = x->cwiseMax(0.0f); }
+void relu_inplace(Matrix* x) {
+  *x = x->cwiseMax(0.0f);
+}
 
 }  // namespace omnid::dp_native

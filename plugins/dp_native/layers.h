@@ -77,7 +77,9 @@ struct Conv2d {
 
 // Mish(x) = x tanh(softplus(x)), with PyTorch's softplus threshold (x > 20: softplus = x).
 void mish_inplace(float* x, Eigen::Index n);
-inline void mish_inplace(Matrix* x) { mish_inplace(x->data(), x->size()); }
+inline void mish_inplace(Matrix* x) {
+  mish_inplace(x->data(), x->size());
+}
 void relu_inplace(Matrix* x);
 
 }  // namespace omnid::dp_native

@@ -7,7 +7,9 @@
 namespace omnid::dp_native {
 namespace {
 
-int group_count(int channels) { return std::max(1, channels / 16); }
+int group_count(int channels) {
+  return std::max(1, channels / 16);
+}
 
 // torch.linspace(-1, 1, n) in float32: the first half counts up from -1, the rest down from 1.
 std::vector<float> linspace_pm1(int n) {

@@ -46,8 +46,8 @@ class ConditionalUnet1D {
   void load_block(const WeightLoader& wl, const std::string& name, int in, int out,
                   std::vector<Matrix>* wt, std::vector<Matrix>* wo, std::vector<Vector>* b,
                   ResBlock* blk);
-  void block_forward(const ResBlock& blk, const Matrix& x, int len, const Matrix& film,
-                     Matrix* y, Scratch* s) const;
+  void block_forward(const ResBlock& blk, const Matrix& x, int len, const Matrix& film, Matrix* y,
+                     Scratch* s) const;
   // The timestep half of every block's FiLM projection, W_t Mish(temb(t)).
   Vector time_film(int64_t t) const;
 

@@ -43,31 +43,38 @@ class LearnedGate final : public omnid::sdk::Gate {
       throw std::runtime_error(file + ": key 'experts': expected a list of {name, feature_dim}");
     const int E = int(experts.size());
     if (E != args.n_experts)
-      throw std::runtime_error(file + ": the gate was trained for " + std::to_string(E) + " experts, the policy has " +
-                               std::to_string(args.n_experts));
-    // gate expert k -> policy expert index; matched by name, so the policy may list them in any order.
+      throw std::runtime_error(file + ": the gate was trained for " + std::to_string(E) +
+                               " experts, the policy has " + std::to_string(args.n_experts));
+    // gate expert k -> policy expert index; matched by name, so the policy may list them in any
+    // order.
     std::map<std::string, int> policy_index;
     for (int i = 0; i < args.n_experts; ++i) policy_index[args.expert_names[i]] = i;
     for (int k = 0; k < E; ++k) {
       const YAML::Node e = experts[size_t(k)];
       if (!e.IsMap() || !e["name"] || !e["feature_dim"])
-        throw std::runtime_error(file + ": experts[" + std::to_string(k) + "]: expected {name, feature_dim}");
+        throw std::runtime_error(file + ": experts[" + std::to_string(k) +
+                                 "]: expected {name, feature_dim}");
       const std::string name = e["name"].as<std::string>();
       const int dim = e["feature_dim"].as<int>();
       auto it = policy_index.find(name);
       if (it == policy_index.end()) {
         std::string have;
-        for (int i = 0; i < args.n_experts; ++i) have += std::string(i ? ", " : "") + args.expert_names[i];
-        throw std::runtime_error(file + ": expert '" + name + "' is not in the policy (its experts: " + have + ")");
+        for (int i = 0; i < args.n_experts; ++i)
+          have += std::string(i ? ", " : "") + args.expert_names[i];
+        throw std::runtime_error(file + ": expert '" + name +
+                                 "' is not in the policy (its experts: " + have + ")");
       }
-      if (e["modality"] && args.expert_modalities != nullptr && args.expert_modalities[it->second] != nullptr &&
+      if (e["modality"] && args.expert_modalities != nullptr &&
+          args.expert_modalities[it->second] != nullptr &&
           e["modality"].as<std::string>() != args.expert_modalities[it->second])
-        throw std::runtime_error(file + ": expert '" + name + "' was a " + e["modality"].as<std::string>() +
-                                 " expert in training, the policy's is " + args.expert_modalities[it->second]);
+        throw std::runtime_error(
+            file + ": expert '" + name + "' was a " + e["modality"].as<std::string>() +
+            " expert in training, the policy's is " + args.expert_modalities[it->second]);
       const int cond_dim = args.expert_cond_dims[it->second];
       if (dim <= 0 || dim > cond_dim)
-        throw std::runtime_error(file + ": expert '" + name + "': feature_dim " + std::to_string(dim) +
-                                 " does not fit its condition of " + std::to_string(cond_dim) + " values");
+        throw std::runtime_error(file + ": expert '" + name + "': feature_dim " +
+                                 std::to_string(dim) + " does not fit its condition of " +
+                                 std::to_string(cond_dim) + " values");
       index_.push_back(it->second);
       dims_.push_back(dim);
       offsets_.push_back(total_);
@@ -75,17 +82,20 @@ class LearnedGate final : public omnid::sdk::Gate {
     }
     for (int k = 0; k < E; ++k) {
       if (std::count(index_.begin(), index_.end(), index_[size_t(k)]) != 1)
-        throw std::runtime_error(file + ": expert '" + args.expert_names[index_[size_t(k)]] + "' is listed twice");
+        throw std::runtime_error(file + ": expert '" + args.expert_names[index_[size_t(k)]] +
+                                 "' is listed twice");
     }
     for (int i = 0; i < args.n_experts; ++i) cond_dims_.push_back(args.expert_cond_dims[i]);
     temperature_ = cfg["temperature"] ? cfg["temperature"].as<float>() : 1.0f;
-    if (!(temperature_ > 0)) throw std::runtime_error(file + ": key 'temperature': expected a positive number");
+    if (!(temperature_ > 0))
+      throw std::runtime_error(file + ": key 'temperature': expected a positive number");
     std::vector<int> hidden;
     if (cfg["hidden"]) {
       for (const auto& h : cfg["hidden"]) hidden.push_back(h.as<int>());
     }
 
-    const std::string weights = cfg["weights"] ? cfg["weights"].as<std::string>() : "weights.safetensors";
+    const std::string weights =
+        cfg["weights"] ? cfg["weights"].as<std::string>() : "weights.safetensors";
     const std::string wpath = (std::filesystem::path(args.model_dir) / weights).string();
     const auto st = omnid::sdk::SafetensorsFile::Read(wpath);
     auto tensor = [&](const std::string& name, std::vector<int64_t> shape) {
@@ -96,8 +106,8 @@ class LearnedGate final : public omnid::sdk::Gate {
           for (size_t i = 0; i < s.size(); ++i) r += (i ? ", " : "") + std::to_string(s[i]);
           return r + "]";
         };
-        throw std::runtime_error(wpath + ": tensor '" + name + "' has shape " + str(e.shape) + ", gate.yaml implies " +
-                                 str(shape));
+        throw std::runtime_error(wpath + ": tensor '" + name + "' has shape " + str(e.shape) +
+                                 ", gate.yaml implies " + str(shape));
       }
       return st.floats(name);
     };
@@ -117,7 +127,8 @@ class LearnedGate final : public omnid::sdk::Gate {
       layers_.push_back(std::move(layer));
     }
     if (st.contains("layers." + std::to_string(layers_.size()) + ".weight"))
-      throw std::runtime_error(wpath + ": more layers than gate.yaml's hidden sizes " + std::to_string(hidden.size()));
+      throw std::runtime_error(wpath + ": more layers than gate.yaml's hidden sizes " +
+                               std::to_string(hidden.size()));
     info_.n_inputs = 0;
     info_.inputs = nullptr;
     info_.needs_conditions = 1;
@@ -129,7 +140,8 @@ class LearnedGate final : public omnid::sdk::Gate {
     const int64_t B = obs.batch;
     const int E = int(dims_.size());
     if (B <= 0) return;
-    if (conds == nullptr) throw omnid::sdk::InvalidArgument("gate_learned needs the experts' conditions");
+    if (conds == nullptr)
+      throw omnid::sdk::InvalidArgument("gate_learned needs the experts' conditions");
     std::vector<float> mask(static_cast<size_t>(E));
     int present = 0;
     for (int k = 0; k < E; ++k) {
@@ -182,7 +194,7 @@ class LearnedGate final : public omnid::sdk::Gate {
  private:
   int64_t cond_dims_at(int k) const { return cond_dims_[size_t(index_[size_t(k)])]; }
 
-  std::vector<int> index_;         // gate expert k -> policy expert
+  std::vector<int> index_;  // gate expert k -> policy expert
   std::vector<int64_t> dims_, offsets_;
   std::vector<int64_t> cond_dims_;  // per policy expert
   int64_t total_ = 0;

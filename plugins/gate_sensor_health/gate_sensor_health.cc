@@ -3,8 +3,8 @@
 //
 // Per camera and request (the newest observation of the history):
 //   RGB:   exposure (mean intensity), clipped fraction (pixels at <= 5 or >= 250), contrast (std
-//          of gray), sharpness (variance of the Laplacian), and frozen stream (the same frame as the
-//          robot's previous request, `frozen_after` times in a row);
+//          of gray), sharpness (variance of the Laplacian), and frozen stream (the same frame as
+//          the robot's previous request, `frozen_after` times in a row);
 //   depth: valid-pixel fraction and noise (median |d - median3x3(d)| over valid pixels, metres).
 // Each measure maps to a quality in [0, 1] through a linear ramp between a "bad" and a "good"
 // threshold (gate.yaml); a sensor's quality is the minimum of its measures, an expert's weight is
@@ -43,7 +43,8 @@ Ramp ReadRamp(const YAML::Node& n, const std::string& key, Ramp fallback) {
 }
 
 struct Thresholds {
-  Ramp dark{0.03, 0.15}, bright{0.97, 0.85}, clipped{0.6, 0.2}, contrast{0.01, 0.03}, sharpness{5, 50};
+  Ramp dark{0.03, 0.15}, bright{0.97, 0.85}, clipped{0.6, 0.2}, contrast{0.01, 0.03},
+      sharpness{5, 50};
   Ramp depth_valid{0.3, 0.8}, depth_noise{0.01, 0.002};
   int frozen_after = 2;  // identical newest frames in a row before a stream counts as frozen
 };
@@ -98,9 +99,11 @@ class SensorHealthGate final : public omnid::sdk::Gate {
       if (use_depth_) names_.push_back(c + ".depth");
     }
     for (size_t i = 0; i < cameras_.size(); ++i) {
-      specs_.push_back({OMNID_INPUT_RGB, nullptr, cameras_[i].c_str(), h_, w_, 0, 0, {0, 0, 0}, {0, 0, 0}});
+      specs_.push_back(
+          {OMNID_INPUT_RGB, nullptr, cameras_[i].c_str(), h_, w_, 0, 0, {0, 0, 0}, {0, 0, 0}});
       if (use_depth_)
-        specs_.push_back({OMNID_INPUT_DEPTH, nullptr, cameras_[i].c_str(), h_, w_, 0, 0, {0, 0, 0}, {0, 0, 0}});
+        specs_.push_back(
+            {OMNID_INPUT_DEPTH, nullptr, cameras_[i].c_str(), h_, w_, 0, 0, {0, 0, 0}, {0, 0, 0}});
     }
     for (size_t i = 0; i < specs_.size(); ++i) specs_[i].name = names_[i].c_str();
     info_.n_inputs = int32_t(specs_.size());
@@ -117,7 +120,8 @@ class SensorHealthGate final : public omnid::sdk::Gate {
       std::map<std::string, double> quality;
       for (const auto& cam : cameras_) {
         const omnid_tensor& rgb = omnid::sdk::input(obs, cam + ".rgb");
-        const auto* px = static_cast<const uint8_t*>(rgb.data) + (b * T + (T - 1)) * int64_t(h_) * w_ * 3;
+        const auto* px =
+            static_cast<const uint8_t*>(rgb.data) + (b * T + (T - 1)) * int64_t(h_) * w_ * 3;
         quality[cam + ".rgb"] = std::min(RgbQuality(px), Frozen(obs.robot_ids[b], cam, px));
         if (use_depth_) {
           const omnid_tensor& d = omnid::sdk::input(obs, cam + ".depth");
@@ -128,7 +132,8 @@ class SensorHealthGate final : public omnid::sdk::Gate {
       double total = 0;
       for (size_t e = 0; e < E; ++e) {
         double q = 1.0;
-        for (const auto& s : expert_sensors_[e]) q = std::min(q, quality.count(s) ? quality[s] : 1.0);
+        for (const auto& s : expert_sensors_[e])
+          q = std::min(q, quality.count(s) ? quality[s] : 1.0);
         out[b * int64_t(E) + int64_t(e)] = float(base_[e] * q);
         total += out[b * int64_t(E) + int64_t(e)];
       }
@@ -155,8 +160,9 @@ class SensorHealthGate final : public omnid::sdk::Gate {
     cv::Scalar lm, ls;
     cv::meanStdDev(lap, lm, ls);
     const double exposure = mean[0] / 255.0;
-    return std::min({t_.dark(exposure), t_.bright(exposure), t_.clipped(double(clipped) / (h_ * w_)),
-                     t_.contrast(stddev[0] / 255.0), t_.sharpness(ls[0] * ls[0])});
+    return std::min({t_.dark(exposure), t_.bright(exposure),
+                     t_.clipped(double(clipped) / (h_ * w_)), t_.contrast(stddev[0] / 255.0),
+                     t_.sharpness(ls[0] * ls[0])});
   }
 
   double DepthQuality(const float* d) const {

@@ -72,20 +72,24 @@ class GaussianExpert final : public omnid::sdk::Expert {
 
     const YAML::Node sched = cfg["schedule"];
     omnid_schedule s{};
-    s.num_train_timesteps = sched["num_train_timesteps"] ? sched["num_train_timesteps"].as<int>() : 100;
-    const std::string beta = sched["beta_schedule"] ? sched["beta_schedule"].as<std::string>()
-                                                    : "squaredcos_cap_v2";
+    s.num_train_timesteps =
+        sched["num_train_timesteps"] ? sched["num_train_timesteps"].as<int>() : 100;
+    const std::string beta =
+        sched["beta_schedule"] ? sched["beta_schedule"].as<std::string>() : "squaredcos_cap_v2";
     s.beta_schedule = omnid::sdk::parse_beta_schedule(beta);
-    if (s.beta_schedule == 0) throw std::runtime_error(file + ": unknown beta_schedule '" + beta + "'");
+    if (s.beta_schedule == 0)
+      throw std::runtime_error(file + ": unknown beta_schedule '" + beta + "'");
     s.beta_start = sched["beta_start"] ? sched["beta_start"].as<float>() : 1e-4f;
     s.beta_end = sched["beta_end"] ? sched["beta_end"].as<float>() : 2e-2f;
-    const std::string pred = sched["prediction_type"] ? sched["prediction_type"].as<std::string>()
-                                                      : "epsilon";
+    const std::string pred =
+        sched["prediction_type"] ? sched["prediction_type"].as<std::string>() : "epsilon";
     s.prediction_type = omnid::sdk::parse_prediction_type(pred);
     if (s.prediction_type < OMNID_PREDICT_EPSILON || s.prediction_type > OMNID_PREDICT_V)
-      throw std::runtime_error(file + ": prediction_type '" + pred + "' is not offered by gaussian");
+      throw std::runtime_error(file + ": prediction_type '" + pred +
+                               "' is not offered by gaussian");
     s.clip_sample = sched["clip_sample"] ? sched["clip_sample"].as<bool>() : true;
-    s.clip_sample_range = sched["clip_sample_range"] ? sched["clip_sample_range"].as<float>() : 1.0f;
+    s.clip_sample_range =
+        sched["clip_sample_range"] ? sched["clip_sample_range"].as<float>() : 1.0f;
     alphas_cumprod_ = omnid::sdk::alphas_cumprod(s);
 
     // Optional camera inputs make the expert "need" a modality, so that tests and demos can
@@ -97,14 +101,21 @@ class GaussianExpert final : public omnid::sdk::Expert {
       for (const auto& cam : cfg["cameras"]) {
         cameras_.push_back(cam.as<std::string>());
         input_names_.push_back(cameras_.back() + (depth ? ".depth" : ".rgb"));
-        specs_.push_back(omnid_input_spec{depth ? OMNID_INPUT_DEPTH : OMNID_INPUT_RGB, nullptr,
-                                          nullptr, h, w, 0, 0, {0, 0, 0}, {0, 0, 0}});
+        specs_.push_back(omnid_input_spec{depth ? OMNID_INPUT_DEPTH : OMNID_INPUT_RGB,
+                                          nullptr,
+                                          nullptr,
+                                          h,
+                                          w,
+                                          0,
+                                          0,
+                                          {0, 0, 0},
+                                          {0, 0, 0}});
       }
     }
     if (state_dim_ > 0) {
       input_names_.push_back("proprio");
-      specs_.push_back(omnid_input_spec{OMNID_INPUT_PROPRIO, nullptr, nullptr, 0, 0, state_dim_,
-                                        0, {0, 0, 0}, {0, 0, 0}});
+      specs_.push_back(omnid_input_spec{
+          OMNID_INPUT_PROPRIO, nullptr, nullptr, 0, 0, state_dim_, 0, {0, 0, 0}, {0, 0, 0}});
     }
     for (size_t i = 0; i < specs_.size(); ++i) {
       specs_[i].name = input_names_[i].c_str();

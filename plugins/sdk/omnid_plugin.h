@@ -2,16 +2,22 @@
  *
  * A plugin is a shared library that exports exactly one symbol, `omnid_plugin_entry`, returning a
  * static table (omnid_plugin) that names the ABI version it was built against and the plugin's
- * kind. Nothing but C types crosses this boundary. Every call returns an omnid_status; on failure the
- * plugin writes a NUL-terminated message into the caller's buffer (omnid_error) and never throws,
- * aborts or exits.
+ * kind. Nothing but C types crosses this boundary. Every call returns an omnid_status; on failure
+ * the plugin writes a NUL-terminated message into the caller's buffer (omnid_error) and never
+ * throws, aborts or exits.
  *
  * Versioning: OMNID_ABI_MAJOR changes on a break, OMNID_ABI_MINOR grows when fields are appended.
- * The server refuses a plugin whose major differs from its own or whose minor is newer.
+ * The server refuses a plugin whose major differs from its own or whose minor is newer, and reads
+ * the fields a minor version appended only from plugins built with that minor or a later one.
+ *
+ * Retries: when a batched call fails, the server calls the plugin again with each row alone, so
+ * that one bad row fails only its own request. A call may therefore see the same row twice; a
+ * plugin that keeps per-robot state (keyed by robot_ids / episode_ids) must make a repeated row
+ * harmless, e.g. by updating its state only from calls that succeed.
  *
  * Tensors are batch-first and row-major. Ownership: everything passed *into* a plugin call is owned
- * by the server and valid only during that call; everything a plugin returns through a describe call
- * is owned by the plugin and valid until its destroy.
+ * by the server and valid only during that call; everything a plugin returns through a describe
+ * call is owned by the plugin and valid until its destroy.
  */
 #ifndef OMNID_PLUGIN_H_
 #define OMNID_PLUGIN_H_
@@ -24,7 +30,7 @@ extern "C" {
 #endif
 
 #define OMNID_ABI_MAJOR 1
-#define OMNID_ABI_MINOR 0
+#define OMNID_ABI_MINOR 1
 
 #define OMNID_ENTRY_SYMBOL "omnid_plugin_entry"
 
@@ -51,9 +57,9 @@ typedef enum omnid_plugin_kind { OMNID_PLUGIN_EXPERT = 1, OMNID_PLUGIN_GATE = 2 
 
 typedef enum omnid_dtype { OMNID_DTYPE_F32 = 1, OMNID_DTYPE_U8 = 2 } omnid_dtype;
 
-/* What a model's output means. Diffusion experts predict one of the first three; the server's
- * DDPM/DDIM samplers convert between them. The last two are reserved for flow-matching experts
- * (velocity, Euler/Heun steps) and consistency students (x_0 in 1-3 steps). */
+/* What a DDPM-family model's output means (omnid_schedule.prediction_type); the server's DDPM/DDIM
+ * samplers convert between the first three. The last two are kept for ABI 1.0 compatibility; ABI
+ * 1.1 experts of other families say so in omnid_expert_info.family instead. */
 typedef enum omnid_prediction_type {
   OMNID_PREDICT_EPSILON = 1,
   OMNID_PREDICT_SAMPLE = 2,
@@ -78,6 +84,29 @@ typedef struct omnid_schedule {
   int32_t clip_sample;     /* bool */
   float clip_sample_range; /* 1.0 in the reference configs */
 } omnid_schedule;
+
+/* ABI 1.1: the model family, which fixes what predict / predict_level return and which noise
+ * level they take. Experts of one policy are composed in the quantity their family shares at one
+ * noise level (docs/design.md, "Families"):
+ *   DDPM         predict(x_t, t): epsilon, sample or v at integer train timestep t (omnid_schedule)
+ *   EDM          predict_level(x, sigma): the denoised estimate D(x, sigma), x = x0 + sigma n
+ *   CONSISTENCY  predict_level(x, sigma): the consistency function f(x, sigma), an estimate of x0
+ *   FLOW         predict_level(x, t): the velocity v = dx/dt of x_t = (1 - t) x0 + t n, t in [0, 1]
+ */
+typedef enum omnid_family {
+  OMNID_FAMILY_DDPM = 0,
+  OMNID_FAMILY_EDM = 1,
+  OMNID_FAMILY_CONSISTENCY = 2,
+  OMNID_FAMILY_FLOW = 3
+} omnid_family;
+
+/* ABI 1.1: the noise levels an EDM or consistency expert was trained on (Karras et al. 2022). */
+typedef struct omnid_noise_levels {
+  float sigma_min;
+  float sigma_max;
+  float sigma_data;
+  float rho; /* the sampler's default Karras spacing */
+} omnid_noise_levels;
 
 /* One input an expert or gate needs, prepared by the server from each observation. */
 typedef enum omnid_input_kind {
@@ -130,8 +159,8 @@ typedef struct omnid_expert_info {
   int32_t horizon;
   int32_t n_obs_steps;
   int32_t n_action_steps;
-  float dt;           /* seconds between actions */
-  int32_t cond_dim;   /* size of one condition vector */
+  float dt;         /* seconds between actions */
+  int32_t cond_dim; /* size of one condition vector */
   omnid_schedule schedule;
   /* Action normalization: x_norm = 2 (x - min) / (max - min) - 1 per action element, and
    * x_norm = x - min where max - min < 1e-4 (a constant dimension, as Diffusion Policy's
@@ -141,6 +170,12 @@ typedef struct omnid_expert_info {
   const float* action_max;
   int32_t n_inputs;
   const omnid_input_spec* inputs;
+  /* ---- ABI 1.1 (zero from 1.0 plugins: DDPM, no per-frame encoding) ---- */
+  int32_t family;           /* omnid_family */
+  omnid_noise_levels noise; /* EDM, CONSISTENCY */
+  /* > 0 when encode works per frame (each observation step encoded alone, then combined):
+   * the size of one frame's features; the expert then offers encode_frame and combine_frames. */
+  int32_t frame_dim;
 } omnid_expert_info;
 
 /* Creation arguments for both kinds. */
@@ -172,6 +207,20 @@ typedef struct omnid_expert_api {
                           const float* cond, float* out, omnid_error* err);
   /* Required. Frees everything the expert owns. */
   void (*destroy)(void* expert);
+  /* ---- ABI 1.1, each optional (NULL: not offered) ---- */
+  /* Required for the EDM, CONSISTENCY and FLOW families: the model output at continuous noise
+   * levels, level[b] = sigma (EDM, CONSISTENCY) or t (FLOW); shapes as predict. */
+  omnid_status (*predict_level)(void* expert, int64_t batch, const float* x, const float* level,
+                                const float* cond, float* out, omnid_error* err);
+  /* With frame_dim > 0: one frame's features per row. obs has n_steps 1 (tensors [B, 1, ...]);
+   * out_frames is [obs->batch, frame_dim]. A frame's features depend on that frame alone. */
+  omnid_status (*encode_frame)(void* expert, const omnid_observation_batch* obs, float* out_frames,
+                               omnid_error* err);
+  /* With frame_dim > 0: the condition from n_obs_steps frames' features, oldest first:
+   * frames is [batch, n_obs_steps, frame_dim], out_cond [batch, cond_dim]. combine_frames of
+   * encode_frame's outputs equals encode of the same history. */
+  omnid_status (*combine_frames)(void* expert, int64_t batch, const float* frames, float* out_cond,
+                                 omnid_error* err);
 } omnid_expert_api;
 
 /* ---- gate ------------------------------------------------------------------------------------ */
@@ -189,8 +238,8 @@ typedef struct omnid_gate_api {
   /* Required. out_weights is [obs->batch, n_experts] f32, non-negative; the server renormalizes.
    * conds[i] is expert i's [batch, cond_dim_i] conditions, or NULL when needs_conditions is 0 or
    * expert i was dropped for this batch (its modality is missing). */
-  omnid_status (*weights)(void* gate, const omnid_observation_batch* obs,
-                          const float* const* conds, float* out_weights, omnid_error* err);
+  omnid_status (*weights)(void* gate, const omnid_observation_batch* obs, const float* const* conds,
+                          float* out_weights, omnid_error* err);
   /* Required. */
   void (*destroy)(void* gate);
 } omnid_gate_api;

@@ -24,6 +24,12 @@ class InvalidArgument : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// Thrown by the optional calls a plugin does not override (OMNID_ERR_UNSUPPORTED).
+class Unsupported : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
 inline void write_error(omnid_error* err, std::string_view message) {
   if (err == nullptr || err->message == nullptr || err->capacity == 0) return;
   const size_t n = message.size() < err->capacity - 1 ? message.size() : err->capacity - 1;
@@ -40,6 +46,9 @@ omnid_status guarded(omnid_error* err, Fn&& fn) noexcept {
   } catch (const InvalidArgument& e) {
     write_error(err, e.what());
     return OMNID_ERR_INVALID_ARGUMENT;
+  } catch (const Unsupported& e) {
+    write_error(err, e.what());
+    return OMNID_ERR_UNSUPPORTED;
   } catch (const std::bad_alloc&) {
     write_error(err, "out of memory");
     return OMNID_ERR_INTERNAL;
@@ -66,15 +75,30 @@ inline int64_t element_count(const omnid_tensor& t) {
   return n;
 }
 
-// An expert: implement the four calls. Constructed from the create arguments.
+// An expert: implement info, encode and the prediction call of its family (predict for DDPM,
+// predict_level for the others; info().family says which). Experts whose encoder works per frame
+// set info().frame_dim and implement encode_frame and combine_frames. Constructed from the create
+// arguments.
 class Expert {
  public:
   virtual ~Expert() = default;
   // The returned info (and what it points to) must stay valid for the expert's lifetime.
   virtual const omnid_expert_info& info() const = 0;
   virtual void encode(const omnid_observation_batch& obs, float* out_cond) = 0;
-  virtual void predict(int64_t batch, const float* x_t, const int64_t* t, const float* cond,
-                       float* out) = 0;
+  virtual void predict(int64_t /*batch*/, const float* /*x_t*/, const int64_t* /*t*/,
+                       const float* /*cond*/, float* /*out*/) {
+    throw Unsupported("predict: this expert is not of the DDPM family");
+  }
+  virtual void predict_level(int64_t /*batch*/, const float* /*x*/, const float* /*level*/,
+                             const float* /*cond*/, float* /*out*/) {
+    throw Unsupported("predict_level: this expert is of the DDPM family");
+  }
+  virtual void encode_frame(const omnid_observation_batch& /*obs*/, float* /*out_frames*/) {
+    throw Unsupported("encode_frame: this expert does not encode per frame");
+  }
+  virtual void combine_frames(int64_t /*batch*/, const float* /*frames*/, float* /*out_cond*/) {
+    throw Unsupported("combine_frames: this expert does not encode per frame");
+  }
 };
 
 class Gate {
@@ -102,7 +126,21 @@ struct ExpertTable {
     return guarded(err, [&] { static_cast<Expert*>(e)->predict(batch, x_t, t, cond, out); });
   }
   static void destroy(void* e) { delete static_cast<Expert*>(e); }
-  static constexpr omnid_expert_api api{&create, &describe, &encode, &predict, &destroy};
+  static omnid_status predict_level(void* e, int64_t batch, const float* x, const float* level,
+                                    const float* cond, float* out, omnid_error* err) {
+    return guarded(err,
+                   [&] { static_cast<Expert*>(e)->predict_level(batch, x, level, cond, out); });
+  }
+  static omnid_status encode_frame(void* e, const omnid_observation_batch* obs, float* out,
+                                   omnid_error* err) {
+    return guarded(err, [&] { static_cast<Expert*>(e)->encode_frame(*obs, out); });
+  }
+  static omnid_status combine_frames(void* e, int64_t batch, const float* frames, float* cond,
+                                     omnid_error* err) {
+    return guarded(err, [&] { static_cast<Expert*>(e)->combine_frames(batch, frames, cond); });
+  }
+  static constexpr omnid_expert_api api{&create,  &describe,      &encode,       &predict,
+                                        &destroy, &predict_level, &encode_frame, &combine_frames};
 };
 
 template <typename T>
@@ -124,19 +162,24 @@ struct GateTable {
 }  // namespace omnid::sdk
 
 // Defines the plugin's one exported symbol for an Expert subclass.
-#define OMNID_EXPERT_PLUGIN(Class, Name, Version, ThreadSafe)                                \
-  extern "C" OMNID_EXPORT const omnid_plugin* omnid_plugin_entry(void) {                     \
-    static const omnid_plugin plugin{OMNID_ABI_MAJOR, OMNID_ABI_MINOR, OMNID_PLUGIN_EXPERT, \
-                                     Name, Version, ThreadSafe,                             \
-                                     &omnid::sdk::ExpertTable<Class>::api, nullptr};        \
-    return &plugin;                                                                          \
+#define OMNID_EXPERT_PLUGIN(Class, Name, Version, ThreadSafe)              \
+  extern "C" OMNID_EXPORT const omnid_plugin* omnid_plugin_entry(void) {   \
+    static const omnid_plugin plugin{OMNID_ABI_MAJOR,                      \
+                                     OMNID_ABI_MINOR,                      \
+                                     OMNID_PLUGIN_EXPERT,                  \
+                                     Name,                                 \
+                                     Version,                              \
+                                     ThreadSafe,                           \
+                                     &omnid::sdk::ExpertTable<Class>::api, \
+                                     nullptr};                             \
+    return &plugin;                                                        \
   }
 
 // Defines the plugin's one exported symbol for a Gate subclass.
-#define OMNID_GATE_PLUGIN(Class, Name, Version, ThreadSafe)                                \
-  extern "C" OMNID_EXPORT const omnid_plugin* omnid_plugin_entry(void) {                   \
-    static const omnid_plugin plugin{OMNID_ABI_MAJOR, OMNID_ABI_MINOR, OMNID_PLUGIN_GATE, \
-                                     Name, Version, ThreadSafe, nullptr,                  \
-                                     &omnid::sdk::GateTable<Class>::api};                 \
-    return &plugin;                                                                        \
+#define OMNID_GATE_PLUGIN(Class, Name, Version, ThreadSafe)                                       \
+  extern "C" OMNID_EXPORT const omnid_plugin* omnid_plugin_entry(void) {                          \
+    static const omnid_plugin plugin{                                                             \
+        OMNID_ABI_MAJOR, OMNID_ABI_MINOR, OMNID_PLUGIN_GATE, Name,                                \
+        Version,         ThreadSafe,      nullptr,           &omnid::sdk::GateTable<Class>::api}; \
+    return &plugin;                                                                               \
   }

@@ -9,13 +9,12 @@
 //   std::vector<float> w = f.floats("layers.0.weight");       // F32, F64, F16, BF16, I64, I32, U8
 #pragma once
 
-#include <nlohmann/json.hpp>
-
 #include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <fstream>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -94,7 +93,8 @@ class SafetensorsFile {
     in.read(len_bytes, 8);
     const auto header_len = d::load<uint64_t>(len_bytes);
     if (header_len > d::kMaxHeader || 8 + header_len > size)
-      throw std::runtime_error(path + ": header size " + std::to_string(header_len) + " exceeds the file");
+      throw std::runtime_error(path + ": header size " + std::to_string(header_len) +
+                               " exceeds the file");
     std::string header(header_len, '\0');
     in.read(header.data(), std::streamsize(header_len));
     f.data_.resize(size - 8 - header_len);
@@ -111,7 +111,8 @@ class SafetensorsFile {
     for (const auto& [name, v] : root.items()) {
       if (name == "__metadata__") {
         if (v.is_object())
-          for (const auto& [k, m] : v.items()) f.metadata_[k] = m.is_string() ? m.get<std::string>() : m.dump();
+          for (const auto& [k, m] : v.items())
+            f.metadata_[k] = m.is_string() ? m.get<std::string>() : m.dump();
         continue;
       }
       TensorEntry e;
@@ -126,14 +127,16 @@ class SafetensorsFile {
         throw std::runtime_error(path + ": tensor '" + name + "': malformed entry");
       }
       const size_t es = d::dtype_size(e.dtype);
-      if (es == 0) throw std::runtime_error(path + ": tensor '" + name + "': unknown dtype " + e.dtype);
+      if (es == 0)
+        throw std::runtime_error(path + ": tensor '" + name + "': unknown dtype " + e.dtype);
       for (int64_t dim : e.shape)
         if (dim < 0) throw std::runtime_error(path + ": tensor '" + name + "': negative dimension");
       if (e.end < e.begin || e.end > f.data_.size())
         throw std::runtime_error(path + ": tensor '" + name + "': data offsets outside the file");
       if (e.end - e.begin != uint64_t(e.numel()) * es)
-        throw std::runtime_error(path + ": tensor '" + name + "': " + std::to_string(e.end - e.begin) +
-                                 " bytes for " + e.dtype + " " + shape_string(e.shape));
+        throw std::runtime_error(path + ": tensor '" + name +
+                                 "': " + std::to_string(e.end - e.begin) + " bytes for " + e.dtype +
+                                 " " + shape_string(e.shape));
       f.tensors_.emplace(name, std::move(e));
     }
     return f;
@@ -160,16 +163,23 @@ class SafetensorsFile {
     const std::string& t = e.dtype;
     for (int64_t i = 0; i < n; ++i) {
       float v;
-      if (t == "F32") v = d::load<float>(p + 4 * i);
-      else if (t == "F64") v = float(d::load<double>(p + 8 * i));
-      else if (t == "F16") v = d::half_to_float(d::load<uint16_t>(p + 2 * i));
+      if (t == "F32")
+        v = d::load<float>(p + 4 * i);
+      else if (t == "F64")
+        v = float(d::load<double>(p + 8 * i));
+      else if (t == "F16")
+        v = d::half_to_float(d::load<uint16_t>(p + 2 * i));
       else if (t == "BF16") {
         const uint32_t bits = uint32_t(d::load<uint16_t>(p + 2 * i)) << 16;
         std::memcpy(&v, &bits, 4);
-      } else if (t == "I64") v = float(d::load<int64_t>(p + 8 * i));
-      else if (t == "I32") v = float(d::load<int32_t>(p + 4 * i));
-      else if (t == "U8") v = float(uint8_t(p[i]));
-      else throw std::runtime_error(path_ + ": tensor '" + name + "': cannot read " + t + " as float");
+      } else if (t == "I64")
+        v = float(d::load<int64_t>(p + 8 * i));
+      else if (t == "I32")
+        v = float(d::load<int32_t>(p + 4 * i));
+      else if (t == "U8")
+        v = float(uint8_t(p[i]));
+      else
+        throw std::runtime_error(path_ + ": tensor '" + name + "': cannot read " + t + " as float");
       out[size_t(i)] = v;
     }
     return out;
@@ -182,9 +192,12 @@ class SafetensorsFile {
     const char* p = data_.data() + e.begin;
     std::vector<int64_t> out(size_t(e.numel()));
     for (size_t i = 0; i < out.size(); ++i) {
-      if (e.dtype == "I64") out[i] = d::load<int64_t>(p + 8 * i);
-      else if (e.dtype == "I32") out[i] = d::load<int32_t>(p + 4 * i);
-      else throw std::runtime_error(path_ + ": tensor '" + name + "': not an integer tensor");
+      if (e.dtype == "I64")
+        out[i] = d::load<int64_t>(p + 8 * i);
+      else if (e.dtype == "I32")
+        out[i] = d::load<int32_t>(p + 4 * i);
+      else
+        throw std::runtime_error(path_ + ": tensor '" + name + "': not an integer tensor");
     }
     return out;
   }

@@ -4,7 +4,6 @@
 #pragma once
 
 #include <map>
-#include <optional>
 #include <string>
 #include <vector>
 
@@ -32,13 +31,18 @@ struct LimitsConfig {
   int max_image_side = 4096;
   int max_sampler_steps = 1000;
   int max_extra_values = 1 << 20;
-  double drain_timeout_s = 30.0;  // SIGTERM: how long in-flight calls get to finish
+  long long max_request_pixels = 1ll << 22;  // all images of one request, measured before decoding
+  int max_string_bytes = 256;  // robot_id, episode_id, policy, profile, experiment, map keys
+  long long max_queued_bytes = 256ll << 20;  // wire bytes of admitted, unanswered requests
+  double drain_timeout_s = 30.0;             // SIGTERM: how long in-flight calls get to finish
 };
 
 struct SamplerConfig {
-  std::string kind = "ddim";  // ddpm | ddim
+  std::string kind = "ddim";  // ddpm | ddim | edm | consistency | flow
   int steps = 10;
   float eta = 0.0f;
+  std::vector<double> sigmas;   // consistency: the chain of noise levels (empty: the default)
+  std::string method = "heun";  // edm, flow: euler | heun
 };
 
 struct ExpertRef {
@@ -63,8 +67,8 @@ struct PolicyConfig {
   std::map<std::string, WeightMap> profiles;
   SamplerConfig sampler;
   std::string composition = "convex";  // convex | linear | l2
-  std::optional<GateRef> gate;
-  int n_action_steps = 0;  // 0 = the experts'
+  std::vector<GateRef> gates;  // `gate: g` or `gates: [g1, g2]`: the weights are their product
+  int n_action_steps = 0;      // 0 = the experts'
   std::string default_experiment;
 };
 

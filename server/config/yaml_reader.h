@@ -35,9 +35,12 @@ class YamlReader {
   [[noreturn]] void Fail(const std::string& key, const std::string& expected,
                          const YAML::Node& got) const {
     std::string shown = "nothing";
-    if (got && got.IsScalar()) shown = "'" + got.Scalar() + "'";
-    else if (got && got.IsSequence()) shown = "a list";
-    else if (got && got.IsMap()) shown = "a mapping";
+    if (got && got.IsScalar())
+      shown = "'" + got.Scalar() + "'";
+    else if (got && got.IsSequence())
+      shown = "a list";
+    else if (got && got.IsMap())
+      shown = "a mapping";
     throw ConfigError(file_ + ": key '" + key + "': expected " + expected + ", got " + shown);
   }
 
@@ -88,7 +91,8 @@ class YamlReader {
     if (n && n.IsScalar()) return {n.Scalar()};
     if (!n || !n.IsSequence()) Fail(key, "a list of strings", n);
     std::vector<std::string> out;
-    for (size_t i = 0; i < n.size(); ++i) out.push_back(String(n[i], key + "[" + std::to_string(i) + "]"));
+    for (size_t i = 0; i < n.size(); ++i)
+      out.push_back(String(n[i], key + "[" + std::to_string(i) + "]"));
     return out;
   }
   WeightMap Weights(const YAML::Node& n, const std::string& key) const {

@@ -5,10 +5,14 @@
 namespace omnid {
 
 bool ParseCompositionMode(const std::string& s, CompositionMode* out) {
-  if (s == "convex") *out = CompositionMode::kConvex;
-  else if (s == "linear") *out = CompositionMode::kLinear;
-  else if (s == "l2") *out = CompositionMode::kL2;
-  else return false;
+  if (s == "convex")
+    *out = CompositionMode::kConvex;
+  else if (s == "linear")
+    *out = CompositionMode::kLinear;
+  else if (s == "l2")
+    *out = CompositionMode::kL2;
+  else
+    return false;
   return true;
 }
 

@@ -11,7 +11,9 @@
 namespace omnid {
 namespace {
 
-std::string Size(int w, int h) { return std::to_string(w) + "x" + std::to_string(h); }
+std::string Size(int64_t w, int64_t h) {
+  return std::to_string(w) + "x" + std::to_string(h);
+}
 
 bool AllFinite(const float* v, size_t n) {
   for (size_t i = 0; i < n; ++i) {
@@ -20,7 +22,20 @@ bool AllFinite(const float* v, size_t n) {
   return true;
 }
 
-Status CheckSide(const std::string& field, int w, int h, const LimitsConfig& limits) {
+// Pixels decoded so far in this request, against limits.max_request_pixels.
+struct PixelBudget {
+  int64_t used = 0, limit = 0;
+  Status Take(const std::string& field, int64_t w, int64_t h) {
+    used += w * h;  // w, h <= max_image_side, so no overflow
+    if (limit > 0 && used > limit)
+      return InvalidArgument(field +
+                             ": the request's images hold more than limits.max_request_pixels (" +
+                             std::to_string(limit) + ") pixels");
+    return Status::Ok();
+  }
+};
+
+Status CheckSide(const std::string& field, int64_t w, int64_t h, const LimitsConfig& limits) {
   if (w <= 0 || h <= 0) return InvalidArgument(field + ": width and height are required");
   if (w > limits.max_image_side || h > limits.max_image_side)
     return InvalidArgument(field + ": " + Size(w, h) + " exceeds limits.max_image_side (" +
@@ -28,38 +43,79 @@ Status CheckSide(const std::string& field, int w, int h, const LimitsConfig& lim
   return Status::Ok();
 }
 
-Status DecodeRgb(const v1::Image& img, const std::string& field, const LimitsConfig& limits,
-                 cv::Mat* out) {
-  const std::string& data = img.data();
-  switch (img.encoding()) {
-    case v1::IMAGE_ENCODING_RGB8: {
-      const int w = int(img.width()), h = int(img.height());
+uint32_t Be32(const unsigned char* p) {
+  return (uint32_t(p[0]) << 24) | (uint32_t(p[1]) << 16) | (uint32_t(p[2]) << 8) | p[3];
+}
+uint16_t Be16(const unsigned char* p) {
+  return uint16_t((p[0] << 8) | p[1]);
+}
+
+Status CheckDeclared(const std::string& field, const EncodedImage& img, int w, int h,
+                     const char* kind) {
+  if ((img.width != 0 && int64_t(img.width) != w) || (img.height != 0 && int64_t(img.height) != h))
+    return InvalidArgument(field + ": declared " + Size(img.width, img.height) + " but the " +
+                           kind + " is " + Size(w, h));
+  return Status::Ok();
+}
+
+cv::Mat Imdecode(std::string_view data) {
+  cv::Mat buf(1, int(data.size()), CV_8UC1, const_cast<char*>(data.data()));
+  try {
+    return cv::imdecode(buf, cv::IMREAD_UNCHANGED);
+  } catch (const cv::Exception&) {
+    return cv::Mat();
+  }
+}
+
+// Measures a PNG or JPEG from its header and checks it before decoding.
+Status ProbeCompressed(const EncodedImage& img, bool png, const std::string& field,
+                       const LimitsConfig& limits, PixelBudget* budget, ImageHeader* hdr) {
+  const char* kind = png ? "PNG" : "JPEG";
+  if (img.data.empty()) return InvalidArgument(field + ".data: empty " + std::string(kind));
+  if (!(png ? ReadPngHeader(img.data, hdr) : ReadJpegHeader(img.data, hdr)))
+    return InvalidArgument(field + ".data: not a decodable " + std::string(kind));
+  if (Status s = CheckSide(field, hdr->width, hdr->height, limits); !s.ok()) return s;
+  if (Status s = CheckDeclared(field, img, hdr->width, hdr->height, kind); !s.ok()) return s;
+  return budget->Take(field, hdr->width, hdr->height);
+}
+
+Status DecodeRgb(const EncodedImage& img, const std::string& field, const LimitsConfig& limits,
+                 PixelBudget* budget, cv::Mat* out) {
+  const std::string_view data = img.data;
+  switch (RgbEncoding(img.encoding)) {
+    case RgbEncoding::kRgb8: {
+      const int64_t w = img.width, h = img.height;
       if (Status s = CheckSide(field, w, h, limits); !s.ok()) return s;
       const size_t want = size_t(w) * size_t(h) * 3;
       if (data.size() != want) {
         std::string hint;
-        if (data.size() == size_t(w) * h * 4) hint = " (4 channels? RGB8 needs 3)";
-        else if (data.size() == size_t(w) * h) hint = " (1 channel? RGB8 needs 3)";
+        if (data.size() == size_t(w * h * 4))
+          hint = " (4 channels? RGB8 needs 3)";
+        else if (data.size() == size_t(w * h))
+          hint = " (1 channel? RGB8 needs 3)";
         return InvalidArgument(field + ".data: RGB8 " + Size(w, h) + " needs " +
-                               std::to_string(want) + " bytes, got " +
-                               std::to_string(data.size()) + hint);
+                               std::to_string(want) + " bytes, got " + std::to_string(data.size()) +
+                               hint);
       }
-      cv::Mat m(h, w, CV_8UC3);
+      if (Status s = budget->Take(field, w, h); !s.ok()) return s;
+      cv::Mat m(int(h), int(w), CV_8UC3);
       std::memcpy(m.data, data.data(), want);
       *out = m;
       return Status::Ok();
     }
-    case v1::IMAGE_ENCODING_PNG:
-    case v1::IMAGE_ENCODING_JPEG: {
-      const char* kind = img.encoding() == v1::IMAGE_ENCODING_PNG ? "PNG" : "JPEG";
-      if (data.empty()) return InvalidArgument(field + ".data: empty " + std::string(kind));
-      cv::Mat buf(1, int(data.size()), CV_8UC1, const_cast<char*>(data.data()));
-      cv::Mat m;
-      try {
-        m = cv::imdecode(buf, cv::IMREAD_UNCHANGED);
-      } catch (const cv::Exception&) {
-        m.release();
-      }
+    case RgbEncoding::kPng:
+    case RgbEncoding::kJpeg: {
+      const bool png = RgbEncoding(img.encoding) == RgbEncoding::kPng;
+      const char* kind = png ? "PNG" : "JPEG";
+      ImageHeader hdr;
+      if (Status s = ProbeCompressed(img, png, field, limits, budget, &hdr); !s.ok()) return s;
+      if (hdr.bit_depth != 8)
+        return InvalidArgument(field + ": expected 8-bit samples, got " +
+                               std::to_string(hdr.bit_depth) + "-bit");
+      if (hdr.channels != 3)
+        return InvalidArgument(field + ": expected 3 channels (RGB), got " +
+                               std::to_string(hdr.channels));
+      cv::Mat m = Imdecode(data);
       if (m.empty()) return InvalidArgument(field + ".data: not a decodable " + std::string(kind));
       if (m.depth() != CV_8U)
         return InvalidArgument(field + ": expected 8-bit samples, got " +
@@ -67,40 +123,39 @@ Status DecodeRgb(const v1::Image& img, const std::string& field, const LimitsCon
       if (m.channels() != 3)
         return InvalidArgument(field + ": expected 3 channels (RGB), got " +
                                std::to_string(m.channels()));
-      if (Status s = CheckSide(field, m.cols, m.rows, limits); !s.ok()) return s;
-      if ((img.width() != 0 && int(img.width()) != m.cols) ||
-          (img.height() != 0 && int(img.height()) != m.rows))
-        return InvalidArgument(field + ": declared " + Size(int(img.width()), int(img.height())) +
-                               " but the " + kind + " is " + Size(m.cols, m.rows));
+      if (m.cols != hdr.width || m.rows != hdr.height)
+        return InvalidArgument(field + ": the " + std::string(kind) + " header says " +
+                               Size(hdr.width, hdr.height) + " but it decodes to " +
+                               Size(m.cols, m.rows));
       cv::cvtColor(m, *out, cv::COLOR_BGR2RGB);
       return Status::Ok();
     }
     default:
       return InvalidArgument(field + ".encoding: expected RGB8, PNG or JPEG, got " +
-                             std::to_string(int(img.encoding())));
+                             std::to_string(img.encoding));
   }
 }
 
-Status DecodeDepth(const v1::DepthImage& img, const std::string& field,
-                   const LimitsConfig& limits, cv::Mat* out) {
-  const std::string& data = img.data();
-  cv::Mat m;
-  switch (img.encoding()) {
-    case v1::DEPTH_ENCODING_UINT16_MM:
-    case v1::DEPTH_ENCODING_FLOAT32_M: {
-      const bool f32 = img.encoding() == v1::DEPTH_ENCODING_FLOAT32_M;
-      const int w = int(img.width()), h = int(img.height());
+Status DecodeDepth(const EncodedImage& img, const std::string& field, const LimitsConfig& limits,
+                   PixelBudget* budget, cv::Mat* out) {
+  const std::string_view data = img.data;
+  switch (DepthEncoding(img.encoding)) {
+    case DepthEncoding::kUint16Mm:
+    case DepthEncoding::kFloat32M: {
+      const bool f32 = DepthEncoding(img.encoding) == DepthEncoding::kFloat32M;
+      const int64_t w = img.width, h = img.height;
       if (Status s = CheckSide(field, w, h, limits); !s.ok()) return s;
       const size_t want = size_t(w) * size_t(h) * (f32 ? 4 : 2);
       if (data.size() != want)
         return InvalidArgument(field + ".data: " + (f32 ? "FLOAT32_M " : "UINT16_MM ") +
                                Size(w, h) + " needs " + std::to_string(want) + " bytes, got " +
                                std::to_string(data.size()));
+      if (Status s = budget->Take(field, w, h); !s.ok()) return s;
       if (f32) {
-        m = cv::Mat(h, w, CV_32FC1);
+        cv::Mat m(int(h), int(w), CV_32FC1);
         std::memcpy(m.data, data.data(), want);
         const float* v = m.ptr<float>();
-        for (size_t i = 0; i < size_t(w) * h; ++i) {
+        for (size_t i = 0; i < size_t(w * h); ++i) {
           if (!std::isfinite(v[i]))
             return InvalidArgument(field + ": non-finite depth at pixel " + std::to_string(i) +
                                    " (use 0 for no return)");
@@ -110,70 +165,130 @@ Status DecodeDepth(const v1::DepthImage& img, const std::string& field,
         *out = m;
         return Status::Ok();
       }
-      cv::Mat u16(h, w, CV_16UC1);
+      cv::Mat u16(int(h), int(w), CV_16UC1);
       std::memcpy(u16.data, data.data(), want);
       u16.convertTo(*out, CV_32FC1, 1e-3);
       return Status::Ok();
     }
-    case v1::DEPTH_ENCODING_PNG16_MM: {
-      if (data.empty()) return InvalidArgument(field + ".data: empty PNG");
-      cv::Mat buf(1, int(data.size()), CV_8UC1, const_cast<char*>(data.data()));
-      try {
-        m = cv::imdecode(buf, cv::IMREAD_UNCHANGED);
-      } catch (const cv::Exception&) {
-        m.release();
-      }
+    case DepthEncoding::kPng16Mm: {
+      ImageHeader hdr;
+      if (Status s = ProbeCompressed(img, true, field, limits, budget, &hdr); !s.ok()) return s;
+      if (hdr.bit_depth != 16 || hdr.channels != 1)
+        return InvalidArgument(field + ": expected a 16-bit single-channel PNG, got " +
+                               std::to_string(hdr.bit_depth) + "-bit with " +
+                               std::to_string(hdr.channels) + " channels");
+      cv::Mat m = Imdecode(data);
       if (m.empty()) return InvalidArgument(field + ".data: not a decodable PNG");
       if (m.type() != CV_16UC1)
         return InvalidArgument(field + ": expected a 16-bit single-channel PNG, got " +
                                std::to_string(m.elemSize1() * 8) + "-bit with " +
                                std::to_string(m.channels()) + " channels");
-      if (Status s = CheckSide(field, m.cols, m.rows, limits); !s.ok()) return s;
-      if ((img.width() != 0 && int(img.width()) != m.cols) ||
-          (img.height() != 0 && int(img.height()) != m.rows))
-        return InvalidArgument(field + ": declared " + Size(int(img.width()), int(img.height())) +
-                               " but the PNG is " + Size(m.cols, m.rows));
+      if (m.cols != hdr.width || m.rows != hdr.height)
+        return InvalidArgument(field + ": the PNG header says " + Size(hdr.width, hdr.height) +
+                               " but it decodes to " + Size(m.cols, m.rows));
       m.convertTo(*out, CV_32FC1, 1e-3);
       return Status::Ok();
     }
     default:
       return InvalidArgument(field + ".encoding: expected UINT16_MM, FLOAT32_M or PNG16_MM, got " +
-                             std::to_string(int(img.encoding())));
+                             std::to_string(img.encoding));
   }
 }
 
-Status DecodeView(const v1::CameraView& v, const std::string& field, const LimitsConfig& limits,
-                  DecodedView* out) {
-  if (v.has_rgb()) {
-    if (Status s = DecodeRgb(v.rgb(), field + ".rgb", limits, &out->rgb); !s.ok()) return s;
+Status DecodeView(const ViewInput& v, const std::string& field, const LimitsConfig& limits,
+                  PixelBudget* budget, DecodedView* out) {
+  if (v.rgb.present) {
+    if (Status s = DecodeRgb(v.rgb, field + ".rgb", limits, budget, &out->rgb); !s.ok()) return s;
   }
-  if (v.has_depth()) {
-    if (Status s = DecodeDepth(v.depth(), field + ".depth", limits, &out->depth); !s.ok()) return s;
+  if (v.depth.present) {
+    if (Status s = DecodeDepth(v.depth, field + ".depth", limits, budget, &out->depth); !s.ok())
+      return s;
     if (!out->rgb.empty() && out->rgb.size() != out->depth.size())
       return InvalidArgument(field + ".depth: expected " + Size(out->rgb.cols, out->rgb.rows) +
                              " (the size of rgb), got " + Size(out->depth.cols, out->depth.rows));
   }
-  if (v.has_intrinsics()) {
-    const auto& k = v.intrinsics();
-    const float vals[4] = {k.fx(), k.fy(), k.cx(), k.cy()};
-    if (!AllFinite(vals, 4)) return InvalidArgument(field + ".intrinsics: non-finite value");
-    if (!(k.fx() > 0 && k.fy() > 0))
+  if (v.has_intrinsics) {
+    const float* k = v.intrinsics;
+    if (!AllFinite(k, 4)) return InvalidArgument(field + ".intrinsics: non-finite value");
+    if (!(k[0] > 0 && k[1] > 0))
       return InvalidArgument(field + ".intrinsics: fx and fy must be positive");
     out->has_intrinsics = true;
-    out->fx = k.fx();
-    out->fy = k.fy();
-    out->cx = k.cx();
-    out->cy = k.cy();
+    out->fx = k[0];
+    out->fy = k[1];
+    out->cx = k[2];
+    out->cy = k[3];
   }
-  if (v.extrinsics_size() != 0) {
-    if (v.extrinsics_size() != 16)
+  if (!v.extrinsics.empty()) {
+    if (v.extrinsics.size() != 16)
       return InvalidArgument(field + ".extrinsics: expected 16 values (4x4 row-major), got " +
-                             std::to_string(v.extrinsics_size()));
-    if (!AllFinite(v.extrinsics().data(), 16))
+                             std::to_string(v.extrinsics.size()));
+    if (!AllFinite(v.extrinsics.data(), 16))
       return InvalidArgument(field + ".extrinsics: non-finite value");
     for (int r = 0; r < 4; ++r)
-      for (int c = 0; c < 4; ++c) out->world_from_camera(r, c) = v.extrinsics(r * 4 + c);
+      for (int c = 0; c < 4; ++c) out->world_from_camera(r, c) = v.extrinsics[size_t(r * 4 + c)];
   }
+  return Status::Ok();
+}
+
+Status DecodeExtra(const TensorInput& t, const std::string& ef, const LimitsConfig& limits,
+                   int64_t* total, std::vector<float>* out) {
+  // The shape's product is computed against the limit as it grows, so it cannot overflow.
+  int64_t count = 1;
+  for (int64_t s : t.shape) {
+    if (s < 0) return InvalidArgument(ef + ".shape: negative dimension");
+    if (s > 0 && count > limits.max_extra_values / s)
+      return InvalidArgument(ef + ".shape: more than limits.max_extra_values (" +
+                             std::to_string(limits.max_extra_values) + ") values");
+    count *= s;
+  }
+  if (t.shape.empty()) count = t.count;
+  if (count != t.count)
+    return InvalidArgument(ef + ": shape holds " + std::to_string(count) + " values, got " +
+                           std::to_string(t.count));
+  *total += t.count;
+  if (*total > limits.max_extra_values)
+    return InvalidArgument(ef + ": extra tensors exceed limits.max_extra_values (" +
+                           std::to_string(limits.max_extra_values) + ")");
+  if (!AllFinite(t.values, size_t(t.count))) return InvalidArgument(ef + ": non-finite value");
+  out->assign(t.values, t.values + t.count);
+  return Status::Ok();
+}
+
+Status DecodeOne(const ObservationInput& o, const std::string& field,
+                 const ObservationExpectations& expect, const LimitsConfig& limits,
+                 PixelBudget* budget, DecodedObservation* d) {
+  if (int64_t(o.views.size()) > limits.max_views)
+    return InvalidArgument(field + ".views: " + std::to_string(o.views.size()) +
+                           " views exceed limits.max_views (" + std::to_string(limits.max_views) +
+                           ")");
+  // Decode in name order so error messages do not depend on the client's map order.
+  std::vector<const ViewInput*> views;
+  for (const auto& v : o.views) views.push_back(&v);
+  std::sort(views.begin(), views.end(),
+            [](const ViewInput* a, const ViewInput* b) { return a->name < b->name; });
+  for (const ViewInput* v : views) {
+    DecodedView dv;
+    if (Status s = DecodeView(*v, field + ".views[\"" + v->name + "\"]", limits, budget, &dv);
+        !s.ok())
+      return s;
+    d->views.emplace(v->name, std::move(dv));
+  }
+  if (o.proprio_count > 0) {
+    if (expect.proprio_dim >= 0 && o.proprio_count != expect.proprio_dim)
+      return InvalidArgument(field + ".proprio: expected " + std::to_string(expect.proprio_dim) +
+                             " values, got " + std::to_string(o.proprio_count));
+    if (!AllFinite(o.proprio, size_t(o.proprio_count)))
+      return InvalidArgument(field + ".proprio: non-finite value");
+    d->proprio.assign(o.proprio, o.proprio + o.proprio_count);
+  }
+  int64_t extra_values = 0;
+  for (const TensorInput& t : o.extra) {
+    if (Status s = DecodeExtra(t, field + ".extra[\"" + t.name + "\"]", limits, &extra_values,
+                               &d->extra[t.name]);
+        !s.ok())
+      return s;
+  }
+  d->frame_id = o.frame_id;
   return Status::Ok();
 }
 
@@ -199,14 +314,217 @@ Status CheckAspect(const std::string& field, int w0, int h0, int w1, int h1) {
   return Status::Ok();
 }
 
+// A world-from-camera transform must be rigid: an orthonormal rotation (within 1e-3) and a last
+// row of 0 0 0 1.
+Status CheckRigid(const Eigen::Matrix4f& m, const std::string& field) {
+  if (std::abs(m(3, 0)) > 1e-6f || std::abs(m(3, 1)) > 1e-6f || std::abs(m(3, 2)) > 1e-6f ||
+      std::abs(m(3, 3) - 1.0f) > 1e-6f)
+    return InvalidArgument(field + ": the last row must be 0 0 0 1");
+  const Eigen::Matrix3f r = m.block<3, 3>(0, 0);
+  const float err = (r.transpose() * r - Eigen::Matrix3f::Identity()).cwiseAbs().maxCoeff();
+  if (err > 1e-3f || r.determinant() < 0)
+    return InvalidArgument(
+        field + ": the rotation is not orthonormal (|R^T R - I| = " + std::to_string(err) +
+        (r.determinant() < 0 ? ", a reflection" : "") + ")");
+  return Status::Ok();
+}
+
+std::string StepField(int64_t s, const ObservationBundle& b, const std::string& cam) {
+  return "observations[" + std::to_string(s + b.first_index) + "].views[\"" + cam + "\"]";
+}
+
+// RGB, DEPTH and CAMERA inputs of one camera.
+Status PrepareImage(const InputSpec& spec, const ObservationBundle& bundle,
+                    const std::string& consumer, PreparedInput* p, std::string* missing) {
+  const int64_t T = int64_t(bundle.steps.size());
+  const std::string& cam = spec.cameras[0];
+  const bool rgb = spec.kind == OMNID_INPUT_RGB, depth = spec.kind == OMNID_INPUT_DEPTH;
+  const int H = spec.height, W = spec.width;
+  if (rgb) {
+    p->dtype = OMNID_DTYPE_U8;
+    p->shape = {T, H, W, 3};
+    p->u8.resize(size_t(T) * size_t(H) * size_t(W) * 3);
+  } else {
+    p->shape = depth ? std::vector<int64_t>{T, H, W} : std::vector<int64_t>{T, 20};
+    p->f32.resize(size_t(T) * (depth ? size_t(H) * size_t(W) : 20));
+  }
+  for (int64_t s = 0; s < T; ++s) {
+    const DecodedView* v = FindView(bundle.steps[size_t(s)], cam);
+    const cv::Mat* img = v == nullptr ? nullptr : (rgb ? &v->rgb : &v->depth);
+    if (spec.kind == OMNID_INPUT_CAMERA && v != nullptr)
+      img = !v->rgb.empty() ? &v->rgb : &v->depth;
+    if (img == nullptr || img->empty()) {
+      *missing = "camera '" + cam + "' " + (rgb ? "rgb" : depth ? "depth" : "image") + " missing";
+      return Status::Ok();
+    }
+    const std::string field = StepField(s, bundle, cam);
+    if (Status st = CheckAspect(field + (rgb ? ".rgb" : ".depth"), img->cols, img->rows, W, H);
+        !st.ok())
+      return st;
+    if (spec.kind == OMNID_INPUT_CAMERA) {
+      if (!v->has_intrinsics)
+        return InvalidArgument(field + ".intrinsics: required by '" + consumer + "'");
+      if (Status st = CheckRigid(v->world_from_camera, field + ".extrinsics"); !st.ok()) return st;
+      float* dst = p->f32.data() + s * 20;
+      ScaledIntrinsics(*v, img->cols, img->rows, W, H, dst);
+      for (int r = 0; r < 4; ++r)
+        for (int c = 0; c < 4; ++c) dst[4 + r * 4 + c] = v->world_from_camera(r, c);
+      continue;
+    }
+    cv::Mat resized;
+    if (img->cols == W && img->rows == H) {
+      resized = *img;
+    } else {
+      cv::resize(*img, resized, cv::Size(W, H), 0, 0, rgb ? cv::INTER_AREA : cv::INTER_NEAREST);
+    }
+    if (!resized.isContinuous()) resized = resized.clone();
+    if (rgb) {
+      const size_t n = size_t(H) * size_t(W) * 3;
+      std::memcpy(p->u8.data() + size_t(s) * n, resized.data, n);
+    } else {
+      const size_t n = size_t(H) * size_t(W);
+      std::memcpy(p->f32.data() + size_t(s) * n, resized.ptr<float>(), n * sizeof(float));
+    }
+  }
+  return Status::Ok();
+}
+
+Status PreparePointCloud(const InputSpec& spec, const ObservationBundle& bundle,
+                         const std::string& consumer, PreparedInput* p, std::string* missing) {
+  const int64_t T = int64_t(bundle.steps.size());
+  const int N = spec.num_points;
+  p->shape = {T, N, 3};
+  p->f32.assign(size_t(T) * size_t(N) * 3, 0.0f);
+  for (int64_t s = 0; s < T; ++s) {
+    std::vector<Eigen::Vector3f> pts;
+    for (const std::string& cam : spec.cameras) {
+      const DecodedView* v = FindView(bundle.steps[size_t(s)], cam);
+      if (v == nullptr || v->depth.empty()) {
+        *missing = "camera '" + cam + "' depth missing";
+        return Status::Ok();
+      }
+      if (!v->has_intrinsics)
+        return InvalidArgument(StepField(s, bundle, cam) +
+                               ".intrinsics: required for the point cloud of '" + consumer + "'");
+      UnprojectDepth(*v, spec.bounds_min, spec.bounds_max, &pts);
+    }
+    if (pts.empty()) continue;  // no valid return in the workspace: zeros
+    // Sample N points without replacement (or cycle when fewer), seeded per request so the same
+    // request always sees the same cloud.
+    Rng rng(bundle.seed * 0x9E3779B97F4A7C15ull + uint64_t(s) + 1);
+    std::vector<uint32_t> idx(pts.size());
+    for (size_t i = 0; i < idx.size(); ++i) idx[i] = uint32_t(i);
+    const size_t take = std::min(idx.size(), size_t(N));
+    for (size_t i = 0; i < take; ++i) {
+      const size_t j = i + size_t(rng.Next() % (idx.size() - i));
+      std::swap(idx[i], idx[j]);
+    }
+    float* dst = p->f32.data() + size_t(s) * size_t(N) * 3;
+    for (int i = 0; i < N; ++i) {
+      const Eigen::Vector3f& q = pts[idx[size_t(i) % take]];
+      dst[i * 3 + 0] = q.x();
+      dst[i * 3 + 1] = q.y();
+      dst[i * 3 + 2] = q.z();
+    }
+  }
+  return Status::Ok();
+}
+
+Status PrepareVector(const InputSpec& spec, const ObservationBundle& bundle, PreparedInput* p,
+                     std::string* missing) {
+  const int64_t T = int64_t(bundle.steps.size());
+  const bool proprio = spec.kind == OMNID_INPUT_PROPRIO;
+  p->shape = {T, spec.length};
+  p->f32.resize(size_t(T) * size_t(spec.length));
+  for (int64_t s = 0; s < T; ++s) {
+    const DecodedObservation& o = bundle.steps[size_t(s)];
+    const std::vector<float>* v = nullptr;
+    if (proprio) {
+      v = o.proprio.empty() ? nullptr : &o.proprio;
+    } else {
+      auto it = o.extra.find(spec.name);
+      v = it == o.extra.end() ? nullptr : &it->second;
+    }
+    if (v == nullptr) {
+      *missing = proprio ? std::string("proprio missing") : "extra '" + spec.name + "' missing";
+      return Status::Ok();
+    }
+    if (int(v->size()) != spec.length)
+      return InvalidArgument("observations[" + std::to_string(s + bundle.first_index) + "]." +
+                             (proprio ? std::string("proprio") : "extra[\"" + spec.name + "\"]") +
+                             ": expected " + std::to_string(spec.length) + " values, got " +
+                             std::to_string(v->size()));
+    std::copy(v->begin(), v->end(), p->f32.begin() + s * spec.length);
+  }
+  return Status::Ok();
+}
+
 }  // namespace
 
-Status DecodeObservations(const google::protobuf::RepeatedPtrField<v1::Observation>& obs,
+bool ReadPngHeader(std::string_view data, ImageHeader* out) {
+  static const unsigned char kSig[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  if (data.size() < 33) return false;
+  const auto* p = reinterpret_cast<const unsigned char*>(data.data());
+  if (std::memcmp(p, kSig, 8) != 0 || std::memcmp(p + 12, "IHDR", 4) != 0) return false;
+  const uint32_t w = Be32(p + 16), h = Be32(p + 20);
+  if (w == 0 || h == 0 || w > (1u << 30) || h > (1u << 30)) return false;
+  out->width = int(w);
+  out->height = int(h);
+  out->bit_depth = p[24];
+  switch (p[25]) {
+    case 0: out->channels = 1; break;
+    case 2: out->channels = 3; break;
+    case 3:
+      out->channels = 3;
+      out->bit_depth = 8;
+      break;  // palette: decoded to 8-bit RGB
+    case 4: out->channels = 2; break;
+    case 6: out->channels = 4; break;
+    default: return false;
+  }
+  return true;
+}
+
+bool ReadJpegHeader(std::string_view data, ImageHeader* out) {
+  const auto* p = reinterpret_cast<const unsigned char*>(data.data());
+  const size_t n = data.size();
+  if (n < 4 || p[0] != 0xFF || p[1] != 0xD8) return false;
+  size_t i = 2;
+  while (i + 4 <= n) {
+    if (p[i] != 0xFF) return false;
+    const unsigned char m = p[i + 1];
+    if (m == 0xFF) {  // fill byte
+      ++i;
+      continue;
+    }
+    if (m == 0xD8 || m == 0x01 || (m >= 0xD0 && m <= 0xD7)) {  // markers without a length
+      i += 2;
+      continue;
+    }
+    const size_t len = Be16(p + i + 2);
+    if (len < 2 || i + 2 + len > n) return false;
+    const bool sof = (m >= 0xC0 && m <= 0xCF) && m != 0xC4 && m != 0xC8 && m != 0xCC;
+    if (sof) {
+      if (len < 8) return false;
+      out->bit_depth = p[i + 4];
+      out->height = Be16(p + i + 5);
+      out->width = Be16(p + i + 7);
+      out->channels = p[i + 9];
+      return out->width > 0 && out->height > 0;
+    }
+    if (m == 0xDA || m == 0xD9) return false;  // scan data before any frame header
+    i += 2 + len;
+  }
+  return false;
+}
+
+Status DecodeObservations(const std::vector<ObservationInput>& obs,
                           const ObservationExpectations& expect, const LimitsConfig& limits,
                           ObservationBundle* out) {
-  const int n = obs.size();
-  if (n == 0) return InvalidArgument("observations: empty; expected at least " +
-                                     std::to_string(expect.n_steps) + " (n_obs_steps)");
+  const int64_t n = int64_t(obs.size());
+  if (n == 0)
+    return InvalidArgument("observations: empty; expected at least " +
+                           std::to_string(expect.n_steps) + " (n_obs_steps)");
   if (n > limits.max_history)
     return InvalidArgument("observations: " + std::to_string(n) +
                            " observations exceed limits.max_history (" +
@@ -215,53 +533,14 @@ Status DecodeObservations(const google::protobuf::RepeatedPtrField<v1::Observati
     return InvalidArgument("observations: expected at least " + std::to_string(expect.n_steps) +
                            " (n_obs_steps), got " + std::to_string(n));
   out->steps.clear();
-  out->first_index = n - expect.n_steps;
-  for (int i = n - expect.n_steps; i < n; ++i) {
-    const v1::Observation& o = obs[i];
-    const std::string field = "observations[" + std::to_string(i) + "]";
+  out->first_index = int(n - expect.n_steps);
+  PixelBudget budget{0, limits.max_request_pixels};
+  for (int64_t i = n - expect.n_steps; i < n; ++i) {
     DecodedObservation d;
-    if (o.views_size() > limits.max_views)
-      return InvalidArgument(field + ".views: " + std::to_string(o.views_size()) +
-                             " views exceed limits.max_views (" +
-                             std::to_string(limits.max_views) + ")");
-    // Decode in name order so error messages do not depend on map iteration order.
-    std::vector<std::string> names;
-    for (const auto& kv : o.views()) names.push_back(kv.first);
-    std::sort(names.begin(), names.end());
-    for (const auto& name : names) {
-      DecodedView v;
-      const std::string vf = field + ".views[\"" + name + "\"]";
-      if (Status s = DecodeView(o.views().at(name), vf, limits, &v); !s.ok()) return s;
-      d.views.emplace(name, std::move(v));
-    }
-    if (o.proprio_size() > 0) {
-      if (expect.proprio_dim >= 0 && o.proprio_size() != expect.proprio_dim)
-        return InvalidArgument(field + ".proprio: expected " + std::to_string(expect.proprio_dim) +
-                               " values, got " + std::to_string(o.proprio_size()));
-      if (!AllFinite(o.proprio().data(), size_t(o.proprio_size())))
-        return InvalidArgument(field + ".proprio: non-finite value");
-      d.proprio.assign(o.proprio().begin(), o.proprio().end());
-    }
-    long long extra_values = 0;
-    for (const auto& [name, t] : o.extra()) {
-      const std::string ef = field + ".extra[\"" + name + "\"]";
-      long long count = 1;
-      for (int64_t s : t.shape()) {
-        if (s < 0) return InvalidArgument(ef + ".shape: negative dimension");
-        count *= s;
-      }
-      if (t.shape_size() == 0) count = t.values_size();
-      if (count != t.values_size())
-        return InvalidArgument(ef + ": shape holds " + std::to_string(count) + " values, got " +
-                               std::to_string(t.values_size()));
-      extra_values += t.values_size();
-      if (extra_values > limits.max_extra_values)
-        return InvalidArgument(ef + ": extra tensors exceed limits.max_extra_values (" +
-                               std::to_string(limits.max_extra_values) + ")");
-      if (!AllFinite(t.values().data(), size_t(t.values_size())))
-        return InvalidArgument(ef + ": non-finite value");
-      d.extra[name].assign(t.values().begin(), t.values().end());
-    }
+    if (Status s = DecodeOne(obs[size_t(i)], "observations[" + std::to_string(i) + "]", expect,
+                             limits, &budget, &d);
+        !s.ok())
+      return s;
     out->steps.push_back(std::move(d));
   }
   return Status::Ok();
@@ -277,10 +556,11 @@ void UnprojectDepth(const DecodedView& view, const std::array<float, 3>& lo,
     for (int u = 0; u < d.cols; ++u) {
       const float z = row[u];
       if (!(z > 0)) continue;
-      const Eigen::Vector3f pc((float(u) - view.cx) * z / view.fx, (float(v) - view.cy) * z / view.fy, z);
+      const Eigen::Vector3f pc((float(u) - view.cx) * z / view.fx,
+                               (float(v) - view.cy) * z / view.fy, z);
       const Eigen::Vector3f pw = R * pc + t;
-      if (pw.x() < lo[0] || pw.y() < lo[1] || pw.z() < lo[2] || pw.x() > hi[0] ||
-          pw.y() > hi[1] || pw.z() > hi[2])
+      if (pw.x() < lo[0] || pw.y() < lo[1] || pw.z() < lo[2] || pw.x() > hi[0] || pw.y() > hi[1] ||
+          pw.z() > hi[2])
         continue;
       points->push_back(pw);
     }
@@ -292,129 +572,21 @@ Status PrepareInputs(const std::vector<InputSpec>& specs, const ObservationBundl
                      std::string* missing) {
   missing->clear();
   out->clear();
-  const int64_t T = int64_t(bundle.steps.size());
   for (const InputSpec& spec : specs) {
     PreparedInput p;
+    Status s;
     switch (spec.kind) {
       case OMNID_INPUT_RGB:
       case OMNID_INPUT_DEPTH:
-      case OMNID_INPUT_CAMERA: {
-        const std::string& cam = spec.cameras[0];
-        const bool rgb = spec.kind == OMNID_INPUT_RGB, depth = spec.kind == OMNID_INPUT_DEPTH;
-        const int H = spec.height, W = spec.width;
-        if (rgb) {
-          p.dtype = OMNID_DTYPE_U8;
-          p.shape = {T, H, W, 3};
-          p.u8.resize(size_t(T) * H * W * 3);
-        } else {
-          p.shape = depth ? std::vector<int64_t>{T, H, W} : std::vector<int64_t>{T, 20};
-          p.f32.resize(size_t(T) * (depth ? size_t(H) * W : 20));
-        }
-        for (int64_t s = 0; s < T; ++s) {
-          const DecodedView* v = FindView(bundle.steps[size_t(s)], cam);
-          const cv::Mat* img = v == nullptr ? nullptr : (rgb ? &v->rgb : &v->depth);
-          if (spec.kind == OMNID_INPUT_CAMERA && v != nullptr)
-            img = !v->rgb.empty() ? &v->rgb : &v->depth;
-          if (img == nullptr || img->empty()) {
-            *missing = "camera '" + cam + "' " + (rgb ? "rgb" : depth ? "depth" : "image") + " missing";
-            return Status::Ok();
-          }
-          const std::string field = "observations[" + std::to_string(s + bundle.first_index) + "].views[\"" + cam + "\"]";
-          if (Status st = CheckAspect(field + (rgb ? ".rgb" : ".depth"), img->cols, img->rows, W, H); !st.ok())
-            return st;
-          if (spec.kind == OMNID_INPUT_CAMERA) {
-            if (!v->has_intrinsics)
-              return InvalidArgument(field + ".intrinsics: required by '" + consumer + "'");
-            float* dst = p.f32.data() + s * 20;
-            ScaledIntrinsics(*v, img->cols, img->rows, W, H, dst);
-            for (int r = 0; r < 4; ++r)
-              for (int c = 0; c < 4; ++c) dst[4 + r * 4 + c] = v->world_from_camera(r, c);
-            continue;
-          }
-          cv::Mat resized;
-          if (img->cols == W && img->rows == H) {
-            resized = *img;
-          } else {
-            cv::resize(*img, resized, cv::Size(W, H), 0, 0, rgb ? cv::INTER_AREA : cv::INTER_NEAREST);
-          }
-          if (rgb) {
-            const size_t n = size_t(H) * W * 3;
-            std::memcpy(p.u8.data() + s * n, resized.isContinuous() ? resized.data : resized.clone().data, n);
-          } else {
-            const size_t n = size_t(H) * W;
-            cv::Mat c = resized.isContinuous() ? resized : resized.clone();
-            std::memcpy(p.f32.data() + s * n, c.ptr<float>(), n * sizeof(float));
-          }
-        }
+      case OMNID_INPUT_CAMERA: s = PrepareImage(spec, bundle, consumer, &p, missing); break;
+      case OMNID_INPUT_POINTCLOUD:
+        s = PreparePointCloud(spec, bundle, consumer, &p, missing);
         break;
-      }
-      case OMNID_INPUT_POINTCLOUD: {
-        const int N = spec.num_points;
-        p.shape = {T, N, 3};
-        p.f32.assign(size_t(T) * N * 3, 0.0f);
-        for (int64_t s = 0; s < T; ++s) {
-          std::vector<Eigen::Vector3f> pts;
-          for (const std::string& cam : spec.cameras) {
-            const DecodedView* v = FindView(bundle.steps[size_t(s)], cam);
-            if (v == nullptr || v->depth.empty()) {
-              *missing = "camera '" + cam + "' depth missing";
-              return Status::Ok();
-            }
-            if (!v->has_intrinsics)
-              return InvalidArgument("observations[" + std::to_string(s + bundle.first_index) + "].views[\"" + cam +
-                                     "\"].intrinsics: required for the point cloud of '" +
-                                     consumer + "'");
-            UnprojectDepth(*v, spec.bounds_min, spec.bounds_max, &pts);
-          }
-          if (pts.empty()) continue;  // no valid return in the workspace: zeros
-          // Sample N points without replacement (or cycle when fewer), seeded per request so the
-          // same request always sees the same cloud.
-          Rng rng(bundle.seed * 0x9E3779B97F4A7C15ull + uint64_t(s) + 1);
-          std::vector<uint32_t> idx(pts.size());
-          for (size_t i = 0; i < idx.size(); ++i) idx[i] = uint32_t(i);
-          const size_t take = std::min(idx.size(), size_t(N));
-          for (size_t i = 0; i < take; ++i) {
-            const size_t j = i + size_t(rng.Next() % (idx.size() - i));
-            std::swap(idx[i], idx[j]);
-          }
-          float* dst = p.f32.data() + s * N * 3;
-          for (int i = 0; i < N; ++i) {
-            const Eigen::Vector3f& q = pts[idx[size_t(i) % take]];
-            dst[i * 3 + 0] = q.x();
-            dst[i * 3 + 1] = q.y();
-            dst[i * 3 + 2] = q.z();
-          }
-        }
-        break;
-      }
       case OMNID_INPUT_PROPRIO:
-      case OMNID_INPUT_EXTRA: {
-        const bool proprio = spec.kind == OMNID_INPUT_PROPRIO;
-        p.shape = {T, spec.length};
-        p.f32.resize(size_t(T) * spec.length);
-        for (int64_t s = 0; s < T; ++s) {
-          const DecodedObservation& o = bundle.steps[size_t(s)];
-          const std::vector<float>* v = nullptr;
-          if (proprio) {
-            v = o.proprio.empty() ? nullptr : &o.proprio;
-          } else {
-            auto it = o.extra.find(spec.name);
-            v = it == o.extra.end() ? nullptr : &it->second;
-          }
-          if (v == nullptr) {
-            *missing = proprio ? std::string("proprio missing") : "extra '" + spec.name + "' missing";
-            return Status::Ok();
-          }
-          if (int(v->size()) != spec.length)
-            return InvalidArgument("observations[" + std::to_string(s + bundle.first_index) + "]." +
-                                   (proprio ? std::string("proprio") : "extra[\"" + spec.name + "\"]") +
-                                   ": expected " + std::to_string(spec.length) + " values, got " +
-                                   std::to_string(v->size()));
-          std::copy(v->begin(), v->end(), p.f32.begin() + s * spec.length);
-        }
-        break;
-      }
+      case OMNID_INPUT_EXTRA: s = PrepareVector(spec, bundle, &p, missing); break;
     }
+    if (!s.ok()) return s;
+    if (!missing->empty()) return Status::Ok();
     out->push_back(std::move(p));
   }
   return Status::Ok();

@@ -1,18 +1,23 @@
 // ObservationBundle: one request's validated and decoded observation history, and the
 // preparation of each expert's (or gate's) declared inputs from it. Validation errors name the
 // field path, e.g. observations[1].views["front"].depth: expected 84x84, got 64x64.
+//
+// Compressed images are measured from their headers before anything is decoded: a PNG or JPEG
+// whose declared size exceeds limits.max_image_side, or whose pixels would take the request past
+// limits.max_request_pixels, is refused without allocating it.
 #pragma once
 
 #include <Eigen/Core>
+#include <Eigen/LU>
+#include <array>
 #include <map>
-#include <mutex>
 #include <opencv2/core.hpp>
 #include <string>
 #include <vector>
 
 #include "common/status.h"
 #include "config/server_config.h"
-#include "omnid/v1/policy.pb.h"
+#include "engine/request.h"
 #include "plugin/expert.h"
 
 namespace omnid {
@@ -29,6 +34,7 @@ struct DecodedObservation {
   std::map<std::string, DecodedView> views;
   std::vector<float> proprio;
   std::map<std::string, std::vector<float>> extra;
+  uint64_t frame_id = 0;
 };
 
 struct ObservationBundle {
@@ -43,8 +49,15 @@ struct ObservationExpectations {
   int proprio_dim = -1;  // -1: no expert reads proprio
 };
 
+// The size an encoded image declares in its header (PNG IHDR, JPEG SOF), without decoding it.
+struct ImageHeader {
+  int width = 0, height = 0, channels = 0, bit_depth = 0;
+};
+bool ReadPngHeader(std::string_view data, ImageHeader* out);
+bool ReadJpegHeader(std::string_view data, ImageHeader* out);
+
 // Validates and decodes the last n_steps observations of `obs`.
-Status DecodeObservations(const google::protobuf::RepeatedPtrField<v1::Observation>& obs,
+Status DecodeObservations(const std::vector<ObservationInput>& obs,
                           const ObservationExpectations& expect, const LimitsConfig& limits,
                           ObservationBundle* out);
 
@@ -58,7 +71,8 @@ struct PreparedInput {
 
 // Builds `consumer`'s inputs from the bundle. If an input's modality is absent from the
 // observation, returns Ok with *missing set to the reason (the caller drops the consumer);
-// returns an error when the data is present but unusable (wrong aspect ratio, no intrinsics).
+// returns an error when the data is present but unusable (wrong aspect ratio, no intrinsics,
+// extrinsics that are not a rigid transform where a CAMERA input reads them).
 Status PrepareInputs(const std::vector<InputSpec>& specs, const ObservationBundle& bundle,
                      const std::string& consumer, std::vector<PreparedInput>* out,
                      std::string* missing);

@@ -10,8 +10,11 @@ namespace omnid {
 Status Scheduler::Create(const omnid_schedule& schedule, SamplerKind kind, int steps, float eta,
                          std::unique_ptr<Scheduler>* out) {
   const int T = schedule.num_train_timesteps;
+  if (kind != SamplerKind::kDdpm && kind != SamplerKind::kDdim)
+    return InvalidArgument("sampler.kind: the DDPM scheduler runs ddpm and ddim only");
   if (T <= 0) return InvalidArgument("schedule.num_train_timesteps must be positive");
-  if (schedule.prediction_type < OMNID_PREDICT_EPSILON || schedule.prediction_type > OMNID_PREDICT_V)
+  if (schedule.prediction_type < OMNID_PREDICT_EPSILON ||
+      schedule.prediction_type > OMNID_PREDICT_V)
     return InvalidArgument(std::string("prediction type ") +
                            sdk::prediction_type_name(schedule.prediction_type) +
                            " is not supported by the DDPM/DDIM samplers");

@@ -14,7 +14,8 @@
 
 namespace omnid {
 
-enum class SamplerKind { kDdpm, kDdim };
+// The server's sampler kinds; Scheduler implements the DDPM family's two (sampler.h the rest).
+enum class SamplerKind { kDdpm, kDdim, kEdm, kConsistency, kFlow };
 
 class Scheduler {
  public:

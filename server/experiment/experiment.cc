@@ -74,15 +74,17 @@ Status LoadExperimentConfig(const std::string& path, ExperimentConfig* out) {
   try {
     YamlReader r(path);
     const YAML::Node& y = r.root();
-    r.OnlyKeys(y, "", {"name", "policy", "salt", "arms", "split", "control", "assignment", "mode", "epsilon",
-                       "min_exploration", "description"});
+    r.OnlyKeys(y, "",
+               {"name", "policy", "salt", "arms", "split", "control", "assignment", "mode",
+                "epsilon", "min_exploration", "description"});
     ExperimentConfig c;
     c.file = path;
     c.name = r.String(y["name"], "name");
     c.policy = r.String(y["policy"], "policy");
     c.salt = y["salt"] ? r.String(y["salt"], "salt") : c.name;
     const YAML::Node arms = y["arms"];
-    if (!arms || !arms.IsMap() || arms.size() < 2) r.Fail("arms", "a mapping of at least two arms", arms);
+    if (!arms || !arms.IsMap() || arms.size() < 2)
+      r.Fail("arms", "a mapping of at least two arms", arms);
     for (const auto& kv : arms) {
       ArmConfig a;
       a.name = kv.first.as<std::string>();
@@ -104,14 +106,17 @@ Status LoadExperimentConfig(const std::string& path, ExperimentConfig* out) {
       if (!split.IsMap()) r.Fail("split", "a mapping of arm name to percent", split);
       for (const auto& kv : split) {
         const std::string name = kv.first.as<std::string>();
-        auto it = std::find_if(c.arms.begin(), c.arms.end(), [&](const ArmConfig& a) { return a.name == name; });
-        if (it == c.arms.end()) throw ConfigError(path + ": key 'split." + name + "': no arm named '" + name + "'");
+        auto it = std::find_if(c.arms.begin(), c.arms.end(),
+                               [&](const ArmConfig& a) { return a.name == name; });
+        if (it == c.arms.end())
+          throw ConfigError(path + ": key 'split." + name + "': no arm named '" + name + "'");
         it->split = r.Double(kv.second, "split." + name);
       }
     }
     double total = 0;
     for (const auto& a : c.arms) {
-      if (a.split < 0) throw ConfigError(path + ": key 'arms." + a.name + ".split': must be non-negative");
+      if (a.split < 0)
+        throw ConfigError(path + ": key 'arms." + a.name + ".split': must be non-negative");
       total += a.split;
     }
     if (total == 0) {
@@ -121,20 +126,28 @@ Status LoadExperimentConfig(const std::string& path, ExperimentConfig* out) {
                         ", expected 100");
     }
     c.control = y["control"] ? r.String(y["control"], "control") : c.arms[0].name;
-    if (std::none_of(c.arms.begin(), c.arms.end(), [&](const ArmConfig& a) { return a.name == c.control; }))
+    if (std::none_of(c.arms.begin(), c.arms.end(),
+                     [&](const ArmConfig& a) { return a.name == c.control; }))
       throw ConfigError(path + ": key 'control': no arm named '" + c.control + "'");
     if (y["assignment"]) {
       const std::string a = r.String(y["assignment"], "assignment");
-      if (a == "sticky") c.assignment = AssignmentKind::kSticky;
-      else if (a == "per_episode") c.assignment = AssignmentKind::kPerEpisode;
-      else r.Fail("assignment", "sticky or per_episode", y["assignment"]);
+      if (a == "sticky")
+        c.assignment = AssignmentKind::kSticky;
+      else if (a == "per_episode")
+        c.assignment = AssignmentKind::kPerEpisode;
+      else
+        r.Fail("assignment", "sticky or per_episode", y["assignment"]);
     }
     if (y["mode"]) {
       const std::string m = r.String(y["mode"], "mode");
-      if (m == "fixed") c.mode = BanditMode::kFixed;
-      else if (m == "thompson") c.mode = BanditMode::kThompson;
-      else if (m == "epsilon_greedy") c.mode = BanditMode::kEpsilonGreedy;
-      else r.Fail("mode", "fixed, thompson or epsilon_greedy", y["mode"]);
+      if (m == "fixed")
+        c.mode = BanditMode::kFixed;
+      else if (m == "thompson")
+        c.mode = BanditMode::kThompson;
+      else if (m == "epsilon_greedy")
+        c.mode = BanditMode::kEpsilonGreedy;
+      else
+        r.Fail("mode", "fixed, thompson or epsilon_greedy", y["mode"]);
     }
     if (y["epsilon"]) c.epsilon = r.Double(y["epsilon"], "epsilon");
     if (y["min_exploration"]) c.min_exploration = r.Double(y["min_exploration"], "min_exploration");
@@ -148,8 +161,8 @@ Status LoadExperimentConfig(const std::string& path, ExperimentConfig* out) {
   return Status::Ok();
 }
 
-int ChooseArm(BanditMode mode, const std::vector<ArmStats>& stats, double epsilon, double min_exploration,
-              std::mt19937_64& rng) {
+int ChooseArm(BanditMode mode, const std::vector<ArmStats>& stats, double epsilon,
+              double min_exploration, std::mt19937_64& rng) {
   const int n = int(stats.size());
   std::uniform_real_distribution<double> uni(0.0, 1.0);
   // Every arm keeps a floor of min_exploration of new episodes, whatever the posterior says.
@@ -160,9 +173,9 @@ int ChooseArm(BanditMode mode, const std::vector<ArmStats>& stats, double epsilo
     double best_rate = -1;
     for (int i = 0; i < n; ++i) {
       // Unplayed arms first, so each arm is tried before exploitation starts.
-      const double rate = stats[size_t(i)].episodes == 0
-                              ? 2.0
-                              : double(stats[size_t(i)].successes) / double(stats[size_t(i)].episodes);
+      const double rate = stats[size_t(i)].episodes == 0 ? 2.0
+                                                         : double(stats[size_t(i)].successes) /
+                                                               double(stats[size_t(i)].episodes);
       if (rate > best_rate) best = i, best_rate = rate;
     }
     return best;
@@ -171,7 +184,8 @@ int ChooseArm(BanditMode mode, const std::vector<ArmStats>& stats, double epsilo
   double best_draw = -1;
   for (int i = 0; i < n; ++i) {
     const ArmStats& s = stats[size_t(i)];
-    const double draw = Beta(1.0 + double(s.successes), 1.0 + double(s.episodes - s.successes), rng);
+    const double draw =
+        Beta(1.0 + double(s.successes), 1.0 + double(s.episodes - s.successes), rng);
     if (draw > best_draw) best = i, best_draw = draw;
   }
   return best;
@@ -201,8 +215,8 @@ Status Experiment::Validate() const {
     const ArmConfig& a = config_.arms[i];
     const std::string key = "arms." + a.name;
     if (!a.weights.empty()) {
-      if (Status s = WeightsFromMap(*policy_, a.weights, policy_->composition(), where + "key '" + key + ".weights'",
-                                    &self->arm_weights_[i]);
+      if (Status s = WeightsFromMap(*policy_, a.weights, policy_->composition(),
+                                    where + "key '" + key + ".weights'", &self->arm_weights_[i]);
           !s.ok())
         return s;
     } else if (!a.profile.empty()) {
@@ -211,17 +225,20 @@ Status Experiment::Validate() const {
         return InvalidArgument(where + "key '" + key + ".profile': policy '" + policy_->name() +
                                "' has no profile '" + a.profile + "'");
       self->arm_weights_[i] = it->second;
-    } else if (a.gate && policy_->gate() == nullptr) {
-      return InvalidArgument(where + "key '" + key + ".gate': policy '" + policy_->name() + "' has no gate");
+    } else if (a.gate && policy_->gates().empty()) {
+      return InvalidArgument(where + "key '" + key + ".gate': policy '" + policy_->name() +
+                             "' has no gate");
     }
   }
   return Status::Ok();
 }
 
-std::vector<float> Experiment::ArmWeights(int arm) const { return arm_weights_[size_t(arm)]; }
+std::vector<float> Experiment::ArmWeights(int arm) const {
+  return arm_weights_[size_t(arm)];
+}
 
-Status Experiment::Assign(const std::string& robot_id, const std::string& episode_id, OutcomeStore* store,
-                          int* arm) {
+Status Experiment::Assign(const std::string& robot_id, const std::string& episode_id,
+                          OutcomeStore* store, int* arm) {
   if (robot_id.empty())
     return InvalidArgument("robot_id: required to join experiment '" + config_.name + "'");
   std::lock_guard<std::mutex> lock(mu_);
@@ -232,8 +249,9 @@ Status Experiment::Assign(const std::string& robot_id, const std::string& episod
   }
   int chosen;
   if (config_.mode == BanditMode::kFixed) {
-    const std::string h = config_.salt + "\x1f" + robot_id +
-                          (config_.assignment == AssignmentKind::kPerEpisode ? "\x1f" + episode_id : "");
+    const std::string h =
+        config_.salt + "\x1f" + robot_id +
+        (config_.assignment == AssignmentKind::kPerEpisode ? "\x1f" + episode_id : "");
     const double bucket = double(StableHash(h) % 1000000ull) / 10000.0;  // [0, 100)
     double acc = 0;
     chosen = int(config_.arms.size()) - 1;
@@ -247,7 +265,9 @@ Status Experiment::Assign(const std::string& robot_id, const std::string& episod
   } else {
     chosen = ChooseArm(config_.mode, stats_, config_.epsilon, config_.min_exploration, rng_);
   }
-  if (Status s = store->Assign({config_.name, robot_id, episode_id, config_.arms[size_t(chosen)].name}); !s.ok())
+  if (Status s =
+          store->Assign({config_.name, robot_id, episode_id, config_.arms[size_t(chosen)].name});
+      !s.ok())
     return s;
   episodes_[key] = chosen;
   stats_[size_t(chosen)].assigned += 1;
@@ -265,8 +285,8 @@ void Experiment::RecordLatency(int arm, double ms) {
   }
 }
 
-Status Experiment::Report(const v1::ReportOutcomeRequest& r, OutcomeStore* store, v1::ReportOutcomeResponse* out,
-                          int* arm) {
+Status Experiment::Report(const v1::ReportOutcomeRequest& r, OutcomeStore* store,
+                          v1::ReportOutcomeResponse* out, int* arm) {
   if (r.robot_id().empty()) return InvalidArgument("robot_id: required");
   if (!std::isfinite(r.reward()) || r.reward() < 0 || r.reward() > 1)
     return InvalidArgument("reward: expected a value in [0, 1], got " + std::to_string(r.reward()));
@@ -280,14 +300,18 @@ Status Experiment::Report(const v1::ReportOutcomeRequest& r, OutcomeStore* store
     a = it == episodes_.end() ? -1 : it->second;
   }
   if (a < 0)
-    return Status(StatusCode::kFailedPrecondition, "episode '" + r.episode_id() + "' of robot '" + r.robot_id() +
-                                                        "' never requested an arm of experiment '" + config_.name + "'");
+    return Status(StatusCode::kFailedPrecondition,
+                  "episode '" + r.episode_id() + "' of robot '" + r.robot_id() +
+                      "' never requested an arm of experiment '" + config_.name + "'");
   std::string metrics = "{";
-  for (const auto& [k, v] : r.metrics()) metrics += (metrics.size() > 1 ? "," : "") + ("\"" + k + "\":" + std::to_string(v));
+  for (const auto& [k, v] : r.metrics())
+    metrics += (metrics.size() > 1 ? "," : "") + ("\"" + k + "\":" + std::to_string(v));
   metrics += "}";
   bool duplicate = false;
-  StoredOutcome o{config_.name, r.robot_id(), r.episode_id(), config_.arms[size_t(a)].name, r.success(), r.reward()};
-  if (Status s = store->Record(o, metrics, &duplicate); !s.ok()) return s;  // committed before counted
+  StoredOutcome o{config_.name, r.robot_id(), r.episode_id(), config_.arms[size_t(a)].name,
+                  r.success(),  r.reward()};
+  if (Status s = store->Record(o, metrics, &duplicate); !s.ok())
+    return s;  // committed before counted
   {
     std::lock_guard<std::mutex> lock(mu_);
     if (!duplicate) {
@@ -302,7 +326,8 @@ Status Experiment::Report(const v1::ReportOutcomeRequest& r, OutcomeStore* store
   return Status::Ok();
 }
 
-void Experiment::Restore(const std::vector<StoredAssignment>& assignments, const std::vector<StoredOutcome>& outcomes) {
+void Experiment::Restore(const std::vector<StoredAssignment>& assignments,
+                         const std::vector<StoredOutcome>& outcomes) {
   std::lock_guard<std::mutex> lock(mu_);
   for (const auto& a : assignments) {
     const int i = ArmIndex(a.arm);
@@ -324,8 +349,9 @@ v1::ExperimentReport Experiment::Summary() const {
   v1::ExperimentReport r;
   r.set_name(config_.name);
   r.set_policy(config_.policy);
-  r.set_mode(config_.mode == BanditMode::kFixed ? "fixed" : config_.mode == BanditMode::kThompson ? "thompson"
-                                                                                                  : "epsilon_greedy");
+  r.set_mode(config_.mode == BanditMode::kFixed      ? "fixed"
+             : config_.mode == BanditMode::kThompson ? "thompson"
+                                                     : "epsilon_greedy");
   r.set_control_arm(config_.control);
   int64_t assigned = 0;
   for (const auto& s : stats_) assigned += s.assigned;
@@ -344,22 +370,24 @@ v1::ExperimentReport Experiment::Summary() const {
     a->set_traffic_share(assigned ? double(s.assigned) / double(assigned) : 0.0);
     a->set_latency_p50_ms(Percentile(latency_ms_[i], 0.50));
     a->set_latency_p95_ms(Percentile(latency_ms_[i], 0.95));
-    a->set_p_value_vs_control(int(i) == control_ ? 1.0 : TwoProportionP(s.successes, s.episodes, c.successes, c.episodes));
+    a->set_p_value_vs_control(
+        int(i) == control_ ? 1.0
+                           : TwoProportionP(s.successes, s.episodes, c.successes, c.episodes));
     const auto& w = arm_weights_[i];
     for (size_t e = 0; e < w.size(); ++e) (*a->mutable_weights())[policy_->expert(e).name()] = w[e];
   }
   return r;
 }
 
-Status ExperimentRegistry::Create(const std::vector<std::string>& files, const std::string& outcomes_db,
-                                  const std::map<std::string, std::shared_ptr<Policy>>& policies, Metrics* metrics,
-                                  std::unique_ptr<ExperimentRegistry>* out) {
+Status ExperimentRegistry::Create(const std::vector<std::string>& files,
+                                  std::shared_ptr<OutcomeStore> store,
+                                  const std::map<std::string, std::shared_ptr<Policy>>& policies,
+                                  Metrics* metrics, std::unique_ptr<ExperimentRegistry>* out) {
   auto reg = std::make_unique<ExperimentRegistry>();
   reg->metrics_ = metrics;
-  if (!files.empty()) {
-    if (Status s = OutcomeStore::Open(outcomes_db.empty() ? ":memory:" : outcomes_db, &reg->store_); !s.ok())
-      return s;
-  }
+  reg->store_ = std::move(store);
+  if (!files.empty() && reg->store_ == nullptr)
+    return Internal("experiments need an outcome store");
   for (const auto& f : files) {
     ExperimentConfig c;
     if (Status s = LoadExperimentConfig(f, &c); !s.ok()) return s;
@@ -382,7 +410,8 @@ Status ExperimentRegistry::Create(const std::vector<std::string>& files, const s
     if (d.empty()) continue;
     auto it = reg->experiments_.find(d);
     if (it == reg->experiments_.end())
-      return InvalidArgument(p->config().file + ": key 'default_experiment': no experiment named '" + d + "'");
+      return InvalidArgument(p->config().file +
+                             ": key 'default_experiment': no experiment named '" + d + "'");
     if (it->second->config().policy != name)
       return InvalidArgument(p->config().file + ": key 'default_experiment': experiment '" + d +
                              "' is for policy '" + it->second->config().policy + "'");
@@ -391,46 +420,53 @@ Status ExperimentRegistry::Create(const std::vector<std::string>& files, const s
   return Status::Ok();
 }
 
-Status ExperimentRegistry::ResolveArm(const Policy& policy, const v1::PredictRequest& request, bool* in_arm,
-                                      std::vector<float>* weights, std::string* experiment, std::string* arm) {
-  *in_arm = false;
-  const std::string name = !request.experiment().empty() ? request.experiment() : policy.config().default_experiment;
+Status ExperimentRegistry::ResolveArm(const Policy& policy, const std::string& requested,
+                                      const std::string& robot_id, const std::string& episode_id,
+                                      ArmChoice* out) {
+  const std::string name = !requested.empty() ? requested : policy.config().default_experiment;
   if (name.empty()) return Status::Ok();
   auto it = experiments_.find(name);
   if (it == experiments_.end()) return NotFound("experiment: no experiment named '" + name + "'");
   Experiment& e = *it->second;
   if (e.config().policy != policy.name())
-    return InvalidArgument("experiment: '" + name + "' is an experiment of policy '" + e.config().policy +
-                           "', not of '" + policy.name() + "'");
+    return InvalidArgument("experiment: '" + name + "' is an experiment of policy '" +
+                           e.config().policy + "', not of '" + policy.name() + "'");
   int a = 0;
-  if (Status s = e.Assign(request.robot_id(), request.episode_id(), store_.get(), &a); !s.ok()) return s;
-  *in_arm = true;
-  *weights = e.ArmWeights(a);
-  *experiment = name;
-  *arm = e.config().arms[size_t(a)].name;
-  metrics_->ExperimentRequest(name, *arm);
+  if (Status s = e.Assign(robot_id, episode_id, store_.get(), &a); !s.ok()) return s;
+  out->in_arm = true;
+  out->gate = e.config().arms[size_t(a)].gate;
+  out->weights = e.ArmWeights(a);
+  out->experiment = name;
+  out->arm = e.config().arms[size_t(a)].name;
+  metrics_->ExperimentRequest(name, out->arm);
   return Status::Ok();
 }
 
-void ExperimentRegistry::RecordLatency(const std::string& experiment, const std::string& arm, double ms) {
+void ExperimentRegistry::RecordLatency(const std::string& experiment, const std::string& arm,
+                                       double ms) {
   auto it = experiments_.find(experiment);
   if (it == experiments_.end()) return;
   const int a = it->second->ArmIndex(arm);
   if (a >= 0) it->second->RecordLatency(a, ms);
 }
 
-Status ExperimentRegistry::ReportOutcome(const v1::ReportOutcomeRequest& r, v1::ReportOutcomeResponse* out) {
+Status ExperimentRegistry::ReportOutcome(const v1::ReportOutcomeRequest& r,
+                                         v1::ReportOutcomeResponse* out) {
   auto it = experiments_.find(r.experiment());
-  if (it == experiments_.end()) return NotFound("experiment: no experiment named '" + r.experiment() + "'");
+  if (it == experiments_.end())
+    return NotFound("experiment: no experiment named '" + r.experiment() + "'");
   int arm = 0;
   if (Status s = it->second->Report(r, store_.get(), out, &arm); !s.ok()) return s;
-  if (!out->duplicate()) metrics_->ExperimentOutcome(r.experiment(), out->arm(), r.success(), r.reward());
+  if (!out->duplicate())
+    metrics_->ExperimentOutcome(r.experiment(), out->arm(), r.success(), r.reward());
   return Status::Ok();
 }
 
-Status ExperimentRegistry::GetExperiment(const v1::GetExperimentRequest& r, v1::ExperimentReport* out) {
+Status ExperimentRegistry::GetExperiment(const v1::GetExperimentRequest& r,
+                                         v1::ExperimentReport* out) {
   auto it = experiments_.find(r.name());
-  if (it == experiments_.end()) return NotFound("experiment: no experiment named '" + r.name() + "'");
+  if (it == experiments_.end())
+    return NotFound("experiment: no experiment named '" + r.name() + "'");
   *out = it->second->Summary();
   return Status::Ok();
 }

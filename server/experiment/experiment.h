@@ -20,7 +20,9 @@
 
 #include "common/status.h"
 #include "config/server_config.h"
+#include "engine/generation.h"
 #include "engine/policy.h"
+#include "engine/weights.h"
 #include "experiment/outcome_store.h"
 #include "metrics/metrics.h"
 #include "omnid/v1/policy.pb.h"
@@ -32,10 +34,10 @@ enum class BanditMode { kFixed, kThompson, kEpsilonGreedy };
 
 struct ArmConfig {
   std::string name;
-  WeightMap weights;    // one of weights, profile, gate
+  WeightMap weights;  // one of weights, profile, gate
   std::string profile;
   bool gate = false;
-  double split = 0;     // percent
+  double split = 0;  // percent
 };
 
 struct ExperimentConfig {
@@ -79,9 +81,10 @@ class Experiment {
   // Weights (expert order) for an arm; empty for a gate arm.
   std::vector<float> ArmWeights(int arm) const;
   void RecordLatency(int arm, double ms);
-  Status Report(const v1::ReportOutcomeRequest& r, OutcomeStore* store, v1::ReportOutcomeResponse* out,
-                int* arm);
-  void Restore(const std::vector<StoredAssignment>& assignments, const std::vector<StoredOutcome>& outcomes);
+  Status Report(const v1::ReportOutcomeRequest& r, OutcomeStore* store,
+                v1::ReportOutcomeResponse* out, int* arm);
+  void Restore(const std::vector<StoredAssignment>& assignments,
+               const std::vector<StoredOutcome>& outcomes);
   v1::ExperimentReport Summary() const;
   int ArmIndex(const std::string& name) const;
 
@@ -100,22 +103,22 @@ class Experiment {
 
 class ExperimentRegistry {
  public:
-  // Loads every experiment file against the loaded policies and opens the store (outcomes_db;
-  // without one, outcomes live in an in-memory database and do not survive a restart).
-  static Status Create(const std::vector<std::string>& files, const std::string& outcomes_db,
-                       const std::map<std::string, std::shared_ptr<Policy>>& policies, Metrics* metrics,
-                       std::unique_ptr<ExperimentRegistry>* out);
+  // Loads every experiment file against the loaded policies; their state is rebuilt from the
+  // store (shared by every generation of a server, and by replicas on a shared database).
+  static Status Create(const std::vector<std::string>& files, std::shared_ptr<OutcomeStore> store,
+                       const std::map<std::string, std::shared_ptr<Policy>>& policies,
+                       Metrics* metrics, std::unique_ptr<ExperimentRegistry>* out);
 
-  // The engine's arm resolver: the request's experiment, else the policy's default experiment.
-  Status ResolveArm(const Policy& policy, const v1::PredictRequest& request, bool* in_arm,
-                    std::vector<float>* weights, std::string* experiment, std::string* arm);
+  // The engine's arm resolver: `experiment`, else the policy's default experiment.
+  Status ResolveArm(const Policy& policy, const std::string& experiment,
+                    const std::string& robot_id, const std::string& episode_id, ArmChoice* out);
   void RecordLatency(const std::string& experiment, const std::string& arm, double ms);
   Status ReportOutcome(const v1::ReportOutcomeRequest& r, v1::ReportOutcomeResponse* out);
   Status GetExperiment(const v1::GetExperimentRequest& r, v1::ExperimentReport* out);
 
  private:
   std::map<std::string, std::unique_ptr<Experiment>> experiments_;
-  std::unique_ptr<OutcomeStore> store_;
+  std::shared_ptr<OutcomeStore> store_;
   Metrics* metrics_ = nullptr;
 };
 

@@ -29,12 +29,22 @@ class Metrics {
                   int batch);
   void InflightAdd(double delta);
   void EngineRows(int rows);  // rows advanced in one engine tick
-  // Wall time of one engine tick's expert calls ("denoise") or of one encode-stage batch ("encode").
+  // Wall time of one engine tick's expert calls ("denoise") or of one encode-stage batch
+  // ("encode").
   void EngineStage(const char* stage, double seconds);
   void PoliciesLoaded(int n);
+  // Per-frame encoding of a StreamPredict session: a frame's features reused (hit) or encoded.
+  void FrameCache(bool hit);
+  // Per-robot state evicted (what: stream_history, sensor_health, experiment_episode; why: lru,
+  // ttl).
+  void Evicted(const std::string& what, const std::string& why, int n = 1);
+  // The loaded configuration's generation (1 at start, +1 per successful reload).
+  void ConfigGeneration(uint64_t generation);
+  void ReloadDone(bool ok);
   // Per experiment and arm, so several replicas can be summed.
   void ExperimentRequest(const std::string& experiment, const std::string& arm);
-  void ExperimentOutcome(const std::string& experiment, const std::string& arm, bool success, double reward);
+  void ExperimentOutcome(const std::string& experiment, const std::string& arm, bool success,
+                         double reward);
 
  private:
   struct Families;

@@ -1,16 +1,15 @@
-// Expert and Gate: C++ owners of one plugin instance each. They copy what the plugin describes
-// into C++ values at creation and turn the ABI's status + message into Status.
+// Expert: the C++ owner of one expert plugin instance. It copies what the plugin describes into
+// C++ values at creation (ExpertSpec) and exposes the ABI's calls as Status-returning methods.
 #pragma once
 
 #include <array>
 #include <memory>
-#include <mutex>
 #include <string>
 #include <vector>
 
 #include "common/status.h"
 #include "omnid_plugin.h"
-#include "plugin/plugin_library.h"
+#include "plugin/plugin_object.h"
 
 namespace omnid {
 
@@ -30,61 +29,41 @@ struct ExpertSpec {
   omnid_schedule schedule{};
   std::vector<float> action_min, action_max;  // empty: no normalization
   std::vector<InputSpec> inputs;
+  omnid_family family = OMNID_FAMILY_DDPM;
+  omnid_noise_levels noise{};  // EDM, CONSISTENCY
+  int frame_dim = 0;           // > 0: encode_frame / combine_frames
 };
+
+const char* FamilyName(omnid_family f);
 
 // Copies a plugin's input specs, rejecting ones the server cannot prepare.
 Status CopyInputSpecs(const omnid_input_spec* specs, int32_t n, std::vector<InputSpec>* out);
 
-class Expert {
+class Expert final : public PluginObject {
  public:
-  ~Expert();
   // Creates an instance of `library` (an expert plugin) from its expert.yaml. A create failure
   // carries the plugin's own message.
   static Status Create(const std::string& name, std::shared_ptr<PluginLibrary> library,
                        const std::string& config_path, std::unique_ptr<Expert>* out);
 
-  const std::string& name() const { return name_; }
-  const std::string& plugin_name() const { return plugin_name_; }
   const ExpertSpec& spec() const { return spec_; }
+  bool encodes_frames() const { return spec_.frame_dim > 0; }
 
   Status Encode(const omnid_observation_batch& obs, float* out_cond);
+  // DDPM: integer train timesteps.
   Status Predict(int64_t batch, const float* x_t, const int64_t* t, const float* cond, float* out);
+  // EDM, CONSISTENCY (sigma) and FLOW (t).
+  Status PredictLevel(int64_t batch, const float* x, const float* level, const float* cond,
+                      float* out);
+  Status EncodeFrame(const omnid_observation_batch& obs, float* out_frames);
+  Status CombineFrames(int64_t batch, const float* frames, float* out_cond);
 
  private:
-  Expert() = default;
-  std::string name_, plugin_name_;
-  std::shared_ptr<PluginLibrary> library_;  // outlives instance_
+  using PluginObject::PluginObject;
+  std::string kind_name() const override { return "expert"; }
   const omnid_expert_api* api_ = nullptr;
-  void* instance_ = nullptr;
-  bool thread_safe_ = false;
-  std::mutex mu_;  // serializes calls when the plugin is not thread-safe
+  bool has_minor1_ = false;  // the table has the ABI 1.1 calls
   ExpertSpec spec_;
-};
-
-class Gate {
- public:
-  ~Gate();
-  static Status Create(const std::string& name, std::shared_ptr<PluginLibrary> library,
-                       const std::string& config_path, const std::vector<const Expert*>& experts,
-                       int n_obs_steps, std::unique_ptr<Gate>* out);
-
-  const std::string& name() const { return name_; }
-  const std::vector<InputSpec>& inputs() const { return inputs_; }
-  bool needs_conditions() const { return needs_conditions_; }
-
-  // out_weights: [obs.batch, n_experts].
-  Status Weights(const omnid_observation_batch& obs, const float* const* conds, float* out_weights);
-
- private:
-  Gate() = default;
-  std::string name_;
-  std::shared_ptr<PluginLibrary> library_;
-  const omnid_gate_api* api_ = nullptr;
-  void* instance_ = nullptr;
-  bool thread_safe_ = false;
-  std::mutex mu_;
-  std::vector<InputSpec> inputs_;
-  bool needs_conditions_ = false;
 };
 
 }  // namespace omnid

@@ -28,20 +28,21 @@ Status PluginLibrary::Open(const std::string& path, std::shared_ptr<PluginLibrar
   lib->table_ = entry();
   if (lib->table_ == nullptr) return Internal("plugin " + path + ": entry returned no table");
   const omnid_plugin& t = *lib->table_;
-  const std::string versions = "plugin ABI " + std::to_string(t.abi_major) + "." +
-                               std::to_string(t.abi_minor) + ", server ABI " +
-                               std::to_string(OMNID_ABI_MAJOR) + "." +
-                               std::to_string(OMNID_ABI_MINOR);
+  const std::string versions =
+      "plugin ABI " + std::to_string(t.abi_major) + "." + std::to_string(t.abi_minor) +
+      ", server ABI " + std::to_string(OMNID_ABI_MAJOR) + "." + std::to_string(OMNID_ABI_MINOR);
   if (t.abi_major != OMNID_ABI_MAJOR) {
     return Internal("plugin " + path + ": ABI major version mismatch (" + versions + ")");
   }
   if (t.abi_minor > OMNID_ABI_MINOR) {
-    return Internal("plugin " + path + ": plugin built for a newer ABI minor version (" +
-                    versions + ")");
+    return Internal("plugin " + path + ": plugin built for a newer ABI minor version (" + versions +
+                    ")");
   }
   if (t.kind == OMNID_PLUGIN_EXPERT) {
     const omnid_expert_api* a = t.expert;
-    if (a == nullptr || !a->create || !a->describe || !a->encode || !a->predict || !a->destroy)
+    // ABI 1.1 experts of the EDM, consistency and flow families may offer predict_level alone.
+    const bool predicts = a != nullptr && (a->predict || (t.abi_minor >= 1 && a->predict_level));
+    if (a == nullptr || !a->create || !a->describe || !a->encode || !predicts || !a->destroy)
       return Internal("plugin " + path + ": expert table is missing a required function");
   } else if (t.kind == OMNID_PLUGIN_GATE) {
     const omnid_gate_api* g = t.gate;
@@ -72,7 +73,8 @@ Status FindPlugin(const std::string& name, const std::vector<std::string>& dirs,
     }
     searched += (searched.empty() ? "" : ", ") + d;
   }
-  return NotFound("plugin '" + name + "': " + file + " not found in plugin_dirs [" + searched + "]");
+  return NotFound("plugin '" + name + "': " + file + " not found in plugin_dirs [" + searched +
+                  "]");
 }
 
 }  // namespace omnid

@@ -3,79 +3,67 @@
 #include <atomic>
 #include <deque>
 
+#include "engine/frame_cache.h"
+#include "service/mapping.h"
+
 namespace omnid {
 namespace {
 
-Engine::Clock::time_point SteadyDeadline(const grpc::CallbackServerContext* ctx) {
+Clock::time_point SteadyDeadline(const grpc::CallbackServerContext* ctx) {
   const auto d = ctx->deadline();
-  if (d == std::chrono::system_clock::time_point::max()) return Engine::Clock::time_point::max();
+  if (d == std::chrono::system_clock::time_point::max()) return Clock::time_point::max();
   const auto left = d - std::chrono::system_clock::now();
-  if (left > std::chrono::hours(24 * 365)) return Engine::Clock::time_point::max();
-  return Engine::Clock::now() + std::chrono::duration_cast<Engine::Clock::duration>(left);
+  if (left > std::chrono::hours(24 * 365)) return Clock::time_point::max();
+  return Clock::now() + std::chrono::duration_cast<Clock::duration>(left);
 }
 
-void RecordArmLatency(const ExperimentHandlers& h, const v1::PredictResponse& r) {
-  if (h.latency && !r.arm().empty()) h.latency(r.experiment(), r.arm(), double(r.timings().total_us()) / 1000.0);
+void RecordArmLatency(const ExperimentHandlers& h, const PredictResult& r) {
+  if (h.latency && !r.arm.empty()) h.latency(r.experiment, r.arm, r.timings.total_s * 1000.0);
 }
 
 // One robot's StreamPredict session: it keeps the robot's observation history, so each request
-// may carry only its newest observation. One request is in flight at a time; an error ends the
-// stream with that status.
-class StreamSession final : public grpc::ServerBidiReactor<v1::PredictRequest, v1::PredictResponse> {
+// may carry only its newest observation, and the per-frame features of experts that encode per
+// frame. One request is in flight at a time; an error ends the stream with that status.
+class StreamSession final
+    : public grpc::ServerBidiReactor<v1::PredictRequest, v1::PredictResponse> {
  public:
-  StreamSession(grpc::CallbackServerContext* ctx, Engine* engine, const ExperimentHandlers* experiments)
-      : ctx_(ctx), engine_(engine), experiments_(experiments) {
+  StreamSession(grpc::CallbackServerContext* ctx, Batcher* batcher,
+                const ExperimentHandlers* experiments)
+      : ctx_(ctx), batcher_(batcher), experiments_(experiments) {
     StartRead(&request_);
   }
 
   void OnReadDone(bool ok) override {
-    if (!ok) {  // the client closed its side
-      Finish(grpc::Status::OK);
-      return;
-    }
+    if (!ok) return Finish(grpc::Status::OK);  // the client closed its side
     if (!request_.policy().empty()) policy_name_ = request_.policy();
-    std::shared_ptr<Policy> policy = engine_->FindPolicy(policy_name_);
-    if (policy == nullptr) {
-      Finish(ToGrpc(NotFound("policy: no policy named '" + policy_name_ + "'")));
-      return;
-    }
+    std::shared_ptr<const Generation> gen = batcher_->generation();
+    std::shared_ptr<Policy> policy = gen ? gen->Find(policy_name_) : nullptr;
+    if (gen == nullptr)
+      return Finish(ToGrpc(Status(StatusCode::kUnavailable, "policies are still loading")));
+    if (policy == nullptr)
+      return Finish(ToGrpc(NotFound("policy: no policy named '" + policy_name_ + "'")));
     if (request_.episode_id() != episode_id_ || policy_name_ != history_policy_) {
       history_.clear();  // a new episode starts with a fresh history
       episode_id_ = request_.episode_id();
       history_policy_ = policy_name_;
     }
     const size_t n = size_t(policy->n_obs_steps());
+    if (frames_ == nullptr || frames_capacity_ < n) {
+      frames_capacity_ = n;
+      frames_ = std::make_shared<FrameCache>(n);
+    }
     for (const auto& o : request_.observations()) {
-      history_.push_back(o);
+      history_.emplace_back(o, ++next_frame_);
       if (history_.size() > n) history_.pop_front();
     }
-    if (history_.empty()) {
-      Finish(ToGrpc(InvalidArgument("observations: the first request of a session needs at least one observation")));
-      return;
-    }
-    full_ = request_;
-    full_.set_policy(policy_name_);
-    full_.clear_observations();
-    // Until the session has n_obs_steps observations, the oldest is repeated.
-    for (size_t i = history_.size(); i < n; ++i) *full_.add_observations() = history_.front();
-    for (const auto& o : history_) *full_.add_observations() = o;
-    response_.Clear();
-    engine_->Submit(&full_, &response_, SteadyDeadline(ctx_), [this] { return cancelled_.load(); },
-                    [this](const Status& s) {
-                      if (!s.ok()) {
-                        Finish(ToGrpc(s));
-                        return;
-                      }
-                      RecordArmLatency(*experiments_, response_);
-                      StartWrite(&response_);
-                    });
+    if (history_.empty())
+      return Finish(ToGrpc(InvalidArgument(
+          "observations: the first request of a session needs at least one observation")));
+    Submit(n);
   }
 
   void OnWriteDone(bool ok) override {
-    if (!ok) {
-      Finish(grpc::Status(grpc::StatusCode::CANCELLED, "stream closed"));
-      return;
-    }
+    if (!ok) return Finish(grpc::Status(grpc::StatusCode::CANCELLED, "stream closed"));
     request_.Clear();
     StartRead(&request_);
   }
@@ -84,13 +72,45 @@ class StreamSession final : public grpc::ServerBidiReactor<v1::PredictRequest, v
   void OnDone() override { delete this; }
 
  private:
+  // The full history as one request; until the session has n observations, the oldest repeats.
+  void Submit(size_t n) {
+    full_ = request_;
+    full_.set_policy(policy_name_);
+    full_.clear_observations();
+    std::vector<uint64_t> ids;
+    for (size_t i = history_.size(); i < n; ++i) {
+      *full_.add_observations() = history_.front().first;
+      ids.push_back(history_.front().second);
+    }
+    for (const auto& [o, id] : history_) {
+      *full_.add_observations() = o;
+      ids.push_back(id);
+    }
+    PredictInput in;
+    ToPredictInput(full_, &in);
+    for (size_t i = 0; i < ids.size(); ++i) in.observations[i].frame_id = ids[i];
+    in.frames = frames_;
+    response_.Clear();
+    batcher_->Submit(
+        std::move(in), SteadyDeadline(ctx_), [this] { return cancelled_.load(); },
+        [this](const Status& s, PredictResult&& r) {
+          if (!s.ok()) return Finish(ToGrpc(s));
+          RecordArmLatency(*experiments_, r);
+          ToPredictResponse(r, &response_);
+          StartWrite(&response_);
+        });
+  }
+
   grpc::CallbackServerContext* ctx_;
-  Engine* engine_;
+  Batcher* batcher_;
   const ExperimentHandlers* experiments_;
   v1::PredictRequest request_, full_;
   v1::PredictResponse response_;
   std::string policy_name_, history_policy_, episode_id_;
-  std::deque<v1::Observation> history_;
+  std::deque<std::pair<v1::Observation, uint64_t>> history_;  // with each frame's id
+  uint64_t next_frame_ = 0;
+  std::shared_ptr<FrameCache> frames_;
+  size_t frames_capacity_ = 0;
   std::atomic<bool> cancelled_{false};
 };
 
@@ -105,23 +125,30 @@ grpc::ServerUnaryReactor* PolicyService::Predict(grpc::CallbackServerContext* ct
                                                  const v1::PredictRequest* request,
                                                  v1::PredictResponse* response) {
   auto* reactor = ctx->DefaultReactor();
-  engine_->Submit(request, response, SteadyDeadline(ctx), [ctx] { return ctx->IsCancelled(); },
-                  [this, reactor, response](const Status& s) {
-                    if (s.ok()) RecordArmLatency(experiments_, *response);
-                    reactor->Finish(ToGrpc(s));
-                  });
+  PredictInput in;
+  ToPredictInput(*request, &in);
+  batcher_->Submit(
+      std::move(in), SteadyDeadline(ctx), [ctx] { return ctx->IsCancelled(); },
+      [this, reactor, response](const Status& s, PredictResult&& r) {
+        if (s.ok()) {
+          RecordArmLatency(experiments_, r);
+          ToPredictResponse(r, response);
+        }
+        reactor->Finish(ToGrpc(s));
+      });
   return reactor;
 }
 
 grpc::ServerBidiReactor<v1::PredictRequest, v1::PredictResponse>* PolicyService::StreamPredict(
     grpc::CallbackServerContext* ctx) {
-  return new StreamSession(ctx, engine_, &experiments_);
+  return new StreamSession(ctx, batcher_, &experiments_);
 }
 
 grpc::ServerUnaryReactor* PolicyService::ListPolicies(grpc::CallbackServerContext* ctx,
                                                       const v1::ListPoliciesRequest*,
                                                       v1::ListPoliciesResponse* response) {
-  for (const auto& name : engine_->PolicyNames()) response->add_policies(name);
+  if (auto gen = batcher_->generation())
+    for (const auto& name : gen->Names()) response->add_policies(name);
   auto* reactor = ctx->DefaultReactor();
   reactor->Finish(grpc::Status::OK);
   return reactor;
@@ -131,11 +158,12 @@ grpc::ServerUnaryReactor* PolicyService::DescribePolicy(grpc::CallbackServerCont
                                                         const v1::DescribePolicyRequest* request,
                                                         v1::PolicyDescription* response) {
   auto* reactor = ctx->DefaultReactor();
-  std::shared_ptr<Policy> p = engine_->FindPolicy(request->policy());
+  auto gen = batcher_->generation();
+  std::shared_ptr<Policy> p = gen ? gen->Find(request->policy()) : nullptr;
   if (p == nullptr) {
     reactor->Finish(ToGrpc(NotFound("policy: no policy named '" + request->policy() + "'")));
   } else {
-    *response = p->Describe();
+    *response = Describe(*p);
     reactor->Finish(grpc::Status::OK);
   }
   return reactor;
@@ -148,7 +176,7 @@ grpc::ServerUnaryReactor* PolicyService::ReportOutcome(grpc::CallbackServerConte
   if (!experiments_.report) {
     reactor->Finish(grpc::Status(grpc::StatusCode::UNIMPLEMENTED, "no experiments configured"));
   } else {
-    reactor->Finish(ToGrpc(experiments_.report(*request, response)));
+    experiments_.report(*request, response, [reactor](Status s) { reactor->Finish(ToGrpc(s)); });
   }
   return reactor;
 }

@@ -1,12 +1,13 @@
 // PolicyService: the omnid.v1.PolicyService gRPC front end on the callback API. Reactors only
-// move messages; all compute runs on the Engine's threads, so no gRPC thread ever waits.
+// move messages (service/mapping.h turns them into the engine's types and back); all compute runs
+// on the Batcher's threads, so no gRPC thread ever waits.
 #pragma once
 
 #include <grpcpp/grpcpp.h>
 
 #include <functional>
 
-#include "engine/engine.h"
+#include "engine/batcher.h"
 #include "omnid/v1/policy.grpc.pb.h"
 
 namespace omnid {
@@ -15,7 +16,11 @@ grpc::Status ToGrpc(const Status& s);
 
 // The A/B layer plugs in here (ReportOutcome, GetExperiment); without it both are UNIMPLEMENTED.
 struct ExperimentHandlers {
-  std::function<Status(const v1::ReportOutcomeRequest&, v1::ReportOutcomeResponse*)> report;
+  // Answers through `done` (possibly on another thread: the durable write runs off the gRPC
+  // threads).
+  std::function<void(const v1::ReportOutcomeRequest&, v1::ReportOutcomeResponse*,
+                     std::function<void(Status)> done)>
+      report;
   std::function<Status(const v1::GetExperimentRequest&, v1::ExperimentReport*)> get;
   // Called with each answered request under an arm: its total latency.
   std::function<void(const std::string& experiment, const std::string& arm, double ms)> latency;
@@ -23,7 +28,7 @@ struct ExperimentHandlers {
 
 class PolicyService final : public v1::PolicyService::CallbackService {
  public:
-  explicit PolicyService(Engine* engine) : engine_(engine) {}
+  explicit PolicyService(Batcher* batcher) : batcher_(batcher) {}
   void SetExperimentHandlers(ExperimentHandlers h) { experiments_ = std::move(h); }
 
   grpc::ServerUnaryReactor* Predict(grpc::CallbackServerContext* ctx,
@@ -45,7 +50,7 @@ class PolicyService final : public v1::PolicyService::CallbackService {
                                           v1::ExperimentReport* response) override;
 
  private:
-  Engine* engine_;
+  Batcher* batcher_;
   ExperimentHandlers experiments_;
 };
 

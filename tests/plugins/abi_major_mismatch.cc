@@ -2,7 +2,7 @@
 #include "omnid_plugin.h"
 
 extern "C" OMNID_EXPORT const omnid_plugin* omnid_plugin_entry(void) {
-  static const omnid_plugin plugin{OMNID_ABI_MAJOR + 1, 0, OMNID_PLUGIN_EXPERT, "future", "9.0", 1,
-                                   nullptr, nullptr};
+  static const omnid_plugin plugin{
+      OMNID_ABI_MAJOR + 1, 0, OMNID_PLUGIN_EXPERT, "future", "9.0", 1, nullptr, nullptr};
   return &plugin;
 }

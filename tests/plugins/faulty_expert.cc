@@ -24,8 +24,8 @@ class FaultyExpert final : public omnid::sdk::Expert {
     fail_encode_ = c["fail_encode_on"] ? c["fail_encode_on"].as<float>() : NAN;
     fail_predict_ = c["fail_predict_on"] ? c["fail_predict_on"].as<float>() : NAN;
     sleep_ms_ = c["sleep_ms"] ? c["sleep_ms"].as<int>() : 0;
-    spec_ = omnid_input_spec{OMNID_INPUT_PROPRIO, "proprio", nullptr, 0, 0, state_dim_, 0,
-                             {0, 0, 0}, {0, 0, 0}};
+    spec_ = omnid_input_spec{OMNID_INPUT_PROPRIO, "proprio", nullptr,   0,        0,
+                             state_dim_,          0,         {0, 0, 0}, {0, 0, 0}};
     info_.modality = "state";
     info_.action_dim = c["action_dim"].as<int>();
     info_.horizon = c["horizon"].as<int>();
@@ -33,8 +33,8 @@ class FaultyExpert final : public omnid::sdk::Expert {
     info_.n_action_steps = info_.horizon;
     info_.dt = c["dt"] ? c["dt"].as<float>() : 0.1f;
     info_.cond_dim = 1;
-    info_.schedule = omnid_schedule{100, OMNID_BETA_SQUAREDCOS_CAP_V2, 1e-4f, 2e-2f,
-                                    OMNID_PREDICT_EPSILON, 1, 1.0f};
+    info_.schedule = omnid_schedule{
+        100, OMNID_BETA_SQUAREDCOS_CAP_V2, 1e-4f, 2e-2f, OMNID_PREDICT_EPSILON, 1, 1.0f};
     info_.n_inputs = 1;
     info_.inputs = &spec_;
   }

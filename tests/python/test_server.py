@@ -198,10 +198,6 @@ def _bad_requests():
     del r.observations[0]
     cases["history_length"] = (r, "observations: expected at least 2 (n_obs_steps), got 1")
     r = base()
-    big = r.observations[0].views["front"]
-    big.rgb.width, big.rgb.height, big.rgb.data = 500, 500, b"\x01" * (500 * 500 * 3)
-    big.ClearField("depth")
-    cases["oversized"] = (r, "bytes exceed limits.max_request_bytes (600000)")
     r = base("gab")
     r.weights["ga"] = -0.5
     r.weights["gb"] = 1.5
@@ -235,6 +231,20 @@ def test_malformed_request_is_invalid_argument_naming_the_field(client, case):
         client.predict_request(req)
     assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT, e.value.details()
     assert message in e.value.details()
+
+
+def test_oversized_request_is_refused_by_the_transport(client):
+    # limits.max_request_bytes is the transport's message limit: the request is refused before it
+    # is buffered whole, and the server goes on serving.
+    req = _bad_requests()["nan"][0]
+    big = req.observations[0].views["front"]
+    big.rgb.width, big.rgb.height, big.rgb.data = 500, 500, b"\x01" * (500 * 500 * 3)
+    big.ClearField("depth")
+    with pytest.raises(grpc.RpcError) as e:
+        client.predict_request(req)
+    assert e.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED, e.value.details()
+    assert "larger than max" in e.value.details() and "600000" in e.value.details()
+    assert client.health() == "SERVING"
 
 
 def test_unknown_policy_is_not_found(client):

@@ -1,8 +1,8 @@
+#include "engine/composer.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
-
-#include "engine/composer.h"
 
 namespace omnid {
 namespace {

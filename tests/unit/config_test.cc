@@ -12,7 +12,8 @@ using test::DataDir;
 using test::LoadTestPolicy;
 
 std::string WriteTemp(const std::string& name, const std::string& text) {
-  const auto dir = std::filesystem::temp_directory_path() / ("omnid_config_test_" + std::to_string(::getpid()));
+  const auto dir =
+      std::filesystem::temp_directory_path() / ("omnid_config_test_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   const auto path = dir / name;
   std::ofstream(path) << text;
@@ -20,9 +21,10 @@ std::string WriteTemp(const std::string& name, const std::string& text) {
 }
 
 TEST(ServerConfig, ResolvesPathsAgainstTheFilesFolder) {
-  const std::string file = WriteTemp("ok.yaml", "listen: 127.0.0.1:1\nmodel_repository: " + DataDir() +
-                                                    "/models\nplugin_dirs: [plugins]\npolicies: [" + DataDir() +
-                                                    "/policies/gab.yaml]\nbatching: {max_batch: 8}\n");
+  const std::string file =
+      WriteTemp("ok.yaml", "listen: 127.0.0.1:1\nmodel_repository: " + DataDir() +
+                               "/models\nplugin_dirs: [plugins]\npolicies: [" + DataDir() +
+                               "/policies/gab.yaml]\nbatching: {max_batch: 8}\n");
   ServerConfig c;
   Status s = LoadServerConfig(file, &c);
   ASSERT_TRUE(s.ok()) << s.message();
@@ -35,7 +37,8 @@ TEST(ServerConfig, ResolvesPathsAgainstTheFilesFolder) {
 }
 
 TEST(ServerConfig, BadValueNamesFileKeyAndExpectation) {
-  const std::string file = WriteTemp("bad.yaml", "model_repository: " + DataDir() + "/models\nbatching: {max_batch: lots}\n");
+  const std::string file = WriteTemp(
+      "bad.yaml", "model_repository: " + DataDir() + "/models\nbatching: {max_batch: lots}\n");
   ServerConfig c;
   Status s = LoadServerConfig(file, &c);
   ASSERT_FALSE(s.ok());
@@ -49,7 +52,10 @@ TEST(ServerConfig, ThreadsOfEveryStage) {
   EXPECT_EQ(c.threads.preprocess, 2);
   EXPECT_EQ(c.threads.encode, 1);
   EXPECT_EQ(c.threads.engine, 1);
-  ASSERT_TRUE(LoadServerConfig(WriteTemp("t1.yaml", base + "threads: {preprocess: 3, encode: 0, engine: 4}\n"), &c).ok());
+  ASSERT_TRUE(
+      LoadServerConfig(
+          WriteTemp("t1.yaml", base + "threads: {preprocess: 3, encode: 0, engine: 4}\n"), &c)
+          .ok());
   EXPECT_EQ(c.threads.preprocess, 3);
   EXPECT_EQ(c.threads.encode, 0);
   EXPECT_EQ(c.threads.engine, 4);
@@ -60,7 +66,8 @@ TEST(ServerConfig, ThreadsOfEveryStage) {
 }
 
 TEST(ServerConfig, UnknownKeyIsRefused) {
-  const std::string file = WriteTemp("typo.yaml", "model_repository: " + DataDir() + "/models\nbatchin: {}\n");
+  const std::string file =
+      WriteTemp("typo.yaml", "model_repository: " + DataDir() + "/models\nbatchin: {}\n");
   ServerConfig c;
   Status s = LoadServerConfig(file, &c);
   ASSERT_FALSE(s.ok());
@@ -87,14 +94,18 @@ TEST(PolicyConfig, WeightForUnknownExpertNamesTheKey) {
   std::shared_ptr<Policy> p;
   Status s = LoadTestPolicy("bad/unknown_weight.yaml", &p);
   ASSERT_FALSE(s.ok());
-  EXPECT_NE(s.message().find("key 'weights.gz': no expert named 'gz'"), std::string::npos) << s.message();
+  EXPECT_NE(s.message().find("key 'weights.gz': no expert named 'gz'"), std::string::npos)
+      << s.message();
 }
 
 TEST(PolicyConfig, UnknownSamplerKind) {
   std::shared_ptr<Policy> p;
   Status s = LoadTestPolicy("bad/bad_sampler.yaml", &p);
   ASSERT_FALSE(s.ok());
-  EXPECT_NE(s.message().find("key 'sampler.kind': expected ddpm or ddim, got 'euler'"), std::string::npos)
+  EXPECT_NE(
+      s.message().find(
+          "key 'sampler.kind': expected ddpm or ddim (or edm, consistency, flow), got 'euler'"),
+      std::string::npos)
       << s.message();
 }
 
@@ -102,14 +113,16 @@ TEST(Policy, RefusesExpertsWithDifferentHorizons) {
   std::shared_ptr<Policy> p;
   Status s = LoadTestPolicy("bad/horizon_mismatch.yaml", &p);
   ASSERT_FALSE(s.ok());
-  EXPECT_EQ(s.message(), "policy 'horizon_mismatch': experts 'ga' and 'gh16' disagree on horizon (8 vs 16)");
+  EXPECT_EQ(s.message(),
+            "policy 'horizon_mismatch': experts 'ga' and 'gh16' disagree on horizon (8 vs 16)");
 }
 
 TEST(Policy, RefusesExpertsWithDifferentSchedules) {
   std::shared_ptr<Policy> p;
   Status s = LoadTestPolicy("bad/schedule_mismatch.yaml", &p);
   ASSERT_FALSE(s.ok());
-  EXPECT_NE(s.message().find("disagree on schedule beta_schedule (squaredcos_cap_v2 vs linear)"), std::string::npos)
+  EXPECT_NE(s.message().find("disagree on schedule beta_schedule (squaredcos_cap_v2 vs linear)"),
+            std::string::npos)
       << s.message();
 }
 
@@ -123,7 +136,7 @@ TEST(Policy, RefusesAPluginOfAnotherAbi) {
 
 TEST(Policy, DescribesSharedShapesAndDefaults) {
   auto p = test::MustLoad("policies/gcam.yaml");
-  const v1::PolicyDescription d = p->Describe();
+  const v1::PolicyDescription d = Describe(*p);
   EXPECT_EQ(d.action_dim(), 2u);
   EXPECT_EQ(d.horizon(), 8u);
   EXPECT_EQ(d.n_obs_steps(), 2u);

@@ -1,16 +1,17 @@
 // The engine on the Gaussian reference experts, without gRPC.
-#include "engine/engine.h"
-
 #include <gtest/gtest.h>
 
 #include <future>
 
+#include "engine/batcher.h"
 #include "policy_fixture.h"
 
 namespace omnid {
 namespace {
 
+using test::MakeGeneration;
 using test::MustLoad;
+using test::SubmitProto;
 
 v1::PredictRequest Request(uint64_t seed, float wa = 0.5f, float proprio0 = 0.0f) {
   v1::PredictRequest r;
@@ -38,20 +39,21 @@ class EngineTest : public ::testing::TestWithParam<std::pair<int, int>> {
     threads.preprocess = 2;
     threads.encode = GetParam().first;
     threads.engine = GetParam().second;
-    engine_ = std::make_unique<Engine>(b, LimitsConfig(), threads, &metrics_);
+    engine_ = std::make_unique<Batcher>(b, LimitsConfig(), threads, &metrics_);
     std::map<std::string, std::shared_ptr<Policy>> p;
     p["gab"] = MustLoad("policies/gab.yaml");
     p["faulty"] = MustLoad("policies/faulty.yaml");
-    engine_->SetPolicies(p);
+    engine_->SetGeneration(MakeGeneration(p));
   }
 
   // Submits all requests at once and waits for every answer.
-  std::vector<std::pair<Status, v1::PredictResponse>> RunAll(const std::vector<v1::PredictRequest>& reqs) {
+  std::vector<std::pair<Status, v1::PredictResponse>> RunAll(
+      const std::vector<v1::PredictRequest>& reqs) {
     std::vector<v1::PredictResponse> resp(reqs.size());
     std::vector<std::promise<Status>> done(reqs.size());
     for (size_t i = 0; i < reqs.size(); ++i) {
-      engine_->Submit(&reqs[i], &resp[i], Engine::Clock::time_point::max(), nullptr,
-                      [&done, i](const Status& s) { done[i].set_value(s); });
+      SubmitProto(*engine_, reqs[i], &resp[i], Clock::time_point::max(), nullptr,
+                  [&done, i](const Status& s) { done[i].set_value(s); });
     }
     std::vector<std::pair<Status, v1::PredictResponse>> out;
     for (size_t i = 0; i < reqs.size(); ++i) out.emplace_back(done[i].get_future().get(), resp[i]);
@@ -59,7 +61,7 @@ class EngineTest : public ::testing::TestWithParam<std::pair<int, int>> {
   }
 
   Metrics metrics_;
-  std::unique_ptr<Engine> engine_;
+  std::unique_ptr<Batcher> engine_;
 };
 
 TEST_P(EngineTest, SameRequestAndSeedGiveTheSameChunk) {
@@ -68,8 +70,10 @@ TEST_P(EngineTest, SameRequestAndSeedGiveTheSameChunk) {
   auto c = RunAll({Request(12)});
   ASSERT_TRUE(a[0].first.ok()) << a[0].first.message();
   EXPECT_EQ(a[0].second.actions().size(), 16);
-  EXPECT_TRUE(std::equal(a[0].second.actions().begin(), a[0].second.actions().end(), b[0].second.actions().begin()));
-  EXPECT_FALSE(std::equal(a[0].second.actions().begin(), a[0].second.actions().end(), c[0].second.actions().begin()));
+  EXPECT_TRUE(std::equal(a[0].second.actions().begin(), a[0].second.actions().end(),
+                         b[0].second.actions().begin()));
+  EXPECT_FALSE(std::equal(a[0].second.actions().begin(), a[0].second.actions().end(),
+                          c[0].second.actions().begin()));
 }
 
 TEST_P(EngineTest, BatchingNeverChangesAResult) {
@@ -109,7 +113,8 @@ TEST_P(EngineTest, APluginErrorFailsOnlyItsOwnRequest) {
   for (int i = 0; i < 6; ++i) {
     if (i == 2) {
       EXPECT_EQ(out[size_t(i)].first.code(), StatusCode::kInternal);
-      EXPECT_NE(out[size_t(i)].first.message().find("faulty: predict trigger hit"), std::string::npos);
+      EXPECT_NE(out[size_t(i)].first.message().find("faulty: predict trigger hit"),
+                std::string::npos);
     } else {
       EXPECT_TRUE(out[size_t(i)].first.ok()) << out[size_t(i)].first.message();
     }
@@ -126,8 +131,8 @@ TEST_P(EngineTest, PastDeadlineStopsTheWork) {
   v1::PredictRequest r = Request(1);
   v1::PredictResponse resp;
   std::promise<Status> done;
-  engine_->Submit(&r, &resp, Engine::Clock::now() - std::chrono::seconds(1), nullptr,
-                  [&](const Status& s) { done.set_value(s); });
+  SubmitProto(*engine_, r, &resp, Clock::now() - std::chrono::seconds(1), nullptr,
+              [&](const Status& s) { done.set_value(s); });
   EXPECT_EQ(done.get_future().get().code(), StatusCode::kDeadlineExceeded);
 }
 
@@ -135,8 +140,9 @@ TEST_P(EngineTest, CancelledRequestStops) {
   v1::PredictRequest r = Request(1);
   v1::PredictResponse resp;
   std::promise<Status> done;
-  engine_->Submit(&r, &resp, Engine::Clock::time_point::max(), [] { return true; },
-                  [&](const Status& s) { done.set_value(s); });
+  SubmitProto(
+      *engine_, r, &resp, Clock::time_point::max(), [] { return true; },
+      [&](const Status& s) { done.set_value(s); });
   EXPECT_EQ(done.get_future().get().code(), StatusCode::kCancelled);
 }
 
@@ -148,8 +154,8 @@ TEST_P(EngineTest, StopAnswersEveryRequestExactlyOnce) {
   std::vector<v1::PredictResponse> resp(reqs.size());
   std::vector<std::promise<Status>> done(reqs.size());
   for (size_t i = 0; i < reqs.size(); ++i) {
-    engine_->Submit(&reqs[i], &resp[i], Engine::Clock::time_point::max(), nullptr,
-                    [&done, i](const Status& s) { done[i].set_value(s); });
+    SubmitProto(*engine_, reqs[i], &resp[i], Clock::time_point::max(), nullptr,
+                [&done, i](const Status& s) { done[i].set_value(s); });
   }
   engine_->Stop();
   for (size_t i = 0; i < reqs.size(); ++i) {
@@ -171,10 +177,9 @@ TEST_P(EngineTest, ReportsAppliedWeightsAndTheirSource) {
   EXPECT_FLOAT_EQ(out[0].second.applied_weights().at("gb"), 0.75f);
 }
 
-
 INSTANTIATE_TEST_SUITE_P(Threads, EngineTest,
-                         ::testing::Values(std::make_pair(0, 1), std::make_pair(1, 1), std::make_pair(1, 2),
-                                           std::make_pair(2, 3)),
+                         ::testing::Values(std::make_pair(0, 1), std::make_pair(1, 1),
+                                           std::make_pair(1, 2), std::make_pair(2, 3)),
                          [](const auto& test) {
                            return "encode" + std::to_string(test.param.first) + "_engine" +
                                   std::to_string(test.param.second);

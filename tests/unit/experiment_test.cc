@@ -43,16 +43,18 @@ TEST(Bandit, EpsilonGreedyMovesTrafficToTheBetterArm) {
 
 TEST(Bandit, EveryArmKeepsItsExplorationFloor) {
   std::vector<ArmStats> stats(2);
-  stats[0] = {1000, 0, 0, 1000};   // hopeless
+  stats[0] = {1000, 0, 0, 1000};    // hopeless
   stats[1] = {1000, 990, 0, 1000};  // excellent
   std::mt19937_64 rng(3);
   int worse = 0;
-  for (int i = 0; i < 10000; ++i) worse += ChooseArm(BanditMode::kThompson, stats, 0.1, 0.05, rng) == 0;
+  for (int i = 0; i < 10000; ++i)
+    worse += ChooseArm(BanditMode::kThompson, stats, 0.1, 0.05, rng) == 0;
   EXPECT_NEAR(worse / 10000.0, 0.05, 0.01);  // min_exploration * 2 arms, half of it to arm 0
 }
 
 std::string Write(const std::string& name, const std::string& text) {
-  const auto dir = std::filesystem::temp_directory_path() / ("omnid_exp_test_" + std::to_string(::getpid()));
+  const auto dir =
+      std::filesystem::temp_directory_path() / ("omnid_exp_test_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   std::ofstream(dir / name) << text;
   return (dir / name).string();
@@ -65,38 +67,44 @@ TEST(ExperimentConfig, SplitsMustSumToOneHundred) {
   ExperimentConfig c;
   Status s = LoadExperimentConfig(f, &c);
   ASSERT_FALSE(s.ok());
-  EXPECT_NE(s.message().find("key 'split': the arms' splits sum to 60"), std::string::npos) << s.message();
+  EXPECT_NE(s.message().find("key 'split': the arms' splits sum to 60"), std::string::npos)
+      << s.message();
 }
 
 TEST(ExperimentConfig, AnArmNeedsExactlyOneWeighting) {
-  const std::string f = Write("two_kinds.yaml",
-                              "name: e\npolicy: gab\narms:\n  a: {weights: {ga: 1}, profile: a_only}\n"
-                              "  b: {weights: {gb: 1}}\n");
+  const std::string f =
+      Write("two_kinds.yaml",
+            "name: e\npolicy: gab\narms:\n  a: {weights: {ga: 1}, profile: a_only}\n"
+            "  b: {weights: {gb: 1}}\n");
   ExperimentConfig c;
   Status s = LoadExperimentConfig(f, &c);
   ASSERT_FALSE(s.ok());
-  EXPECT_NE(s.message().find("key 'arms.a': expected exactly one of weights, profile or gate"), std::string::npos)
+  EXPECT_NE(s.message().find("key 'arms.a': expected exactly one of weights, profile or gate"),
+            std::string::npos)
       << s.message();
 }
 
 TEST(Experiment, ArmsAreCheckedAgainstThePolicy) {
   auto policy = test::MustLoad("policies/gab.yaml");
-  const std::string f = Write("bad_profile.yaml",
-                              "name: e\npolicy: gab\narms:\n  a: {profile: nope}\n  b: {weights: {gb: 1}}\n");
+  const std::string f =
+      Write("bad_profile.yaml",
+            "name: e\npolicy: gab\narms:\n  a: {profile: nope}\n  b: {weights: {gb: 1}}\n");
   ExperimentConfig c;
   ASSERT_TRUE(LoadExperimentConfig(f, &c).ok());
   Experiment e(c, policy);
   Status s = e.Validate();
   ASSERT_FALSE(s.ok());
-  EXPECT_NE(s.message().find("key 'arms.a.profile': policy 'gab' has no profile 'nope'"), std::string::npos)
+  EXPECT_NE(s.message().find("key 'arms.a.profile': policy 'gab' has no profile 'nope'"),
+            std::string::npos)
       << s.message();
 }
 
 TEST(Experiment, StickyAssignmentDependsOnlyOnSaltAndRobot) {
   auto policy = test::MustLoad("policies/gab.yaml");
-  const std::string f = Write("sticky.yaml",
-                              "name: e\npolicy: gab\nsalt: s1\narms:\n  a: {weights: {ga: 1}, split: 50}\n"
-                              "  b: {weights: {gb: 1}, split: 50}\n");
+  const std::string f =
+      Write("sticky.yaml",
+            "name: e\npolicy: gab\nsalt: s1\narms:\n  a: {weights: {ga: 1}, split: 50}\n"
+            "  b: {weights: {gb: 1}, split: 50}\n");
   ExperimentConfig c;
   ASSERT_TRUE(LoadExperimentConfig(f, &c).ok());
   std::unique_ptr<OutcomeStore> s1, s2;

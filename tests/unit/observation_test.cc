@@ -1,10 +1,12 @@
+#include "engine/observation.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <cstring>
 #include <opencv2/imgcodecs.hpp>
 
-#include "engine/observation.h"
+#include "service/mapping.h"
 
 namespace omnid {
 namespace {
@@ -55,7 +57,9 @@ Status Decode(const Obs& obs, ObservationBundle* b = nullptr, int n_steps = 2) {
   limits.max_views = 2;
   limits.max_history = 4;
   ObservationBundle local;
-  return DecodeObservations(obs, e, limits, b ? b : &local);
+  std::vector<ObservationInput> in(size_t(obs.size()));
+  for (int i = 0; i < obs.size(); ++i) ToObservationInput(obs[i], &in[size_t(i)]);
+  return DecodeObservations(in, e, limits, b ? b : &local);
 }
 
 TEST(Observation, AcceptsAWellFormedHistory) {
@@ -89,7 +93,8 @@ TEST(Observation, DepthOfAnotherSizeThanRgb) {
 TEST(Observation, UnknownEncoding) {
   Obs obs = History(2);
   (*obs[0].mutable_views())["front"].mutable_rgb()->set_encoding(v1::IMAGE_ENCODING_UNSPECIFIED);
-  EXPECT_NE(Decode(obs).message().find("observations[0].views[\"front\"].rgb.encoding: expected RGB8, PNG or JPEG"),
+  EXPECT_NE(Decode(obs).message().find(
+                "observations[0].views[\"front\"].rgb.encoding: expected RGB8, PNG or JPEG"),
             std::string::npos);
 }
 
@@ -149,15 +154,17 @@ TEST(Observation, TooManyViews) {
 
 TEST(Observation, HistoryLength) {
   EXPECT_EQ(Decode(History(1)).message(), "observations: expected at least 2 (n_obs_steps), got 1");
-  EXPECT_EQ(Decode(History(5)).message(), "observations: 5 observations exceed limits.max_history (4)");
+  EXPECT_EQ(Decode(History(5)).message(),
+            "observations: 5 observations exceed limits.max_history (4)");
   EXPECT_NE(Decode(Obs()).message().find("observations: empty"), std::string::npos);
 }
 
 TEST(Observation, ExtrinsicsNeedSixteenValues) {
   Obs obs = History(2);
   (*obs[1].mutable_views())["front"].add_extrinsics(1.0f);
-  EXPECT_EQ(Decode(obs).message(),
-            "observations[1].views[\"front\"].extrinsics: expected 16 values (4x4 row-major), got 1");
+  EXPECT_EQ(
+      Decode(obs).message(),
+      "observations[1].views[\"front\"].extrinsics: expected 16 values (4x4 row-major), got 1");
 }
 
 TEST(PrepareInputs, MissingViewIsReportedNotAnError) {
@@ -203,7 +210,8 @@ TEST(PrepareInputs, RefusesAnotherAspectRatio) {
   std::vector<PreparedInput> out;
   std::string missing;
   Status s = PrepareInputs({spec}, b, "e", &out, &missing);
-  EXPECT_EQ(s.message(), "observations[0].views[\"front\"].rgb: expected the aspect ratio of 128x84, got 84x84");
+  EXPECT_EQ(s.message(),
+            "observations[0].views[\"front\"].rgb: expected the aspect ratio of 128x84, got 84x84");
 }
 
 TEST(PointCloud, UnprojectsAPlaneThroughTheExtrinsics) {

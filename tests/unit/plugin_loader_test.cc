@@ -26,9 +26,11 @@ TEST(PluginLibrary, RefusesAnotherMajorVersionNamingFileAndBothVersions) {
   ASSERT_FALSE(s.ok());
   EXPECT_NE(s.message().find(path), std::string::npos) << s.message();
   EXPECT_NE(s.message().find("ABI major version mismatch"), std::string::npos) << s.message();
-  EXPECT_NE(s.message().find("plugin ABI " + std::to_string(OMNID_ABI_MAJOR + 1) + ".0"), std::string::npos)
+  EXPECT_NE(s.message().find("plugin ABI " + std::to_string(OMNID_ABI_MAJOR + 1) + ".0"),
+            std::string::npos)
       << s.message();
-  EXPECT_NE(s.message().find("server ABI " + std::to_string(OMNID_ABI_MAJOR) + "."), std::string::npos)
+  EXPECT_NE(s.message().find("server ABI " + std::to_string(OMNID_ABI_MAJOR) + "."),
+            std::string::npos)
       << s.message();
   EXPECT_EQ(lib, nullptr);
 }
@@ -46,7 +48,8 @@ TEST(PluginLibrary, RefusesALibraryWithoutTheEntrySymbol) {
   Status s = PluginLibrary::Open(path, &lib);
   ASSERT_FALSE(s.ok());
   EXPECT_NE(s.message().find(path), std::string::npos);
-  EXPECT_NE(s.message().find("missing entry symbol omnid_plugin_entry"), std::string::npos) << s.message();
+  EXPECT_NE(s.message().find("missing entry symbol omnid_plugin_entry"), std::string::npos)
+      << s.message();
 }
 
 TEST(PluginLibrary, RefusesAFileThatIsNotALibrary) {
@@ -60,8 +63,9 @@ TEST(FindPlugin, NamesTheFoldersSearched) {
   std::string path;
   Status s = FindPlugin("nonexistent", {"/nowhere/a", "/nowhere/b"}, &path);
   ASSERT_FALSE(s.ok());
-  EXPECT_NE(s.message().find("libomnid_nonexistent.so not found in plugin_dirs [/nowhere/a, /nowhere/b]"),
-            std::string::npos)
+  EXPECT_NE(
+      s.message().find("libomnid_nonexistent.so not found in plugin_dirs [/nowhere/a, /nowhere/b]"),
+      std::string::npos)
       << s.message();
 }
 

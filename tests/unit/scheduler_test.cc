@@ -2,18 +2,20 @@
 // float64 with numpy from diffusers' formulas (betas_for_alpha_bar with the cosine alpha_bar,
 // max_beta 0.999; linear = linspace(1e-4, 0.02, 100)), then each step's expected value is
 // computed here from the DDIM / DDPM equations written out directly.
+#include "engine/scheduler.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
 
-#include "engine/scheduler.h"
 #include "omnid_schedule.hpp"
 
 namespace omnid {
 namespace {
 
-constexpr double kCos0 = 0.9993687184016583, kCos10 = 0.9667167048805273, kCos50 = 0.4782646329454781,
-                 kCos90 = 0.019544376399434123, kCos99 = 2.4285722793500615e-07;
+constexpr double kCos0 = 0.9993687184016583, kCos10 = 0.9667167048805273,
+                 kCos50 = 0.4782646329454781, kCos90 = 0.019544376399434123,
+                 kCos99 = 2.4285722793500615e-07;
 
 omnid_schedule Cosine(int32_t prediction = OMNID_PREDICT_EPSILON, bool clip = true) {
   return omnid_schedule{100, OMNID_BETA_SQUAREDCOS_CAP_V2, 1e-4f, 2e-2f, prediction, clip, 1.0f};

@@ -1,7 +1,6 @@
-// The plugin SDK's safetensors reader (plugins/sdk/omnid_safetensors.hpp) on hand-written files: any tensor order, gaps, metadata and
-// dtype conversion are accepted; files that lie about their sizes are refused with the cause.
-#include "omnid_safetensors.hpp"
-
+// The plugin SDK's safetensors reader (plugins/sdk/omnid_safetensors.hpp) on hand-written files:
+// any tensor order, gaps, metadata and dtype conversion are accepted; files that lie about their
+// sizes are refused with the cause.
 #include <gtest/gtest.h>
 
 #include <cstdint>
@@ -10,6 +9,8 @@
 #include <fstream>
 #include <string>
 #include <vector>
+
+#include "omnid_safetensors.hpp"
 
 namespace omnid::sdk {
 namespace {
@@ -23,7 +24,9 @@ std::string WriteFile(const std::string& name, const std::string& header, const 
   return path;
 }
 
-std::string Bytes(const void* p, size_t n) { return std::string(static_cast<const char*>(p), n); }
+std::string Bytes(const void* p, size_t n) {
+  return std::string(static_cast<const char*>(p), n);
+}
 
 TEST(SafetensorsReader, ReadsTensorsInAnyOrderWithGapsAndMetadata) {
   const float a[3] = {1.5f, -2.0f, 3.25f};
@@ -33,12 +36,11 @@ TEST(SafetensorsReader, ReadsTensorsInAnyOrderWithGapsAndMetadata) {
   // Data: 4 bytes of padding, then b (F16), then a (F32), bf (BF16), t (I64).
   std::string data(4, '\0');
   data += Bytes(h, 4) + Bytes(a, 12) + Bytes(bf, 2) + Bytes(t, 16);
-  const std::string header =
-      R"({"__metadata__":{"format":"omnid-dp-native/1"},)"
-      R"("z.a":{"dtype":"F32","shape":[3],"data_offsets":[8,20]},)"
-      R"("b":{"dtype":"F16","shape":[1,2],"data_offsets":[4,8]},)"
-      R"("bf":{"dtype":"BF16","shape":[],"data_offsets":[20,22]},)"
-      R"("t":{"dtype":"I64","shape":[2],"data_offsets":[22,38]}}   )";
+  const std::string header = R"({"__metadata__":{"format":"omnid-dp-native/1"},)"
+                             R"("z.a":{"dtype":"F32","shape":[3],"data_offsets":[8,20]},)"
+                             R"("b":{"dtype":"F16","shape":[1,2],"data_offsets":[4,8]},)"
+                             R"("bf":{"dtype":"BF16","shape":[],"data_offsets":[20,22]},)"
+                             R"("t":{"dtype":"I64","shape":[2],"data_offsets":[22,38]}}   )";
   const auto f = SafetensorsFile::Read(WriteFile("omnid_sdk_st_ok.safetensors", header, data));
   EXPECT_EQ(f.metadata().at("format"), "omnid-dp-native/1");
   EXPECT_EQ(f.floats("z.a"), (std::vector<float>{1.5f, -2.0f, 3.25f}));

@@ -1,3 +1,5 @@
+#include "engine/weights.h"
+
 #include <gtest/gtest.h>
 
 #include "policy_fixture.h"
@@ -25,16 +27,20 @@ TEST(Weights, UnknownExpertIsNamed) {
 TEST(Weights, NegativeRefusedInConvexAllowedInLinear) {
   auto p = MustLoad("policies/gab.yaml");
   std::vector<float> w;
-  Status s = WeightsFromMap(*p, {{"ga", -0.5f}, {"gb", 1.5f}}, CompositionMode::kConvex, "weights", &w);
+  Status s =
+      WeightsFromMap(*p, {{"ga", -0.5f}, {"gb", 1.5f}}, CompositionMode::kConvex, "weights", &w);
   ASSERT_EQ(s.code(), StatusCode::kInvalidArgument);
   EXPECT_NE(s.message().find("weights[\"ga\"]: negative weight"), std::string::npos) << s.message();
-  EXPECT_TRUE(WeightsFromMap(*p, {{"ga", -0.5f}, {"gb", 1.5f}}, CompositionMode::kLinear, "weights", &w).ok());
+  EXPECT_TRUE(
+      WeightsFromMap(*p, {{"ga", -0.5f}, {"gb", 1.5f}}, CompositionMode::kLinear, "weights", &w)
+          .ok());
 }
 
 TEST(Weights, AllZeroRefused) {
   auto p = MustLoad("policies/gab.yaml");
   std::vector<float> w;
-  Status s = WeightsFromMap(*p, {{"ga", 0.0f}, {"gb", 0.0f}}, CompositionMode::kConvex, "weights", &w);
+  Status s =
+      WeightsFromMap(*p, {{"ga", 0.0f}, {"gb", 0.0f}}, CompositionMode::kConvex, "weights", &w);
   EXPECT_EQ(s.message(), "weights: all weights are zero");
 }
 

@@ -2,9 +2,10 @@
 from dataclasses import asdict, dataclass, field
 from typing import Dict, List, Optional
 
+from .families import FamilyConfig
 from .schedule import ScheduleConfig
 
-MODALITIES = ("state", "rgb", "depth", "pointcloud")
+MODALITIES = ("state", "rgb", "depth", "pointcloud", "bev")
 
 # Default cameras per modality: an RGB expert looks through the front and wrist cameras; a depth
 # expert unprojects the front camera; a point-cloud expert fuses the two static cameras.
@@ -42,6 +43,30 @@ class PointCloudConfig:
 
 
 @dataclass
+class BevConfig:
+    """OmniD's BEV encoder (bev.py), sized for a 2-core CPU (docs/training.md says why)."""
+    image_height: int = 84
+    image_width: int = 84
+    crop_height: int = 76
+    crop_width: int = 76
+    backbone_widths: List[int] = field(default_factory=lambda: [16, 32])  # stride 4: 76 -> 19
+    query_dim: int = 64
+    value_dim: int = 32
+    nx: int = 16
+    ny: int = 16
+    bounds_min: List[float] = field(default_factory=lambda: [-0.2, -0.2, 0.0])
+    bounds_max: List[float] = field(default_factory=lambda: [0.2, 0.2, 0.24])
+    anchors: int = 4
+    heads: int = 2
+    points: int = 2
+    blocks: int = 2
+    ffn_dim: int = 128
+    self_attention: bool = False
+    reduce_channels: List[int] = field(default_factory=lambda: [32, 32])
+    feature_dim: int = 128
+
+
+@dataclass
 class LowDimConfig:
     proprio_keys: List[str] = field(default_factory=lambda: ["eef_pos", "gripper"])
     use_proprio: bool = True
@@ -63,8 +88,11 @@ class ExpertConfig:
     unet: UnetConfig = field(default_factory=UnetConfig)
     rgb: RgbConfig = field(default_factory=RgbConfig)
     pointcloud: PointCloudConfig = field(default_factory=PointCloudConfig)
+    bev: BevConfig = field(default_factory=BevConfig)
     lowdim: LowDimConfig = field(default_factory=LowDimConfig)
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    # The model family and its noise parametrization (families.py); ddpm uses `schedule`.
+    family: FamilyConfig = field(default_factory=FamilyConfig)
     # {"action": {"min": [...], "max": [...]}, "proprio": {...}, "extra": {key: {...}}}
     normalization: Optional[dict] = None
 
@@ -75,9 +103,12 @@ class ExpertConfig:
     def from_dict(d: dict) -> "ExpertConfig":
         d = dict(d)
         sub = {"unet": UnetConfig, "rgb": RgbConfig, "pointcloud": PointCloudConfig,
-               "lowdim": LowDimConfig, "schedule": ScheduleConfig}
+               "bev": BevConfig, "lowdim": LowDimConfig, "schedule": ScheduleConfig, "family": FamilyConfig}
         for k, cls in sub.items():
             if k in d and isinstance(d[k], dict):
                 d[k] = cls(**d[k])
+        # expert.yaml spells the family as `family: edm` + `family_params: {...}`.
+        if isinstance(d.get("family"), str):
+            d["family"] = FamilyConfig(family=d["family"], **(d.get("family_params") or {}))
         known = ExpertConfig.__dataclass_fields__
         return ExpertConfig(**{k: v for k, v in d.items() if k in known})

@@ -7,6 +7,7 @@ Layout (as omnid-sim writes it):
     data/demo_<i>/obs/<cam>_rgb       (T, H, W, 3) uint8
     data/demo_<i>/obs/<cam>_depth     (T, H, W) float32 metres, 0 = no return
     <cam>_intrinsics (fx, fy, cx, cy) and <cam>_extrinsics (4x4 world-from-camera): a per-step
+    (a BEV expert reads them as <cam>_camera, 20 floats per step)
     dataset under obs/ if present (wrist cameras move), else an attribute of the demo group, else
     an attribute of `data`.
 """
@@ -65,8 +66,10 @@ class SequenceDataset:
         arrays: Dict[str, list] = {"actions": [], "proprio": []}
         for k in cfg.lowdim.extra_keys:
             arrays[k] = []
-        for cam in cfg.cameras if cfg.modality == "rgb" else []:
+        for cam in cfg.cameras if cfg.modality in ("rgb", "bev") else []:
             arrays[f"{cam}_rgb"] = []
+            if cfg.modality == "bev":
+                arrays[f"{cam}_camera"] = []
         clouds = []  # per frame, the workspace points (at most CLOUD_CAP_FACTOR * num_points)
         lengths = []
         with h5py.File(path, "r") as f:
@@ -91,6 +94,18 @@ class SequenceDataset:
                         if img.shape[1:] != want:
                             raise ValueError(f"{name}/obs/{cam}_rgb: expected {want} images, got {img.shape[1:]}")
                         arrays[f"{cam}_rgb"].append(img)
+                if cfg.modality == "bev":
+                    bv = cfg.bev
+                    for cam in cfg.cameras:
+                        img = np.asarray(g["obs"][f"{cam}_rgb"], dtype=np.uint8)
+                        want = (bv.image_height, bv.image_width, 3)
+                        if img.shape[1:] != want:
+                            raise ValueError(f"{name}/obs/{cam}_rgb: expected {want} images, got {img.shape[1:]}")
+                        arrays[f"{cam}_rgb"].append(img)
+                        intr = camera_param(f, name, f"{cam}_intrinsics", n, (4,))
+                        extr = camera_param(f, name, f"{cam}_extrinsics", n, (4, 4))
+                        arrays[f"{cam}_camera"].append(
+                            np.concatenate([intr, extr.reshape(n, 16)], axis=1).astype(np.float32))
                 if cfg.modality in ("depth", "pointcloud"):
                     p = cfg.pointcloud
                     depths = [np.asarray(g["obs"][f"{cam}_depth"], dtype=np.float32) for cam in cfg.cameras]

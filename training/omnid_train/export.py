@@ -26,6 +26,12 @@ def input_specs(cfg: ExpertConfig) -> list:
         for cam in cfg.cameras:
             specs.append({"kind": "rgb", "name": f"{cam}_rgb", "camera": cam,
                           "height": cfg.rgb.image_height, "width": cfg.rgb.image_width})
+    if cfg.modality == "bev":
+        for cam in cfg.cameras:
+            specs.append({"kind": "rgb", "name": f"{cam}_rgb", "camera": cam,
+                          "height": cfg.bev.image_height, "width": cfg.bev.image_width})
+            specs.append({"kind": "camera", "name": f"{cam}_camera", "camera": cam,
+                          "height": cfg.bev.image_height, "width": cfg.bev.image_width})
     if cfg.modality in ("depth", "pointcloud"):
         p = cfg.pointcloud
         specs.append({"kind": "pointcloud", "name": "pointcloud", "camera": ",".join(cfg.cameras),
@@ -45,11 +51,17 @@ def expert_dict(model: DiffusionPolicy, training: Optional[dict] = None) -> dict
         d.pop("rgb")
     if cfg.modality not in ("depth", "pointcloud"):
         d.pop("pointcloud")
+    if cfg.modality != "bev":
+        d.pop("bev")
     head = {"format": FORMAT, "plugin": "dp_native", "modality": cfg.modality, "cameras": list(cfg.cameras),
             "weights": WEIGHTS, "weights_prefix": {"unet": UNET_PREFIX, "obs_encoder": ENCODER_PREFIX},
             "cond_dim": model.cond_dim, "proprio_keys": list(cfg.lowdim.proprio_keys),
             "inputs": input_specs(cfg)}
     d.pop("modality"); d.pop("cameras")
+    fam = d.pop("family")
+    head["family"] = fam.pop("family")
+    if head["family"] != "ddpm":
+        head["family_params"] = fam
     head.update(d)
     if training:
         head["training"] = training

@@ -11,14 +11,18 @@ Observation inputs are what the server hands the plugin (omnid_plugin.h input ki
     "<camera>_rgb"  uint8 (B, T, image_height, image_width, 3)
     "pointcloud"    float (B, T, num_points, 3), world frame, already cropped and subsampled
     "<extra key>"   float (B, T, length), robot units (normalized inside)
+    "<camera>_camera" float (B, T, 20): fx fy cx cy of the image as given, then the row-major 4x4
+                    world-from-camera transform (bev)
 """
 from typing import Dict, Optional
 
 import torch
 from torch import nn
 
+from .bev import BevEncoder, crop_views
 from .config import ExpertConfig
 from .encoders import PointNetEncoder, RgbEncoder, StateMlp
+from .families import edm_scalings, karras_sigmas
 from .normalize import scale_offset
 from .schedule import DDPMSchedule
 from .unet import ConditionalUnet1D
@@ -59,6 +63,9 @@ class ObsEncoder(nn.Module):
             p = cfg.pointcloud
             self.points = PointNetEncoder(p.pointnet_channels, p.feature_dim)
             dim += p.feature_dim
+        if cfg.modality == "bev":
+            self.bev = BevEncoder(cfg.bev, len(cfg.cameras))
+            dim += cfg.bev.feature_dim
         low = self.lowdim_dim()
         if low:
             self.lowdim = StateMlp(low, cfg.lowdim.mlp_sizes)
@@ -99,6 +106,20 @@ class ObsEncoder(nn.Module):
                 img = crop_images(img, r.crop_height, r.crop_width, self.training, generator)
                 x = img.permute(0, 3, 1, 2).to(torch.float32) / 255.0
                 feats.append(self.rgb[cam](x))
+        if c.modality == "bev":
+            bv = c.bev
+            imgs, cams = [], []
+            for cam in c.cameras:
+                img = obs[f"{cam}_rgb"]
+                b = img.shape[0]
+                if tuple(img.shape[1:]) != (t, bv.image_height, bv.image_width, 3):
+                    raise ValueError(f"{cam}_rgb: expected (B, {t}, {bv.image_height}, {bv.image_width}, 3), "
+                                     f"got {tuple(img.shape)}")
+                imgs.append(img.reshape(b * t, bv.image_height, bv.image_width, 3))
+                cams.append(obs[f"{cam}_camera"].reshape(b * t, 20))
+            x, cam = crop_views(torch.stack(imgs, 1), torch.stack(cams, 1), bv.crop_height, bv.crop_width,
+                                self.training, generator)
+            feats.append(self.bev(x, cam))
         if c.modality in ("depth", "pointcloud"):
             pts = obs["pointcloud"]
             b = pts.shape[0]
@@ -146,28 +167,120 @@ class DiffusionPolicy(nn.Module):
     def encode(self, obs: Obs, generator: Optional[torch.Generator] = None) -> torch.Tensor:
         return self.obs_encoder(obs, generator)
 
+    @property
+    def family(self) -> str:
+        return self.cfg.family.family
+
     def predict(self, x_t: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """ddpm: the model output at integer train timesteps t (epsilon)."""
         return self.noise_pred_net(x_t, t, global_cond=cond)
+
+    def predict_level(self, x: torch.Tensor, level: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """edm / consistency: D(x, sigma) (level = sigma, x = x0 + sigma n); flow: the velocity
+        at time level (x = (1 - t) x0 + t n). What the plugin's predict_level returns."""
+        f = self.cfg.family
+        level = level.to(torch.float32).reshape(-1)
+        if f.family in ("edm", "consistency"):
+            c_skip, c_out, c_in, c_noise = edm_scalings(level, f)
+            shape = (-1, 1, 1)
+            out = self.noise_pred_net(x * c_in.reshape(shape), c_noise, global_cond=cond)
+            return c_skip.reshape(shape) * x + c_out.reshape(shape) * out
+        if f.family == "flow":
+            return self.noise_pred_net(x, f.time_scale * level, global_cond=cond)
+        raise ValueError(f"predict_level: family {f.family!r} uses predict(x_t, t, cond)")
 
     def predict_epsilon(self, obs: Obs, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         return self.predict(x_t, t, self.encode(obs))
 
-    def loss(self, obs: Obs, actions: torch.Tensor, generator: Optional[torch.Generator] = None):
-        """Epsilon-prediction MSE on a batch; actions (B, horizon, action_dim) in robot units."""
+    def loss(self, obs: Obs, actions: torch.Tensor, generator: Optional[torch.Generator] = None,
+             cond: Optional[torch.Tensor] = None):
+        """The family's training loss on a batch; actions (B, horizon, action_dim) in robot units.
+        ddpm: epsilon MSE. edm: EDM's weighted denoising loss, written in F space (the weight
+        lambda(sigma) = 1 / c_out^2 makes it plain MSE against (x0 - c_skip x) / c_out).
+        flow: velocity MSE with t ~ U(0, 1). `cond` skips encoding (a frozen encoder)."""
         x0 = self.normalize_action(actions)
-        cond = self.encode(obs, generator)
+        if cond is None:
+            cond = self.encode(obs, generator)
         noise = torch.randn(x0.shape, generator=generator)
-        t = torch.randint(0, self.cfg.schedule.num_train_timesteps, (x0.shape[0],), generator=generator)
-        x_t = self.schedule.add_noise(x0, noise, t)
-        return torch.nn.functional.mse_loss(self.predict(x_t, t, cond), noise)
+        b = x0.shape[0]
+        f = self.cfg.family
+        if f.family == "ddpm":
+            t = torch.randint(0, self.cfg.schedule.num_train_timesteps, (b,), generator=generator)
+            x_t = self.schedule.add_noise(x0, noise, t)
+            return torch.nn.functional.mse_loss(self.predict(x_t, t, cond), noise)
+        if f.family == "edm":
+            sigma = torch.exp(f.p_mean + f.p_std * torch.randn((b,), generator=generator))
+            c_skip, c_out, c_in, c_noise = edm_scalings(sigma, f)
+            shape = (-1, 1, 1)
+            x = x0 + sigma.reshape(shape) * noise
+            target = (x0 - c_skip.reshape(shape) * x) / c_out.reshape(shape)
+            out = self.noise_pred_net(x * c_in.reshape(shape), c_noise, global_cond=cond)
+            return torch.nn.functional.mse_loss(out, target)
+        if f.family == "flow":
+            t = torch.rand((b,), generator=generator)
+            x_t = (1 - t).reshape(-1, 1, 1) * x0 + t.reshape(-1, 1, 1) * noise
+            return torch.nn.functional.mse_loss(self.predict_level(x_t, t, cond), noise - x0)
+        raise ValueError(f"family {f.family!r} is trained by omnid_train.distill")
 
     @torch.no_grad()
-    def sample(self, obs: Obs, generator: Optional[torch.Generator] = None) -> torch.Tensor:
-        """Reference DDPM sampler over all train timesteps -> (B, horizon, action_dim) robot units."""
+    def sample(self, obs: Obs, generator: Optional[torch.Generator] = None, steps: Optional[int] = None,
+               sigmas: Optional[list] = None) -> torch.Tensor:
+        """Reference sampler of the family -> (B, horizon, action_dim) robot units. ddpm: DDPM over
+        all train timesteps. edm: Heun on `steps` (default 18) Karras levels. consistency: the
+        multistep chain `sigmas` (default sigma_max alone). flow: Euler with `steps` (default 10)."""
         cond = self.encode(obs)
         b = cond.shape[0]
-        x = torch.randn((b, self.cfg.horizon, self.cfg.action_dim), generator=generator)
-        for t in reversed(range(self.cfg.schedule.num_train_timesteps)):
-            eps = self.predict(x, torch.full((b,), t, dtype=torch.long), cond)
-            x = self.schedule.step(eps, t, x, generator)
+        shape = (b, self.cfg.horizon, self.cfg.action_dim)
+        f = self.cfg.family
+        if f.family == "ddpm":
+            x = torch.randn(shape, generator=generator)
+            for t in reversed(range(self.cfg.schedule.num_train_timesteps)):
+                eps = self.predict(x, torch.full((b,), t, dtype=torch.long), cond)
+                x = self.schedule.step(eps, t, x, generator)
+            return self.unnormalize_action(x)
+        if f.family == "edm":
+            return self.unnormalize_action(edm_heun(self, cond, shape, steps or 18, generator))
+        if f.family == "consistency":
+            return self.unnormalize_action(consistency_chain(self, cond, shape, sigmas or [f.sigma_max], generator))
+        x = torch.randn(shape, generator=generator)
+        n = steps or 10
+        for i in range(n):
+            t, t_next = 1 - i / n, 1 - (i + 1) / n
+            x = x + (t_next - t) * self.predict_level(x, torch.full((b,), t), cond)
         return self.unnormalize_action(x)
+
+
+def edm_heun(model, cond, shape, steps: int, generator=None, clip: Optional[float] = None) -> torch.Tensor:
+    """Karras et al.'s Algorithm 1 (deterministic Heun, Euler on the last step to sigma 0)."""
+    f = model.cfg.family
+    sig = karras_sigmas(steps, f.sigma_min, f.sigma_max, f.rho).tolist() + [0.0]
+    b = shape[0]
+    x = torch.randn(shape, generator=generator, dtype=torch.float32) * sig[0]
+
+    def denoise(x, s):
+        d = model.predict_level(x, torch.full((b,), s), cond)
+        return d.clamp(-clip, clip) if clip else d
+
+    for i in range(steps):
+        s, s_next = sig[i], sig[i + 1]
+        d = (x - denoise(x, s)) / s
+        x_next = x + (s_next - s) * d
+        if s_next > 0:
+            d2 = (x_next - denoise(x_next, s_next)) / s_next
+            x_next = x + (s_next - s) * 0.5 * (d + d2)
+        x = x_next
+    return x
+
+
+def consistency_chain(model, cond, shape, sigmas, generator=None) -> torch.Tensor:
+    """Multistep consistency sampling: x = sigma_0 z, x0 = f(x, sigma_0); for each later sigma,
+    x = x0 + sqrt(sigma^2 - sigma_min^2) z, x0 = f(x, sigma)."""
+    f = model.cfg.family
+    b = shape[0]
+    x = torch.randn(shape, generator=generator) * sigmas[0]
+    x0 = model.predict_level(x, torch.full((b,), sigmas[0]), cond)
+    for s in sigmas[1:]:
+        z = torch.randn(shape, generator=generator)
+        x = x0 + (s * s - f.sigma_min ** 2) ** 0.5 * z
+        x0 = model.predict_level(x, torch.full((b,), s), cond)
+    return x0

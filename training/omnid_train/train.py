@@ -21,11 +21,13 @@ from .config import DEFAULT_CAMERAS, MODALITIES, ExpertConfig
 from .dataset import SequenceDataset, lowdim_keys_in
 from .ema import EMAModel
 from .export import save_expert
+from .families import FAMILIES
+from .objectives import make_objective, warm_start_config
 from .policy import DiffusionPolicy
 
 # Steps and batch size per modality that fit 90 minutes on 2 CPU cores (docs/training.md, timings).
-DEFAULT_STEPS = {"state": 8000, "rgb": 3000, "depth": 4000, "pointcloud": 4000}
-DEFAULT_BATCH = {"state": 256, "rgb": 64, "depth": 64, "pointcloud": 64}
+DEFAULT_STEPS = {"state": 8000, "rgb": 3000, "depth": 4000, "pointcloud": 4000, "bev": 4000}
+DEFAULT_BATCH = {"state": 256, "rgb": 64, "depth": 64, "pointcloud": 64, "bev": 32}
 CHECKPOINT = "checkpoint.pt"
 LOG = "train_log.csv"
 
@@ -33,7 +35,7 @@ LOG = "train_log.csv"
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(prog="omnid_train", description="Train one native diffusion-policy expert.")
     ap.add_argument("--data", required=True, help="robomimic-layout HDF5 file")
-    ap.add_argument("--modality", choices=MODALITIES, required=True)
+    ap.add_argument("--modality", choices=MODALITIES, default=None, help="required unless --init-from")
     ap.add_argument("--cameras", default=None, help="comma-separated; default per modality")
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("--steps", type=int, default=None, help="optimizer steps (default per modality)")
@@ -72,6 +74,22 @@ def parse_args(argv=None):
     ap.add_argument("--log-every", type=int, default=10)
     ap.add_argument("--ckpt-every", type=int, default=500)
     ap.add_argument("--eval-samples", type=int, default=32, help="windows sampled for eval.json (0: none)")
+    ap.add_argument("--objective", choices=FAMILIES, default="ddpm",
+                    help="the model family trained: ddpm (epsilon), edm (EDM-preconditioned denoiser), "
+                         "consistency (distilled from --distill-from), flow (rectified-flow velocity)")
+    ap.add_argument("--init-from", default=None,
+                    help="warm start from this expert folder: its configuration, normalization and "
+                         "weights (encoder and U-Net); --modality and sizes are taken from it")
+    ap.add_argument("--distill-from", default=None,
+                    help="consistency: the edm teacher's expert folder (also the warm start)")
+    ap.add_argument("--freeze-encoder", action="store_true",
+                    help="keep the observation encoder fixed (with --init-from / --distill-from: the "
+                         "teacher's features), training the U-Net only")
+    ap.add_argument("--bins", type=int, default=40, help="consistency: Karras discretization of the ODE")
+    ap.add_argument("--target-ema", type=float, default=0.95, help="consistency: the target network's EMA")
+    ap.add_argument("--cm-loss", choices=("mse", "pseudo_huber"), default="mse",
+                    help="consistency: distance between student and target (Imit-Diff found MSE better)")
+    ap.add_argument("--sigma-max", type=float, default=None, help="edm/consistency: largest noise level")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
@@ -124,6 +142,11 @@ def build_config(a, data_path: str) -> ExpertConfig:
     return cfg
 
 
+def _base(path):
+    """A folder's name only: expert.yaml must not record paths of the machine it was made on."""
+    return os.path.basename(os.path.normpath(path)) if path else None
+
+
 def cosine_with_warmup(warmup: int, total: int):
     """diffusers' get_cosine_schedule_with_warmup (num_cycles 0.5) as a LambdaLR factor."""
     def f(step):
@@ -146,7 +169,7 @@ def plot_losses(csv_path: str, png_path: str) -> None:
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(steps, losses, lw=1)
     ax.set_xlabel("step")
-    ax.set_ylabel("epsilon MSE")
+    ax.set_ylabel("training loss")
     ax.set_yscale("log")
     ax.grid(True, alpha=0.3)
     ax.set_title(os.path.basename(os.path.dirname(os.path.abspath(png_path))))
@@ -215,8 +238,23 @@ def main(argv=None) -> dict:
         total_steps = a.steps if a.steps is not None else saved["total_steps"]
         batch_size, seed = saved["batch_size"], saved["seed"]
         lr, wd, warmup, ema_power = saved["lr"], saved["weight_decay"], saved["warmup"], saved["ema_power"]
+        for k in ("init_from", "distill_from", "freeze_encoder", "bins", "target_ema", "cm_loss"):
+            if k in saved:
+                setattr(a, k, saved[k])
+        a.objective = cfg.family.family
     else:
-        cfg = build_config(a, a.data)
+        if a.objective == "consistency" and not a.distill_from:
+            raise SystemExit("--objective consistency needs --distill-from TEACHER_DIR")
+        if a.distill_from and a.objective != "consistency":
+            raise SystemExit("--distill-from trains a consistency student: add --objective consistency")
+        init = a.init_from or a.distill_from
+        if init is None and a.modality is None:
+            raise SystemExit("--modality is required (or --init-from an expert folder)")
+        cfg = warm_start_config(init, a) if init else build_config(a, a.data)
+        cfg.family.family = a.objective
+        if a.sigma_max:
+            cfg.family.sigma_max = a.sigma_max
+        a.modality = cfg.modality
         total_steps = a.steps if a.steps is not None else DEFAULT_STEPS[a.modality]
         batch_size = a.batch_size or DEFAULT_BATCH[a.modality]
         seed, lr, wd, ema_power = a.seed, a.lr, a.weight_decay, a.ema_power
@@ -235,8 +273,15 @@ def main(argv=None) -> dict:
     load_s = time.time() - t0
 
     model = DiffusionPolicy(cfg)
+    if ckpt is None and (a.init_from or a.distill_from):
+        from .export import load_expert
+        src = load_expert(a.init_from or a.distill_from)
+        model.load_state_dict(src.state_dict(), strict=True)
+    if a.freeze_encoder:
+        model.obs_encoder.requires_grad_(False)
+    objective = make_objective(model, a)
     ema = EMAModel(model, power=ema_power)
-    opt = torch.optim.AdamW(model.parameters(), lr=lr, betas=(0.95, 0.999), eps=1e-8, weight_decay=wd)
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=lr, betas=(0.95, 0.999), eps=1e-8, weight_decay=wd)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine_with_warmup(warmup, total_steps))
     gen = torch.Generator().manual_seed(seed + 1)
     np_rng = np.random.default_rng(seed)
@@ -248,6 +293,8 @@ def main(argv=None) -> dict:
         opt.load_state_dict(ckpt["optimizer"])
         sched.load_state_dict(ckpt["lr_scheduler"])
         set_rng_state(ckpt["rng"], gen, np_rng)
+        if "objective" in ckpt:
+            objective.load_state_dict(ckpt["objective"])
         step = ckpt["step"]
         elapsed_before = ckpt.get("elapsed_s", 0.0)
         trim_log(log_path, step)
@@ -255,7 +302,10 @@ def main(argv=None) -> dict:
         os.remove(log_path)
 
     run_args = {"total_steps": total_steps, "batch_size": batch_size, "seed": seed, "lr": lr,
-                "weight_decay": wd, "warmup": warmup, "ema_power": ema_power}
+                "weight_decay": wd, "warmup": warmup, "ema_power": ema_power,
+                "init_from": a.init_from, "distill_from": a.distill_from,
+                "freeze_encoder": a.freeze_encoder, "bins": a.bins, "target_ema": a.target_ema,
+                "cm_loss": a.cm_loss}
     n_params = sum(p.numel() for p in model.parameters())
     new_log = not os.path.exists(log_path)
     log_f = open(log_path, "a", newline="")
@@ -268,12 +318,14 @@ def main(argv=None) -> dict:
             "step": step, "model": model.state_dict(), "ema": ema.state_dict(),
             "optimizer": opt.state_dict(), "lr_scheduler": sched.state_dict(),
             "rng": rng_state(gen, np_rng), "config": cfg.to_dict(), "args": run_args,
+            "objective": objective.state_dict(),
             "elapsed_s": elapsed_before + time.time() - t_start})
 
     bar = None
     if not a.no_progress:
         from tqdm import tqdm
-        bar = tqdm(total=total_steps, initial=step, desc=f"{cfg.modality}", dynamic_ncols=True)
+        desc = cfg.modality if cfg.family.family == "ddpm" else f"{cfg.modality} {cfg.family.family}"
+        bar = tqdm(total=total_steps, initial=step, desc=desc, dynamic_ncols=True)
     t_start = time.time()
     model.train()
     window = []
@@ -286,12 +338,13 @@ def main(argv=None) -> dict:
             break
         ids = np_rng.integers(0, len(ds), batch_size)
         obs, actions = ds.batch(ids, np_rng)
-        loss = model.loss(obs, actions, gen)
+        loss = objective(obs, actions, gen)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
         sched.step()
         ema.step(model)
+        objective.after_step()
         step += 1
         window.append(loss.item())
         if step % a.log_every == 0 or step == total_steps:
@@ -319,7 +372,8 @@ def main(argv=None) -> dict:
 
     ema_model = ema.averaged_model
     ema_model.set_normalization(cfg.normalization)
-    training = {"steps": step, "total_steps": total_steps, "batch_size": batch_size, "seed": seed, "lr": lr, "warmup_steps": warmup,
+    training = {"objective": cfg.family.family, "init_from": _base(a.init_from),
+                "distill_from": _base(a.distill_from), "freeze_encoder": bool(a.freeze_encoder), "steps": step, "total_steps": total_steps, "batch_size": batch_size, "seed": seed, "lr": lr, "warmup_steps": warmup,
                 "ema_power": ema_power, "dataset": os.path.basename(a.data), "episodes": len(ds.episode_lengths),
                 "windows": len(ds), "parameters": n_params}
     save_expert(ema_model, a.out, training)

@@ -6,14 +6,16 @@
 namespace omnid::sim {
 namespace {
 
-const cv::Scalar kColors[] = {{180, 119, 31}, {14, 127, 255}, {44, 160, 44}, {40, 39, 214}, {189, 103, 148}};
+const cv::Scalar kColors[] = {
+    {180, 119, 31}, {14, 127, 255}, {44, 160, 44}, {40, 39, 214}, {189, 103, 148}};
 
 void Text(cv::Mat& img, const std::string& t, cv::Point p, double scale = 0.45) {
   cv::putText(img, t, p, cv::FONT_HERSHEY_SIMPLEX, scale, {0, 0, 0}, 1, cv::LINE_AA);
 }
 
 // One panel: series[a][i] in [0, 1] against i.
-void Panel(cv::Mat& img, cv::Rect r, const std::vector<std::vector<double>>& series, const std::string& label) {
+void Panel(cv::Mat& img, cv::Rect r, const std::vector<std::vector<double>>& series,
+           const std::string& label) {
   cv::rectangle(img, r, {0, 0, 0});
   for (int k = 0; k <= 4; ++k) {
     const int y = r.y + r.height - k * r.height / 4;
@@ -56,10 +58,12 @@ cv::Mat PlotAb(const std::vector<AbEvent>& events, const std::vector<std::string
     }
   }
   Panel(img, {L, 60, W - L - R, 200}, success, "success rate (cumulative)");
-  Panel(img, {L, 320, W - L - R, 200}, share, "share of episodes (last " + std::to_string(window) + ")");
+  Panel(img, {L, 320, W - L - R, 200}, share,
+        "share of episodes (last " + std::to_string(window) + ")");
   Text(img, "episodes completed: " + std::to_string(events.size()), {L + 150, H - 12}, 0.45);
   for (size_t a = 0; a < arms.size(); ++a) {
-    cv::line(img, {W - R + 15, 80 + int(a) * 22}, {W - R + 40, 80 + int(a) * 22}, kColors[a % 5], 2);
+    cv::line(img, {W - R + 15, 80 + int(a) * 22}, {W - R + 40, 80 + int(a) * 22}, kColors[a % 5],
+             2);
     Text(img, arms[a], {W - R + 45, 85 + int(a) * 22});
   }
   return img;

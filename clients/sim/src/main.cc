@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "omnid/sim/ab.h"
 #include "omnid/sim/env.h"
 #include "omnid/sim/pictures.h"
 #include "omnid/sim/robomimic_writer.h"
@@ -20,7 +21,6 @@
 #include "omnid/sim/scripted_expert.h"
 #include "omnid/sim/server_source.h"
 #include "omnid/sim/sweep.h"
-#include "omnid/sim/ab.h"
 #include "policy_client.h"
 
 namespace sim = omnid::sim;
@@ -348,7 +348,8 @@ int Rollout(const Args& a) {
       std::cerr << "omnid-sim: " << error << "\n";
       return 2;
     }
-    if (!a.Has("n-obs-steps")) opt.n_obs_steps = facts.n_obs_steps;  // the policy's, unless overridden
+    if (!a.Has("n-obs-steps"))
+      opt.n_obs_steps = facts.n_obs_steps;  // the policy's, unless overridden
     source_name = "server " + server.target + " policy " + server.policy;
     source_needs_images = facts.needs_images;
   } else {
@@ -412,7 +413,6 @@ int Rollout(const Args& a) {
   return 0;
 }
 
-
 std::vector<std::string> SplitList(const std::string& s) {
   std::vector<std::string> out;
   std::stringstream in(s);
@@ -433,7 +433,8 @@ int Sweep(const Args& a) {
     throw std::invalid_argument("sweep needs --server HOST:PORT and --policy P");
   const std::vector<std::string> experts = SplitList(a.Get("experts"));
   std::string error;
-  const std::vector<sim::WeightPoint> grid = sim::WeightGrid(experts, a.Double("grid", 0.1), &error);
+  const std::vector<sim::WeightPoint> grid =
+      sim::WeightGrid(experts, a.Double("grid", 0.1), &error);
   if (grid.empty()) throw std::invalid_argument(error);
   const std::vector<std::string> variants = SplitList(a.Get("variant", "nominal"));
   if (variants.empty()) throw std::invalid_argument("--variant: expected a list of variants");
@@ -449,7 +450,8 @@ int Sweep(const Args& a) {
   opt.n_obs_steps = static_cast<int>(a.Int("n-obs-steps", facts.n_obs_steps));
   opt.n_action_steps = static_cast<int>(a.Int("n-action-steps", 0));
   opt.progress = false;
-  if (opt.episodes < 1 || opt.parallel < 1) throw std::invalid_argument("--episodes and --parallel must be >= 1");
+  if (opt.episodes < 1 || opt.parallel < 1)
+    throw std::invalid_argument("--episodes and --parallel must be >= 1");
 
   std::vector<sim::SweepResult> results;
   const size_t total = grid.size() * variants.size();
@@ -466,40 +468,52 @@ int Sweep(const Args& a) {
       ReportFirstError(r.summary);
       results.push_back(r);
       std::string w;
-      for (const auto& e : experts) w += (w.empty() ? "" : " ") + e + "=" + std::to_string(point.at(e)).substr(0, 4);
-      const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-      std::cerr << "[" << results.size() << "/" << total << "] " << variant << " " << w << "  success "
-                << r.summary.successes << "/" << r.summary.episodes.size() << " [" << std::fixed
-                << std::setprecision(2) << r.summary.wilson_low << ", " << r.summary.wilson_high << "]  "
-                << std::setprecision(0) << elapsed << " s, ~"
-                << elapsed / double(results.size()) * double(total - results.size()) << " s left" << std::endl;
+      for (const auto& e : experts)
+        w += (w.empty() ? "" : " ") + e + "=" + std::to_string(point.at(e)).substr(0, 4);
+      const double elapsed =
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      std::cerr << "[" << results.size() << "/" << total << "] " << variant << " " << w
+                << "  success " << r.summary.successes << "/" << r.summary.episodes.size() << " ["
+                << std::fixed << std::setprecision(2) << r.summary.wilson_low << ", "
+                << r.summary.wilson_high << "]  " << std::setprecision(0) << elapsed << " s, ~"
+                << elapsed / double(results.size()) * double(total - results.size()) << " s left"
+                << std::endl;
     }
   }
   const std::string csv = a.Get("csv", "sweep.csv"), png = a.Get("png", "sweep.png");
   if (!sim::WriteSweepCsv(csv, experts, results, &error)) throw std::runtime_error(error);
-  const std::string title = server.policy + " on " + a.Get("task") + ", " + std::to_string(opt.episodes) +
-                            " episodes per point (seed " + std::to_string(opt.seed) + ")";
-  if (!sim::WritePng(png, sim::PlotSweep(experts, results, title))) throw std::runtime_error("cannot write " + png);
+  const std::string title = server.policy + " on " + a.Get("task") + ", " +
+                            std::to_string(opt.episodes) + " episodes per point (seed " +
+                            std::to_string(opt.seed) + ")";
+  if (!sim::WritePng(png, sim::PlotSweep(experts, results, title)))
+    throw std::runtime_error("cannot write " + png);
   json best = json::object();
   for (const std::string& variant : variants) {
     const sim::SweepResult* b = nullptr;
     for (const auto& r : results) {
-      if (r.variant == variant && (b == nullptr || r.summary.success_rate > b->summary.success_rate)) b = &r;
+      if (r.variant == variant &&
+          (b == nullptr || r.summary.success_rate > b->summary.success_rate))
+        b = &r;
     }
-    best[variant] = {{"weights", b->weights}, {"success_rate", b->summary.success_rate},
+    best[variant] = {{"weights", b->weights},
+                     {"success_rate", b->summary.success_rate},
                      {"wilson95", {b->summary.wilson_low, b->summary.wilson_high}}};
   }
-  std::cout << json({{"csv", csv}, {"png", png}, {"points", results.size()}, {"best", best}}).dump(2) << std::endl;
+  std::cout
+      << json({{"csv", csv}, {"png", png}, {"points", results.size()}, {"best", best}}).dump(2)
+      << std::endl;
   return 0;
 }
 
 // Reports each finished episode's outcome to the experiment and keeps the timeline.
 class OutcomeReporter final : public sim::EpisodeObserver {
  public:
-  OutcomeReporter(client::PolicyClient* c, std::string experiment, std::shared_ptr<sim::EpisodeArmLog> log)
+  OutcomeReporter(client::PolicyClient* c, std::string experiment,
+                  std::shared_ptr<sim::EpisodeArmLog> log)
       : client_(c), experiment_(std::move(experiment)), log_(std::move(log)) {}
   bool WantsImages(int) const override { return false; }
-  void OnStep(int, const sim::ObservationFrame&, const sim::Action&, const sim::TabletopEnv&) override {}
+  void OnStep(int, const sim::ObservationFrame&, const sim::Action&,
+              const sim::TabletopEnv&) override {}
   void OnEnd(int, const sim::EpisodeResult& r) override {
     sim::EpisodeArmLog::Entry e;
     if (!log_->Find(r.seed, &e)) return;  // the episode never got a chunk
@@ -570,34 +584,43 @@ int Ab(const Args& a) {
   const sim::RolloutSummary s = sim::RunRollouts(env, factory, opt, &reporter);
   ReportFirstError(s);
   if (reporter.failed_reports() > 0)
-    std::cerr << "omnid-sim: " << reporter.failed_reports() << " reports failed: " << reporter.last_error() << "\n";
+    std::cerr << "omnid-sim: " << reporter.failed_reports()
+              << " reports failed: " << reporter.last_error() << "\n";
   v1::ExperimentReport report;
-  if (grpc::Status st = c.GetExperiment(server.experiment, &report); !st.ok()) throw std::runtime_error(st.error_message());
+  if (grpc::Status st = c.GetExperiment(server.experiment, &report); !st.ok())
+    throw std::runtime_error(st.error_message());
   std::vector<std::string> arms;
   json arms_json = json::object();
-  std::cout << "experiment " << report.name() << " (" << report.mode() << ", policy " << report.policy()
-            << ", control " << report.control_arm() << ")\n";
+  std::cout << "experiment " << report.name() << " (" << report.mode() << ", policy "
+            << report.policy() << ", control " << report.control_arm() << ")\n";
   std::cout << "arm            episodes  success  Wilson 95%       traffic  p-value  p50 ms\n";
   for (const auto& arm : report.arms()) {
     arms.push_back(arm.name());
     std::printf("%-14s %8lld  %6.3f  [%5.3f, %5.3f]  %6.3f  %7.4f  %6.1f\n", arm.name().c_str(),
-                static_cast<long long>(arm.episodes()), arm.success_rate(), arm.ci95_low(), arm.ci95_high(),
-                arm.traffic_share(), arm.p_value_vs_control(), arm.latency_p50_ms());
-    arms_json[arm.name()] = {{"episodes", arm.episodes()}, {"successes", arm.successes()},
-                             {"success_rate", arm.success_rate()}, {"ci95", {arm.ci95_low(), arm.ci95_high()}},
-                             {"traffic_share", arm.traffic_share()}, {"p_value_vs_control", arm.p_value_vs_control()},
+                static_cast<long long>(arm.episodes()), arm.success_rate(), arm.ci95_low(),
+                arm.ci95_high(), arm.traffic_share(), arm.p_value_vs_control(),
+                arm.latency_p50_ms());
+    arms_json[arm.name()] = {{"episodes", arm.episodes()},
+                             {"successes", arm.successes()},
+                             {"success_rate", arm.success_rate()},
+                             {"ci95", {arm.ci95_low(), arm.ci95_high()}},
+                             {"traffic_share", arm.traffic_share()},
+                             {"p_value_vs_control", arm.p_value_vs_control()},
                              {"latency_p50_ms", arm.latency_p50_ms()}};
   }
   const auto events = reporter.events();
   const std::string png = a.Get("png", "ab.png");
-  const std::string title = report.name() + " on " + a.Get("task") + " (" + a.Get("variant", "nominal") + "), " +
-                            std::to_string(opt.parallel) + " robots";
+  const std::string title = report.name() + " on " + a.Get("task") + " (" +
+                            a.Get("variant", "nominal") + "), " + std::to_string(opt.parallel) +
+                            " robots";
   if (!sim::WritePng(png, sim::PlotAb(events, arms, static_cast<int>(a.Int("window", 40)), title)))
     throw std::runtime_error("cannot write " + png);
   json timeline = json::array();
   for (const auto& e : events) timeline.push_back({{"arm", e.arm}, {"success", e.success}});
-  const json out = {{"experiment", report.name()}, {"mode", report.mode()}, {"episodes", s.episodes.size()},
-                    {"reported", events.size()}, {"arms", arms_json}, {"png", png}, {"timeline", timeline}};
+  const json out = {
+      {"experiment", report.name()}, {"mode", report.mode()}, {"episodes", s.episodes.size()},
+      {"reported", events.size()},   {"arms", arms_json},     {"png", png},
+      {"timeline", timeline}};
   const std::string path = a.Get("json");
   if (!path.empty()) std::ofstream(path) << out.dump(2) << "\n";
   std::cout << "picture: " << png << std::endl;

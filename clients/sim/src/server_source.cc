@@ -5,13 +5,12 @@
 #include <cstring>
 #include <map>
 #include <memory>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <sstream>
 
 #include "omnid/v1/policy.pb.h"
 #include "policy_client.h"
-
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 
 namespace omnid::sim {
 
@@ -59,7 +58,8 @@ std::string PngOf(const cv::Mat& m) {
 
 }  // namespace
 
-void FillObservationView(const CameraView& v, bool png, bool want_rgb, bool want_depth, v1::CameraView* out) {
+void FillObservationView(const CameraView& v, bool png, bool want_rgb, bool want_depth,
+                         v1::CameraView* out) {
   const int w = v.intrinsics.width, h = v.intrinsics.height;
   if (want_rgb && !v.rgb.empty()) {
     auto* img = out->mutable_rgb();
@@ -86,7 +86,8 @@ void FillObservationView(const CameraView& v, bool png, bool want_rgb, bool want
       d->set_data(PngOf(mm));
     } else {
       d->set_encoding(v1::DEPTH_ENCODING_FLOAT32_M);
-      d->set_data(std::string(reinterpret_cast<const char*>(v.depth.data()), v.depth.size() * sizeof(float)));
+      d->set_data(std::string(reinterpret_cast<const char*>(v.depth.data()),
+                              v.depth.size() * sizeof(float)));
     }
   }
   auto* k = out->mutable_intrinsics();
@@ -102,7 +103,9 @@ namespace {
 class ServerSource final : public ActionSource {
  public:
   ServerSource(const ServerSourceOptions& o, const ServerPolicyFacts& facts, int worker)
-      : options_(o), facts_(facts), client_(o.target, o.timeout_s),
+      : options_(o),
+        facts_(facts),
+        client_(o.target, o.timeout_s),
         robot_id_(o.robot_id + "-" + std::to_string(worker)) {}
 
   SourceNeeds needs() const override { return {facts_.needs_images, false, facts_.cameras}; }
@@ -127,7 +130,8 @@ class ServerSource final : public ActionSource {
     if (!options_.sampler.empty()) {
       const auto colon = options_.sampler.find(':');
       req.mutable_sampler()->set_kind(options_.sampler.substr(0, colon));
-      if (colon != std::string::npos) req.mutable_sampler()->set_steps(uint32_t(std::stoul(options_.sampler.substr(colon + 1))));
+      if (colon != std::string::npos)
+        req.mutable_sampler()->set_steps(uint32_t(std::stoul(options_.sampler.substr(colon + 1))));
     }
     // Only frames the server has not seen: its session holds the rest of the history.
     int newest = -1;
@@ -141,25 +145,28 @@ class ServerSource final : public ActionSource {
       for (size_t c = 0; c < facts_.cameras.size(); ++c) {
         const CameraView* v = f.View(facts_.cameras[c]);
         if (v != nullptr)
-          FillObservationView(*v, options_.image_encoding == "png", facts_.camera_rgb[c], facts_.camera_depth[c],
-                              &(*o->mutable_views())[facts_.cameras[c]]);
+          FillObservationView(*v, options_.image_encoding == "png", facts_.camera_rgb[c],
+                              facts_.camera_depth[c], &(*o->mutable_views())[facts_.cameras[c]]);
       }
     }
-    if (req.observations_size() == 0) throw ActionSourceError("server source: no new observation to send");
+    if (req.observations_size() == 0)
+      throw ActionSourceError("server source: no new observation to send");
     // Seeded from the episode and step, so a rollout is reproducible.
     req.set_seed(episode_.seed * 1000003ull + uint64_t(newest));
     v1::PredictResponse resp;
     grpc::Status s = session_->Predict(req, &resp);
     if (!s.ok()) {
       session_.reset();
-      throw ActionSourceError("omnid-server " + options_.target + ": " + std::to_string(int(s.error_code())) + " " +
-                              s.error_message());
+      throw ActionSourceError("omnid-server " + options_.target + ": " +
+                              std::to_string(int(s.error_code())) + " " + s.error_message());
     }
     last_sent_step_ = newest;
     if (options_.arm_log)
-      options_.arm_log->Record(episode_.seed, {robot_id_, episode_id_, resp.experiment(), resp.arm()});
+      options_.arm_log->Record(episode_.seed,
+                               {robot_id_, episode_id_, resp.experiment(), resp.arm()});
     if (resp.action_dim() != uint32_t(kActionDim))
-      throw ActionSourceError("policy '" + options_.policy + "' returns " + std::to_string(resp.action_dim()) +
+      throw ActionSourceError("policy '" + options_.policy + "' returns " +
+                              std::to_string(resp.action_dim()) +
                               "-D actions; omnid-sim needs 4 (x, y, z, gripper)");
     ActionChunk chunk;
     chunk.n_action_steps = int(resp.n_action_steps());
@@ -247,7 +254,9 @@ ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options, 
   }
   facts.needs_images = !facts.cameras.empty();
   if (facts_out != nullptr) *facts_out = facts;
-  return [options, facts](int worker) { return std::make_unique<ServerSource>(options, facts, worker); };
+  return [options, facts](int worker) {
+    return std::make_unique<ServerSource>(options, facts, worker);
+  };
 }
 
 }  // namespace omnid::sim

@@ -9,8 +9,8 @@
 namespace omnid::sim {
 namespace {
 
-const cv::Scalar kColors[] = {{180, 119, 31}, {14, 127, 255}, {44, 160, 44},  {40, 39, 214},
-                              {189, 103, 148}, {75, 86, 140}, {194, 119, 227}, {127, 127, 127}};
+const cv::Scalar kColors[] = {{180, 119, 31},  {14, 127, 255}, {44, 160, 44},   {40, 39, 214},
+                              {189, 103, 148}, {75, 86, 140},  {194, 119, 227}, {127, 127, 127}};
 
 std::string Fmt(double v, int digits = 2) {
   std::ostringstream s;
@@ -41,12 +41,14 @@ cv::Mat PlotCurves(const std::vector<std::string>& experts, const std::vector<Sw
     }
   }
   cv::rectangle(img, {L, T}, {L + pw, T + ph}, {0, 0, 0}, 1);
-  Text(img, "weight of " + experts[0] + " (" + experts[1] + " = 1 - w)", {L + pw / 2 - 130, H - 15}, 0.5);
+  Text(img, "weight of " + experts[0] + " (" + experts[1] + " = 1 - w)", {L + pw / 2 - 130, H - 15},
+       0.5);
   Text(img, "success", {8, T - 6}, 0.5);
   Text(img, title, {L, 18}, 0.55);
   std::vector<std::string> variants;
   for (const auto& r : results) {
-    if (std::find(variants.begin(), variants.end(), r.variant) == variants.end()) variants.push_back(r.variant);
+    if (std::find(variants.begin(), variants.end(), r.variant) == variants.end())
+      variants.push_back(r.variant);
   }
   for (size_t v = 0; v < variants.size(); ++v) {
     const cv::Scalar c = kColors[v % 8];
@@ -65,15 +67,17 @@ cv::Mat PlotCurves(const std::vector<std::string>& experts, const std::vector<Sw
     cv::line(img, {L + pw + 15, T + 20 + int(v) * 22}, {L + pw + 40, T + 20 + int(v) * 22}, c, 2);
     Text(img, variants[v], {L + pw + 45, T + 25 + int(v) * 22});
   }
-  Text(img, "bars: Wilson 95%", {L + pw + 15, T + 30 + int(variants.size()) * 22}, 0.4, {90, 90, 90});
+  Text(img, "bars: Wilson 95%", {L + pw + 15, T + 30 + int(variants.size()) * 22}, 0.4,
+       {90, 90, 90});
   return img;
 }
 
-cv::Mat PlotTernary(const std::vector<std::string>& experts, const std::vector<SweepResult>& results,
-                    const std::string& title) {
+cv::Mat PlotTernary(const std::vector<std::string>& experts,
+                    const std::vector<SweepResult>& results, const std::string& title) {
   std::vector<std::string> variants;
   for (const auto& r : results) {
-    if (std::find(variants.begin(), variants.end(), r.variant) == variants.end()) variants.push_back(r.variant);
+    if (std::find(variants.begin(), variants.end(), r.variant) == variants.end())
+      variants.push_back(r.variant);
   }
   const int P = 320, n = int(variants.size());
   cv::Mat img(P + 70, std::max(1, n) * P, CV_8UC3, cv::Scalar(255, 255, 255));
@@ -89,7 +93,8 @@ cv::Mat PlotTernary(const std::vector<std::string>& experts, const std::vector<S
     Text(img, variants[size_t(v)], {v * P + 10, P + 60}, 0.5);
     for (const auto& r : results) {
       if (r.variant != variants[size_t(v)]) continue;
-      const double w0 = r.weights.at(experts[0]), w1 = r.weights.at(experts[1]), w2 = r.weights.at(experts[2]);
+      const double w0 = r.weights.at(experts[0]), w1 = r.weights.at(experts[1]),
+                   w2 = r.weights.at(experts[2]);
       const cv::Point2d p = c * w0 + a * w1 + b * w2;
       const double s = r.summary.success_rate;
       const cv::Scalar col(255 * (1 - s), 60, 255 * s);
@@ -102,7 +107,8 @@ cv::Mat PlotTernary(const std::vector<std::string>& experts, const std::vector<S
 
 }  // namespace
 
-std::vector<WeightPoint> WeightGrid(const std::vector<std::string>& experts, double step, std::string* error) {
+std::vector<WeightPoint> WeightGrid(const std::vector<std::string>& experts, double step,
+                                    std::string* error) {
   if (!(step > 0 && step <= 1)) {
     *error = "--grid: expected a step in (0, 1], got " + std::to_string(step);
     return {};
@@ -114,11 +120,14 @@ std::vector<WeightPoint> WeightGrid(const std::vector<std::string>& experts, dou
   }
   std::vector<WeightPoint> out;
   if (experts.size() == 2) {
-    for (int i = 0; i <= k; ++i) out.push_back({{experts[0], double(i) / k}, {experts[1], double(k - i) / k}});
+    for (int i = 0; i <= k; ++i)
+      out.push_back({{experts[0], double(i) / k}, {experts[1], double(k - i) / k}});
   } else if (experts.size() == 3) {
     for (int i = 0; i <= k; ++i)
       for (int j = 0; i + j <= k; ++j)
-        out.push_back({{experts[0], double(i) / k}, {experts[1], double(j) / k}, {experts[2], double(k - i - j) / k}});
+        out.push_back({{experts[0], double(i) / k},
+                       {experts[1], double(j) / k},
+                       {experts[2], double(k - i - j) / k}});
   } else {
     *error = "--experts: a sweep takes two or three experts, got " + std::to_string(experts.size());
   }
@@ -134,21 +143,23 @@ bool WriteSweepCsv(const std::string& path, const std::vector<std::string>& expe
   }
   f << "variant";
   for (const auto& e : experts) f << ",w_" << e;
-  f << ",episodes,successes,success_rate,ci95_low,ci95_high,mean_length,latency_p50_ms,latency_p95_ms,errors,subgoals\n";
+  f << ",episodes,successes,success_rate,ci95_low,ci95_high,mean_length,latency_p50_ms,latency_p95_"
+       "ms,errors,subgoals\n";
   for (const auto& r : results) {
     f << r.variant;
     for (const auto& e : experts) f << "," << r.weights.at(e);
     const auto& s = r.summary;
-    f << "," << s.episodes.size() << "," << s.successes << "," << s.success_rate << "," << s.wilson_low << ","
-      << s.wilson_high << "," << s.mean_length << "," << s.latency_p50_ms << "," << s.latency_p95_ms << ","
-      << s.failed_with_error << "," << s.subgoals << "\n";
+    f << "," << s.episodes.size() << "," << s.successes << "," << s.success_rate << ","
+      << s.wilson_low << "," << s.wilson_high << "," << s.mean_length << "," << s.latency_p50_ms
+      << "," << s.latency_p95_ms << "," << s.failed_with_error << "," << s.subgoals << "\n";
   }
   return bool(f);
 }
 
 cv::Mat PlotSweep(const std::vector<std::string>& experts, const std::vector<SweepResult>& results,
                   const std::string& title) {
-  return experts.size() == 3 ? PlotTernary(experts, results, title) : PlotCurves(experts, results, title);
+  return experts.size() == 3 ? PlotTernary(experts, results, title)
+                             : PlotCurves(experts, results, title);
 }
 
 }  // namespace omnid::sim

@@ -14,9 +14,9 @@
 #include <vector>
 
 #include "isa_dispatch.h"
+#include "omnid_safetensors.hpp"
 #include "plugin/expert.h"
 #include "plugin/plugin_library.h"
-#include "omnid_safetensors.hpp"
 
 namespace omnid {
 namespace {
@@ -27,8 +27,8 @@ using omnid::sdk::SafetensorsFile;
 constexpr double kTolerance = 1e-4;
 
 const std::string kFront = std::string(OMNID_PLUGIN_DIR) + "/libomnid_dp_native.so";
-const std::string kV3 = std::string(OMNID_PLUGIN_DIR) + "/dp_native/libomnid_dp_native_x86_64_v3.so";
-
+const std::string kV3 =
+    std::string(OMNID_PLUGIN_DIR) + "/dp_native/libomnid_dp_native_x86_64_v3.so";
 
 // The library the server loads (CTest runs these with OMNID_DP_NATIVE_ISA=baseline, so that it
 // keeps its own baseline code) or, for "x86-64-v3", that build directly.
@@ -43,7 +43,9 @@ bool HaveVariant(const std::string& variant) {
   return variant == "front" || (dp_native::cpu_has_v3() && fs::exists(kV3));
 }
 
-fs::path FixtureDir(const std::string& name) { return fs::path(DP_NATIVE_FIXTURE_DIR) / name; }
+fs::path FixtureDir(const std::string& name) {
+  return fs::path(DP_NATIVE_FIXTURE_DIR) / name;
+}
 
 bool HaveFixture(const std::string& name) {
   return fs::exists(FixtureDir(name) / "parity.safetensors");
@@ -114,7 +116,8 @@ TEST_P(PyTorchParity, ConditionsAndNoisePredictionsMatchTheReference) {
   ASSERT_TRUE(s.ok()) << s.message();
   const ExpertSpec& spec = expert->spec();
 
-  const SafetensorsFile ref = SafetensorsFile::Read((FixtureDir(name) / "parity.safetensors").string());
+  const SafetensorsFile ref =
+      SafetensorsFile::Read((FixtureDir(name) / "parity.safetensors").string());
   const auto ref_cond = ref.floats("cond"), x_t = ref.floats("x_t"), ref_eps = ref.floats("eps");
   const auto t = ref.ints("t");
   const int64_t rows = ref.entry("cond").shape[0], obs_dim = ref.entry("cond").shape[1];
@@ -139,8 +142,8 @@ TEST_P(PyTorchParity, ConditionsAndNoisePredictionsMatchTheReference) {
   double eps_max = 0;
   for (float v : ref_eps) eps_max = std::max(eps_max, double(std::fabs(v)));
 
-  std::cout << "[parity] " << name << " (" << lib->table().version << "): cond max abs err " << cond_err << ", eps max abs err "
-            << eps_err << " (|eps| max " << eps_max << ")\n";
+  std::cout << "[parity] " << name << " (" << lib->table().version << "): cond max abs err "
+            << cond_err << ", eps max abs err " << eps_err << " (|eps| max " << eps_max << ")\n";
   RecordProperty("cond_max_abs_err", std::to_string(cond_err));
   RecordProperty("eps_max_abs_err", std::to_string(eps_err));
   EXPECT_LT(cond_err, kTolerance);
@@ -157,7 +160,8 @@ TEST_P(PyTorchParity, ARowGivesTheSameResultAloneAsInsideTheBatch) {
   std::unique_ptr<Expert> expert;
   ASSERT_TRUE(Expert::Create(name, lib, (FixtureDir(name) / "expert.yaml").string(), &expert).ok());
   const ExpertSpec& spec = expert->spec();
-  const SafetensorsFile ref = SafetensorsFile::Read((FixtureDir(name) / "parity.safetensors").string());
+  const SafetensorsFile ref =
+      SafetensorsFile::Read((FixtureDir(name) / "parity.safetensors").string());
   const int64_t rows = ref.entry("cond").shape[0];
   const auto x_t = ref.floats("x_t");
   const auto t = ref.ints("t");
@@ -210,9 +214,12 @@ TEST(DeclaredInputs, FollowExpertYaml) {
   auto lib = OpenPlugin();
   ASSERT_TRUE(lib);
   std::unique_ptr<Expert> rgb, pc, st;
-  ASSERT_TRUE(Expert::Create("r", lib, (FixtureDir("rgb_nonsquare") / "expert.yaml").string(), &rgb).ok());
-  ASSERT_TRUE(Expert::Create("p", lib, (FixtureDir("pointcloud") / "expert.yaml").string(), &pc).ok());
-  ASSERT_TRUE(Expert::Create("s", lib, (FixtureDir("state_extra") / "expert.yaml").string(), &st).ok());
+  ASSERT_TRUE(
+      Expert::Create("r", lib, (FixtureDir("rgb_nonsquare") / "expert.yaml").string(), &rgb).ok());
+  ASSERT_TRUE(
+      Expert::Create("p", lib, (FixtureDir("pointcloud") / "expert.yaml").string(), &pc).ok());
+  ASSERT_TRUE(
+      Expert::Create("s", lib, (FixtureDir("state_extra") / "expert.yaml").string(), &st).ok());
 
   const auto& ri = rgb->spec().inputs;
   ASSERT_EQ(ri.size(), 2u);

@@ -15,8 +15,8 @@
 #include <thread>
 #include <vector>
 
-#include "plugin/plugin_library.h"
 #include "omnid_safetensors.hpp"
+#include "plugin/plugin_library.h"
 
 namespace {
 
@@ -27,7 +27,9 @@ constexpr double kTolerance = 1e-5;
 const std::string kPlugin = std::string(OMNID_PLUGIN_DIR) + "/libomnid_gate_learned.so";
 const std::vector<std::string> kNames = {"alpha", "beta", "gamma"};
 
-fs::path CaseDir(const std::string& name) { return fs::path(GATE_LEARNED_FIXTURE_DIR) / name; }
+fs::path CaseDir(const std::string& name) {
+  return fs::path(GATE_LEARNED_FIXTURE_DIR) / name;
+}
 
 struct Instance {
   std::shared_ptr<omnid::PluginLibrary> lib;
@@ -38,9 +40,11 @@ struct Instance {
   }
 };
 
-// Creates the gate for a policy whose experts are `order` (indices into kNames) with these cond dims.
+// Creates the gate for a policy whose experts are `order` (indices into kNames) with these cond
+// dims.
 std::unique_ptr<Instance> Create(const std::string& name, const std::vector<int>& order,
-                                 const std::vector<int32_t>& cond_dims, const char* modality = "state") {
+                                 const std::vector<int32_t>& cond_dims,
+                                 const char* modality = "state") {
   auto in = std::make_unique<Instance>();
   const omnid::Status s = omnid::PluginLibrary::Open(kPlugin, &in->lib);
   EXPECT_TRUE(s.ok()) << s.message();
@@ -76,8 +80,10 @@ class Parity : public ::testing::TestWithParam<std::string> {};
 
 TEST_P(Parity, WeightsMatchTheReferenceForEveryDropPattern) {
   const std::string name = GetParam();
-  if (!fs::exists(CaseDir(name) / "parity.safetensors")) GTEST_SKIP() << "no fixture " << CaseDir(name) << " (torch missing?)";
-  const SafetensorsFile ref = SafetensorsFile::Read((CaseDir(name) / "parity.safetensors").string());
+  if (!fs::exists(CaseDir(name) / "parity.safetensors"))
+    GTEST_SKIP() << "no fixture " << CaseDir(name) << " (torch missing?)";
+  const SafetensorsFile ref =
+      SafetensorsFile::Read((CaseDir(name) / "parity.safetensors").string());
   const auto cd64 = ref.ints("cond_dims");
   const std::vector<int32_t> cond_dims(cd64.begin(), cd64.end());
   const int E = int(cond_dims.size());
@@ -114,7 +120,9 @@ TEST_P(Parity, WeightsMatchTheReferenceForEveryDropPattern) {
         obs.batch = rows;
         obs.n_steps = 2;
         std::vector<float> out(size_t(rows * E), -1.0f);
-        ASSERT_EQ(g->lib->table().gate->weights(g->gate, &obs, ptrs.data(), out.data(), &err), OMNID_OK) << buf;
+        ASSERT_EQ(g->lib->table().gate->weights(g->gate, &obs, ptrs.data(), out.data(), &err),
+                  OMNID_OK)
+            << buf;
         for (int64_t b = 0; b < rows; ++b) {
           double sum = 0;
           for (int p = 0; p < E; ++p) {
@@ -122,7 +130,8 @@ TEST_P(Parity, WeightsMatchTheReferenceForEveryDropPattern) {
             const float got = out[size_t(b * E + p)];
             const double diff = std::fabs(double(got) - double(want[size_t(b * E + i)]));
             worst = std::max(worst, diff);
-            EXPECT_LT(diff, kTolerance) << name << " drop " << drop << " row " << b << " expert " << kNames[size_t(i)];
+            EXPECT_LT(diff, kTolerance)
+                << name << " drop " << drop << " row " << b << " expert " << kNames[size_t(i)];
             if (dropped[size_t(i)]) {
               EXPECT_EQ(got, 0.0f);
             }
@@ -135,8 +144,9 @@ TEST_P(Parity, WeightsMatchTheReferenceForEveryDropPattern) {
       ++patterns;
     }
     EXPECT_EQ(patterns, 7);
-    std::cout << "[parity] gate_learned " << name << " (policy order " << order[0] << order[1] << order[2]
-              << "): max abs err " << worst << " over " << patterns << " drop patterns\n";
+    std::cout << "[parity] gate_learned " << name << " (policy order " << order[0] << order[1]
+              << order[2] << "): max abs err " << worst << " over " << patterns
+              << " drop patterns\n";
     RecordProperty("max_abs_err_" + std::to_string(order[0]), std::to_string(worst));
   }
 }
@@ -147,7 +157,8 @@ INSTANTIATE_TEST_SUITE_P(Gates, Parity, ::testing::Values("mlp", "linear", "wide
 // The plugin declares itself thread-safe: concurrent calls on one instance give the same weights.
 TEST(ThreadSafety, ConcurrentCallsOnOneInstanceAgree) {
   if (!fs::exists(CaseDir("wide") / "parity.safetensors")) GTEST_SKIP() << "no fixture";
-  const SafetensorsFile ref = SafetensorsFile::Read((CaseDir("wide") / "parity.safetensors").string());
+  const SafetensorsFile ref =
+      SafetensorsFile::Read((CaseDir("wide") / "parity.safetensors").string());
   const auto cd64 = ref.ints("cond_dims");
   const std::vector<int32_t> cond_dims(cd64.begin(), cd64.end());
   std::vector<std::vector<float>> conds;
@@ -169,8 +180,10 @@ TEST(ThreadSafety, ConcurrentCallsOnOneInstanceAgree) {
       obs.n_steps = 2;
       std::vector<float> out(size_t(B * 3));
       for (int it = 0; it < 200; ++it) {
-        if (g->lib->table().gate->weights(g->gate, &obs, ptrs.data(), out.data(), &err) != OMNID_OK) ++failures[k];
-        for (size_t i = 0; i < out.size(); ++i) worst[k] = std::max(worst[k], double(std::fabs(out[i] - want[i])));
+        if (g->lib->table().gate->weights(g->gate, &obs, ptrs.data(), out.data(), &err) != OMNID_OK)
+          ++failures[k];
+        for (size_t i = 0; i < out.size(); ++i)
+          worst[k] = std::max(worst[k], double(std::fabs(out[i] - want[i])));
       }
     });
   }
@@ -201,7 +214,9 @@ TEST(Create, RefusesAnotherModalityThanInTraining) {
   auto in = Create("mlp", {0, 1, 2}, {5, 7, 3}, "rgb");
   ASSERT_TRUE(in);
   EXPECT_EQ(in->gate, nullptr);
-  EXPECT_NE(in->error.find("was a state expert in training, the policy's is rgb"), std::string::npos) << in->error;
+  EXPECT_NE(in->error.find("was a state expert in training, the policy's is rgb"),
+            std::string::npos)
+      << in->error;
 }
 
 TEST(Create, RefusesAnExpertNameThePolicyLacks) {

@@ -19,7 +19,9 @@ struct ExpertOptions {
 class ScriptedExpert final : public ActionSource {
  public:
   explicit ScriptedExpert(TaskKind task, ExpertOptions options = {});
-  SourceNeeds needs() const override { return {.images = false, .privileged_state = true, .cameras = {}}; }
+  SourceNeeds needs() const override {
+    return {.images = false, .privileged_state = true, .cameras = {}};
+  }
   void reset(const EpisodeInfo& episode) override;
   /// Returns a one-action chunk for the newest frame (uses frame.objects and eef_pos only).
   ActionChunk next(std::span<const ObservationFrame> history) override;

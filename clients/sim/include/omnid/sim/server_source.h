@@ -55,8 +55,8 @@ struct ServerPolicyFacts {
   double dt = 0;
   bool needs_images = false;
   std::vector<std::string> cameras;  ///< the views the policy reads ...
-  std::vector<bool> camera_rgb;       ///< ... with their RGB
-  std::vector<bool> camera_depth;     ///< ... and their depth
+  std::vector<bool> camera_rgb;      ///< ... with their RGB
+  std::vector<bool> camera_depth;    ///< ... and their depth
 };
 
 /// One simulator view as a request's CameraView: RGB and/or depth (raw, or PNG and 16-bit PNG

@@ -1,0 +1,189 @@
+// The batcher's encode stage: each expert's encode over every joined row that uses it (or, for a
+// session's per-frame experts, encode_frame of the frames not seen before and combine_frames),
+// then the policy's gates, then each row's x_T.
+#include <algorithm>
+#include <cmath>
+#include <map>
+
+#include "engine/batcher.h"
+#include "engine/frame_cache.h"
+#include "engine/input_batch.h"
+
+namespace omnid {
+namespace {
+
+double Seconds(Clock::duration d) {
+  return std::chrono::duration<double>(d).count();
+}
+
+BatchRow Row(const Job* j, const std::vector<PreparedInput>& inputs, int step = -1) {
+  return BatchRow{&inputs, &j->plan->robot_id, &j->plan->episode_id, step};
+}
+
+// Copies [B, dim] conditions into each row's cond[e].
+void Scatter(const std::vector<Job*>& rows, const std::vector<float>& values, size_t dim,
+             size_t e) {
+  for (size_t k = 0; k < rows.size(); ++k)
+    rows[k]->cond[e].assign(values.begin() + long(k * dim), values.begin() + long((k + 1) * dim));
+}
+
+}  // namespace
+
+void Batcher::EncodeExpert(Policy& policy, size_t e, const std::vector<Job*>& rows) {
+  Expert& ex = policy.expert(e);
+  const size_t cd = size_t(std::max(ex.spec().cond_dim, 0));
+  for (const auto& chunk : Chunks(rows, size_t(batching_.max_batch))) {
+    RunIsolated(chunk, [&](const std::vector<Job*>& part) {
+      std::vector<BatchRow> in;
+      for (Job* j : part) in.push_back(Row(j, j->plan->inputs[e]));
+      InputBatch batch(ex.spec().inputs, in, policy.n_obs_steps());
+      std::vector<float> cond(part.size() * cd);
+      metrics_->ExpertCall(policy.name(), ex.name(), "encode", int(part.size()));
+      if (Status s = ex.Encode(batch.get(), cond.data()); !s.ok()) return s;
+      Scatter(part, cond, cd, e);
+      return Status::Ok();
+    });
+  }
+}
+
+void Batcher::EncodeFrames(Policy& policy, size_t e, const std::vector<Job*>& rows) {
+  Expert& ex = policy.expert(e);
+  const size_t fd = size_t(ex.spec().frame_dim), cd = size_t(std::max(ex.spec().cond_dim, 0));
+  const size_t T = size_t(policy.n_obs_steps());
+  const uint64_t gen = rows.empty() ? 0 : rows[0]->generation->id;
+  // Each row's frames, from the session's cache or encoded now (one batch of the missing ones).
+  std::map<Job*, std::vector<float>> frames;
+  std::vector<std::pair<Job*, int>> missing;
+  for (Job* j : rows) {
+    std::vector<float>& f = frames[j];
+    f.resize(T * fd);
+    for (size_t s = 0; s < T; ++s) {
+      std::vector<float> cached;
+      if (j->plan->frames->Get(gen, &ex, j->plan->frame_ids[s], &cached) && cached.size() == fd) {
+        std::copy(cached.begin(), cached.end(), f.begin() + long(s * fd));
+        metrics_->FrameCache(true);
+      } else {
+        missing.emplace_back(j, int(s));
+        metrics_->FrameCache(false);
+      }
+    }
+  }
+  // Encodes missing[b, end) in one call; on failure each frame alone, failing only its job.
+  auto encode = [&](size_t b, size_t end) -> Status {
+    std::vector<BatchRow> in;
+    for (size_t k = b; k < end; ++k)
+      in.push_back(Row(missing[k].first, missing[k].first->plan->inputs[e], missing[k].second));
+    InputBatch batch(ex.spec().inputs, in, 1);
+    std::vector<float> out(in.size() * fd);
+    metrics_->ExpertCall(policy.name(), ex.name(), "encode_frame", int(in.size()));
+    if (Status s = ex.EncodeFrame(batch.get(), out.data()); !s.ok()) return s;
+    for (size_t k = b; k < end; ++k) {
+      auto [j, step] = missing[k];
+      std::vector<float> f(out.begin() + long((k - b) * fd), out.begin() + long((k - b + 1) * fd));
+      std::copy(f.begin(), f.end(), frames[j].begin() + long(size_t(step) * fd));
+      j->plan->frames->Put(gen, &ex, j->plan->frame_ids[size_t(step)], std::move(f));
+    }
+    return Status::Ok();
+  };
+  for (size_t b = 0; b < missing.size(); b += size_t(batching_.max_batch)) {
+    const size_t end = std::min(missing.size(), b + size_t(batching_.max_batch));
+    if (encode(b, end).ok()) continue;
+    for (size_t k = b; k < end; ++k)
+      if (Status s = encode(k, k + 1); !s.ok()) missing[k].first->Fail(s);
+  }
+  std::vector<Job*> ok;
+  for (Job* j : rows)
+    if (!j->failed()) ok.push_back(j);
+  for (const auto& chunk : Chunks(ok, size_t(batching_.max_batch))) {
+    RunIsolated(chunk, [&](const std::vector<Job*>& part) {
+      std::vector<float> in, cond(part.size() * cd);
+      for (Job* j : part) in.insert(in.end(), frames[j].begin(), frames[j].end());
+      metrics_->ExpertCall(policy.name(), ex.name(), "combine_frames", int(part.size()));
+      if (Status s = ex.CombineFrames(int64_t(part.size()), in.data(), cond.data()); !s.ok())
+        return s;
+      Scatter(part, cond, cd, e);
+      return Status::Ok();
+    });
+  }
+}
+
+void Batcher::RunGates(Policy& policy, const std::vector<Job*>& rows) {
+  const size_t E = policy.num_experts();
+  std::map<Job*, std::vector<std::vector<float>>> verdicts;
+  for (size_t g = 0; g < policy.gates().size(); ++g) {
+    Gate& gate = *policy.gates()[g];
+    // Rows grouped by which experts have a condition, so a row missing an expert does not hide
+    // that expert's condition from the other rows.
+    std::map<std::vector<bool>, std::vector<Job*>> by_pattern;
+    for (Job* j : rows) {
+      if (j->failed() || !j->plan->gate_ready[g]) continue;
+      std::vector<bool> pattern(E);
+      for (size_t e = 0; e < E; ++e) pattern[e] = j->plan->available[e] && !j->cond[e].empty();
+      by_pattern[pattern].push_back(j);
+    }
+    for (auto& [pattern, group] : by_pattern) {
+      RunIsolated(group, [&](const std::vector<Job*>& part) {
+        std::vector<BatchRow> in;
+        for (Job* j : part) in.push_back(Row(j, j->plan->gate_inputs[g]));
+        InputBatch batch(gate.inputs(), in, policy.n_obs_steps());
+        std::vector<std::vector<float>> conds(E);
+        std::vector<const float*> ptrs(E, nullptr);
+        for (size_t e = 0; gate.needs_conditions() && e < E; ++e) {
+          if (!pattern[e]) continue;
+          for (Job* j : part) conds[e].insert(conds[e].end(), j->cond[e].begin(), j->cond[e].end());
+          ptrs[e] = conds[e].data();
+        }
+        std::vector<float> w(part.size() * E, 0.0f);
+        metrics_->ExpertCall(policy.name(), gate.name(), "gate", int(part.size()));
+        if (Status s = gate.Weights(batch.get(), ptrs.data(), w.data()); !s.ok()) return s;
+        for (float v : w)
+          if (!std::isfinite(v) || v < 0)
+            return Internal("gate '" + gate.name() + "' returned a negative or non-finite weight");
+        for (size_t k = 0; k < part.size(); ++k)
+          verdicts[part[k]].emplace_back(w.begin() + long(k * E), w.begin() + long((k + 1) * E));
+        return Status::Ok();
+      });
+    }
+  }
+  for (Job* j : rows) {
+    if (j->failed()) continue;
+    if (Status s = ApplyGates(verdicts[j], j->plan->available, j->plan->mode, &j->plan->weights);
+        !s.ok())
+      j->Fail(s);
+  }
+}
+
+void Batcher::EncodeJoined(std::vector<JobPtr>& jobs) {
+  const auto start = Clock::now();
+  std::map<Policy*, std::vector<Job*>> by_policy;
+  for (JobPtr& j : jobs) {
+    j->cond.assign(j->plan->policy->num_experts(), {});
+    by_policy[j->plan->policy.get()].push_back(j.get());
+  }
+  for (auto& [policy, group] : by_policy) {
+    for (size_t e = 0; e < policy->num_experts(); ++e) {
+      std::vector<Job*> whole, framed;
+      for (Job* j : group) {
+        if (j->failed() || !j->plan->needs(e)) continue;
+        (j->plan->frame_mode[e] ? framed : whole).push_back(j);
+      }
+      EncodeExpert(*policy, e, whole);
+      if (!framed.empty()) EncodeFrames(*policy, e, framed);
+    }
+    std::vector<Job*> gated;
+    for (Job* j : group)
+      if (!j->failed() && j->plan->weights.gated) gated.push_back(j);
+    if (!gated.empty()) RunGates(*policy, gated);
+  }
+  const double encode_s = Seconds(Clock::now() - start);
+  metrics_->EngineStage("encode", encode_s);
+  for (JobPtr& j : jobs) {
+    if (j->failed()) continue;
+    j->encode_s = encode_s;
+    j->plan->sampler->Start(j->plan->chunk_size(), j->rng);  // x_T from the request's seed
+    j->out.assign(j->plan->policy->num_experts(), {});
+  }
+  FinishFailed(jobs);
+}
+
+}  // namespace omnid

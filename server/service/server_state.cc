@@ -1,0 +1,156 @@
+#include "service/server_state.h"
+
+#include <iostream>
+
+namespace omnid {
+
+OutcomeWriter::OutcomeWriter() : thread_([this] { Loop(); }) {}
+
+OutcomeWriter::~OutcomeWriter() {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    stop_ = true;
+  }
+  cv_.notify_all();
+  thread_.join();
+}
+
+void OutcomeWriter::Post(std::function<void()> task) {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    tasks_.push_back(std::move(task));
+  }
+  cv_.notify_one();
+}
+
+void OutcomeWriter::Loop() {
+  for (;;) {
+    std::function<void()> task;
+    {
+      std::unique_lock<std::mutex> lock(mu_);
+      cv_.wait(lock, [&] { return stop_ || !tasks_.empty(); });
+      if (tasks_.empty()) return;  // stopping, and everything posted has run
+      task = std::move(tasks_.front());
+      tasks_.pop_front();
+    }
+    task();
+  }
+}
+
+ServerState::ServerState(ServerConfig config, std::string config_path, Metrics* metrics,
+                         Batcher* batcher)
+    : config_(std::move(config)),
+      config_path_(std::move(config_path)),
+      metrics_(metrics),
+      batcher_(batcher) {}
+
+Status ServerState::Load(const ServerConfig& config, uint64_t id, Loaded* out) {
+  auto gen = std::make_shared<Generation>();
+  gen->id = id;
+  for (const auto& pc : config.policies) {
+    std::shared_ptr<Policy> p;
+    if (Status s = Policy::Load(pc, config.plugin_dirs, &p); !s.ok())
+      return Status(s.code(), "cannot load policy from " + pc.file + ": " + s.message());
+    if (gen->policies.count(p->name()))
+      return InvalidArgument(pc.file + ": policy '" + p->name() + "' is defined twice");
+    gen->policies[p->name()] = std::move(p);
+  }
+  std::unique_ptr<ExperimentRegistry> reg;
+  if (Status s = ExperimentRegistry::Create(config.experiment_files, store_, gen->policies,
+                                            metrics_, &reg);
+      !s.ok())
+    return Status(s.code(), "cannot load experiments: " + s.message());
+  std::shared_ptr<ExperimentRegistry> experiments(std::move(reg));
+  if (!config.experiment_files.empty()) {
+    gen->arms = [experiments](const Policy& p, const std::string& e, const std::string& robot,
+                              const std::string& episode, ArmChoice* arm) {
+      return experiments->ResolveArm(p, e, robot, episode, arm);
+    };
+  }
+  out->generation = std::move(gen);
+  out->experiments = std::move(experiments);
+  return Status::Ok();
+}
+
+Status ServerState::Start() {
+  if (!config_.experiment_files.empty()) {
+    std::unique_ptr<OutcomeStore> store;
+    if (Status s = OutcomeStore::Open(
+            config_.outcomes_db.empty() ? ":memory:" : config_.outcomes_db, &store);
+        !s.ok())
+      return s;
+    store_ = std::move(store);
+  }
+  Loaded loaded;
+  if (Status s = Load(config_, 1, &loaded); !s.ok()) return s;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    current_ = loaded;
+  }
+  batcher_->SetGeneration(loaded.generation);
+  metrics_->PoliciesLoaded(int(loaded.generation->policies.size()));
+  metrics_->ConfigGeneration(1);
+  return Status::Ok();
+}
+
+Status ServerState::Reload() {
+  std::lock_guard<std::mutex> reload(reload_mu_);
+  ServerConfig next;
+  Status s = LoadServerConfig(config_path_, &next);
+  Loaded loaded;
+  if (s.ok()) {
+    // What the command line overrode stays overridden; listeners, threads and limits stay.
+    next.listen = config_.listen;
+    next.metrics_listen = config_.metrics_listen;
+    next.plugin_dirs = config_.plugin_dirs;
+    next.batching = config_.batching;
+    next.threads = config_.threads;
+    next.limits = config_.limits;
+    if (!next.experiment_files.empty() && store_ == nullptr)
+      s = Status(StatusCode::kFailedPrecondition,
+                 "experiments were added, but the server started without "
+                 "any: restart it to open the outcome store");
+  }
+  if (s.ok()) s = Load(next, generation_id() + 1, &loaded);
+  metrics_->ReloadDone(s.ok());
+  if (!s.ok()) return s;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    current_ = loaded;
+    config_.policies = next.policies;
+    config_.experiment_files = next.experiment_files;
+  }
+  batcher_->SetGeneration(loaded.generation);
+  metrics_->PoliciesLoaded(int(loaded.generation->policies.size()));
+  metrics_->ConfigGeneration(loaded.generation->id);
+  return Status::Ok();
+}
+
+uint64_t ServerState::generation_id() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return current_.generation ? current_.generation->id : 0;
+}
+
+std::shared_ptr<ExperimentRegistry> ServerState::experiments() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return current_.experiments;
+}
+
+ExperimentHandlers ServerState::Handlers() {
+  ExperimentHandlers h;
+  if (store_ == nullptr) return h;
+  h.report = [this](const v1::ReportOutcomeRequest& r, v1::ReportOutcomeResponse* out,
+                    std::function<void(Status)> done) {
+    std::shared_ptr<ExperimentRegistry> reg = experiments();
+    writer_.Post([reg, &r, out, done = std::move(done)] { done(reg->ReportOutcome(r, out)); });
+  };
+  h.get = [this](const v1::GetExperimentRequest& r, v1::ExperimentReport* out) {
+    return experiments()->GetExperiment(r, out);
+  };
+  h.latency = [this](const std::string& e, const std::string& a, double ms) {
+    experiments()->RecordLatency(e, a, ms);
+  };
+  return h;
+}
+
+}  // namespace omnid
