@@ -16,6 +16,7 @@ add_executable(omnid_unit_tests
   unit/observation_test.cc
   unit/config_test.cc
   unit/engine_test.cc
+  unit/families_test.cc
   unit/experiment_test.cc
   unit/sdk_safetensors_test.cc)
 target_link_libraries(omnid_unit_tests PRIVATE omnid_server_core nlohmann_json::nlohmann_json GTest::gtest_main)

@@ -2,6 +2,7 @@
 // weights.safetensors), run in C++ with Eigen. docs/training.md defines the network; README.md
 // beside this file describes the condition layout and threading.
 #include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <memory>
@@ -113,17 +114,127 @@ class DpNativeExpert final : public omnid::sdk::Expert {
     info_.action_max = cfg_.action_norm.max.data();
     info_.n_inputs = int32_t(specs_.size());
     info_.inputs = specs_.data();
+    info_.family = cfg_.family.family;
+    info_.noise = {cfg_.family.sigma_min, cfg_.family.sigma_max, cfg_.family.sigma_data,
+                   cfg_.family.rho};
+    // Every step's features depend on that step alone (docs/training.md, "Condition vector").
+    info_.frame_dim = step_dim_;
   }
 
   const omnid_expert_info& info() const override { return info_; }
 
   void encode(const omnid_observation_batch& obs, float* out_cond) override {
-    const int64_t batch = obs.batch;
-    const int steps = cfg_.n_obs_steps;
-    if (batch <= 0) return;
-    if (obs.n_steps != steps)
-      throw InvalidArgument("expected " + std::to_string(steps) + " observation steps, got " +
+    if (obs.batch <= 0) return;
+    if (obs.n_steps != cfg_.n_obs_steps)
+      throw InvalidArgument("expected " + std::to_string(cfg_.n_obs_steps) +
+                            " observation steps, got " + std::to_string(obs.n_steps));
+    combine(features(obs, cfg_.n_obs_steps), out_cond);
+  }
+
+  void encode_frame(const omnid_observation_batch& obs, float* out_frames) override {
+    if (obs.batch <= 0) return;
+    if (obs.n_steps != 1)
+      throw InvalidArgument("encode_frame: expected 1 observation step, got " +
                             std::to_string(obs.n_steps));
+    const Matrix f = features(obs, 1);
+    Eigen::Map<Matrix>(out_frames, step_dim_, obs.batch) = f;
+  }
+
+  void combine_frames(int64_t batch, const float* frames, float* out_cond) override {
+    if (batch <= 0) return;
+    const Eigen::Index rows = Eigen::Index(step_dim_) * cfg_.n_obs_steps;
+    combine(Eigen::Map<const Matrix>(frames, rows, batch), out_cond);
+  }
+
+  void predict(int64_t batch, const float* x_t, const int64_t* t, const float* cond,
+               float* out) override {
+    if (cfg_.family.family != OMNID_FAMILY_DDPM)
+      throw omnid::sdk::Unsupported("predict: this expert is of the " + family_name() +
+                                    " family (predict_level)");
+    std::vector<float> tf(size_t(std::max<int64_t>(batch, 0)));
+    for (int64_t b = 0; b < batch; ++b) tf[size_t(b)] = float(t[b]);
+    run_unet(batch, x_t, tf.data(), cond, out);
+  }
+
+  // edm / consistency: D(x, sigma) = c_skip x + c_out F(c_in x, c_noise); flow: the velocity
+  // F(x, time_scale t). In float32, as omnid_train computes the scalings (families.py).
+  void predict_level(int64_t batch, const float* x, const float* level, const float* cond,
+                     float* out) override {
+    const auto& f = cfg_.family;
+    if (f.family == OMNID_FAMILY_DDPM)
+      throw omnid::sdk::Unsupported("predict_level: this expert is of the ddpm family");
+    if (batch <= 0) return;
+    const int64_t n = int64_t(cfg_.horizon) * cfg_.action_dim;
+    const size_t rows = static_cast<size_t>(batch);
+    std::vector<float> c_noise(rows), skip(rows), cout(rows);
+    std::vector<float> xin(x, x + batch * n);
+    for (int64_t b = 0; b < batch; ++b) {
+      const float s = level[b];
+      if (!std::isfinite(s) || (f.family != OMNID_FAMILY_FLOW && !(s > 0)))
+        throw InvalidArgument("predict_level: noise level " + std::to_string(s) + " of row " +
+                              std::to_string(b) + " is outside the family's domain");
+      if (f.family == OMNID_FAMILY_FLOW) {
+        c_noise[size_t(b)] = f.time_scale * s;
+        continue;
+      }
+      const float sd = f.sigma_data;
+      const float c_in = 1.0f / std::sqrt(s * s + sd * sd);
+      c_noise[size_t(b)] = f.noise_scale * std::log(s) + f.noise_offset;
+      if (f.family == OMNID_FAMILY_CONSISTENCY) {
+        const float d = s - f.sigma_min;
+        skip[size_t(b)] = sd * sd / (d * d + sd * sd);
+        cout[size_t(b)] = d * sd / std::sqrt(s * s + sd * sd);
+      } else {
+        skip[size_t(b)] = sd * sd / (s * s + sd * sd);
+        cout[size_t(b)] = s * sd / std::sqrt(s * s + sd * sd);
+      }
+      for (int64_t i = 0; i < n; ++i) xin[size_t(b * n + i)] *= c_in;
+    }
+    run_unet(batch, xin.data(), c_noise.data(), cond, out);
+    if (f.family == OMNID_FAMILY_FLOW) return;
+    for (int64_t b = 0; b < batch; ++b)
+      for (int64_t i = 0; i < n; ++i)
+        out[b * n + i] = skip[size_t(b)] * x[b * n + i] + cout[size_t(b)] * out[b * n + i];
+  }
+
+ private:
+  std::string family_name() const {
+    switch (cfg_.family.family) {
+      case OMNID_FAMILY_EDM: return "edm";
+      case OMNID_FAMILY_CONSISTENCY: return "consistency";
+      case OMNID_FAMILY_FLOW: return "flow";
+      default: return "ddpm";
+    }
+  }
+
+  // The condition from step features [step_dim * steps, batch]: the features, then the
+  // observation half of every FiLM projection.
+  void combine(const Matrix& feats, float* out_cond) const {
+    Matrix film;
+    unet_->film_from_obs(feats, &film);
+    Eigen::Map<Matrix> cond(out_cond, cond_dim_, feats.cols());
+    cond.topRows(feats.rows()) = feats;
+    cond.bottomRows(film.rows()) = film;
+  }
+
+  void run_unet(int64_t batch, const float* x, const float* t, const float* cond,
+                float* out) const {
+    if (batch <= 0) return;
+    // Rows are independent, so contiguous chunks of rows go to the pool's threads.
+    const int64_t chunks = std::min<int64_t>(pool_.size(), batch);
+    const int64_t per = (batch + chunks - 1) / chunks;
+    const int64_t row_size = int64_t(cfg_.horizon) * cfg_.action_dim;
+    pool_.run(int(chunks), [&](int c) {
+      const int64_t begin = c * per, n = std::min(batch, begin + per) - begin;
+      if (n <= 0) return;
+      unet_->forward(n, x + begin * row_size, t + begin, cond + begin * cond_dim_, cond_dim_,
+                     out + begin * row_size);
+    });
+  }
+
+  // Step features of `steps` observation steps per row: [step_dim * steps, batch].
+  Matrix features(const omnid_observation_batch& obs, int steps) const {
+    const int64_t batch = obs.batch;
     // Every piece of work writes one step feature slice of one row of `feats` [obs_dim, batch].
     Matrix feats(Eigen::Index(step_dim_) * steps, batch);
     struct Task {
@@ -164,31 +275,10 @@ class DpNativeExpert final : public omnid::sdk::Expert {
         points_->forward(cloud + frame * np * 3, np, dst + int(rgb_.size()) * cfg_.rgb.feature_dim);
       }
     });
-    if (lowdim_) encode_lowdim(obs, &feats);
-
-    Matrix film;
-    unet_->film_from_obs(feats, &film);
-    Eigen::Map<Matrix> cond(out_cond, cond_dim_, batch);
-    cond.topRows(feats.rows()) = feats;
-    cond.bottomRows(film.rows()) = film;
+    if (lowdim_) encode_lowdim(obs, steps, &feats);
+    return feats;
   }
 
-  void predict(int64_t batch, const float* x_t, const int64_t* t, const float* cond,
-               float* out) override {
-    if (batch <= 0) return;
-    // Rows are independent, so contiguous chunks of rows go to the pool's threads.
-    const int64_t chunks = std::min<int64_t>(pool_.size(), batch);
-    const int64_t per = (batch + chunks - 1) / chunks;
-    const int64_t row_size = int64_t(cfg_.horizon) * cfg_.action_dim;
-    pool_.run(int(chunks), [&](int c) {
-      const int64_t begin = c * per, n = std::min(batch, begin + per) - begin;
-      if (n <= 0) return;
-      unet_->forward(n, x_t + begin * row_size, t + begin, cond + begin * cond_dim_, cond_dim_,
-                     out + begin * row_size);
-    });
-  }
-
- private:
   void declare_inputs() {
     auto spec = [](int32_t kind) {
       omnid_input_spec s{};
@@ -238,9 +328,8 @@ class DpNativeExpert final : public omnid::sdk::Expert {
   }
 
   // Normalizes proprio and extra keys with the stored statistics and runs the low-dim MLP.
-  void encode_lowdim(const omnid_observation_batch& obs, Matrix* feats) const {
+  void encode_lowdim(const omnid_observation_batch& obs, int steps, Matrix* feats) const {
     const int64_t batch = obs.batch;
-    const int steps = cfg_.n_obs_steps;
     Matrix x(lowdim_->in_dim(), batch * steps);
     int row = 0;
     auto add = [&](const std::string& name, int len) {
@@ -265,7 +354,7 @@ class DpNativeExpert final : public omnid::sdk::Expert {
   }
 
   ExpertConfig cfg_;
-  ThreadPool pool_;
+  mutable ThreadPool pool_;
   std::vector<RgbEncoder> rgb_;
   std::unique_ptr<PointNetEncoder> points_;
   std::unique_ptr<LowDimEncoder> lowdim_;
@@ -293,7 +382,7 @@ extern "C" OMNID_EXPORT const omnid_plugin* omnid_plugin_entry(void) {
                                 OMNID_PLUGIN_EXPERT,
                                 "dp_native",
                                 OMNID_DP_NATIVE_VERSION,
-                                0,
+                                1,  // thread-safe, as the x86-64-v3 build (README.md)
                                 &omnid::sdk::ExpertTable<omnid::dp_native::DpNativeExpert>::api,
                                 nullptr};
   static const omnid_plugin* chosen = omnid::dp_native::choose_isa(&own);

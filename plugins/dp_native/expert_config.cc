@@ -197,6 +197,34 @@ ExpertConfig ExpertConfig::Load(const std::string& path, const std::string& mode
     r.fail("schedule.variance_type", "'" + variance + "': the server samples with fixed_small");
   sc.clip_sample = clip ? 1 : 0;
 
+  std::string family = "ddpm";
+  r.opt(y, "family", "", &family);
+  if (family == "ddpm")
+    c.family.family = OMNID_FAMILY_DDPM;
+  else if (family == "edm")
+    c.family.family = OMNID_FAMILY_EDM;
+  else if (family == "consistency")
+    c.family.family = OMNID_FAMILY_CONSISTENCY;
+  else if (family == "flow")
+    c.family.family = OMNID_FAMILY_FLOW;
+  else
+    r.fail("family", "'" + family + "' is not ddpm, edm, consistency or flow");
+  if (const YAML::Node f = y["family_params"]) {
+    auto& p = c.family;
+    r.opt(f, "sigma_min", "family_params", &p.sigma_min);
+    r.opt(f, "sigma_max", "family_params", &p.sigma_max);
+    r.opt(f, "sigma_data", "family_params", &p.sigma_data);
+    r.opt(f, "rho", "family_params", &p.rho);
+    r.opt(f, "noise_scale", "family_params", &p.noise_scale);
+    r.opt(f, "noise_offset", "family_params", &p.noise_offset);
+    r.opt(f, "time_scale", "family_params", &p.time_scale);
+  }
+  if (c.family.family == OMNID_FAMILY_EDM || c.family.family == OMNID_FAMILY_CONSISTENCY) {
+    if (!(c.family.sigma_min > 0 && c.family.sigma_max > c.family.sigma_min))
+      r.fail("family_params", "needs 0 < sigma_min < sigma_max");
+    if (!(c.family.sigma_data > 0)) r.fail("family_params.sigma_data", "must be positive");
+  }
+
   const YAML::Node norm = y["normalization"];
   if (!norm || !norm.IsMap()) r.fail("normalization", "missing (action and low-dim statistics)");
   c.action_norm = r.minmax(norm["action"], "normalization.action", size_t(c.action_dim));

@@ -48,6 +48,14 @@ struct ExpertConfig {
     std::vector<int> mlp_sizes{64, 64};
   } lowdim;
   omnid_schedule schedule{};
+  // The model family (docs/training.md, "Few-step experts"): ddpm, edm, consistency or flow, and
+  // its noise parametrization.
+  struct Family {
+    omnid_family family = OMNID_FAMILY_DDPM;
+    float sigma_min = 0.02f, sigma_max = 80.0f, sigma_data = 0.5f, rho = 7.0f;
+    float noise_scale = 22.0f, noise_offset = 50.0f;  // c_noise = scale ln(sigma) + offset
+    float time_scale = 100.0f;                        // flow: c_noise = time_scale t
+  } family;
 
   MinMax action_norm, proprio_norm;
   std::vector<MinMax> extra_norm;  // one per extra key

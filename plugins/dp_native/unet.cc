@@ -79,16 +79,17 @@ ConditionalUnet1D::ConditionalUnet1D(const ExpertConfig& cfg, const WeightLoader
     film_b_.segment(Eigen::Index(row), bs[i].size()) = bs[i];
   }
   time_table_.resize(film_dim_, cfg.schedule.num_train_timesteps);
-  for (int t = 0; t < cfg.schedule.num_train_timesteps; ++t) time_table_.col(t) = time_film(t);
+  for (int t = 0; t < cfg.schedule.num_train_timesteps; ++t)
+    time_table_.col(t) = time_film(float(t));
 }
 
-Vector ConditionalUnet1D::time_film(int64_t t) const {
+Vector ConditionalUnet1D::time_film(float t) const {
   // SinusoidalPosEmb in float32 as PyTorch computes it.
   const int half = step_dim_ / 2;
   const float c = float(-(std::log(10000.0) / double(half - 1)));
   Matrix e(step_dim_, 1);
   for (int k = 0; k < half; ++k) {
-    const float arg = float(t) * std::exp(float(k) * c);
+    const float arg = t * std::exp(float(k) * c);
     e(k, 0) = std::sin(arg);
     e(half + k, 0) = std::cos(arg);
   }
@@ -133,13 +134,15 @@ void ConditionalUnet1D::block_forward(const ResBlock& blk, const Matrix& x, int 
   }
 }
 
-void ConditionalUnet1D::forward(int64_t n, const float* x_t, const int64_t* t, const float* cond,
+void ConditionalUnet1D::forward(int64_t n, const float* x_t, const float* t, const float* cond,
                                 int64_t cond_stride, float* out) const {
   Matrix film(film_dim_, n);
   const Eigen::Index steps = time_table_.cols();
   for (int64_t r = 0; r < n; ++r) {
     const Eigen::Map<const Vector> obs_film(cond + r * cond_stride + obs_dim_, film_dim_);
-    if (t[r] >= 0 && t[r] < steps)
+    // Integer train timesteps come from the table; other noise inputs are embedded now.
+    const bool tabulated = t[r] >= 0 && t[r] < float(steps) && t[r] == std::floor(t[r]);
+    if (tabulated)
       film.col(r) = obs_film + time_table_.col(Eigen::Index(t[r]));
     else
       film.col(r) = obs_film + time_film(t[r]);

@@ -26,10 +26,10 @@ class ConditionalUnet1D {
   // obs: [obs_dim, n] encoder outputs (one column per row) -> film: [film_dim, n].
   void film_from_obs(const Matrix& obs, Matrix* film) const;
 
-  // n rows: x_t and out [n, horizon, action_dim]; t [n]; cond row r at cond + r * cond_stride
-  // holds [obs (obs_dim), film (film_dim)].
-  void forward(int64_t n, const float* x_t, const int64_t* t, const float* cond,
-               int64_t cond_stride, float* out) const;
+  // n rows: x_t and out [n, horizon, action_dim]; t [n] the (float) timestep the step embedding
+  // reads; cond row r at cond + r * cond_stride holds [obs (obs_dim), film (film_dim)].
+  void forward(int64_t n, const float* x_t, const float* t, const float* cond, int64_t cond_stride,
+               float* out) const;
 
  private:
   struct ResBlock {
@@ -49,7 +49,7 @@ class ConditionalUnet1D {
   void block_forward(const ResBlock& blk, const Matrix& x, int len, const Matrix& film, Matrix* y,
                      Scratch* s) const;
   // The timestep half of every block's FiLM projection, W_t Mish(temb(t)).
-  Vector time_film(int64_t t) const;
+  Vector time_film(float t) const;
 
   int action_dim_, horizon_, obs_dim_, step_dim_, levels_;
   bool predict_scale_;

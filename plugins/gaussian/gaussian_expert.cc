@@ -8,6 +8,16 @@
 //   E[eps | x_t] = sqrt(1-a) (x_t - sqrt(a) mu) / (a s^2 + 1 - a)
 //   E[x_0 | x_t] = mu + sqrt(a) s^2 (x_t - sqrt(a) mu) / (a s^2 + 1 - a)
 //   E[v   | x_t] = sqrt(a) E[eps | x_t] - sqrt(1-a) E[x_0 | x_t]
+//
+// With `family` (ABI 1.1) the other families' exact model outputs, for x0 ~ N(mu, s^2):
+//   edm          x = x0 + sigma n:          D(x, sigma) = mu + s^2 (x - mu) / (s^2 + sigma^2)
+//   consistency  the probability-flow ODE's end at sigma_min (along it x - mu grows as
+//                sqrt(s^2 + sigma^2)): f(x, sigma) = mu + (x - mu) sqrt((s^2 + sigma_min^2) /
+//                (s^2 + sigma^2))
+//   flow         x_t = (1 - t) x0 + t n, var_t = (1 - t)^2 s^2 + t^2:
+//                v = E[n - x0 | x_t] = (t - (1 - t) s^2) (x_t - (1 - t) mu) / var_t - mu
+// Each is affine in mu for a fixed s, so convex composition of experts with equal s gives the
+// model of N(sum w_i mu_i, s^2) in every family (tests pin the sampled law).
 #include <yaml-cpp/yaml.h>
 
 #include <cmath>
@@ -134,6 +144,25 @@ class GaussianExpert final : public omnid::sdk::Expert {
     info_.action_max = nullptr;
     info_.n_inputs = int32_t(specs_.size());
     info_.inputs = specs_.data();
+    read_family(cfg, file);
+  }
+
+  void read_family(const YAML::Node& cfg, const std::string& file) {
+    const std::string family = cfg["family"] ? cfg["family"].as<std::string>() : "ddpm";
+    if (family == "ddpm")
+      info_.family = OMNID_FAMILY_DDPM;
+    else if (family == "edm")
+      info_.family = OMNID_FAMILY_EDM;
+    else if (family == "consistency")
+      info_.family = OMNID_FAMILY_CONSISTENCY;
+    else if (family == "flow")
+      info_.family = OMNID_FAMILY_FLOW;
+    else
+      throw std::runtime_error(file + ": key 'family': unknown '" + family + "'");
+    const YAML::Node p = cfg["family_params"];
+    auto get = [&](const char* key, float dflt) { return p && p[key] ? p[key].as<float>() : dflt; };
+    info_.noise = {get("sigma_min", 0.02f), get("sigma_max", 80.0f), get("sigma_data", 0.5f),
+                   get("rho", 7.0f)};
   }
 
   const omnid_expert_info& info() const override { return info_; }
@@ -155,8 +184,35 @@ class GaussianExpert final : public omnid::sdk::Expert {
     }
   }
 
+  void predict_level(int64_t batch, const float* x, const float* level, const float* /*cond*/,
+                     float* out) override {
+    const size_t n = mean_.size();
+    const double s2 = std_ * std_, smin = info_.noise.sigma_min;
+    for (int64_t b = 0; b < batch; ++b) {
+      const double l = level[b];
+      for (size_t i = 0; i < n; ++i) {
+        const double xi = x[b * n + i], mu = mean_[i];
+        double y;
+        if (info_.family == OMNID_FAMILY_EDM) {
+          y = mu + s2 * (xi - mu) / (s2 + l * l);
+        } else if (info_.family == OMNID_FAMILY_CONSISTENCY) {
+          y = mu + (xi - mu) * std::sqrt((s2 + smin * smin) / (s2 + l * l));
+        } else if (info_.family == OMNID_FAMILY_FLOW) {
+          const double var = (1 - l) * (1 - l) * s2 + l * l;
+          y = (l - (1 - l) * s2) * (xi - (1 - l) * mu) / var - mu;
+        } else {
+          throw omnid::sdk::Unsupported(
+              "predict_level: this gaussian expert is of the ddpm family");
+        }
+        out[b * n + i] = float(y);
+      }
+    }
+  }
+
   void predict(int64_t batch, const float* x_t, const int64_t* t, const float* /*cond*/,
                float* out) override {
+    if (info_.family != OMNID_FAMILY_DDPM)
+      throw omnid::sdk::Unsupported("predict: this gaussian expert is not of the ddpm family");
     const size_t n = mean_.size();
     const double s2 = std_ * std_;
     for (int64_t b = 0; b < batch; ++b) {

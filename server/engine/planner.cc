@@ -1,5 +1,6 @@
 #include "engine/planner.h"
 
+#include <climits>
 #include <random>
 
 #include "engine/frame_cache.h"
@@ -60,7 +61,7 @@ Status MakeSampler(const SamplerRequest& r, const Policy& p, const LimitsConfig&
       return InvalidArgument("sampler.kind: expected " + SupportedKinds(p.family().family) +
                              ", got \"" + r.kind + "\"");
     if (r.steps != 0) {
-      spec.steps = int(std::min<uint32_t>(r.steps, uint32_t(limits.max_sampler_steps) + 1));
+      spec.steps = int(std::min<uint32_t>(r.steps, uint32_t(INT32_MAX)));
     } else if (spec.kind != policy_kind) {
       // Switching kind without steps: DDPM defaults to every train timestep.
       spec.steps =

@@ -9,11 +9,14 @@ Without --expert, DIR receives a small seeded, randomly initialised expert of th
     cond               F32 [B, cond_dim]    = encode(obs)
     x_t                F32 [B, horizon, action_dim]
     t                  I64 [B]
-    eps                F32 [B, horizon, action_dim] = predict(x_t, t, cond)
+    level              F32 [B]              noise levels (sigma; flow: t)
+    eps                F32 [B, horizon, action_dim] = predict(x_t, t, cond) for ddpm experts,
+                       predict_level(x_t, level, cond) for the other families
 
 computed by load_expert(DIR) in float32 on the CPU.
 """
 import argparse
+import math
 import os
 
 import torch
@@ -71,11 +74,21 @@ def write_parity(expert_dir: str, out_dir: str, batch: int = 2, seed: int = 0) -
     g = torch.Generator().manual_seed(seed + 1)
     x_t = torch.randn(batch, model.cfg.horizon, model.cfg.action_dim, generator=g)
     t = torch.randint(0, model.cfg.schedule.num_train_timesteps, (batch,), generator=g)
+    fam = model.cfg.family
+    if fam.family == "flow":
+        level = torch.rand(batch, generator=g)
+    else:  # log-uniform over the noise levels
+        lo, hi = math.log(fam.sigma_min), math.log(fam.sigma_max)
+        level = torch.exp(lo + (hi - lo) * torch.rand(batch, generator=g))
     with torch.no_grad():
         cond = model.encode(obs)
-        eps = model.predict(x_t, t, cond)
+        if fam.family == "ddpm":
+            eps = model.predict(x_t, t, cond)
+        else:
+            x_t = x_t * torch.sqrt(level[:, None, None] ** 2 + 1.0) if fam.family != "flow" else x_t
+            eps = model.predict_level(x_t, level, cond)
     tensors = {f"obs.{k}": v for k, v in obs.items()}
-    tensors.update({"cond": cond, "x_t": x_t, "t": t.to(torch.int64), "eps": eps})
+    tensors.update({"cond": cond, "x_t": x_t, "t": t.to(torch.int64), "eps": eps, "level": level})
     os.makedirs(out_dir, exist_ok=True)
     path = os.path.join(out_dir, "parity.safetensors")
     save_file(tensors, path, metadata={"format": "omnid-dp-native-parity/1", "modality": model.cfg.modality})

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "isa_dispatch.h"
+#include "omnid_plugin.hpp"
 #include "omnid_safetensors.hpp"
 #include "plugin/expert.h"
 #include "plugin/plugin_library.h"
@@ -136,7 +137,12 @@ TEST_P(PyTorchParity, ConditionsAndNoisePredictionsMatchTheReference) {
   }
 
   std::vector<float> eps(x_t.size());
-  st = expert->Predict(rows, x_t.data(), t.data(), cond.data(), eps.data());
+  if (spec.family == OMNID_FAMILY_DDPM) {
+    st = expert->Predict(rows, x_t.data(), t.data(), cond.data(), eps.data());
+  } else {
+    const auto level = ref.floats("level");
+    st = expert->PredictLevel(rows, x_t.data(), level.data(), cond.data(), eps.data());
+  }
   ASSERT_TRUE(st.ok()) << st.message();
   const double eps_err = MaxAbsDiff(eps.data(), ref_eps, eps.size());
   double eps_max = 0;
@@ -174,19 +180,82 @@ TEST_P(PyTorchParity, ARowGivesTheSameResultAloneAsInsideTheBatch) {
   ASSERT_TRUE(expert->Encode(all.batch, cond_all.data()).ok());
   ASSERT_TRUE(expert->Encode(one.batch, cond_one.data()).ok());
   std::vector<float> eps_all(x_t.size()), eps_one(chunk);
-  ASSERT_TRUE(expert->Predict(rows, x_t.data(), t.data(), cond_all.data(), eps_all.data()).ok());
-  ASSERT_TRUE(expert->Predict(1, x_t.data(), t.data(), cond_one.data(), eps_one.data()).ok());
+  if (spec.family == OMNID_FAMILY_DDPM) {
+    ASSERT_TRUE(expert->Predict(rows, x_t.data(), t.data(), cond_all.data(), eps_all.data()).ok());
+    ASSERT_TRUE(expert->Predict(1, x_t.data(), t.data(), cond_one.data(), eps_one.data()).ok());
+  } else {
+    const auto level = ref.floats("level");
+    ASSERT_TRUE(
+        expert->PredictLevel(rows, x_t.data(), level.data(), cond_all.data(), eps_all.data()).ok());
+    ASSERT_TRUE(
+        expert->PredictLevel(1, x_t.data(), level.data(), cond_one.data(), eps_one.data()).ok());
+  }
   const std::vector<float> first_cond(cond_all.begin(), cond_all.begin() + spec.cond_dim);
   const std::vector<float> first_eps(eps_all.begin(), eps_all.begin() + long(chunk));
   EXPECT_LT(MaxAbsDiff(cond_one.data(), first_cond, first_cond.size()), 1e-5);
   EXPECT_LT(MaxAbsDiff(eps_one.data(), first_eps, chunk), 1e-5);
 }
 
+// Per-frame encoding: combine_frames of each step's encode_frame is encode of the history.
+TEST_P(PyTorchParity, FramesEncodedOneByOneCombineToTheCondition) {
+  const auto& [name, variant] = GetParam();
+  if (!HaveFixture(name)) GTEST_SKIP() << "no fixture " << FixtureDir(name);
+  if (!HaveVariant(variant)) GTEST_SKIP() << "no " << variant << " build or CPU";
+  auto lib = OpenPlugin(variant);
+  ASSERT_TRUE(lib);
+  std::unique_ptr<Expert> expert;
+  ASSERT_TRUE(Expert::Create(name, lib, (FixtureDir(name) / "expert.yaml").string(), &expert).ok());
+  const ExpertSpec& spec = expert->spec();
+  ASSERT_GT(spec.frame_dim, 0);
+  const SafetensorsFile ref =
+      SafetensorsFile::Read((FixtureDir(name) / "parity.safetensors").string());
+  const int64_t rows = ref.entry("cond").shape[0];
+  const int T = spec.n_obs_steps;
+  Inputs in;
+  MakeInputs(ref, spec, rows, &in);
+  std::vector<float> cond(size_t(rows * spec.cond_dim));
+  ASSERT_TRUE(expert->Encode(in.batch, cond.data()).ok());
+  // frames [rows, T, frame_dim], one encode_frame call per step over all rows.
+  std::vector<float> frames(size_t(rows * T * spec.frame_dim));
+  for (int s = 0; s < T; ++s) {
+    Inputs step = in;
+    std::vector<std::vector<float>> f(in.tensors.size());
+    std::vector<std::vector<uint8_t>> u(in.tensors.size());
+    for (size_t i = 0; i < in.tensors.size(); ++i) {
+      omnid_tensor& t = step.tensors[i];
+      const size_t per_step = size_t(sdk::element_count(t) / (t.shape[0] * t.shape[1]));
+      for (int64_t b = 0; b < rows; ++b) {
+        const size_t at = size_t(b * T + s) * per_step;
+        if (t.dtype == OMNID_DTYPE_U8) {
+          const auto* src = static_cast<const uint8_t*>(in.tensors[i].data) + at;
+          u[i].insert(u[i].end(), src, src + per_step);
+        } else {
+          const auto* src = static_cast<const float*>(in.tensors[i].data) + at;
+          f[i].insert(f[i].end(), src, src + per_step);
+        }
+      }
+      t.shape[1] = 1;
+      t.data = t.dtype == OMNID_DTYPE_U8 ? static_cast<const void*>(u[i].data()) : f[i].data();
+    }
+    step.batch.n_steps = 1;
+    step.batch.inputs = step.tensors.data();
+    std::vector<float> out(size_t(rows * spec.frame_dim));
+    ASSERT_TRUE(expert->EncodeFrame(step.batch, out.data()).ok());
+    for (int64_t b = 0; b < rows; ++b)
+      std::copy(out.begin() + b * spec.frame_dim, out.begin() + (b + 1) * spec.frame_dim,
+                frames.begin() + (b * T + s) * spec.frame_dim);
+  }
+  std::vector<float> combined(cond.size());
+  ASSERT_TRUE(expert->CombineFrames(rows, frames.data(), combined.data()).ok());
+  EXPECT_LT(MaxAbsDiff(combined.data(), cond, cond.size()), 1e-6);
+}
+
 INSTANTIATE_TEST_SUITE_P(
     Experts, PyTorchParity,
     ::testing::Combine(::testing::Values("state", "rgb", "depth", "pointcloud", "rgb_nonsquare",
                                          "state_extra", "state_dp_prefix", "state_default_size",
-                                         "rgb_default_size", "pointcloud_default_size"),
+                                         "rgb_default_size", "pointcloud_default_size",
+                                         "pointcloud_edm", "rgb_consistency", "state_flow"),
                        ::testing::Values("front", "x86-64-v3")),
     [](const ::testing::TestParamInfo<std::tuple<std::string, std::string>>& p) {
       std::string v = std::get<1>(p.param) == "front" ? "served" : "x86_64_v3";

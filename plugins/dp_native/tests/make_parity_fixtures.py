@@ -5,7 +5,8 @@
 DIR/<case>/ gets expert.yaml, weights.safetensors and parity.safetensors (omnid_train.fixtures'
 format). Cases: the four modalities as omnid_train.fixtures builds them, an RGB expert with a
 non-square image and crop, a state expert that also reads an extra key, state / rgb / pointcloud
-experts with omnid_train's default (training) sizes, the state expert with its
+experts with omnid_train's default (training) sizes, one expert of each few-step family (edm,
+consistency, flow), the state expert with its
 U-Net tensors under a Diffusion Policy workspace's `model.` prefix, and a folder with one tensor
 removed (for the refusal test). Without torch it prints SKIP and writes nothing.
 """
@@ -80,6 +81,10 @@ def main():
     write_case(a.out, "state_extra", variant("state", 5, with_extra), batch=3)
     for i, m in enumerate(["state", "rgb", "pointcloud"]):
         write_case(a.out, f"{m}_default_size", default_size(m, 10 + i), batch=2)
+    # The few-step families: D(x, sigma) (edm, consistency) and the velocity (flow).
+    for name, m, fam, seed in [("pointcloud_edm", "pointcloud", "edm", 20), ("rgb_consistency", "rgb", "consistency", 21),
+                               ("state_flow", "state", "flow", 22)]:
+        write_case(a.out, name, variant(m, seed, lambda cfg, fam=fam: setattr(cfg.family, "family", fam)), batch=3)
 
     # The state expert with the U-Net under `model.` (a DP workspace checkpoint's prefix).
     src, dst = os.path.join(a.out, "state"), os.path.join(a.out, "state_dp_prefix")

@@ -1,0 +1,2 @@
+name: family_mismatch
+experts: [ga, {name: gf, model: gb_flow}]

@@ -1,0 +1,11 @@
+plugin: gaussian
+modality: state
+state_dim: 4
+action_dim: 2
+horizon: 8
+n_obs_steps: 2
+n_action_steps: 4
+dt: 0.1
+mean: [0.4, -0.4]
+std: 0.05
+schedule: {num_train_timesteps: 100, beta_schedule: squaredcos_cap_v2, prediction_type: v_prediction, clip_sample: true}
