@@ -6,6 +6,7 @@ set(OMNID_DP_NATIVE_SOURCES
   ${CMAKE_CURRENT_SOURCE_DIR}/expert_config.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/layers.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/obs_encoder.cc
+  ${CMAKE_CURRENT_SOURCE_DIR}/bev_encoder.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/unet.cc)
 set(OMNID_DP_NATIVE_LIBRARIES Eigen3::Eigen yaml-cpp nlohmann_json::nlohmann_json Threads::Threads ${CMAKE_DL_LIBS})
 

@@ -10,6 +10,7 @@
 #include <thread>
 #include <vector>
 
+#include "bev_encoder.h"
 #include "expert_config.h"
 #include "isa_dispatch.h"
 #include "obs_encoder.h"
@@ -74,6 +75,10 @@ class DpNativeExpert final : public omnid::sdk::Expert {
         rgb_.emplace_back(cfg_, enc, "rgb." + cam);
         step_dim += rgb_.back().out_dim();
       }
+    }
+    if (cfg_.has_bev()) {
+      bev_ = std::make_unique<BevEncoder>(cfg_, enc, "bev");
+      step_dim += bev_->out_dim();
     }
     if (cfg_.has_points()) {
       points_ = std::make_unique<PointNetEncoder>(cfg_, enc, "points");
@@ -238,7 +243,7 @@ class DpNativeExpert final : public omnid::sdk::Expert {
     // Every piece of work writes one step feature slice of one row of `feats` [obs_dim, batch].
     Matrix feats(Eigen::Index(step_dim_) * steps, batch);
     struct Task {
-      int kind;  // 0 rgb, 1 points
+      int kind;  // 0 rgb, 1 points, 2 bev
       int index;
       int64_t row;
       int step;
@@ -258,11 +263,26 @@ class DpNativeExpert final : public omnid::sdk::Expert {
       expect(t, OMNID_DTYPE_F32, {batch, steps, np, 3});
       cloud = static_cast<const float*>(t.data);
     }
+    // A BEV expert reads every view's image and camera (intrinsics + extrinsics) per frame.
+    std::vector<const uint8_t*> bev_images;
+    std::vector<const float*> bev_cameras;
+    const int bh = cfg_.bev.image_height, bw = cfg_.bev.image_width;
+    for (size_t c = 0; bev_ && c < cfg_.cameras.size(); ++c) {
+      const omnid_tensor& t = omnid::sdk::input(obs, cfg_.cameras[c] + "_rgb");
+      expect(t, OMNID_DTYPE_U8, {batch, steps, bh, bw, 3});
+      bev_images.push_back(static_cast<const uint8_t*>(t.data));
+      const omnid_tensor& k = omnid::sdk::input(obs, cfg_.cameras[c] + "_camera");
+      expect(k, OMNID_DTYPE_F32, {batch, steps, 20});
+      bev_cameras.push_back(static_cast<const float*>(k.data));
+    }
     for (int64_t b = 0; b < batch; ++b)
       for (int s = 0; s < steps; ++s) {
         for (size_t c = 0; c < rgb_.size(); ++c) tasks.push_back({0, int(c), b, s});
+        if (bev_) tasks.push_back({2, 0, b, s});
         if (points_) tasks.push_back({1, 0, b, s});
       }
+    const int rgb_dim = int(rgb_.size()) * cfg_.rgb.feature_dim,
+              bev_dim = bev_ ? bev_->out_dim() : 0;
     pool_.run(int(tasks.size()), [&](int i) {
       const Task& k = tasks[size_t(i)];
       float* dst = feats.col(k.row).data() + k.step * step_dim_;
@@ -271,8 +291,16 @@ class DpNativeExpert final : public omnid::sdk::Expert {
         const size_t image_size = size_t(h) * size_t(w) * 3;
         rgb_[size_t(k.index)].forward(images[size_t(k.index)] + size_t(frame) * image_size,
                                       dst + k.index * cfg_.rgb.feature_dim);
+      } else if (k.kind == 2) {
+        std::vector<const uint8_t*> im;
+        std::vector<const float*> cam;
+        for (size_t c = 0; c < bev_images.size(); ++c) {
+          im.push_back(bev_images[c] + size_t(frame) * size_t(bh) * size_t(bw) * 3);
+          cam.push_back(bev_cameras[c] + frame * 20);
+        }
+        bev_->forward(im, cam, dst + rgb_dim);
       } else {
-        points_->forward(cloud + frame * np * 3, np, dst + int(rgb_.size()) * cfg_.rgb.feature_dim);
+        points_->forward(cloud + frame * np * 3, np, dst + rgb_dim + bev_dim);
       }
     });
     if (lowdim_) encode_lowdim(obs, steps, &feats);
@@ -293,6 +321,17 @@ class DpNativeExpert final : public omnid::sdk::Expert {
       s.height = cfg_.rgb.image_height;
       s.width = cfg_.rgb.image_width;
       specs_.push_back(s);
+    }
+    for (const auto& cam : cfg_.cameras) {
+      if (!cfg_.has_bev()) break;
+      for (int32_t kind : {int32_t(OMNID_INPUT_RGB), int32_t(OMNID_INPUT_CAMERA)}) {
+        input_names_.push_back(cam + (kind == OMNID_INPUT_RGB ? "_rgb" : "_camera"));
+        input_cameras_.push_back(cam);
+        omnid_input_spec s = spec(kind);
+        s.height = cfg_.bev.image_height;
+        s.width = cfg_.bev.image_width;
+        specs_.push_back(s);
+      }
     }
     if (cfg_.has_points()) {
       std::string cams;
@@ -356,6 +395,7 @@ class DpNativeExpert final : public omnid::sdk::Expert {
   ExpertConfig cfg_;
   mutable ThreadPool pool_;
   std::vector<RgbEncoder> rgb_;
+  std::unique_ptr<BevEncoder> bev_;
   std::unique_ptr<PointNetEncoder> points_;
   std::unique_ptr<LowDimEncoder> lowdim_;
   std::unique_ptr<ConditionalUnet1D> unet_;

@@ -87,8 +87,8 @@ ExpertConfig ExpertConfig::Load(const std::string& path, const std::string& mode
     r.fail("format", "'" + format + "' is not omnid-dp-native/1");
   c.modality = r.req<std::string>(y, "modality");
   if (c.modality != "state" && c.modality != "rgb" && c.modality != "depth" &&
-      c.modality != "pointcloud")
-    r.fail("modality", "'" + c.modality + "' is not state, rgb, depth or pointcloud");
+      c.modality != "bev" && c.modality != "pointcloud")
+    r.fail("modality", "'" + c.modality + "' is not state, rgb, depth, pointcloud or bev");
   r.opt(y, "cameras", "", &c.cameras);
   r.opt(y, "weights", "", &c.weights);
   r.opt(y["weights_prefix"], "unet", "weights_prefix", &c.unet_prefix);
@@ -121,6 +121,56 @@ ExpertConfig ExpertConfig::Load(const std::string& path, const std::string& mode
     r.fail("horizon", std::to_string(c.horizon) + " is not divisible by 2^" +
                           std::to_string(levels - 1) + " (the U-Net's down levels)");
 
+  if (c.has_bev()) {
+    const YAML::Node n = y["bev"];
+    auto& b = c.bev;
+    r.opt(n, "image_height", "bev", &b.image_height);
+    r.opt(n, "image_width", "bev", &b.image_width);
+    r.opt(n, "crop_height", "bev", &b.crop_height);
+    r.opt(n, "crop_width", "bev", &b.crop_width);
+    r.opt(n, "backbone_widths", "bev", &b.backbone_widths);
+    r.opt(n, "query_dim", "bev", &b.query_dim);
+    r.opt(n, "value_dim", "bev", &b.value_dim);
+    r.opt(n, "nx", "bev", &b.nx);
+    r.opt(n, "ny", "bev", &b.ny);
+    std::vector<float> lo(b.bounds_min.begin(), b.bounds_min.end()),
+        hi(b.bounds_max.begin(), b.bounds_max.end());
+    r.opt(n, "bounds_min", "bev", &lo);
+    r.opt(n, "bounds_max", "bev", &hi);
+    if (lo.size() != 3 || hi.size() != 3) r.fail("bev.bounds_min/bounds_max", "need 3 values each");
+    for (size_t k = 0; k < 3; ++k) {
+      b.bounds_min[k] = lo[k];
+      b.bounds_max[k] = hi[k];
+    }
+    r.opt(n, "anchors", "bev", &b.anchors);
+    r.opt(n, "heads", "bev", &b.heads);
+    r.opt(n, "points", "bev", &b.points);
+    r.opt(n, "blocks", "bev", &b.blocks);
+    r.opt(n, "ffn_dim", "bev", &b.ffn_dim);
+    r.opt(n, "self_attention", "bev", &b.self_attention);
+    r.opt(n, "reduce_channels", "bev", &b.reduce_channels);
+    r.opt(n, "feature_dim", "bev", &b.feature_dim);
+    if (c.cameras.empty()) r.fail("cameras", "a bev expert needs at least one camera");
+    positive(r, "bev.backbone_widths", b.backbone_widths);
+    positive(r, "bev.reduce_channels", b.reduce_channels);
+    for (const auto& [key, v] :
+         std::vector<std::pair<std::string, int>>{{"query_dim", b.query_dim},
+                                                  {"value_dim", b.value_dim},
+                                                  {"nx", b.nx},
+                                                  {"ny", b.ny},
+                                                  {"anchors", b.anchors},
+                                                  {"heads", b.heads},
+                                                  {"points", b.points},
+                                                  {"blocks", b.blocks},
+                                                  {"ffn_dim", b.ffn_dim},
+                                                  {"feature_dim", b.feature_dim}})
+      positive(r, "bev." + key, v);
+    if (b.value_dim % b.heads || b.query_dim % b.heads)
+      r.fail("bev.heads", "must divide query_dim and value_dim");
+    if (b.crop_height <= 0 || b.crop_height > b.image_height || b.crop_width <= 0 ||
+        b.crop_width > b.image_width)
+      r.fail("bev", "crop must be positive and fit the image size");
+  }
   if (c.has_rgb()) {
     const YAML::Node n = y["rgb"];
     r.opt(n, "image_height", "rgb", &c.rgb.image_height);
@@ -167,7 +217,7 @@ ExpertConfig ExpertConfig::Load(const std::string& path, const std::string& mode
   }
   if (c.lowdim_dim() > 0) positive(r, "lowdim.mlp_sizes", c.lowdim.mlp_sizes);
   if (c.lowdim.use_proprio) positive(r, "proprio_dim", c.proprio_dim);
-  if (!c.has_rgb() && !c.has_points() && c.lowdim_dim() == 0)
+  if (!c.has_rgb() && !c.has_bev() && !c.has_points() && c.lowdim_dim() == 0)
     r.fail("lowdim", "the expert has no observation input");
 
   const YAML::Node s = y["schedule"];

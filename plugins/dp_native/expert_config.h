@@ -16,7 +16,7 @@ struct MinMax {
 
 struct ExpertConfig {
   std::string file, dir;
-  std::string modality;  // state | rgb | depth | pointcloud
+  std::string modality;  // state | rgb | depth | pointcloud | bev
   std::vector<std::string> cameras;
   std::string weights = "weights.safetensors";
   std::string unet_prefix = "noise_pred_net.", encoder_prefix = "obs_encoder.";
@@ -35,6 +35,16 @@ struct ExpertConfig {
     std::vector<int> backbone_widths{16, 32, 64};
     int num_kp = 32, feature_dim = 64;
   } rgb;
+  struct Bev {  // OmniD's BEV encoder (docs/training.md, "BEV expert")
+    int image_height = 84, image_width = 84, crop_height = 76, crop_width = 76;
+    std::vector<int> backbone_widths{16, 32};
+    int query_dim = 64, value_dim = 32, nx = 16, ny = 16;
+    std::array<float, 3> bounds_min{-0.2f, -0.2f, 0.0f}, bounds_max{0.2f, 0.2f, 0.24f};
+    int anchors = 4, heads = 2, points = 2, blocks = 2, ffn_dim = 128;
+    bool self_attention = false;
+    std::vector<int> reduce_channels{32, 32};
+    int feature_dim = 128;
+  } bev;
   struct PointCloud {
     int num_points = 512;
     std::array<float, 3> bounds_min{-0.5f, -0.5f, 0.005f}, bounds_max{0.5f, 0.5f, 0.6f};
@@ -61,6 +71,7 @@ struct ExpertConfig {
   std::vector<MinMax> extra_norm;  // one per extra key
 
   bool has_rgb() const { return modality == "rgb"; }
+  bool has_bev() const { return modality == "bev"; }
   bool has_points() const { return modality == "depth" || modality == "pointcloud"; }
   int lowdim_dim() const;
 

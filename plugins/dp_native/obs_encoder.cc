@@ -23,15 +23,7 @@ std::vector<float> linspace_pm1(int n) {
 
 }  // namespace
 
-RgbEncoder::RgbEncoder(const ExpertConfig& cfg, const WeightLoader& wl, const std::string& name)
-    : height_(cfg.rgb.image_height),
-      width_(cfg.rgb.image_width),
-      crop_h_(cfg.rgb.crop_height),
-      crop_w_(cfg.rgb.crop_width),
-      num_kp_(cfg.rgb.num_kp),
-      feature_dim_(cfg.rgb.feature_dim) {
-  const auto& widths = cfg.rgb.backbone_widths;
-  const std::string bb = name + ".backbone";
+Backbone::Backbone(const std::vector<int>& widths, const WeightLoader& wl, const std::string& bb) {
   conv1_.load(wl, bb + ".conv1", 3, widths[0], 3, 2, 1);
   gn1_.load(wl, bb + ".gn1", widths[0], group_count(widths[0]));
   int cin = widths[0];
@@ -51,23 +43,11 @@ RgbEncoder::RgbEncoder(const ExpertConfig& cfg, const WeightLoader& wl, const st
     blocks_.push_back(std::move(b));
     cin = w;
   }
-  const auto kw = wl.get(name + ".pool.nets.weight", {num_kp_, cin, 1, 1});
-  kp_w_ = Eigen::Map<const Matrix>(kw.data(), cin, num_kp_);
-  const auto kb = wl.get(name + ".pool.nets.bias", {num_kp_});
-  kp_b_ = Eigen::Map<const Eigen::RowVectorXf>(kb.data(), num_kp_);
-  fc_.load(wl, name + ".fc", 2 * num_kp_, feature_dim_);
+  out_channels_ = cin;
 }
 
-void RgbEncoder::forward(const uint8_t* image, float* out) const {
-  const int top = (height_ - crop_h_) / 2, left = (width_ - crop_w_) / 2;
-  Matrix x(3, Eigen::Index(crop_h_) * crop_w_);
-  for (int r = 0; r < crop_h_; ++r)
-    for (int c = 0; c < crop_w_; ++c) {
-      const uint8_t* px = image + (size_t(top + r) * size_t(width_) + size_t(left + c)) * 3;
-      for (int ch = 0; ch < 3; ++ch) x(ch, r * crop_w_ + c) = float(px[ch]) / 255.0f;
-    }
+void Backbone::forward(Matrix x, int hh, int ww, Matrix* out, int* ho_out, int* wo_out) const {
   Matrix y, h, h2, sc, cols;
-  int hh = crop_h_, ww = crop_w_;
   conv1_.apply(x, hh, ww, &y, &cols);
   hh = conv1_.out_size(hh), ww = conv1_.out_size(ww);
   gn1_.apply(&y, hh * ww);
@@ -89,6 +69,43 @@ void RgbEncoder::forward(const uint8_t* image, float* out) const {
     }
     hh = ho, ww = wo;
   }
+  *out = std::move(x);
+  *ho_out = hh;
+  *wo_out = ww;
+}
+
+Matrix CropToFloat(const uint8_t* image, int height, int width, int crop_h, int crop_w) {
+  const int top = (height - crop_h) / 2, left = (width - crop_w) / 2;
+  Matrix x(3, Eigen::Index(crop_h) * crop_w);
+  for (int r = 0; r < crop_h; ++r)
+    for (int c = 0; c < crop_w; ++c) {
+      const uint8_t* px = image + (size_t(top + r) * size_t(width) + size_t(left + c)) * 3;
+      for (int ch = 0; ch < 3; ++ch) x(ch, r * crop_w + c) = float(px[ch]) / 255.0f;
+    }
+  return x;
+}
+
+RgbEncoder::RgbEncoder(const ExpertConfig& cfg, const WeightLoader& wl, const std::string& name)
+    : height_(cfg.rgb.image_height),
+      width_(cfg.rgb.image_width),
+      crop_h_(cfg.rgb.crop_height),
+      crop_w_(cfg.rgb.crop_width),
+      num_kp_(cfg.rgb.num_kp),
+      feature_dim_(cfg.rgb.feature_dim),
+      backbone_(cfg.rgb.backbone_widths, wl, name + ".backbone") {
+  const int cin = backbone_.out_channels();
+  const auto kw = wl.get(name + ".pool.nets.weight", {num_kp_, cin, 1, 1});
+  kp_w_ = Eigen::Map<const Matrix>(kw.data(), cin, num_kp_);
+  const auto kb = wl.get(name + ".pool.nets.bias", {num_kp_});
+  kp_b_ = Eigen::Map<const Eigen::RowVectorXf>(kb.data(), num_kp_);
+  fc_.load(wl, name + ".fc", 2 * num_kp_, feature_dim_);
+}
+
+void RgbEncoder::forward(const uint8_t* image, float* out) const {
+  Matrix x;
+  int hh = 0, ww = 0;
+  backbone_.forward(CropToFloat(image, height_, width_, crop_h_, crop_w_), crop_h_, crop_w_, &x,
+                    &hh, &ww);
   // SpatialSoftmax: logits [pixels, num_kp], softmax down each column.
   Matrix logits = x.transpose() * kp_w_;
   logits.rowwise() += kp_b_;

@@ -14,8 +14,31 @@
 
 namespace omnid::dp_native {
 
-// ResNet-style backbone with GroupNorm, SpatialSoftmax keypoints and a linear head, on the centre
-// crop of one u8 HWC image.
+// The GroupNorm ResNet (docs/training.md, "RGB encoder" steps 3-4): a 3x3 stride-2 stem, then one
+// basic block per width (the first stride 1, the others stride 2).
+class Backbone {
+ public:
+  Backbone(const std::vector<int>& widths, const WeightLoader& wl, const std::string& name);
+  int out_channels() const { return out_channels_; }
+  // x: [3, h * w] floats in [0, 1] (pixels row-major) -> y: [out_channels, ho * wo].
+  void forward(Matrix x, int h, int w, Matrix* y, int* ho, int* wo) const;
+
+ private:
+  struct Block {
+    Conv2d conv1, conv2, down;
+    GroupNorm gn1, gn2, down_gn;
+    bool has_down = false;
+  };
+  Conv2d conv1_;
+  GroupNorm gn1_;
+  std::vector<Block> blocks_;
+  int out_channels_ = 0;
+};
+
+// The centre crop of a u8 HWC image as [3, crop_h * crop_w] floats in [0, 1].
+Matrix CropToFloat(const uint8_t* image, int height, int width, int crop_h, int crop_w);
+
+// Backbone, SpatialSoftmax keypoints and a linear head, on the centre crop of one u8 HWC image.
 class RgbEncoder {
  public:
   RgbEncoder(const ExpertConfig& cfg, const WeightLoader& wl, const std::string& name);
@@ -24,15 +47,8 @@ class RgbEncoder {
   void forward(const uint8_t* image, float* out) const;
 
  private:
-  struct Block {
-    Conv2d conv1, conv2, down;
-    GroupNorm gn1, gn2, down_gn;
-    bool has_down = false;
-  };
   int height_, width_, crop_h_, crop_w_, num_kp_, feature_dim_;
-  Conv2d conv1_;
-  GroupNorm gn1_;
-  std::vector<Block> blocks_;
+  Backbone backbone_;
   Matrix kp_w_;  // [channels, num_kp]: the transposed 1x1 keypoint conv
   Eigen::RowVectorXf kp_b_;
   Linear fc_;

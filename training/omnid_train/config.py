@@ -10,7 +10,7 @@ MODALITIES = ("state", "rgb", "depth", "pointcloud", "bev")
 # Default cameras per modality: an RGB expert looks through the front and wrist cameras; a depth
 # expert unprojects the front camera; a point-cloud expert fuses the two static cameras.
 DEFAULT_CAMERAS = {"state": [], "rgb": ["front", "wrist"], "depth": ["front"],
-                   "pointcloud": ["front", "side"]}
+                   "pointcloud": ["front", "side"], "bev": ["front", "side", "wrist"]}
 
 
 @dataclass

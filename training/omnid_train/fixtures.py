@@ -38,6 +38,10 @@ def small_expert(modality: str, seed: int = 0) -> DiffusionPolicy:
     cfg.pointcloud.pointnet_channels = [16, 32]
     cfg.pointcloud.feature_dim = 16
     cfg.lowdim.mlp_sizes = [16, 16]
+    b = cfg.bev
+    b.backbone_widths, b.query_dim, b.value_dim, b.nx, b.ny = [8, 16], 16, 8, 6, 6
+    b.anchors, b.heads, b.points, b.blocks, b.ffn_dim = 2, 2, 2, 2, 16
+    b.self_attention, b.reduce_channels, b.feature_dim = True, [8], 16
     cfg.normalization = {"action": {"min": [-0.3, -0.3, 0.0, -1.0], "max": [0.3, 0.3, 0.4, 1.0]},
                          "proprio": {"min": [-0.3, -0.3, 0.0, -1.0], "max": [0.3, 0.3, 0.4, 1.0]},
                          "extra": {}}
@@ -51,6 +55,37 @@ def small_expert(modality: str, seed: int = 0) -> DiffusionPolicy:
     return model.eval()
 
 
+# omnid-sim's static cameras (docs/sim.md) and one above the workspace looking down, as the wrist.
+CAMERA_EYES = {"front": (0.72, 0.0, 0.52), "side": (0.05, -0.72, 0.52), "wrist": (0.02, 0.0, 0.45)}
+
+
+def look_at(eye, target=(0.0, 0.0, 0.06), up=(0.0, 0.0, 1.0)) -> torch.Tensor:
+    """4x4 world-from-camera in OpenCV axes (x right, y down, z forward) looking at `target`."""
+    eye, target, up = (torch.tensor(v, dtype=torch.float64) for v in (eye, target, up))
+    z = target - eye
+    z = z / z.norm()
+    x = torch.linalg.cross(z, up)
+    if x.norm() < 1e-6:  # looking straight down: any right vector
+        x = torch.tensor([0.0, -1.0, 0.0], dtype=torch.float64)
+    x = x / x.norm()
+    y = torch.linalg.cross(z, x)
+    m = torch.eye(4, dtype=torch.float64)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, z, eye
+    return m
+
+
+def camera_input(cam: str, height: int, width: int, batch: int, steps: int, g: torch.Generator) -> torch.Tensor:
+    """(B, T, 20) intrinsics (45 deg vertical fov) + extrinsics, each jittered by a few mm."""
+    f = (height / 2) / math.tan(math.radians(45) / 2)
+    out = torch.zeros(batch, steps, 20)
+    for b in range(batch):
+        for t in range(steps):
+            eye = torch.tensor(CAMERA_EYES.get(cam, (0.6, 0.3, 0.5))) + 0.01 * torch.randn(3, generator=g)
+            out[b, t, :4] = torch.tensor([f, f, (width - 1) / 2, (height - 1) / 2])
+            out[b, t, 4:] = look_at(tuple(eye.tolist())).reshape(16).to(torch.float32)
+    return out
+
+
 def reference_inputs(model: DiffusionPolicy, batch: int, seed: int = 0) -> dict:
     cfg = model.cfg
     g = torch.Generator().manual_seed(seed)
@@ -60,6 +95,8 @@ def reference_inputs(model: DiffusionPolicy, batch: int, seed: int = 0) -> dict:
         if spec["kind"] == "rgb":
             obs[spec["name"]] = torch.randint(0, 256, (batch, t, spec["height"], spec["width"], 3),
                                               generator=g, dtype=torch.uint8)
+        elif spec["kind"] == "camera":
+            obs[spec["name"]] = camera_input(spec["camera"], spec["height"], spec["width"], batch, t, g)
         elif spec["kind"] == "pointcloud":
             lo, hi = torch.tensor(spec["bounds_min"]), torch.tensor(spec["bounds_max"])
             obs[spec["name"]] = lo + (hi - lo) * torch.rand(batch, t, spec["num_points"], 3, generator=g)
@@ -98,7 +135,7 @@ def write_parity(expert_dir: str, out_dir: str, batch: int = 2, seed: int = 0) -
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True)
-    ap.add_argument("--modality", default="rgb", choices=["state", "rgb", "depth", "pointcloud"])
+    ap.add_argument("--modality", default="rgb", choices=["state", "rgb", "depth", "pointcloud", "bev"])
     ap.add_argument("--expert", default=None, help="an existing expert folder to use instead")
     ap.add_argument("--batch", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)

@@ -139,7 +139,9 @@ def _request(policy: str, observations: Iterable[Any], weights=None, profile=Non
         req.weights[k] = float(v)
     if sampler:
         req.sampler.CopyFrom(pb.Sampler(kind=sampler.get("kind", ""), steps=int(sampler.get("steps", 0)),
-                                        eta=float(sampler.get("eta", 0.0))))
+                                        eta=float(sampler.get("eta", 0.0)),
+                                        sigmas=[float(v) for v in sampler.get("sigmas", [])],
+                                        method=sampler.get("method", "")))
     if seed is not None:
         req.seed = int(seed)
     if composition not in _COMPOSITION:

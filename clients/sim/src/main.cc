@@ -30,6 +30,13 @@ using nlohmann::json;
 
 namespace {
 
+// A bad --sampler is a command-line error (exit 2), found before any episode runs.
+void CheckSampler(const std::string& text) {
+  omnid::v1::Sampler sampler;
+  std::string error;
+  if (!omnid::sim::ParseSampler(text, &sampler, &error)) throw std::invalid_argument(error);
+}
+
 // The first episode error, so that a broken renderer or source is not only a count.
 void ReportFirstError(const sim::RolloutSummary& s) {
   for (const auto& e : s.episodes) {
@@ -337,6 +344,7 @@ int Rollout(const Args& a) {
     server.profile = a.Get("profile");
     server.experiment = a.Get("experiment");
     server.sampler = a.Get("sampler");
+    CheckSampler(server.sampler);
     if (a.Has("image-encoding")) server.image_encoding = a.Get("image-encoding");
     if (server.policy.empty()) throw std::invalid_argument("--server needs --policy P");
     std::string error;
@@ -428,6 +436,7 @@ int Sweep(const Args& a) {
   server.target = a.Get("server");
   server.policy = a.Get("policy");
   server.sampler = a.Get("sampler");
+  CheckSampler(server.sampler);
   if (a.Has("image-encoding")) server.image_encoding = a.Get("image-encoding");
   if (server.target.empty() || server.policy.empty())
     throw std::invalid_argument("sweep needs --server HOST:PORT and --policy P");

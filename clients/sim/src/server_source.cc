@@ -48,6 +48,46 @@ bool ParseWeights(const std::string& text, std::map<std::string, double>* weight
   return true;
 }
 
+bool ParseSampler(const std::string& text, v1::Sampler* out, std::string* error) {
+  out->Clear();
+  if (text.empty()) return true;
+  std::stringstream in(text);
+  std::string item;
+  std::getline(in, item, ':');
+  if (item.empty()) {
+    *error = "--sampler: expected KIND[:STEPS][:METHOD][:SIGMAS], got '" + text + "'";
+    return false;
+  }
+  out->set_kind(item);
+  while (std::getline(in, item, ':')) {
+    if (item == "euler" || item == "heun") {
+      out->set_method(item);
+      continue;
+    }
+    try {
+      size_t used = 0;
+      if (item.find_first_of(",.") == std::string::npos) {
+        const unsigned long steps = std::stoul(item, &used);
+        if (used != item.size() || steps == 0 || steps > 100000) throw std::invalid_argument(item);
+        out->set_steps(uint32_t(steps));
+        continue;
+      }
+      std::stringstream ls(item);
+      std::string v;
+      while (std::getline(ls, v, ',')) {
+        const float sigma = std::stof(v, &used);
+        if (used != v.size() || !std::isfinite(sigma)) throw std::invalid_argument(v);
+        out->add_sigmas(sigma);
+      }
+    } catch (const std::exception&) {
+      *error = "--sampler: '" + item + "' in '" + text +
+               "' is not a step count, euler/heun or a list of noise levels";
+      return false;
+    }
+  }
+  return true;
+}
+
 namespace {
 
 std::string PngOf(const cv::Mat& m) {
@@ -128,10 +168,9 @@ class ServerSource final : public ActionSource {
     req.set_experiment(options_.experiment);
     for (const auto& [name, w] : options_.weights) (*req.mutable_weights())[name] = float(w);
     if (!options_.sampler.empty()) {
-      const auto colon = options_.sampler.find(':');
-      req.mutable_sampler()->set_kind(options_.sampler.substr(0, colon));
-      if (colon != std::string::npos)
-        req.mutable_sampler()->set_steps(uint32_t(std::stoul(options_.sampler.substr(colon + 1))));
+      std::string error;
+      if (!ParseSampler(options_.sampler, req.mutable_sampler(), &error))
+        throw ActionSourceError(error);
     }
     // Only frames the server has not seen: its session holds the rest of the history.
     int newest = -1;

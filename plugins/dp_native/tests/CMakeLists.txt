@@ -8,3 +8,7 @@ omnid_add_parity_tests(omnid_dp_native_parity_tests PLUGIN dp_native SOURCE dp_n
                        PREFIX dp_native_parity. ENVIRONMENT OMNID_DP_NATIVE_ISA=baseline)
 add_test(NAME dp_native_parity.IsaDispatch.WithoutOverride
          COMMAND omnid_dp_native_parity_tests --gtest_filter=IsaDispatch.*)
+# The BEV projection and sampling tests call the encoder's functions directly.
+target_sources(omnid_dp_native_parity_tests PRIVATE ../bev_encoder.cc ../obs_encoder.cc ../layers.cc
+                                                    ../weight_loader.cc ../expert_config.cc)
+target_link_libraries(omnid_dp_native_parity_tests PRIVATE Eigen3::Eigen)

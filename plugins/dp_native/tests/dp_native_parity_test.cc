@@ -13,6 +13,7 @@
 #include <tuple>
 #include <vector>
 
+#include "bev_encoder.h"
 #include "isa_dispatch.h"
 #include "omnid_plugin.hpp"
 #include "omnid_safetensors.hpp"
@@ -255,7 +256,8 @@ INSTANTIATE_TEST_SUITE_P(
     ::testing::Combine(::testing::Values("state", "rgb", "depth", "pointcloud", "rgb_nonsquare",
                                          "state_extra", "state_dp_prefix", "state_default_size",
                                          "rgb_default_size", "pointcloud_default_size",
-                                         "pointcloud_edm", "rgb_consistency", "state_flow"),
+                                         "pointcloud_edm", "rgb_consistency", "state_flow", "bev",
+                                         "bev_default_size"),
                        ::testing::Values("front", "x86-64-v3")),
     [](const ::testing::TestParamInfo<std::tuple<std::string, std::string>>& p) {
       std::string v = std::get<1>(p.param) == "front" ? "served" : "x86_64_v3";
@@ -264,6 +266,79 @@ INSTANTIATE_TEST_SUITE_P(
 
 // Without OMNID_DP_NATIVE_ISA the library the server loads hands out the x86-64-v3 build's table
 // on a CPU that runs it (CTest runs this once without the variable).
+// The BEV projection and sampling convention on a hand-computed case: a camera at the origin
+// looking along +z (identity world-from-camera), fx = fy = 10, cx = cy = 4.5 on a 10 x 10 image.
+TEST(BevProjection, APointOnTheAxisLandsOnThePrincipalPointNormalized) {
+  float cam[20] = {10, 10, 4.5f, 4.5f};
+  for (int i = 0; i < 4; ++i) cam[4 + i * 5] = 1;
+  const dp_native::Projection p = dp_native::ProjectPoint(cam, {0.0f, 0.0f, 1.0f}, 10, 10);
+  EXPECT_TRUE(p.valid);
+  EXPECT_FLOAT_EQ(p.u, 0.5f);  // pixel 4.5 has its centre at u_n = (4.5 + 0.5) / 10
+  EXPECT_FLOAT_EQ(p.v, 0.5f);
+  // x = 0.2 at depth 1 is 2 pixels right of the principal point.
+  EXPECT_FLOAT_EQ(dp_native::ProjectPoint(cam, {0.2f, 0.0f, 1.0f}, 10, 10).u, 0.7f);
+  EXPECT_FALSE(dp_native::ProjectPoint(cam, {0.0f, 0.0f, -1.0f}, 10, 10).valid)
+      << "behind the camera";
+  EXPECT_FALSE(dp_native::ProjectPoint(cam, {1.0f, 0.0f, 1.0f}, 10, 10).valid)
+      << "outside the image";
+}
+
+TEST(BevProjection, APixelCentreReadsExactlyThatPixelAndOutsideReadsZero) {
+  // A 2-channel 4 x 5 map whose pixel (row r, column c) holds (10 r + c, -1).
+  const int h = 4, w = 5;
+  dp_native::Matrix map(2, h * w);
+  for (int r = 0; r < h; ++r)
+    for (int c = 0; c < w; ++c) {
+      map(0, r * w + c) = float(10 * r + c);
+      map(1, r * w + c) = -1.0f;
+    }
+  auto at = [&](float u, float v) {
+    float out[2] = {0, 0};
+    dp_native::BilinearAccumulate(map, h, w, 0, 2, u, v, 1.0f, out);
+    return std::vector<float>{out[0], out[1]};
+  };
+  // The centre of pixel (2, 3) is at u_n = (3 + 0.5) / 5, v_n = (2 + 0.5) / 4.
+  EXPECT_EQ(at(3.5f / 5, 2.5f / 4), (std::vector<float>{23.0f, -1.0f}));
+  // Halfway between columns 1 and 2 of row 0.
+  EXPECT_FLOAT_EQ(at(2.0f / 5, 0.5f / 4)[0], 1.5f);
+  // Zero padding: far outside reads nothing; half a pixel past the edge reads half the edge pixel.
+  EXPECT_EQ(at(3.0f, 3.0f), (std::vector<float>{0.0f, 0.0f}));
+  EXPECT_FLOAT_EQ(at(1.0f, 0.5f / 4)[0], 0.5f * 4.0f);
+}
+
+// A view that sees none of the anchors contributes nothing: with the wrist camera turned away,
+// its image can be anything.
+TEST(BevProjection, AViewThatSeesNoAnchorDoesNotChangeTheCondition) {
+  if (!HaveFixture("bev")) GTEST_SKIP() << "no fixtures";
+  auto lib = OpenPlugin();
+  ASSERT_TRUE(lib);
+  std::unique_ptr<Expert> expert;
+  ASSERT_TRUE(Expert::Create("b", lib, (FixtureDir("bev") / "expert.yaml").string(), &expert).ok());
+  const ExpertSpec& spec = expert->spec();
+  const SafetensorsFile ref =
+      SafetensorsFile::Read((FixtureDir("bev") / "parity.safetensors").string());
+  Inputs in;
+  MakeInputs(ref, spec, 1, &in);
+  size_t wrist_rgb = 0, wrist_cam = 0;
+  for (size_t i = 0; i < spec.inputs.size(); ++i) {
+    if (spec.inputs[i].name == "wrist_rgb") wrist_rgb = i;
+    if (spec.inputs[i].name == "wrist_camera") wrist_cam = i;
+  }
+  ASSERT_GT(wrist_cam, 0u);
+  // Turn the wrist camera around (flip its z and x axes): everything is now behind it.
+  auto& cam = in.floats[wrist_cam];
+  for (size_t s = 0; s < cam.size() / 20; ++s)
+    for (int r = 0; r < 3; ++r) {
+      cam[s * 20 + 4 + size_t(r) * 4 + 0] *= -1;
+      cam[s * 20 + 4 + size_t(r) * 4 + 2] *= -1;
+    }
+  std::vector<float> a(size_t(spec.cond_dim)), b(size_t(spec.cond_dim));
+  ASSERT_TRUE(expert->Encode(in.batch, a.data()).ok());
+  for (auto& px : in.bytes[wrist_rgb]) px = uint8_t(255 - px);
+  ASSERT_TRUE(expert->Encode(in.batch, b.data()).ok());
+  EXPECT_EQ(a, b);
+}
+
 TEST(IsaDispatch, TheServedLibraryPicksTheBuildForTheCpu) {
   auto lib = OpenPlugin();
   ASSERT_TRUE(lib);

@@ -3,7 +3,7 @@
     PYTHONPATH=training python3 plugins/dp_native/tests/make_parity_fixtures.py --out DIR
 
 DIR/<case>/ gets expert.yaml, weights.safetensors and parity.safetensors (omnid_train.fixtures'
-format). Cases: the four modalities as omnid_train.fixtures builds them, an RGB expert with a
+format). Cases: the five modalities (bev with BEV self-attention) as omnid_train.fixtures builds them, an RGB expert with a
 non-square image and crop, a state expert that also reads an extra key, state / rgb / pointcloud
 experts with omnid_train's default (training) sizes, one expert of each few-step family (edm,
 consistency, flow), the state expert with its
@@ -75,11 +75,11 @@ def main():
     a = ap.parse_args()
     torch.set_num_threads(1)
     os.makedirs(a.out, exist_ok=True)
-    for m in ["state", "rgb", "depth", "pointcloud"]:
+    for m in ["state", "rgb", "depth", "pointcloud", "bev"]:
         write_case(a.out, m, fixtures.small_expert(m, seed=3), batch=3)
     write_case(a.out, "rgb_nonsquare", variant("rgb", 4, nonsquare), batch=2)
     write_case(a.out, "state_extra", variant("state", 5, with_extra), batch=3)
-    for i, m in enumerate(["state", "rgb", "pointcloud"]):
+    for i, m in enumerate(["state", "rgb", "pointcloud", "bev"]):
         write_case(a.out, f"{m}_default_size", default_size(m, 10 + i), batch=2)
     # The few-step families: D(x, sigma) (edm, consistency) and the velocity (flow).
     for name, m, fam, seed in [("pointcloud_edm", "pointcloud", "edm", 20), ("rgb_consistency", "rgb", "consistency", 21),

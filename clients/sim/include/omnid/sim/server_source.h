@@ -42,9 +42,10 @@ struct ServerSourceOptions {
   std::string profile;                 ///< named weight profile (empty: none)
   std::string robot_id = "omnid-sim";  ///< per worker: robot_id + "-" + worker index
   std::string experiment;              ///< join this A/B experiment (empty: none)
-  std::string sampler;                 ///< "ddim:10", "ddpm" (empty: the policy's)
-  std::string image_encoding = "raw";  ///< "raw" or "png" for RGB and depth
-  double timeout_s = 30;               ///< per-request deadline
+  std::string
+      sampler;  ///< "ddim:10", "ddpm", "consistency:80,2,0.5", "flow:3:heun" (empty: the policy's)
+  std::string image_encoding = "raw";      ///< "raw" or "png" for RGB and depth
+  double timeout_s = 30;                   ///< per-request deadline
   std::shared_ptr<EpisodeArmLog> arm_log;  ///< when set, each episode's robot and arm go here
 };
 
@@ -62,6 +63,11 @@ struct ServerPolicyFacts {
 /// One simulator view as a request's CameraView: RGB and/or depth (raw, or PNG and 16-bit PNG
 /// millimetres when `png`), intrinsics and world-from-camera extrinsics.
 void FillObservationView(const CameraView& v, bool png, bool rgb, bool depth, v1::CameraView* out);
+
+/// Parses a --sampler value "KIND[:STEPS][:METHOD][:SIGMAS]" into a request's Sampler: KIND as
+/// the server names it, STEPS an integer, METHOD euler or heun, SIGMAS comma-separated noise levels
+/// (consistency), in any order after the kind. Empty text leaves the policy's sampler.
+bool ParseSampler(const std::string& text, v1::Sampler* out, std::string* error);
 
 /// Parses "name=w,name=w" (weights must be finite numbers, names unique). Empty text gives {}.
 bool ParseWeights(const std::string& text, std::map<std::string, double>* weights,
