@@ -3,7 +3,8 @@
 # "Few-step experts"): for each camera expert, an EDM teacher warm-started from it, a consistency
 # student distilled from that teacher, and a rectified-flow expert warm-started from it. Every run
 # keeps the parent's observation encoder frozen (the students see the parent's features) and trains
-# the U-Net. Resumable: rerun after an interruption and each run continues from
+# the U-Net (steps sized so that all six train in one working day on the 2-core machine beside the
+# BEV experts; the loss curves in config/models/<expert>/loss.png show where each stopped). Resumable: rerun after an interruption and each run continues from
 # runs/train/<expert>/checkpoint.pt; finished runs are skipped.
 #
 #   scripts/train-fewstep.sh                       # everything
@@ -20,11 +21,11 @@ data="$runs/data/lift.hdf5"
 # name          objective    source (init / teacher)   steps
 experts=(
   "lift_pc_edm    edm          config/models/lift_pc       3000"
-  "lift_rgb_edm   edm          config/models/lift_rgb      3000"
-  "lift_pc_cm     consistency  config/models/lift_pc_edm   3000"
-  "lift_rgb_cm    consistency  config/models/lift_rgb_edm  3000"
-  "lift_pc_flow   flow         config/models/lift_pc       3000"
-  "lift_rgb_flow  flow         config/models/lift_rgb      3000"
+  "lift_rgb_edm   edm          config/models/lift_rgb      2000"
+  "lift_pc_cm     consistency  config/models/lift_pc_edm   2000"
+  "lift_rgb_cm    consistency  config/models/lift_rgb_edm  2000"
+  "lift_pc_flow   flow         config/models/lift_pc       1500"
+  "lift_rgb_flow  flow         config/models/lift_rgb      1500"
 )
 
 wanted=("$@")

@@ -2,7 +2,7 @@
 # gRPC server; see bench/omnid_bench/README.md and docs/performance.md.
 if(TARGET omnid_sim)
   add_executable(omnid-bench omnid_bench.cc)
-  target_link_libraries(omnid-bench PRIVATE omnid_sim omnid_client nlohmann_json::nlohmann_json)
+  target_link_libraries(omnid-bench PRIVATE omnid_sim omnid_client nlohmann_json::nlohmann_json CLI11::CLI11)
   # The bench finds bench/torch_policy_server.py, plot_bench.py and training/ in the source tree.
   target_compile_definitions(omnid-bench PRIVATE OMNID_BENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   omnid_warnings(omnid-bench)

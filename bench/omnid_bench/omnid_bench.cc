@@ -39,6 +39,7 @@
 #include <thread>
 #include <vector>
 
+#include "cli.h"
 #include "omnid/sim/env.h"
 #include "omnid/sim/server_source.h"
 #include "omnid/v1/policy.pb.h"
@@ -56,43 +57,6 @@ namespace client = omnid::client;
 #ifndef OMNID_BENCH_SOURCE_DIR
 #define OMNID_BENCH_SOURCE_DIR "."
 #endif
-
-void Usage() {
-  std::cerr
-      << "usage: omnid-bench --config SERVER_YAML [options]\n"
-         "  --policy NAME         policy to drive (default: the first the server lists)\n"
-         "  --robots LIST         robot counts, comma-separated (default 1,4,16,64)\n"
-         "  --duration S          measured seconds per (system, encoding, R) point (default 10)\n"
-         "  --warmup S            unmeasured seconds before each point (default 1)\n"
-         "  --systems LIST        of omnid,nobatch,torch (default all three)\n"
-         "  --encodings LIST      of raw,png (default raw,png)\n"
-         "  --sampler KIND:STEPS  e.g. ddim:10, ddpm:100 (default: the policy's)\n"
-         "  --mode stream|unary   one StreamPredict session per robot (default) or unary calls\n"
-         "  --period S            paced robots: each sends at most one request per S seconds (e.g. "
-         "the\n"
-         "                        chunk's n_action_steps x dt), starts staggered over one period;\n"
-         "                        0 = back to back, closed loop at full speed (default)\n"
-         "  --seeds N             lift episodes rendered, cycled (default 4)\n"
-         "  --frames N            frames per episode (default 8)\n"
-         "  --max-batch N         passed to omnid-server\n"
-         "  --json FILE           also write the JSON here\n"
-         "  --plot FILE.png       throughput and p99 latency against R (matplotlib via --python)\n"
-         "  --server-bin PATH     omnid-server (default: beside this binary)\n"
-         "  --torch-server PATH   bench/torch_policy_server.py (default: from the source tree)\n"
-         "  --python PATH         interpreter for the PyTorch server and the plot "
-         "(/usr/bin/python3)\n"
-         "  --pythonpath P        PYTHONPATH for it (default SRC/training:BUILD/python)\n"
-         "  --torch-threads N     torch.set_num_threads in the PyTorch server (default 2)\n";
-}
-
-std::vector<std::string> Split(const std::string& s, char sep = ',') {
-  std::vector<std::string> out;
-  std::stringstream in(s);
-  std::string item;
-  while (std::getline(in, item, sep))
-    if (!item.empty()) out.push_back(item);
-  return out;
-}
 
 std::string ExeDir() {
   std::error_code ec;
@@ -346,6 +310,7 @@ bool MakeFrames(const v1::PolicyDescription& d, int seeds, int frames, FrameSet*
 
 struct PointResult {
   int64_t chunks = 0, errors = 0;
+  int64_t misses = 0;  // paced: chunks later than their deadline, and DEADLINE_EXCEEDED calls
   double wall_s = 0;
   std::vector<double> latency_ms;
   std::string first_error;
@@ -356,6 +321,7 @@ struct RunSpec {
   const std::vector<v1::Observation>* frames = nullptr;
   int robots = 1, n_obs_steps = 2;
   double warmup_s = 1, duration_s = 10, period_s = 0;
+  double deadline_s = 0;  // paced: a chunk must arrive within this (0: no deadline)
 };
 
 PointResult RunPoint(const RunSpec& spec) {
@@ -386,12 +352,9 @@ PointResult RunPoint(const RunSpec& spec) {
         req.set_robot_id("bench-" + std::to_string(r));
         req.set_episode_id("bench-" + std::to_string(r) + "-0");
         req.set_seed(uint64_t(r) * 1000003ull + n);
-        if (!spec.sampler.empty()) {
-          const auto colon = spec.sampler.find(':');
-          req.mutable_sampler()->set_kind(spec.sampler.substr(0, colon));
-          if (colon != std::string::npos)
-            req.mutable_sampler()->set_steps(uint32_t(std::stoul(spec.sampler.substr(colon + 1))));
-        }
+        std::string sampler_error;
+        if (!spec.sampler.empty())
+          sim::ParseSampler(spec.sampler, req.mutable_sampler(), &sampler_error);
         const bool stream = spec.mode == "stream";
         const int send = (!stream || fresh) ? spec.n_obs_steps : 1;
         for (int k = send - 1; k >= 0; --k)
@@ -403,17 +366,22 @@ PointResult RunPoint(const RunSpec& spec) {
           if (!session) session = client.OpenSession();
           s = session->Predict(req, &resp);
         } else {
-          s = client.Predict(req, &resp, 30.0);
+          s = client.Predict(req, &resp, spec.deadline_s > 0 ? spec.deadline_s : 30.0);
         }
         const auto t1 = Clock::now();
         // A chunk counts when it arrives inside the measured window (so a system slower than the
         // window still gets a throughput); its latency is the whole call's.
         const bool measured = t1 >= t_measure && t1 <= t_end;
+        const double ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
+        if (measured && spec.deadline_s > 0 &&
+            ((s.ok() && ms > spec.deadline_s * 1000) ||
+             s.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED))
+          ++mine.misses;
         if (s.ok()) {
           fresh = false;
           if (measured) {
             ++mine.chunks;
-            mine.latency_ms.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
+            mine.latency_ms.push_back(ms);
           }
         } else {
           ++mine.errors;
@@ -437,6 +405,7 @@ PointResult RunPoint(const RunSpec& spec) {
       std::lock_guard<std::mutex> lock(mu);
       total.chunks += mine.chunks;
       total.errors += mine.errors;
+      total.misses += mine.misses;
       total.latency_ms.insert(total.latency_ms.end(), mine.latency_ms.begin(),
                               mine.latency_ms.end());
       if (total.first_error.empty()) total.first_error = mine.first_error;
@@ -479,67 +448,51 @@ int main(int argc, char** argv) {
                                        torch_server, python = "/usr/bin/python3", pythonpath;
   std::vector<int> robots = {1, 4, 16, 64};
   std::vector<std::string> systems = {"omnid", "nobatch", "torch"}, encodings = {"raw", "png"};
-  double duration = 10, warmup = 1, period = 0;
+  double duration = 10, warmup = 1, period = 0, rate_hz = 10;
   int seeds = 4, frames = 8, max_batch = 0, torch_threads = 2;
+  bool paced = false;
+  CLI::App app{
+      "omnid-bench: many simulated robots against one host, closed loop, with real camera frames"};
+  app.add_option("--config", config, "the server.yaml to serve")->required();
+  app.add_option("--policy", policy, "policy to drive (default: the first the server lists)");
+  app.add_option("--robots", robots, "robot counts (default 1,4,16,64)")->delimiter(',');
+  app.add_option("--duration", duration,
+                 "measured seconds per (system, encoding, R) point (default 10)");
+  app.add_option("--warmup", warmup, "unmeasured seconds before each point (default 1)");
+  app.add_option("--systems", systems, "of omnid,nobatch,torch (default all three)")
+      ->delimiter(',');
+  app.add_option("--encodings", encodings, "of raw,png (default raw,png)")->delimiter(',');
+  app.add_option("--sampler", sampler,
+                 "KIND[:STEPS][:euler|heun][:SIGMAS], e.g. ddim:10 (default: the policy's)");
+  app.add_option("--mode", mode, "stream (one StreamPredict session per robot, default) or unary");
+  app.add_flag(
+      "--paced", paced,
+      "paced robots: each requests a chunk every n_action_steps / rate seconds, with that as "
+      "its deadline; reports deadline misses");
+  app.add_option("--rate-hz", rate_hz, "control rate of paced robots (default 10)");
+  app.add_option(
+      "--period", period,
+      "paced robots with this period in seconds instead (0 = back to back, closed loop)");
+  app.add_option("--seeds", seeds, "lift episodes rendered, cycled (default 4)");
+  app.add_option("--frames", frames, "frames per episode (default 8)");
+  app.add_option("--max-batch", max_batch, "passed to omnid-server");
+  app.add_option("--json", json_path, "also write the JSON here");
+  app.add_option("--plot", plot_path, "FILE.png: throughput and p99 latency against R");
+  app.add_option("--server-bin", server_bin, "omnid-server (default: beside this binary)");
+  app.add_option("--torch-server", torch_server,
+                 "bench/torch_policy_server.py (default: from the source tree)");
+  app.add_option("--python", python,
+                 "interpreter for the PyTorch server and the plot (/usr/bin/python3)");
+  app.add_option("--pythonpath", pythonpath,
+                 "PYTHONPATH for it (default SRC/training:BUILD/python)");
+  app.add_option("--torch-threads", torch_threads,
+                 "torch.set_num_threads in the PyTorch server (default 2)");
   try {
-    for (int i = 1; i < argc; ++i) {
-      const std::string a = argv[i];
-      auto value = [&]() -> std::string {
-        if (i + 1 >= argc) throw std::invalid_argument(a + " needs a value");
-        return argv[++i];
-      };
-      if (a == "--config")
-        config = value();
-      else if (a == "--policy")
-        policy = value();
-      else if (a == "--robots") {
-        robots.clear();
-        for (const auto& r : Split(value())) robots.push_back(std::stoi(r));
-      } else if (a == "--duration")
-        duration = std::stod(value());
-      else if (a == "--warmup")
-        warmup = std::stod(value());
-      else if (a == "--period")
-        period = std::stod(value());
-      else if (a == "--systems")
-        systems = Split(value());
-      else if (a == "--encodings")
-        encodings = Split(value());
-      else if (a == "--sampler")
-        sampler = value();
-      else if (a == "--mode")
-        mode = value();
-      else if (a == "--seeds")
-        seeds = std::stoi(value());
-      else if (a == "--frames")
-        frames = std::stoi(value());
-      else if (a == "--max-batch")
-        max_batch = std::stoi(value());
-      else if (a == "--json")
-        json_path = value();
-      else if (a == "--plot")
-        plot_path = value();
-      else if (a == "--server-bin")
-        server_bin = value();
-      else if (a == "--torch-server")
-        torch_server = value();
-      else if (a == "--python")
-        python = value();
-      else if (a == "--pythonpath")
-        pythonpath = value();
-      else if (a == "--torch-threads")
-        torch_threads = std::stoi(value());
-      else if (a == "--help" || a == "-h")
-        return Usage(), 0;
-      else
-        throw std::invalid_argument("unknown argument '" + a + "'");
-    }
-  } catch (const std::exception& e) {
-    std::cerr << "omnid-bench: " << e.what() << "\n";
-    Usage();
-    return 2;
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return omnid::cli::Exit(app, e, "omnid-bench");
   }
-  if (config.empty()) return Usage(), 2;
+  if (paced && !(rate_hz > 0)) return std::cerr << "omnid-bench: --rate-hz must be positive\n", 2;
   for (const auto& s : systems)
     if (s != "omnid" && s != "nobatch" && s != "torch")
       return std::cerr << "omnid-bench: unknown system " << s << "\n", 2;
@@ -569,6 +522,8 @@ int main(int argc, char** argv) {
   out["config"] = config;
   out["mode"] = mode;
   out["period_s"] = period;
+  out["paced"] = paced;
+  out["rate_hz"] = paced ? rate_hz : 0.0;
   out["torch_threads"] = torch_threads;
   out["duration_s"] = duration;
   out["warmup_s"] = warmup;
@@ -670,6 +625,10 @@ int main(int argc, char** argv) {
         spec.warmup_s = warmup;
         spec.duration_s = duration;
         spec.period_s = period;
+        if (paced) {  // a chunk every n_action_steps / rate seconds, due before the next one
+          spec.period_s = double(std::max<uint32_t>(1, desc.n_action_steps())) / rate_hz;
+          spec.deadline_s = spec.period_s;
+        }
         // Deltas over the measured window only: sampled when warm-up ends and when it stops.
         Scrape before, after;
         double cpu0 = 0, cpu1 = 0, self0 = 0, self1 = 0;
@@ -700,6 +659,10 @@ int main(int argc, char** argv) {
         res["robots"] = r;
         res["chunks"] = pr.chunks;
         res["errors"] = pr.errors;
+        if (spec.deadline_s > 0) {
+          res["deadline_s"] = spec.deadline_s;
+          res["deadline_misses"] = pr.misses;
+        }
         if (!pr.first_error.empty()) res["first_error"] = pr.first_error;
         res["chunks_per_s"] = double(pr.chunks) / duration;
         res["latency_ms"] = {{"p50", Num(Percentile(pr.latency_ms, 0.50))},

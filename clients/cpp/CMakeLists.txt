@@ -5,5 +5,5 @@ target_link_libraries(omnid_client PUBLIC omnid_proto omnid_health_proto gRPC::g
 omnid_warnings(omnid_client)
 
 add_executable(omnid-cli omnid_cli.cc)
-target_link_libraries(omnid-cli PRIVATE omnid_client nlohmann_json::nlohmann_json)
+target_link_libraries(omnid-cli PRIVATE omnid_client nlohmann_json::nlohmann_json CLI11::CLI11)
 omnid_warnings(omnid-cli)

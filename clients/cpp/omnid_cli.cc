@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "cli.h"
 #include "observation_json.h"
 #include "policy_client.h"
 
@@ -20,28 +21,6 @@ namespace {
 
 using omnid::client::PolicyClient;
 namespace v1 = omnid::v1;
-
-const char* kUsage = R"(usage: omnid-cli [--server HOST:PORT] [--timeout S] COMMAND ...
-commands:
-  health                       the server's health status
-  list                         the policies it serves
-  describe POLICY              experts, inputs, defaults and sampler of a policy
-  predict POLICY [options]     one action chunk
-      --obs FILE.json          observations (see clients/cpp/observation_json.h)
-      --proprio v1,v2,...      proprioception for a single observation
-      --image CAM=FILE         an RGB image (PNG/JPEG) for camera CAM
-      --depth CAM=FILE         a 16-bit PNG depth image (mm) for camera CAM
-      --intrinsics CAM=fx,fy,cx,cy
-      --weights a=0.3,b=0.7    per-expert weights
-      --profile NAME           a named weight profile
-      --sampler KIND[:STEPS]   ddpm or ddim, e.g. ddim:10
-      --composition MODE       convex, linear or l2
-      --seed N                 seed (same request + seed = same chunk)
-      --experiment NAME        join an A/B experiment
-      --robot ID --episode ID
-      --repeat N               send N times and print latency percentiles
-  experiment NAME              an experiment's per-arm report
-)";
 
 int Fail(const std::string& what, const grpc::Status& s) {
   std::cerr << "omnid-cli: " << what << " failed: " << s.error_code() << " " << s.error_message()
@@ -83,99 +62,108 @@ double Percentile(std::vector<double> v, double q) {
   return v[i];
 }
 
-int Predict(PolicyClient& client, const std::string& policy, const std::vector<std::string>& args) {
-  v1::PredictRequest req;
-  req.set_policy(policy);
-  v1::Observation single;
-  bool have_single = false;
+struct PredictArgs {
+  std::string policy, obs, proprio, weights, profile, sampler, composition, experiment, robot,
+      episode;
+  std::vector<std::string> images, depths, intrinsics;
+  uint64_t seed = 0;
+  bool has_seed = false;
   int repeat = 1;
-  for (size_t i = 0; i < args.size(); ++i) {
-    const std::string& a = args[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= args.size()) {
-        std::cerr << "omnid-cli: " << a << " needs a value\n";
-        std::exit(2);
-      }
-      return args[++i];
-    };
-    if (a == "--obs") {
-      const std::string path = value();
-      std::ifstream f(path);
-      if (!f) {
-        std::cerr << "omnid-cli: cannot read " << path << "\n";
-        return 2;
-      }
-      std::stringstream ss;
-      ss << f.rdbuf();
-      const std::string base = std::filesystem::path(path).parent_path().string();
-      if (auto e = omnid::client::ObservationsFromJson(ss.str(), base, &req); !e.empty()) {
-        std::cerr << "omnid-cli: " << path << ": " << e << "\n";
-        return 2;
-      }
-    } else if (a == "--proprio") {
-      for (const auto& v : Split(value(), ',')) single.add_proprio(std::stof(v));
-      have_single = true;
-    } else if (a == "--image" || a == "--depth") {
-      const bool depth = a == "--depth";
-      auto [cam, file] = KeyValue(value(), a);
-      auto& view = (*single.mutable_views())[cam];
+};
+
+// Builds the request from the options; returns an exit status on a bad option (2), or -1.
+int BuildRequest(const PredictArgs& a, v1::PredictRequest* req, v1::Observation* single,
+                 bool* have_single) {
+  req->set_policy(a.policy);
+  if (!a.obs.empty()) {
+    std::ifstream f(a.obs);
+    if (!f) {
+      std::cerr << "omnid-cli: cannot read " << a.obs << "\n";
+      return 2;
+    }
+    std::stringstream ss;
+    ss << f.rdbuf();
+    const std::string base = std::filesystem::path(a.obs).parent_path().string();
+    if (auto e = omnid::client::ObservationsFromJson(ss.str(), base, req); !e.empty()) {
+      std::cerr << "omnid-cli: " << a.obs << ": " << e << "\n";
+      return 2;
+    }
+  }
+  if (!a.proprio.empty()) {
+    for (const auto& v : Split(a.proprio, ',')) single->add_proprio(std::stof(v));
+    *have_single = true;
+  }
+  for (const bool depth : {false, true}) {
+    for (const std::string& spec : depth ? a.depths : a.images) {
+      auto [cam, file] = KeyValue(spec, depth ? "--depth" : "--image");
+      auto& view = (*single->mutable_views())[cam];
       const std::string e = depth ? omnid::client::DepthFromFile(file, view.mutable_depth())
                                   : omnid::client::ImageFromFile(file, view.mutable_rgb());
       if (!e.empty()) {
         std::cerr << "omnid-cli: " << e << "\n";
         return 2;
       }
-      have_single = true;
-    } else if (a == "--intrinsics") {
-      auto [cam, vals] = KeyValue(value(), a);
-      const auto k = Split(vals, ',');
-      if (k.size() != 4) {
-        std::cerr << "omnid-cli: --intrinsics expects CAM=fx,fy,cx,cy\n";
-        return 2;
-      }
-      auto* in = (*single.mutable_views())[cam].mutable_intrinsics();
-      in->set_fx(std::stof(k[0]));
-      in->set_fy(std::stof(k[1]));
-      in->set_cx(std::stof(k[2]));
-      in->set_cy(std::stof(k[3]));
-    } else if (a == "--weights") {
-      for (const auto& kv : Split(value(), ',')) {
-        auto [name, w] = KeyValue(kv, "--weights");
-        (*req.mutable_weights())[name] = std::stof(w);
-      }
-    } else if (a == "--profile") {
-      req.set_profile(value());
-    } else if (a == "--sampler") {
-      const auto parts = Split(value(), ':');
-      req.mutable_sampler()->set_kind(parts[0]);
-      if (parts.size() > 1) req.mutable_sampler()->set_steps(uint32_t(std::stoul(parts[1])));
-    } else if (a == "--composition") {
-      const std::string m = value();
-      v1::CompositionMode mode;
-      if (!v1::CompositionMode_Parse("COMPOSITION_MODE_" + std::string(m == "l2"       ? "L2"
-                                                                       : m == "linear" ? "LINEAR"
-                                                                       : m == "convex" ? "CONVEX"
-                                                                                       : m),
-                                     &mode)) {
-        std::cerr << "omnid-cli: --composition expects convex, linear or l2\n";
-        return 2;
-      }
-      req.set_composition(mode);
-    } else if (a == "--seed") {
-      req.set_seed(std::stoull(value()));
-    } else if (a == "--experiment") {
-      req.set_experiment(value());
-    } else if (a == "--robot") {
-      req.set_robot_id(value());
-    } else if (a == "--episode") {
-      req.set_episode_id(value());
-    } else if (a == "--repeat") {
-      repeat = std::max(1, std::stoi(value()));
-    } else {
-      std::cerr << "omnid-cli: unknown predict option '" << a << "'\n" << kUsage;
-      return 2;
+      *have_single = true;
     }
   }
+  for (const std::string& spec : a.intrinsics) {
+    auto [cam, vals] = KeyValue(spec, "--intrinsics");
+    const auto k = Split(vals, ',');
+    if (k.size() != 4) {
+      std::cerr << "omnid-cli: --intrinsics expects CAM=fx,fy,cx,cy\n";
+      return 2;
+    }
+    auto* in = (*single->mutable_views())[cam].mutable_intrinsics();
+    in->set_fx(std::stof(k[0]));
+    in->set_fy(std::stof(k[1]));
+    in->set_cx(std::stof(k[2]));
+    in->set_cy(std::stof(k[3]));
+  }
+  if (!a.weights.empty())
+    for (const auto& kv : Split(a.weights, ',')) {
+      auto [name, w] = KeyValue(kv, "--weights");
+      (*req->mutable_weights())[name] = std::stof(w);
+    }
+  req->set_profile(a.profile);
+  if (!a.sampler.empty()) {
+    const auto parts = Split(a.sampler, ':');
+    req->mutable_sampler()->set_kind(parts[0]);
+    for (size_t i = 1; i < parts.size(); ++i) {
+      if (parts[i] == "euler" || parts[i] == "heun")
+        req->mutable_sampler()->set_method(parts[i]);
+      else if (parts[i].find(',') != std::string::npos)
+        for (const auto& v : Split(parts[i], ',')) req->mutable_sampler()->add_sigmas(std::stof(v));
+      else
+        req->mutable_sampler()->set_steps(uint32_t(std::stoul(parts[i])));
+    }
+  }
+  if (!a.composition.empty()) {
+    const std::string& m = a.composition;
+    v1::CompositionMode mode = v1::COMPOSITION_MODE_CONVEX;
+    if (m != "convex" && m != "linear" && m != "l2") {
+      std::cerr << "omnid-cli: --composition expects convex, linear or l2\n";
+      return 2;
+    }
+    v1::CompositionMode_Parse("COMPOSITION_MODE_" + std::string(m == "l2"       ? "L2"
+                                                                : m == "linear" ? "LINEAR"
+                                                                                : "CONVEX"),
+                              &mode);
+    req->set_composition(mode);
+  }
+  if (a.has_seed) req->set_seed(a.seed);
+  req->set_experiment(a.experiment);
+  req->set_robot_id(a.robot);
+  req->set_episode_id(a.episode);
+  return -1;
+}
+
+int Predict(PolicyClient& client, const PredictArgs& args) {
+  v1::PredictRequest req;
+  v1::Observation single;
+  bool have_single = false;
+  if (const int rc = BuildRequest(args, &req, &single, &have_single); rc >= 0) return rc;
+  const std::string& policy = args.policy;
+  const int repeat = std::max(1, args.repeat);
   if (have_single) {
     // A single observation on the command line fills the policy's whole history.
     v1::PolicyDescription d;
@@ -225,58 +213,74 @@ int Predict(PolicyClient& client, const std::string& policy, const std::vector<s
   return 0;
 }
 
+void AddPredictOptions(CLI::App* p, PredictArgs* a) {
+  p->add_option("policy", a->policy, "the policy")->required();
+  p->add_option("--obs", a->obs, "observations as JSON (clients/cpp/observation_json.h)");
+  p->add_option("--proprio", a->proprio, "v1,v2,...: proprioception for a single observation");
+  p->add_option("--image", a->images, "CAM=FILE: an RGB image (PNG/JPEG) for camera CAM");
+  p->add_option("--depth", a->depths, "CAM=FILE: a 16-bit PNG depth image (mm) for camera CAM");
+  p->add_option("--intrinsics", a->intrinsics, "CAM=fx,fy,cx,cy");
+  p->add_option("--weights", a->weights, "a=0.3,b=0.7: per-expert weights");
+  p->add_option("--profile", a->profile, "a named weight profile");
+  p->add_option("--sampler", a->sampler,
+                "KIND[:STEPS][:euler|heun][:SIGMAS], e.g. ddim:10, consistency:3");
+  p->add_option("--composition", a->composition, "convex, linear or l2");
+  p->add_option("--seed", a->seed, "seed (same request + seed = same chunk)")
+      ->each([a](const std::string&) { a->has_seed = true; });
+  p->add_option("--experiment", a->experiment, "join an A/B experiment");
+  p->add_option("--robot", a->robot, "robot id");
+  p->add_option("--episode", a->episode, "episode id");
+  p->add_option("--repeat", a->repeat, "send N times and print latency percentiles");
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string server = "127.0.0.1:50051";
+  CLI::App app{
+      "omnid-cli: health, list, describe, predict and experiment reports from the shell (JSON on "
+      "stdout)"};
+  std::string server = "127.0.0.1:50051", name;
   double timeout = 30;
-  std::vector<std::string> rest;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a == "--server" && i + 1 < argc) {
-      server = argv[++i];
-    } else if (a == "--timeout" && i + 1 < argc) {
-      timeout = std::stod(argv[++i]);
-    } else if (a == "--help" || a == "-h") {
-      std::cout << kUsage;
-      return 0;
-    } else {
-      rest.push_back(a);
-    }
-  }
-  if (rest.empty()) {
-    std::cerr << kUsage;
-    return 2;
+  app.add_option("--server", server, "HOST:PORT of omnid-server (default 127.0.0.1:50051)");
+  app.add_option("--timeout", timeout, "seconds per call (default 30)");
+  app.require_subcommand(1);
+  CLI::App* health = app.add_subcommand("health", "the server's health status");
+  CLI::App* list = app.add_subcommand("list", "the policies it serves");
+  CLI::App* describe =
+      app.add_subcommand("describe", "experts, inputs, defaults and sampler of a policy");
+  describe->add_option("policy", name, "the policy")->required();
+  CLI::App* predict = app.add_subcommand("predict", "one action chunk");
+  PredictArgs pa;
+  AddPredictOptions(predict, &pa);
+  CLI::App* experiment = app.add_subcommand("experiment", "an experiment's per-arm report");
+  experiment->add_option("name", name, "the experiment")->required();
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return omnid::cli::Exit(app, e, "omnid-cli");
   }
   PolicyClient client(server, timeout);
-  const std::string cmd = rest[0];
-  if (cmd == "health") {
+  if (health->parsed()) {
     std::string status;
     if (auto s = client.Health(&status); !s.ok()) return Fail("health", s);
     std::cout << status << "\n";
     return status == "SERVING" ? 0 : 1;
   }
-  if (cmd == "list") {
+  if (list->parsed()) {
     std::vector<std::string> policies;
     if (auto s = client.ListPolicies(&policies); !s.ok()) return Fail("list", s);
     for (const auto& p : policies) std::cout << p << "\n";
     return 0;
   }
-  if (cmd == "describe" && rest.size() == 2) {
+  if (describe->parsed()) {
     v1::PolicyDescription d;
-    if (auto s = client.Describe(rest[1], &d); !s.ok()) return Fail("describe", s);
+    if (auto s = client.Describe(name, &d); !s.ok()) return Fail("describe", s);
     std::cout << ToJson(d) << "\n";
     return 0;
   }
-  if (cmd == "predict" && rest.size() >= 2) {
-    return Predict(client, rest[1], std::vector<std::string>(rest.begin() + 2, rest.end()));
-  }
-  if (cmd == "experiment" && rest.size() == 2) {
-    v1::ExperimentReport r;
-    if (auto s = client.GetExperiment(rest[1], &r); !s.ok()) return Fail("experiment", s);
-    std::cout << ToJson(r) << "\n";
-    return 0;
-  }
-  std::cerr << kUsage;
-  return 2;
+  if (predict->parsed()) return Predict(client, pa);
+  v1::ExperimentReport r;
+  if (auto s = client.GetExperiment(name, &r); !s.ok()) return Fail("experiment", s);
+  std::cout << ToJson(r) << "\n";
+  return 0;
 }

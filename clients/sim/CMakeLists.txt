@@ -45,7 +45,7 @@ target_compile_definitions(omnid_sim PRIVATE ${HDF5_C_DEFINITIONS})
 omnid_warnings(omnid_sim)
 
 add_executable(omnid-sim src/main.cc)
-target_link_libraries(omnid-sim PRIVATE omnid_sim)
+target_link_libraries(omnid-sim PRIVATE omnid_sim CLI11::CLI11)
 omnid_warnings(omnid-sim)
 install(TARGETS omnid-sim RUNTIME DESTINATION bin)
 

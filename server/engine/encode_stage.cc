@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <map>
+#include <tuple>
 
 #include "engine/batcher.h"
 #include "engine/frame_cache.h"
@@ -54,12 +55,21 @@ void Batcher::EncodeFrames(Policy& policy, size_t e, const std::vector<Job*>& ro
   // Each row's frames, from the session's cache or encoded now (one batch of the missing ones).
   std::map<Job*, std::vector<float>> frames;
   std::vector<std::pair<Job*, int>> missing;
+  std::vector<std::tuple<Job*, size_t, size_t>> repeats;  // (job, step, the same frame's step)
   for (Job* j : rows) {
     std::vector<float>& f = frames[j];
     f.resize(T * fd);
     for (size_t s = 0; s < T; ++s) {
+      const uint64_t id = j->plan->frame_ids[s];
+      size_t first = s;
+      for (size_t k = 0; k < s; ++k)
+        if (j->plan->frame_ids[k] == id) first = std::min(first, k);
+      if (first != s) {  // a padded history repeats its oldest frame: encode it once
+        repeats.emplace_back(j, s, first);
+        continue;
+      }
       std::vector<float> cached;
-      if (j->plan->frames->Get(gen, &ex, j->plan->frame_ids[s], &cached) && cached.size() == fd) {
+      if (j->plan->frames->Get(gen, &ex, id, &cached) && cached.size() == fd) {
         std::copy(cached.begin(), cached.end(), f.begin() + long(s * fd));
         metrics_->FrameCache(true);
       } else {
@@ -91,6 +101,9 @@ void Batcher::EncodeFrames(Policy& policy, size_t e, const std::vector<Job*>& ro
     for (size_t k = b; k < end; ++k)
       if (Status s = encode(k, k + 1); !s.ok()) missing[k].first->Fail(s);
   }
+  for (auto& [j, s, first] : repeats)
+    std::copy(frames[j].begin() + long(first * fd), frames[j].begin() + long((first + 1) * fd),
+              frames[j].begin() + long(s * fd));
   std::vector<Job*> ok;
   for (Job* j : rows)
     if (!j->failed()) ok.push_back(j);

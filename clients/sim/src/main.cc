@@ -1,4 +1,4 @@
-// omnid-sim: MuJoCo tabletop client. Commands: demos, rollout, render (sweep and ab come later).
+// omnid-sim: the MuJoCo tabletop client. Commands: demos, rollout, render, sweep, ab.
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -9,10 +9,12 @@
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <set>
 #include <sstream>
 #include <string>
 #include <vector>
 
+#include "cli.h"
 #include "omnid/sim/ab.h"
 #include "omnid/sim/env.h"
 #include "omnid/sim/pictures.h"
@@ -48,38 +50,6 @@ void ReportFirstError(const sim::RolloutSummary& s) {
     }
   }
 }
-
-constexpr const char* kUsage = R"(usage: omnid-sim <command> [options]
-
-commands:
-  demos    --task T --episodes N --out FILE.hdf5 [--variant V] [--seed S] [--keep-failed]
-           [--max-attempts M] [--parallel K] [--image-size PX]
-           Scripted demonstrations in robomimic's HDF5 layout. Writes N successful demos
-           (attempting at most M episodes, default 2N+10); with --keep-failed, N episodes as they come.
-  rollout  --task T --episodes N [--variant V] [--seed S] [--json FILE]
-           (--oracle | --server HOST:PORT --policy P [--weights a=w,b=w] [--profile NAME]
-            [--experiment E] [--sampler ddim:10] [--image-encoding raw|png])
-           [--n-obs-steps H] [--n-action-steps A] [--temporal-ensemble K] [--early-request M]
-           [--parallel K] [--video FILE.mp4] [--frames FILE.png] [--image-size PX]
-           Closed-loop evaluation; prints and writes success rate (Wilson 95%), episode length,
-           client-side latency percentiles.
-  render   --task T [--variant V] [--seed S] [--seeds K] [--out FILE.png] [--image-size PX] [--scale F]
-           A picture of every camera (RGB above depth) after reset, one row per seed.
-           --variant all --out-dir DIR writes DIR/<variant>.png for every variant.
-  sweep    --server HOST:PORT --policy P --task T --experts A,B[,C] [--grid 0.1] [--episodes N]
-           [--variant V[,V...]] [--seed S] [--parallel K] [--csv FILE] [--png FILE] [--sampler ddim:10]
-           Every weight point (w_A from 0 to 1; a simplex grid for three experts) rolled out on the
-           same seeds through the server; CSV and a PNG of success (Wilson 95%) against w_A, one
-           curve per variant. Experts of the policy not named get weight 0.
-  ab       --server HOST:PORT --experiment E --task T [--robots 16] [--episodes 200] [--variant V]
-           [--seed S] [--json FILE] [--png FILE] [--window 40]
-           Many robots run episodes under an experiment and report each outcome; prints the
-           experiment's report and draws each arm's success and traffic share over time.
-
-tasks: lift, stack, push
-variants: nominal, background, lighting, camera_shift, distractors, object_color, depth_noise
-common: --quiet (no progress bar)
-)";
 
 struct Args {
   std::string command;
@@ -121,26 +91,121 @@ struct Args {
   }
 };
 
-const std::vector<std::string> kFlags = {"oracle", "keep-failed", "quiet", "help"};
+// Every command's options (CLI11 checks them: an unknown or misspelled option is an error with a
+// hint, and --help lists them); the values land in Args as text, read by the commands below.
+struct OptionDef {
+  const char* name;
+  const char* help;
+  bool flag = false;
+};
 
-Args Parse(int argc, char** argv) {
-  Args a;
-  if (argc >= 2) a.command = argv[1];
-  for (int i = 2; i < argc; ++i) {
-    std::string s = argv[i];
-    if (s.rfind("--", 0) != 0) throw std::invalid_argument("unexpected argument '" + s + "'");
-    s = s.substr(2);
-    const auto eq = s.find('=');
-    if (eq != std::string::npos) {
-      a.values[s.substr(0, eq)] = s.substr(eq + 1);
-    } else if (std::find(kFlags.begin(), kFlags.end(), s) != kFlags.end()) {
-      a.flags.push_back(s);
-    } else {
-      if (i + 1 >= argc) throw std::invalid_argument("--" + s + " needs a value");
-      a.values[s] = argv[++i];
-    }
+const std::vector<OptionDef> kEnvOptions = {
+    {"task", "lift, stack or push"},
+    {"variant",
+     "nominal, background, lighting, camera_shift, distractors, object_color, depth_noise"},
+    {"seed", "episode i resets from seed S + i (default 0)"},
+    {"image-size", "camera images are PX x PX (default 84)"},
+    {"quiet", "no progress bar", true}};
+const std::vector<OptionDef> kServerOptions = {
+    {"server", "HOST:PORT of omnid-server"},
+    {"policy", "the policy to run"},
+    {"sampler", "KIND[:STEPS][:euler|heun][:SIGMAS], e.g. ddim:10, consistency:3, flow:3:heun"},
+    {"image-encoding", "raw or png"},
+    {"n-obs-steps", "observation history (default: the policy's)"},
+    {"n-action-steps", "actions executed per chunk (default: the chunk's)"},
+    {"parallel", "environments at once"},
+    {"episodes", "episodes (per point / variant)"}};
+
+struct CommandDef {
+  const char* name;
+  const char* help;
+  std::vector<std::vector<OptionDef>> groups;
+};
+
+const std::vector<CommandDef>& Commands() {
+  static const std::vector<CommandDef> commands = {
+      {"demos",
+       "Scripted demonstrations in robomimic's HDF5 layout",
+       {kEnvOptions,
+        {{"episodes", "successful demos to write"},
+         {"out", "FILE.hdf5"},
+         {"keep-failed", "write N episodes as they come", true},
+         {"max-attempts", "episodes attempted at most (default 2N + 10)"},
+         {"parallel", "environments at once"}}}},
+      {"rollout",
+       "Closed-loop evaluation through the oracle or omnid-server",
+       {kEnvOptions,
+        kServerOptions,
+        {{"json", "write the report here"},
+         {"oracle", "the scripted expert drives", true},
+         {"weights", "a=w,b=w for every request"},
+         {"profile", "a named weight profile"},
+         {"experiment", "join this A/B experiment"},
+         {"temporal-ensemble", "ACT's temporal ensembling with weights exp(-K i)"},
+         {"early-request", "ask for the next chunk when M actions are left"},
+         {"video", "FILE.mp4 of the first episode"},
+         {"frames", "FILE.png, six frames of the first episode"}}}},
+      {"render",
+       "A picture of every camera after reset",
+       {kEnvOptions,
+        {{"seeds", "rows (one seed each)"},
+         {"out", "FILE.png"},
+         {"out-dir", "with --variant all: DIR/<variant>.png"},
+         {"scale", "picture scale"}}}},
+      {"sweep",
+       "Every weight point on the same seeds through the server",
+       {kEnvOptions,
+        kServerOptions,
+        {{"experts", "A,B[,C]"},
+         {"grid", "weight step (default 0.1)"},
+         {"csv", "FILE.csv"},
+         {"png", "FILE.png"}}}},
+      {"ab",
+       "Many robots run episodes under an experiment and report each outcome",
+       {kEnvOptions,
+        {{"server", "HOST:PORT of omnid-server"},
+         {"experiment", "the experiment"},
+         {"robots", "robots at once (default 16)"},
+         {"episodes", "episodes in all (default 200)"},
+         {"json", "FILE.json"},
+         {"png", "FILE.png"},
+         {"window", "traffic-share window (default 40)"},
+         {"robot-prefix", "robot ids are PREFIX-<i>"}}}}};
+  return commands;
+}
+
+// Parses the command line; returns -1 to go on, else the exit status (help, or a bad line: 2).
+int Parse(int argc, char** argv, Args* a) {
+  CLI::App app{"omnid-sim: the MuJoCo tabletop client (demos, rollouts, sweeps, A/B runs)"};
+  app.require_subcommand(1);
+  std::map<std::string, std::map<std::string, std::string>> values;
+  std::map<std::string, std::map<std::string, bool>> flags;
+  for (const CommandDef& c : Commands()) {
+    CLI::App* sub = app.add_subcommand(c.name, c.help);
+    std::set<std::string> seen;
+    for (const auto& group : c.groups)
+      for (const OptionDef& o : group) {
+        if (!seen.insert(o.name).second) continue;
+        const std::string flag = std::string("--") + o.name;
+        if (o.flag)
+          sub->add_flag(flag, flags[c.name][o.name], o.help);
+        else
+          sub->add_option(flag, values[c.name][o.name], o.help);
+      }
   }
-  return a;
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return omnid::cli::Exit(app, e, "omnid-sim");
+  }
+  for (const CLI::App* sub : app.get_subcommands()) {
+    a->command = sub->get_name();
+    for (const auto& [name, v] : values[a->command])
+      if (sub->count("--" + name)) a->values[name] = v;
+    for (const auto& [name, on] : flags[a->command])
+      if (on) a->flags.push_back(name);
+  }
+  return -1;
 }
 
 sim::EnvConfig EnvFromArgs(const Args& a) {
@@ -675,18 +740,14 @@ int Render(const Args& a) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  Args a;
+  if (const int rc = Parse(argc, argv, &a); rc >= 0) return rc;
   try {
-    const Args a = Parse(argc, argv);
-    if (a.command.empty() || a.command == "help" || a.command == "--help" || a.Has("help")) {
-      std::cout << kUsage;
-      return a.command.empty() ? 2 : 0;
-    }
     if (a.command == "demos") return Demos(a);
     if (a.command == "rollout") return Rollout(a);
     if (a.command == "render") return Render(a);
     if (a.command == "sweep") return Sweep(a);
     if (a.command == "ab") return Ab(a);
-    std::cerr << "omnid-sim: unknown command '" << a.command << "'\n" << kUsage;
     return 2;
   } catch (const std::invalid_argument& e) {
     std::cerr << "omnid-sim: " << e.what() << "\n";
