@@ -9,6 +9,7 @@ add_library(omnid_server_core STATIC
   engine/scheduler.cc
   engine/sampler.cc
   engine/observation.cc
+  engine/image_decode.cc
   engine/policy.cc
   engine/weights.cc
   engine/planner.cc
@@ -21,14 +22,15 @@ add_library(omnid_server_core STATIC
   experiment/outcome_store.cc
   service/mapping.cc
   service/policy_service.cc
-  service/server_state.cc)
+  service/server_state.cc
+  service/auth.cc)
 target_include_directories(omnid_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
                                                     ${CMAKE_SOURCE_DIR}/plugins/sdk)
 target_link_libraries(omnid_server_core PUBLIC
   omnid_proto gRPC::grpc++ yaml-cpp Eigen3::Eigen
   opencv_core opencv_imgproc opencv_imgcodecs
   prometheus-cpp::core prometheus-cpp::pull
-  SQLite::SQLite3 Threads::Threads ${CMAKE_DL_LIBS})
+  SQLite::SQLite3 OpenSSL::Crypto Threads::Threads ${CMAKE_DL_LIBS})
 omnid_warnings(omnid_server_core)
 
 add_executable(omnid-server main.cc)

@@ -8,12 +8,15 @@
 
 #include <CLI/CLI.hpp>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
+#include <sstream>
 #include <string>
 
 #include "config/server_config.h"
 #include "engine/batcher.h"
 #include "metrics/metrics.h"
+#include "service/auth.h"
 #include "service/policy_service.h"
 #include "service/server_state.h"
 
@@ -68,40 +71,100 @@ void ServeUntilSignal(omnid::ServerState& state, const sigset_t& signals) {
   }
 }
 
+// TLS credentials from server.yaml's tls section (mTLS with client_ca), else insecure.
+std::shared_ptr<grpc::ServerCredentials> Credentials(const omnid::TlsConfig& tls) {
+  if (!tls.enabled()) return grpc::InsecureServerCredentials();
+  auto read = [](const std::string& path) {
+    std::ifstream f(path);
+    std::stringstream ss;
+    ss << f.rdbuf();
+    return ss.str();
+  };
+  grpc::SslServerCredentialsOptions opt(
+      tls.client_ca.empty()     ? GRPC_SSL_DONT_REQUEST_CLIENT_CERTIFICATE
+      : tls.require_client_cert ? GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY
+                                : GRPC_SSL_REQUEST_CLIENT_CERTIFICATE_AND_VERIFY);
+  opt.pem_root_certs = tls.client_ca.empty() ? "" : read(tls.client_ca);
+  opt.pem_key_cert_pairs.push_back({read(tls.key), read(tls.cert)});
+  return grpc::SslServerCredentials(opt);
+}
+
+// Builds and starts the gRPC server on config.listen; null (and a message) if it cannot listen.
+std::unique_ptr<grpc::Server> StartGrpc(const omnid::ServerConfig& config,
+                                        omnid::PolicyService* service, int* port) {
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  builder.AddListeningPort(config.listen, Credentials(config.tls), port);
+  // The transport refuses messages over the limit itself, before they are buffered whole.
+  builder.SetMaxReceiveMessageSize(
+      int(std::min<long long>(config.limits.max_request_bytes, INT32_MAX)));
+  builder.RegisterService(service);
+  std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
+  if (server == nullptr || *port == 0) {
+    std::cerr << "omnid-server: cannot listen on " << config.listen << "\n";
+    return nullptr;
+  }
+  // Policies are loaded before the port opens, so the server is SERVING from its first call.
+  auto* health = server->GetHealthCheckService();
+  health->SetServingStatus(omnid::v1::PolicyService::service_full_name(), true);
+  health->SetServingStatus(true);
+  return server;
+}
+
+void PrintBanner(const omnid::ServerConfig& config, int port, int metrics_port) {
+  const std::string host = config.listen.substr(0, config.listen.rfind(':'));
+  std::cout << "omnid-server: listening on " << host << ":" << port;
+  if (metrics_port > 0)
+    std::cout << ", metrics on "
+              << config.metrics_listen.substr(0, config.metrics_listen.rfind(':')) << ":"
+              << metrics_port;
+  std::cout << (config.tls.enabled() ? " (TLS)" : "") << std::endl;
+  std::cout << "omnid-server: serving" << std::endl;
+}
+
+// The configuration with the command line's overrides.
+int LoadConfig(int argc, char** argv, omnid::ServerConfig* config, Options* opt) {
+  CLI::App app{"omnid-server: serves composable robot diffusion policies over gRPC"};
+  if (int rc = ParseOptions(argc, argv, opt, &app); rc >= 0) return rc;
+  if (omnid::Status s = omnid::LoadServerConfig(opt->config, config); !s.ok()) {
+    std::cerr << "omnid-server: bad configuration: " << s.message() << "\n";
+    return 2;
+  }
+  if (app.count("--listen")) config->listen = opt->listen;
+  if (app.count("--metrics-listen")) config->metrics_listen = opt->metrics_listen;
+  if (opt->no_batching) config->batching.enabled = false;
+  if (opt->max_batch > 0) config->batching.max_batch = opt->max_batch;
+  config->plugin_dirs.push_back(
+      (std::filesystem::path(ExeDir()) / ".." / "plugins").lexically_normal().string());
+  return -1;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   Options opt;
-  CLI::App app{"omnid-server: serves composable robot diffusion policies over gRPC"};
-  if (int rc = ParseOptions(argc, argv, &opt, &app); rc >= 0) return rc;
   omnid::ServerConfig config;
-  if (omnid::Status s = omnid::LoadServerConfig(opt.config, &config); !s.ok()) {
-    std::cerr << "omnid-server: bad configuration: " << s.message() << "\n";
-    return 2;
-  }
-  if (app.count("--listen")) config.listen = opt.listen;
-  if (app.count("--metrics-listen")) config.metrics_listen = opt.metrics_listen;
-  if (opt.no_batching) config.batching.enabled = false;
-  if (opt.max_batch > 0) config.batching.max_batch = opt.max_batch;
-  config.plugin_dirs.push_back(
-      (std::filesystem::path(ExeDir()) / ".." / "plugins").lexically_normal().string());
-
+  if (int rc = LoadConfig(argc, argv, &config, &opt); rc >= 0) return rc;
   // Signals are taken by one thread with sigwait; every other thread has them blocked.
   sigset_t signals;
   sigemptyset(&signals);
-  sigaddset(&signals, SIGTERM);
-  sigaddset(&signals, SIGINT);
-  sigaddset(&signals, SIGHUP);
+  for (int sig : {SIGTERM, SIGINT, SIGHUP}) sigaddset(&signals, sig);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
 
   omnid::Metrics metrics;
-  int metrics_port = -1;
+  int metrics_port = -1, port = 0;
   try {
     metrics_port = metrics.Serve(config.metrics_listen);
   } catch (const std::exception& e) {
     std::cerr << "omnid-server: cannot serve metrics on " << config.metrics_listen << ": "
               << e.what() << "\n";
     return 1;
+  }
+  std::unique_ptr<omnid::TokenAuth> auth;
+  if (omnid::Status s = omnid::TokenAuth::Create(config.auth.tokens, &auth); !s.ok()) {
+    std::cerr << "omnid-server: bad tokens file: " << s.message() << "\n";
+    return 2;
   }
   omnid::Batcher batcher(config.batching, config.limits, config.threads, &metrics);
   omnid::ServerState state(config, opt.config, &metrics, &batcher);
@@ -111,44 +174,19 @@ int main(int argc, char** argv) {
     batcher.Stop();
     return 1;
   }
-  for (const auto& name : batcher.generation()->Names())
-    std::cout << "omnid-server: loaded policy '" << name << "'\n";
   omnid::PolicyService service(&batcher);
   service.SetExperimentHandlers(state.Handlers());
-
-  grpc::EnableDefaultHealthCheckService(true);
-  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
-  grpc::ServerBuilder builder;
-  int port = 0;
-  builder.AddListeningPort(config.listen, grpc::InsecureServerCredentials(), &port);
-  // The transport refuses messages over the limit itself, before they are buffered whole.
-  builder.SetMaxReceiveMessageSize(
-      int(std::min<long long>(config.limits.max_request_bytes, INT32_MAX)));
-  builder.RegisterService(&service);
-  std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
-  if (server == nullptr || port == 0) {
-    std::cerr << "omnid-server: cannot listen on " << config.listen << "\n";
-    batcher.Stop();
-    return 1;
-  }
-  // Policies are loaded before the port opens, so the server is SERVING from its first call.
-  auto* health = server->GetHealthCheckService();
-  health->SetServingStatus(omnid::v1::PolicyService::service_full_name(), true);
-  health->SetServingStatus(true);
-  const std::string host = config.listen.substr(0, config.listen.rfind(':'));
-  std::cout << "omnid-server: listening on " << host << ":" << port;
-  if (metrics_port > 0)
-    std::cout << ", metrics on "
-              << config.metrics_listen.substr(0, config.metrics_listen.rfind(':')) << ":"
-              << metrics_port;
-  std::cout << std::endl;
-  std::cout << "omnid-server: serving" << std::endl;
-
+  service.SetAuth(config.auth.tokens.empty() ? nullptr : auth.get());
+  service.SetReload([&state](auto done) { state.ReloadAsync(std::move(done)); });
+  std::unique_ptr<grpc::Server> server = StartGrpc(config, &service, &port);
+  if (server == nullptr) return batcher.Stop(), 1;
+  for (const auto& name : batcher.generation()->Names())
+    std::cout << "omnid-server: loaded policy '" << name << "'\n";
+  PrintBanner(config, port, metrics_port);
   ServeUntilSignal(state, signals);
-  health->SetServingStatus(false);
-  const auto drain = std::chrono::system_clock::now() +
-                     std::chrono::milliseconds(int64_t(config.limits.drain_timeout_s * 1000));
-  server->Shutdown(drain);
+  server->GetHealthCheckService()->SetServingStatus(false);
+  server->Shutdown(std::chrono::system_clock::now() +
+                   std::chrono::milliseconds(int64_t(config.limits.drain_timeout_s * 1000)));
   batcher.Stop();
   std::cout << "omnid-server: stopped" << std::endl;
   return 0;

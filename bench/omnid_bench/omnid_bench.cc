@@ -322,6 +322,7 @@ struct RunSpec {
   int robots = 1, n_obs_steps = 2;
   double warmup_s = 1, duration_s = 10, period_s = 0;
   double deadline_s = 0;  // paced: a chunk must arrive within this (0: no deadline)
+  client::ConnectionOptions connection;
 };
 
 PointResult RunPoint(const RunSpec& spec) {
@@ -336,7 +337,7 @@ PointResult RunPoint(const RunSpec& spec) {
   const auto& frames = *spec.frames;
   for (int r = 0; r < spec.robots; ++r) {
     threads.emplace_back([&, r] {
-      client::PolicyClient client(spec.address, 30.0);
+      client::PolicyClient client(spec.address, 30.0, spec.connection);
       std::unique_ptr<client::PolicySession> session;
       PointResult mine;
       size_t idx = size_t(r) * 7 % frames.size();
@@ -363,7 +364,7 @@ PointResult RunPoint(const RunSpec& spec) {
         const auto t0 = Clock::now();
         grpc::Status s;
         if (stream) {
-          if (!session) session = client.OpenSession();
+          if (!session) session = client.OpenSession("bench-" + std::to_string(r));
           s = session->Predict(req, &resp);
         } else {
           s = client.Predict(req, &resp, spec.deadline_s > 0 ? spec.deadline_s : 30.0);
@@ -451,6 +452,7 @@ int main(int argc, char** argv) {
   double duration = 10, warmup = 1, period = 0, rate_hz = 10;
   int seeds = 4, frames = 8, max_batch = 0, torch_threads = 2;
   bool paced = false;
+  client::ConnectionOptions conn;
   CLI::App app{
       "omnid-bench: many simulated robots against one host, closed loop, with real camera frames"};
   app.add_option("--config", config, "the server.yaml to serve")->required();
@@ -487,6 +489,10 @@ int main(int argc, char** argv) {
                  "PYTHONPATH for it (default SRC/training:BUILD/python)");
   app.add_option("--torch-threads", torch_threads,
                  "torch.set_num_threads in the PyTorch server (default 2)");
+  app.add_option("--ca", conn.ca_file, "TLS: the CA certificate to trust (PEM)");
+  app.add_option("--cert", conn.cert_file, "mTLS: this client's certificate (PEM)");
+  app.add_option("--key", conn.key_file, "mTLS: this client's private key (PEM)");
+  app.add_option("--token", conn.token, "bearer token (or OMNID_TOKEN)")->envname("OMNID_TOKEN");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -573,7 +579,7 @@ int main(int argc, char** argv) {
       std::cerr << "omnid-bench: " << error << "\n";
       return 1;
     }
-    client::PolicyClient probe(server.address(), 30);
+    client::PolicyClient probe(server.address(), 30, conn);
     if (!probe.WaitReady(30)) {
       std::cerr << "omnid-bench: " << system << " at " << server.address() << " not ready\n";
       return 1;
@@ -625,6 +631,7 @@ int main(int argc, char** argv) {
         spec.warmup_s = warmup;
         spec.duration_s = duration;
         spec.period_s = period;
+        spec.connection = conn;
         if (paced) {  // a chunk every n_action_steps / rate seconds, due before the next one
           spec.period_s = double(std::max<uint32_t>(1, desc.n_action_steps())) / rate_hz;
           spec.deadline_s = spec.period_s;

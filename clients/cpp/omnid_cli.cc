@@ -241,8 +241,16 @@ int main(int argc, char** argv) {
       "stdout)"};
   std::string server = "127.0.0.1:50051", name;
   double timeout = 30;
+  omnid::client::ConnectionOptions conn;
   app.add_option("--server", server, "HOST:PORT of omnid-server (default 127.0.0.1:50051)");
   app.add_option("--timeout", timeout, "seconds per call (default 30)");
+  app.add_option("--ca", conn.ca_file, "TLS: the CA certificate to trust (PEM)");
+  app.add_option("--cert", conn.cert_file, "mTLS: this client's certificate (PEM)");
+  app.add_option("--key", conn.key_file, "mTLS: this client's private key (PEM)");
+  app.add_option("--server-name", conn.server_name,
+                 "TLS: the name to check the server's certificate against");
+  app.add_option("--token", conn.token, "bearer token (or the OMNID_TOKEN environment variable)")
+      ->envname("OMNID_TOKEN");
   app.require_subcommand(1);
   CLI::App* health = app.add_subcommand("health", "the server's health status");
   CLI::App* list = app.add_subcommand("list", "the policies it serves");
@@ -254,12 +262,14 @@ int main(int argc, char** argv) {
   AddPredictOptions(predict, &pa);
   CLI::App* experiment = app.add_subcommand("experiment", "an experiment's per-arm report");
   experiment->add_option("name", name, "the experiment")->required();
+  CLI::App* reload =
+      app.add_subcommand("reload", "reread policies, models and experiments (admin scope)");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return omnid::cli::Exit(app, e, "omnid-cli");
   }
-  PolicyClient client(server, timeout);
+  PolicyClient client(server, timeout, conn);
   if (health->parsed()) {
     std::string status;
     if (auto s = client.Health(&status); !s.ok()) return Fail("health", s);
@@ -279,6 +289,12 @@ int main(int argc, char** argv) {
     return 0;
   }
   if (predict->parsed()) return Predict(client, pa);
+  if (reload->parsed()) {
+    uint64_t generation = 0;
+    if (auto s = client.Reload(&generation); !s.ok()) return Fail("reload", s);
+    std::cout << "{\"generation\": " << generation << "}\n";
+    return 0;
+  }
   v1::ExperimentReport r;
   if (auto s = client.GetExperiment(name, &r); !s.ok()) return Fail("experiment", s);
   std::cout << ToJson(r) << "\n";

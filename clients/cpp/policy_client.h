@@ -29,9 +29,20 @@ class PolicySession {
   bool closed_ = false;
 };
 
+// How to reach a server that wants TLS (ca_file: the CA to trust; cert_file + key_file: this
+// client's certificate for mTLS) or a bearer token. Empty: plaintext, no token.
+struct ConnectionOptions {
+  std::string ca_file, cert_file, key_file, token;
+  std::string server_name;  // the name the server's certificate is checked against ("" = host)
+  bool tls() const { return !ca_file.empty() || !cert_file.empty(); }
+};
+
+// Every call carries `x-omnid-robot-id` (the request's robot id) so a load balancer can keep a
+// robot on one replica, and `authorization: Bearer <token>` when a token is set.
 class PolicyClient {
  public:
-  explicit PolicyClient(const std::string& address, double timeout_s = 30.0);
+  explicit PolicyClient(const std::string& address, double timeout_s = 30.0,
+                        const ConnectionOptions& connection = {});
 
   // "SERVING", "NOT_SERVING", ... of the whole server ("" service).
   grpc::Status Health(std::string* status, const std::string& service = "");
@@ -42,13 +53,16 @@ class PolicyClient {
   grpc::Status ReportOutcome(const v1::ReportOutcomeRequest& request,
                              v1::ReportOutcomeResponse* response);
   grpc::Status GetExperiment(const std::string& name, v1::ExperimentReport* out);
+  grpc::Status Reload(uint64_t* generation);
   // Opens a StreamPredict session (no deadline: sessions live as long as the robot runs).
-  std::unique_ptr<PolicySession> OpenSession();
+  std::unique_ptr<PolicySession> OpenSession(const std::string& robot_id = "");
 
   bool WaitReady(double timeout_s);
 
  private:
   void SetDeadline(grpc::ClientContext* ctx, double timeout_s) const;
+  void Prepare(grpc::ClientContext* ctx, double timeout_s, const std::string& robot_id = "") const;
+  std::string token_;
   std::shared_ptr<grpc::Channel> channel_;
   std::unique_ptr<v1::PolicyService::Stub> stub_;
   double timeout_s_;

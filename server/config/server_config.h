@@ -35,6 +35,33 @@ struct LimitsConfig {
   int max_string_bytes = 256;  // robot_id, episode_id, policy, profile, experiment, map keys
   long long max_queued_bytes = 256ll << 20;  // wire bytes of admitted, unanswered requests
   double drain_timeout_s = 30.0;             // SIGTERM: how long in-flight calls get to finish
+  // Bounded per-robot state: StreamPredict sessions and the experiments' episode maps. Beyond
+  // the count the least recently used goes; idle past the time it goes too.
+  int max_sessions = 4096;
+  double session_idle_s = 600;
+  int max_episodes = 100000;  // per experiment
+  double episode_idle_s = 86400;
+};
+
+// TLS for the gRPC port: a certificate and key, and for mTLS the CA that signs client certificates.
+struct TlsConfig {
+  std::string cert, key, client_ca;
+  bool require_client_cert = false;
+  bool enabled() const { return !cert.empty(); }
+};
+
+// Bearer tokens: a file of hashed secrets with scopes (service/auth.h); empty = no check.
+struct AuthConfig {
+  std::string tokens;
+  bool open_health = true;  // grpc.health.v1 and reflection need no token
+};
+
+// Where experiment outcomes live: SQLite (one server) or PostgreSQL (a fleet of replicas).
+struct OutcomesConfig {
+  std::string backend = "sqlite";  // sqlite | postgres
+  std::string path;                // sqlite: the file ("" = in memory)
+  std::string dsn;                 // postgres: a libpq connection string
+  double refresh_s = 1.0;          // postgres: how often other replicas' outcomes are read in
 };
 
 struct SamplerConfig {
@@ -80,7 +107,10 @@ struct ServerConfig {
   std::string model_repository;
   std::vector<PolicyConfig> policies;
   std::vector<std::string> experiment_files;
-  std::string outcomes_db;
+  std::string outcomes_db;  // = outcomes.path (the older key)
+  OutcomesConfig outcomes;
+  TlsConfig tls;
+  AuthConfig auth;
   BatchingConfig batching;
   ThreadsConfig threads;
   LimitsConfig limits;

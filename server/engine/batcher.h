@@ -34,6 +34,8 @@
 
 namespace omnid {
 
+struct FramePlan;  // encode_stage.cc
+
 class Batcher {
  public:
   Batcher(const BatchingConfig& batching, const LimitsConfig& limits, const ThreadsConfig& threads,
@@ -68,6 +70,7 @@ class Batcher {
   void EncodeJoined(std::vector<JobPtr>& jobs);
   void EncodeExpert(Policy& policy, size_t e, const std::vector<Job*>& rows);
   void EncodeFrames(Policy& policy, size_t e, const std::vector<Job*>& rows);
+  void EncodeMissingFrames(Policy& policy, size_t e, FramePlan& plan);
   void RunGates(Policy& policy, const std::vector<Job*>& rows);
   // tick.cc: one denoising step of every active job.
   void Tick(std::vector<JobPtr>& active);

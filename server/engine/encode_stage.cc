@@ -47,37 +47,51 @@ void Batcher::EncodeExpert(Policy& policy, size_t e, const std::vector<Job*>& ro
   }
 }
 
-void Batcher::EncodeFrames(Policy& policy, size_t e, const std::vector<Job*>& rows) {
-  Expert& ex = policy.expert(e);
-  const size_t fd = size_t(ex.spec().frame_dim), cd = size_t(std::max(ex.spec().cond_dim, 0));
-  const size_t T = size_t(policy.n_obs_steps());
-  const uint64_t gen = rows.empty() ? 0 : rows[0]->generation->id;
-  // Each row's frames, from the session's cache or encoded now (one batch of the missing ones).
-  std::map<Job*, std::vector<float>> frames;
+// The frames of each row: from the session's cache, repeated within the row (a padded history),
+// or missing (to encode).
+struct FramePlan {
+  std::map<Job*, std::vector<float>> frames;  // [T * frame_dim] per row
   std::vector<std::pair<Job*, int>> missing;
   std::vector<std::tuple<Job*, size_t, size_t>> repeats;  // (job, step, the same frame's step)
+};
+
+namespace {
+
+FramePlan GatherFrames(const std::vector<Job*>& rows, const Expert& ex, size_t T,
+                       Metrics* metrics) {
+  FramePlan fp;
+  const size_t fd = size_t(ex.spec().frame_dim);
+  const uint64_t gen = rows.empty() ? 0 : rows[0]->generation->id;
   for (Job* j : rows) {
-    std::vector<float>& f = frames[j];
+    std::vector<float>& f = fp.frames[j];
     f.resize(T * fd);
     for (size_t s = 0; s < T; ++s) {
       const uint64_t id = j->plan->frame_ids[s];
       size_t first = s;
       for (size_t k = 0; k < s; ++k)
         if (j->plan->frame_ids[k] == id) first = std::min(first, k);
-      if (first != s) {  // a padded history repeats its oldest frame: encode it once
-        repeats.emplace_back(j, s, first);
+      if (first != s) {
+        fp.repeats.emplace_back(j, s, first);
         continue;
       }
       std::vector<float> cached;
-      if (j->plan->frames->Get(gen, &ex, id, &cached) && cached.size() == fd) {
+      const bool hit = j->plan->frames->Get(gen, &ex, id, &cached) && cached.size() == fd;
+      if (hit)
         std::copy(cached.begin(), cached.end(), f.begin() + long(s * fd));
-        metrics_->FrameCache(true);
-      } else {
-        missing.emplace_back(j, int(s));
-        metrics_->FrameCache(false);
-      }
+      else
+        fp.missing.emplace_back(j, int(s));
+      metrics->FrameCache(hit);
     }
   }
+  return fp;
+}
+
+}  // namespace
+
+void Batcher::EncodeMissingFrames(Policy& policy, size_t e, FramePlan& fp) {
+  Expert& ex = policy.expert(e);
+  const size_t fd = size_t(ex.spec().frame_dim);
+  auto& missing = fp.missing;
   // Encodes missing[b, end) in one call; on failure each frame alone, failing only its job.
   auto encode = [&](size_t b, size_t end) -> Status {
     std::vector<BatchRow> in;
@@ -90,8 +104,8 @@ void Batcher::EncodeFrames(Policy& policy, size_t e, const std::vector<Job*>& ro
     for (size_t k = b; k < end; ++k) {
       auto [j, step] = missing[k];
       std::vector<float> f(out.begin() + long((k - b) * fd), out.begin() + long((k - b + 1) * fd));
-      std::copy(f.begin(), f.end(), frames[j].begin() + long(size_t(step) * fd));
-      j->plan->frames->Put(gen, &ex, j->plan->frame_ids[size_t(step)], std::move(f));
+      std::copy(f.begin(), f.end(), fp.frames[j].begin() + long(size_t(step) * fd));
+      j->plan->frames->Put(j->generation->id, &ex, j->plan->frame_ids[size_t(step)], std::move(f));
     }
     return Status::Ok();
   };
@@ -101,16 +115,23 @@ void Batcher::EncodeFrames(Policy& policy, size_t e, const std::vector<Job*>& ro
     for (size_t k = b; k < end; ++k)
       if (Status s = encode(k, k + 1); !s.ok()) missing[k].first->Fail(s);
   }
-  for (auto& [j, s, first] : repeats)
-    std::copy(frames[j].begin() + long(first * fd), frames[j].begin() + long((first + 1) * fd),
-              frames[j].begin() + long(s * fd));
+  for (auto& [j, s, first] : fp.repeats)
+    std::copy(fp.frames[j].begin() + long(first * fd),
+              fp.frames[j].begin() + long((first + 1) * fd), fp.frames[j].begin() + long(s * fd));
+}
+
+void Batcher::EncodeFrames(Policy& policy, size_t e, const std::vector<Job*>& rows) {
+  Expert& ex = policy.expert(e);
+  const size_t cd = size_t(std::max(ex.spec().cond_dim, 0));
+  FramePlan fp = GatherFrames(rows, ex, size_t(policy.n_obs_steps()), metrics_);
+  EncodeMissingFrames(policy, e, fp);
   std::vector<Job*> ok;
   for (Job* j : rows)
     if (!j->failed()) ok.push_back(j);
   for (const auto& chunk : Chunks(ok, size_t(batching_.max_batch))) {
     RunIsolated(chunk, [&](const std::vector<Job*>& part) {
       std::vector<float> in, cond(part.size() * cd);
-      for (Job* j : part) in.insert(in.end(), frames[j].begin(), frames[j].end());
+      for (Job* j : part) in.insert(in.end(), fp.frames[j].begin(), fp.frames[j].end());
       metrics_->ExpertCall(policy.name(), ex.name(), "combine_frames", int(part.size()));
       if (Status s = ex.CombineFrames(int64_t(part.size()), in.data(), cond.data()); !s.ok())
         return s;

@@ -17,6 +17,7 @@
 
 #include "common/status.h"
 #include "config/server_config.h"
+#include "engine/image_decode.h"
 #include "engine/request.h"
 #include "plugin/expert.h"
 
@@ -48,13 +49,6 @@ struct ObservationExpectations {
   int n_steps = 1;       // the last n_steps observations are used
   int proprio_dim = -1;  // -1: no expert reads proprio
 };
-
-// The size an encoded image declares in its header (PNG IHDR, JPEG SOF), without decoding it.
-struct ImageHeader {
-  int width = 0, height = 0, channels = 0, bit_depth = 0;
-};
-bool ReadPngHeader(std::string_view data, ImageHeader* out);
-bool ReadJpegHeader(std::string_view data, ImageHeader* out);
 
 // Validates and decodes the last n_steps observations of `obs`.
 Status DecodeObservations(const std::vector<ObservationInput>& obs,

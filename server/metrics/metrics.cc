@@ -36,77 +36,48 @@ const pm::Histogram::BucketBoundaries kBatchBuckets = {1, 2, 4, 8, 16, 32, 64, 1
 }  // namespace
 
 Metrics::Metrics() : registry_(std::make_shared<pm::Registry>()), f_(new Families) {
-  f_->requests = &pm::BuildCounter()
-                      .Name("omnid_requests_total")
-                      .Help("Predict requests by policy and final status code")
-                      .Register(*registry_);
-  f_->latency = &pm::BuildHistogram()
-                     .Name("omnid_request_latency_seconds")
-                     .Help("Request latency by phase (total, queue, preprocess, encode, denoise)")
-                     .Register(*registry_);
-  f_->expert_calls = &pm::BuildCounter()
-                          .Name("omnid_expert_calls_total")
-                          .Help("Plugin calls by policy, expert and call (encode, predict)")
-                          .Register(*registry_);
-  f_->expert_batch = &pm::BuildHistogram()
-                          .Name("omnid_expert_batch_size")
-                          .Help("Rows per plugin call by policy, expert and call")
-                          .Register(*registry_);
-  f_->tick_rows = &pm::BuildHistogram()
-                       .Name("omnid_engine_tick_rows")
-                       .Help("Requests advanced by one engine tick")
-                       .Register(*registry_);
+  pm::Registry& r = *registry_;
+  auto counter = [&](const char* name, const char* help) {
+    return &pm::BuildCounter().Name(name).Help(help).Register(r);
+  };
+  auto histogram = [&](const char* name, const char* help) {
+    return &pm::BuildHistogram().Name(name).Help(help).Register(r);
+  };
+  auto gauge = [&](const char* name, const char* help) {
+    return &pm::BuildGauge().Name(name).Help(help).Register(r).Add({});
+  };
+  f_->requests =
+      counter("omnid_requests_total", "Predict requests by policy and final status code");
+  f_->latency = histogram("omnid_request_latency_seconds",
+                          "Request latency by phase (total, queue, preprocess, encode, denoise)");
+  f_->expert_calls = counter("omnid_expert_calls_total",
+                             "Plugin calls by policy, expert and call (encode, predict)");
+  f_->expert_batch =
+      histogram("omnid_expert_batch_size", "Rows per plugin call by policy, expert and call");
+  f_->tick_rows = histogram("omnid_engine_tick_rows", "Requests advanced by one engine tick");
   f_->tick_seconds =
-      &pm::BuildHistogram()
-           .Name("omnid_engine_tick_seconds")
-           .Help(
-               "Wall time of one engine tick (stage=denoise: every expert call of the tick) "
-               "or one encode batch (stage=encode)")
-           .Register(*registry_);
-  f_->exp_requests = &pm::BuildCounter()
-                          .Name("omnid_experiment_requests_total")
-                          .Help("Predict requests served under an experiment arm")
-                          .Register(*registry_);
-  f_->exp_outcomes = &pm::BuildCounter()
-                          .Name("omnid_experiment_outcomes_total")
-                          .Help("Reported episode outcomes by experiment, arm and outcome")
-                          .Register(*registry_);
-  f_->exp_reward = &pm::BuildCounter()
-                        .Name("omnid_experiment_reward_total")
-                        .Help("Sum of reported rewards by experiment and arm")
-                        .Register(*registry_);
-  f_->frame_cache = &pm::BuildCounter()
-                         .Name("omnid_frame_cache_total")
-                         .Help(
-                             "Per-frame expert features of StreamPredict sessions: reused (hit) or "
-                             "encoded (miss)")
-                         .Register(*registry_);
-  f_->evictions = &pm::BuildCounter()
-                       .Name("omnid_state_evictions_total")
-                       .Help(
-                           "Per-robot state evicted, by what (stream_history, sensor_health, "
-                           "experiment_episode) and why (lru, ttl)")
-                       .Register(*registry_);
-  f_->reloads = &pm::BuildCounter()
-                     .Name("omnid_config_reloads_total")
-                     .Help("Configuration reloads by result (ok, failed)")
-                     .Register(*registry_);
+      histogram("omnid_engine_tick_seconds",
+                "Wall time of one engine tick (stage=denoise: every expert call of the tick) "
+                "or one encode batch (stage=encode)");
+  f_->exp_requests =
+      counter("omnid_experiment_requests_total", "Predict requests served under an experiment arm");
+  f_->exp_outcomes = counter("omnid_experiment_outcomes_total",
+                             "Reported episode outcomes by experiment, arm and outcome");
+  f_->exp_reward =
+      counter("omnid_experiment_reward_total", "Sum of reported rewards by experiment and arm");
+  f_->frame_cache = counter(
+      "omnid_frame_cache_total",
+      "Per-frame expert features of StreamPredict sessions: reused (hit) or encoded (miss)");
+  f_->evictions = counter(
+      "omnid_state_evictions_total",
+      "Per-robot state evicted, by what (stream_session, experiment_episode) and why (lru, ttl)");
+  f_->reloads =
+      counter("omnid_config_reloads_total", "Configuration reloads by result (ok, failed)");
   f_->generation =
-      &pm::BuildGauge()
-           .Name("omnid_config_generation")
-           .Help("Generation of the loaded policies, models and experiments (+1 per reload)")
-           .Register(*registry_)
-           .Add({});
-  f_->inflight = &pm::BuildGauge()
-                      .Name("omnid_inflight_requests")
-                      .Help("Requests accepted and not yet answered")
-                      .Register(*registry_)
-                      .Add({});
-  f_->policies = &pm::BuildGauge()
-                      .Name("omnid_policies_loaded")
-                      .Help("Policies loaded and serving")
-                      .Register(*registry_)
-                      .Add({});
+      gauge("omnid_config_generation",
+            "Generation of the loaded policies, models and experiments (+1 per reload)");
+  f_->inflight = gauge("omnid_inflight_requests", "Requests accepted and not yet answered");
+  f_->policies = gauge("omnid_policies_loaded", "Policies loaded and serving");
 }
 
 Metrics::~Metrics() = default;

@@ -27,14 +27,16 @@ void RecordArmLatency(const ExperimentHandlers& h, const PredictResult& r) {
 class StreamSession final
     : public grpc::ServerBidiReactor<v1::PredictRequest, v1::PredictResponse> {
  public:
-  StreamSession(grpc::CallbackServerContext* ctx, Batcher* batcher,
+  StreamSession(grpc::CallbackServerContext* ctx, Batcher* batcher, const PolicyService* service,
                 const ExperimentHandlers* experiments)
-      : ctx_(ctx), batcher_(batcher), experiments_(experiments) {
+      : ctx_(ctx), batcher_(batcher), service_(service), experiments_(experiments) {
     StartRead(&request_);
   }
 
   void OnReadDone(bool ok) override {
     if (!ok) return Finish(grpc::Status::OK);  // the client closed its side
+    if (Status a = service_->Authorize(ctx_, Scope::kPredict, request_.robot_id()); !a.ok())
+      return Finish(ToGrpc(a));
     if (!request_.policy().empty()) policy_name_ = request_.policy();
     std::shared_ptr<const Generation> gen = batcher_->generation();
     std::shared_ptr<Policy> policy = gen ? gen->Find(policy_name_) : nullptr;
@@ -103,6 +105,7 @@ class StreamSession final
 
   grpc::CallbackServerContext* ctx_;
   Batcher* batcher_;
+  const PolicyService* service_;
   const ExperimentHandlers* experiments_;
   v1::PredictRequest request_, full_;
   v1::PredictResponse response_;
@@ -125,6 +128,10 @@ grpc::ServerUnaryReactor* PolicyService::Predict(grpc::CallbackServerContext* ct
                                                  const v1::PredictRequest* request,
                                                  v1::PredictResponse* response) {
   auto* reactor = ctx->DefaultReactor();
+  if (Status a = Authorize(ctx, Scope::kPredict, request->robot_id()); !a.ok()) {
+    reactor->Finish(ToGrpc(a));
+    return reactor;
+  }
   PredictInput in;
   ToPredictInput(*request, &in);
   batcher_->Submit(
@@ -141,15 +148,38 @@ grpc::ServerUnaryReactor* PolicyService::Predict(grpc::CallbackServerContext* ct
 
 grpc::ServerBidiReactor<v1::PredictRequest, v1::PredictResponse>* PolicyService::StreamPredict(
     grpc::CallbackServerContext* ctx) {
-  return new StreamSession(ctx, batcher_, &experiments_);
+  return new StreamSession(ctx, batcher_, this, &experiments_);
+}
+
+namespace {
+
+// Finishes the reactor with the authorization failure, if any; true when the call may go on.
+bool Admit(const PolicyService& service, grpc::CallbackServerContext* ctx,
+           grpc::ServerUnaryReactor* reactor, Scope scope, const std::string& robot_id = "") {
+  const Status a = service.Authorize(ctx, scope, robot_id);
+  if (!a.ok()) reactor->Finish(ToGrpc(a));
+  return a.ok();
+}
+
+}  // namespace
+
+Status PolicyService::Authorize(const grpc::CallbackServerContext* ctx, Scope scope,
+                                const std::string& robot_id) const {
+  if (auth_ == nullptr) return Status::Ok();
+  const auto& md = ctx->client_metadata();
+  auto it = md.find("authorization");
+  const std::string value =
+      it == md.end() ? std::string() : std::string(it->second.data(), it->second.size());
+  return auth_->Check(value, scope, robot_id);
 }
 
 grpc::ServerUnaryReactor* PolicyService::ListPolicies(grpc::CallbackServerContext* ctx,
                                                       const v1::ListPoliciesRequest*,
                                                       v1::ListPoliciesResponse* response) {
+  auto* reactor = ctx->DefaultReactor();
+  if (!Admit(*this, ctx, reactor, Scope::kPredict)) return reactor;
   if (auto gen = batcher_->generation())
     for (const auto& name : gen->Names()) response->add_policies(name);
-  auto* reactor = ctx->DefaultReactor();
   reactor->Finish(grpc::Status::OK);
   return reactor;
 }
@@ -158,6 +188,7 @@ grpc::ServerUnaryReactor* PolicyService::DescribePolicy(grpc::CallbackServerCont
                                                         const v1::DescribePolicyRequest* request,
                                                         v1::PolicyDescription* response) {
   auto* reactor = ctx->DefaultReactor();
+  if (!Admit(*this, ctx, reactor, Scope::kPredict)) return reactor;
   auto gen = batcher_->generation();
   std::shared_ptr<Policy> p = gen ? gen->Find(request->policy()) : nullptr;
   if (p == nullptr) {
@@ -173,6 +204,7 @@ grpc::ServerUnaryReactor* PolicyService::ReportOutcome(grpc::CallbackServerConte
                                                        const v1::ReportOutcomeRequest* request,
                                                        v1::ReportOutcomeResponse* response) {
   auto* reactor = ctx->DefaultReactor();
+  if (!Admit(*this, ctx, reactor, Scope::kReport, request->robot_id())) return reactor;
   if (!experiments_.report) {
     reactor->Finish(grpc::Status(grpc::StatusCode::UNIMPLEMENTED, "no experiments configured"));
   } else {
@@ -185,11 +217,28 @@ grpc::ServerUnaryReactor* PolicyService::GetExperiment(grpc::CallbackServerConte
                                                        const v1::GetExperimentRequest* request,
                                                        v1::ExperimentReport* response) {
   auto* reactor = ctx->DefaultReactor();
+  if (!Admit(*this, ctx, reactor, Scope::kReport)) return reactor;
   if (!experiments_.get) {
     reactor->Finish(grpc::Status(grpc::StatusCode::UNIMPLEMENTED, "no experiments configured"));
   } else {
     reactor->Finish(ToGrpc(experiments_.get(*request, response)));
   }
+  return reactor;
+}
+
+grpc::ServerUnaryReactor* PolicyService::Reload(grpc::CallbackServerContext* ctx,
+                                                const v1::ReloadRequest*,
+                                                v1::ReloadResponse* response) {
+  auto* reactor = ctx->DefaultReactor();
+  if (!Admit(*this, ctx, reactor, Scope::kAdmin)) return reactor;
+  if (!reload_) {
+    reactor->Finish(grpc::Status(grpc::StatusCode::UNIMPLEMENTED, "reload is not configured"));
+    return reactor;
+  }
+  reload_([reactor, response](const Status& s, uint64_t generation) {
+    response->set_generation(generation);
+    reactor->Finish(ToGrpc(s));
+  });
   return reactor;
 }
 

@@ -9,6 +9,7 @@
 
 #include "engine/batcher.h"
 #include "omnid/v1/policy.grpc.pb.h"
+#include "service/auth.h"
 
 namespace omnid {
 
@@ -26,10 +27,16 @@ struct ExperimentHandlers {
   std::function<void(const std::string& experiment, const std::string& arm, double ms)> latency;
 };
 
+// Reloads the configuration off the gRPC threads; done(status, generation now serving).
+using ReloadFn = std::function<void(std::function<void(const Status&, uint64_t)> done)>;
+
 class PolicyService final : public v1::PolicyService::CallbackService {
  public:
   explicit PolicyService(Batcher* batcher) : batcher_(batcher) {}
   void SetExperimentHandlers(ExperimentHandlers h) { experiments_ = std::move(h); }
+  // Bearer tokens (null: every call passes) and the admin reload.
+  void SetAuth(TokenAuth* auth) { auth_ = auth; }
+  void SetReload(ReloadFn reload) { reload_ = std::move(reload); }
 
   grpc::ServerUnaryReactor* Predict(grpc::CallbackServerContext* ctx,
                                     const v1::PredictRequest* request,
@@ -48,10 +55,19 @@ class PolicyService final : public v1::PolicyService::CallbackService {
   grpc::ServerUnaryReactor* GetExperiment(grpc::CallbackServerContext* ctx,
                                           const v1::GetExperimentRequest* request,
                                           v1::ExperimentReport* response) override;
+  grpc::ServerUnaryReactor* Reload(grpc::CallbackServerContext* ctx,
+                                   const v1::ReloadRequest* request,
+                                   v1::ReloadResponse* response) override;
+
+  // The call's bearer-token check for `scope` (and robot_id, when it names one).
+  Status Authorize(const grpc::CallbackServerContext* ctx, Scope scope,
+                   const std::string& robot_id) const;
 
  private:
   Batcher* batcher_;
   ExperimentHandlers experiments_;
+  TokenAuth* auth_ = nullptr;
+  ReloadFn reload_;
 };
 
 }  // namespace omnid

@@ -126,6 +126,13 @@ Status ServerState::Reload() {
   return Status::Ok();
 }
 
+void ServerState::ReloadAsync(std::function<void(const Status&, uint64_t)> done) {
+  control_.Post([this, done = std::move(done)] {
+    const Status s = Reload();
+    done(s, generation_id());
+  });
+}
+
 uint64_t ServerState::generation_id() const {
   std::lock_guard<std::mutex> lock(mu_);
   return current_.generation ? current_.generation->id : 0;

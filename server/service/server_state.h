@@ -46,6 +46,8 @@ class ServerState {
   // Rereads the configuration file, loads the next generation and installs it. On failure the
   // current generation keeps serving and the status says why.
   Status Reload();
+  // Reload on the state's own thread (never a gRPC callback thread); done(status, generation).
+  void ReloadAsync(std::function<void(const Status&, uint64_t)> done);
   uint64_t generation_id() const;
   // The experiment handlers for PolicyService, bound to whatever generation is current.
   ExperimentHandlers Handlers();
@@ -68,6 +70,7 @@ class ServerState {
   std::mutex reload_mu_;  // one reload at a time
   Loaded current_;
   OutcomeWriter writer_;
+  OutcomeWriter control_;  // reloads
 };
 
 }  // namespace omnid

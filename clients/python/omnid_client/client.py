@@ -2,9 +2,11 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import queue
 import struct
 import threading
+import time
 import zlib
 from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence
 
@@ -151,26 +153,53 @@ def _request(policy: str, observations: Iterable[Any], weights=None, profile=Non
 
 
 class Session:
-    """One robot's StreamPredict session; the server keeps its observation history."""
+    """One robot's StreamPredict session; the server keeps its observation history.
 
-    def __init__(self, stub: pb_grpc.PolicyServiceStub, policy: str, robot_id: str, episode_id: str,
-                 timeout: Optional[float], defaults: Mapping[str, Any]):
-        self._policy, self._robot_id, self.episode_id = policy, robot_id, episode_id
+    The client keeps the last n_obs_steps observations too, so a session whose replica goes away
+    (UNAVAILABLE: a fleet behind a load balancer) is reopened, reaching another replica, and the
+    history re-sent, for up to `reconnect_s` seconds."""
+
+    def __init__(self, client: "PolicyClient", policy: str, robot_id: str, episode_id: str,
+                 timeout: Optional[float], defaults: Mapping[str, Any], reconnect_s: float = 5.0,
+                 history: int = 16):
+        self._client, self._policy, self._robot_id, self.episode_id = client, policy, robot_id, episode_id
         self._defaults = dict(defaults)
-        self._requests: "queue.Queue[Optional[pb.PredictRequest]]" = queue.Queue()
-        self._call = stub.StreamPredict(iter(self._requests.get, None), timeout=timeout)
+        self._timeout, self.reconnect_s, self._history_len = timeout, reconnect_s, history
+        self._history: List[pb.Observation] = []
         self._lock = threading.Lock()
+        self.reconnects = 0
+        self._open()
+
+    def _open(self) -> None:
+        self._requests: "queue.Queue[Optional[pb.PredictRequest]]" = queue.Queue()
+        self._call = self._client.stub.StreamPredict(iter(self._requests.get, None), timeout=self._timeout,
+                                                     metadata=self._client._metadata(self._robot_id))
 
     def predict(self, observation: Any, **kwargs) -> PredictResult:
         """Sends the newest observation (or a list) and waits for its chunk."""
         args = dict(self._defaults)
         args.update(kwargs)
         episode_id = args.pop("episode_id", self.episode_id)
+        if episode_id != self.episode_id:
+            self._history = []
         self.episode_id = episode_id
         req = _request(self._policy, observation, robot_id=self._robot_id, episode_id=episode_id, **args)
         with self._lock:
-            self._requests.put(req)
-            return PredictResult.from_proto(next(self._call))
+            self._history = (self._history + list(req.observations))[-self._history_len:]
+            give_up = time.monotonic() + self.reconnect_s
+            while True:
+                self._requests.put(req)
+                try:
+                    return PredictResult.from_proto(next(self._call))
+                except grpc.RpcError as e:
+                    if e.code() not in (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.CANCELLED) or \
+                            time.monotonic() > give_up:
+                        raise
+                self.reconnects += 1
+                time.sleep(0.05)
+                self._open()  # a fresh session has no history: send what we kept
+                del req.observations[:]
+                req.observations.extend(self._history)
 
     def close(self) -> None:
         self._requests.put(None)
@@ -187,15 +216,43 @@ class Session:
         self.close()
 
 
+def _read(path: Optional[str]) -> Optional[bytes]:
+    if not path:
+        return None
+    with open(path, "rb") as f:
+        return f.read()
+
+
 class PolicyClient:
+    """The Python client. With `ca` (and for mTLS `cert` + `key`) it speaks TLS; with `token` (or
+    the OMNID_TOKEN environment variable) every call carries `authorization: Bearer <token>`.
+    Calls that name a robot also carry `x-omnid-robot-id`, which a load balancer hashes on."""
+
     def __init__(self, address: str = "127.0.0.1:50051", timeout: Optional[float] = 30.0,
-                 max_message_bytes: int = 64 << 20):
+                 max_message_bytes: int = 64 << 20, ca: Optional[str] = None, cert: Optional[str] = None,
+                 key: Optional[str] = None, token: Optional[str] = None, server_name: Optional[str] = None):
         opts = [("grpc.max_send_message_length", max_message_bytes),
                 ("grpc.max_receive_message_length", max_message_bytes)]
-        self.channel = grpc.insecure_channel(address, options=opts)
+        if server_name:
+            opts.append(("grpc.ssl_target_name_override", server_name))
+        if ca or cert:
+            creds = grpc.ssl_channel_credentials(root_certificates=_read(ca), private_key=_read(key),
+                                                 certificate_chain=_read(cert))
+            self.channel = grpc.secure_channel(address, creds, options=opts)
+        else:
+            self.channel = grpc.insecure_channel(address, options=opts)
+        self.token = token if token is not None else os.environ.get("OMNID_TOKEN", "")
         self.stub = pb_grpc.PolicyServiceStub(self.channel)
         self.health_stub = health_pb2_grpc.HealthStub(self.channel)
         self.timeout = timeout
+
+    def _metadata(self, robot_id: str = ""):
+        md = []
+        if self.token:
+            md.append(("authorization", "Bearer " + self.token))
+        if robot_id:
+            md.append(("x-omnid-robot-id", robot_id))
+        return md
 
     def close(self) -> None:
         self.channel.close()
@@ -207,17 +264,20 @@ class PolicyClient:
         self.close()
 
     def health(self, service: str = "", timeout: Optional[float] = None) -> str:
-        r = self.health_stub.Check(health_pb2.HealthCheckRequest(service=service), timeout=timeout or self.timeout)
+        r = self.health_stub.Check(health_pb2.HealthCheckRequest(service=service), timeout=timeout or self.timeout,
+                                   metadata=self._metadata())
         return health_pb2.HealthCheckResponse.ServingStatus.Name(r.status)
 
     def wait_ready(self, timeout: float = 30.0) -> None:
         grpc.channel_ready_future(self.channel).result(timeout=timeout)
 
     def list_policies(self) -> List[str]:
-        return list(self.stub.ListPolicies(pb.ListPoliciesRequest(), timeout=self.timeout).policies)
+        return list(self.stub.ListPolicies(pb.ListPoliciesRequest(), timeout=self.timeout,
+                                           metadata=self._metadata()).policies)
 
     def describe(self, policy: str) -> Dict[str, Any]:
-        d = self.stub.DescribePolicy(pb.DescribePolicyRequest(policy=policy), timeout=self.timeout)
+        d = self.stub.DescribePolicy(pb.DescribePolicyRequest(policy=policy), timeout=self.timeout,
+                                     metadata=self._metadata())
         return json_format.MessageToDict(d, preserving_proto_field_name=True, including_default_value_fields=True)
 
     def predict(self, policy: str, observations: Sequence[Any], *, weights: Optional[Mapping[str, float]] = None,
@@ -228,15 +288,20 @@ class PolicyClient:
         req = _request(policy, observations, weights=weights, profile=profile, sampler=sampler, seed=seed,
                        robot_id=robot_id, episode_id=episode_id, composition=composition,
                        experiment=experiment, priority=priority, image_encoding=image_encoding)
-        return PredictResult.from_proto(self.stub.Predict(req, timeout=timeout or self.timeout))
+        return self.predict_request(req, timeout)
 
     def predict_request(self, req: pb.PredictRequest, timeout: Optional[float] = None) -> PredictResult:
-        return PredictResult.from_proto(self.stub.Predict(req, timeout=timeout or self.timeout))
+        return PredictResult.from_proto(self.stub.Predict(req, timeout=timeout or self.timeout,
+                                                          metadata=self._metadata(req.robot_id)))
 
     def session(self, policy: str, robot_id: str, episode_id: str = "", timeout: Optional[float] = None,
-                **defaults) -> Session:
+                reconnect_s: float = 5.0, **defaults) -> Session:
         """Opens a StreamPredict session; keyword defaults (weights, sampler, ...) apply to each call."""
-        return Session(self.stub, policy, robot_id, episode_id, timeout, defaults)
+        return Session(self, policy, robot_id, episode_id, timeout, defaults, reconnect_s=reconnect_s)
+
+    def reload(self) -> int:
+        """Admin: reloads the server's configuration; returns the generation now serving."""
+        return int(self.stub.Reload(pb.ReloadRequest(), timeout=self.timeout, metadata=self._metadata()).generation)
 
     def report_outcome(self, experiment: str, *, robot_id: str, episode_id: str, success: bool,
                        reward: Optional[float] = None, metrics: Optional[Mapping[str, float]] = None) -> Dict[str, Any]:
@@ -245,11 +310,12 @@ class PolicyClient:
                                       reward=float(reward if reward is not None else (1.0 if success else 0.0)))
         for k, v in (metrics or {}).items():
             req.metrics[k] = float(v)
-        r = self.stub.ReportOutcome(req, timeout=self.timeout)
+        r = self.stub.ReportOutcome(req, timeout=self.timeout, metadata=self._metadata(robot_id))
         return dict(duplicate=r.duplicate, arm=r.arm)
 
     def get_experiment(self, name: str) -> Dict[str, Any]:
-        r = self.stub.GetExperiment(pb.GetExperimentRequest(name=name), timeout=self.timeout)
+        r = self.stub.GetExperiment(pb.GetExperimentRequest(name=name), timeout=self.timeout,
+                                    metadata=self._metadata())
         arms = {}
         for a in r.arms:
             arms[a.name] = dict(episodes=a.episodes, successes=a.successes, success_rate=a.success_rate,

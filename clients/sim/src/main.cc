@@ -106,6 +106,12 @@ const std::vector<OptionDef> kEnvOptions = {
     {"seed", "episode i resets from seed S + i (default 0)"},
     {"image-size", "camera images are PX x PX (default 84)"},
     {"quiet", "no progress bar", true}};
+const std::vector<OptionDef> kConnectionOptions = {
+    {"ca", "TLS: the CA certificate to trust (PEM)"},
+    {"cert", "mTLS: this client's certificate (PEM)"},
+    {"key", "mTLS: this client's private key (PEM)"},
+    {"server-name", "TLS: the name to check the server's certificate against"},
+    {"token", "bearer token (default: the OMNID_TOKEN environment variable)"}};
 const std::vector<OptionDef> kServerOptions = {
     {"server", "HOST:PORT of omnid-server"},
     {"policy", "the policy to run"},
@@ -163,6 +169,7 @@ const std::vector<CommandDef>& Commands() {
       {"ab",
        "Many robots run episodes under an experiment and report each outcome",
        {kEnvOptions,
+        kConnectionOptions,
         {{"server", "HOST:PORT of omnid-server"},
          {"experiment", "the experiment"},
          {"robots", "robots at once (default 16)"},
@@ -172,6 +179,18 @@ const std::vector<CommandDef>& Commands() {
          {"window", "traffic-share window (default 40)"},
          {"robot-prefix", "robot ids are PREFIX-<i>"}}}}};
   return commands;
+}
+
+// TLS files and the bearer token of the server options.
+omnid::client::ConnectionOptions ConnectionFromArgs(const Args& a) {
+  omnid::client::ConnectionOptions c;
+  c.ca_file = a.Get("ca");
+  c.cert_file = a.Get("cert");
+  c.key_file = a.Get("key");
+  c.server_name = a.Get("server-name");
+  const char* env = std::getenv("OMNID_TOKEN");
+  c.token = a.Has("token") ? a.Get("token") : env ? env : "";
+  return c;
 }
 
 // Parses the command line; returns -1 to go on, else the exit status (help, or a bad line: 2).
@@ -405,6 +424,7 @@ int Rollout(const Args& a) {
   if (a.Has("server")) {
     sim::ServerSourceOptions server;
     server.target = a.Get("server");
+    server.connection = ConnectionFromArgs(a);
     server.policy = a.Get("policy");
     server.profile = a.Get("profile");
     server.experiment = a.Get("experiment");
@@ -499,6 +519,7 @@ std::vector<std::string> SplitList(const std::string& s) {
 int Sweep(const Args& a) {
   sim::ServerSourceOptions server;
   server.target = a.Get("server");
+  server.connection = ConnectionFromArgs(a);
   server.policy = a.Get("policy");
   server.sampler = a.Get("sampler");
   CheckSampler(server.sampler);
@@ -628,10 +649,11 @@ class OutcomeReporter final : public sim::EpisodeObserver {
 int Ab(const Args& a) {
   sim::ServerSourceOptions server;
   server.target = a.Get("server");
+  server.connection = ConnectionFromArgs(a);
   server.experiment = a.Get("experiment");
   if (server.target.empty() || server.experiment.empty())
     throw std::invalid_argument("ab needs --server HOST:PORT and --experiment E");
-  client::PolicyClient c(server.target);
+  client::PolicyClient c(server.target, 30.0, server.connection);
   v1::ExperimentReport before;
   if (grpc::Status s = c.GetExperiment(server.experiment, &before); !s.ok()) {
     std::cerr << "omnid-sim: experiment " << server.experiment << ": " << s.error_message() << "\n";

@@ -8,6 +8,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
+#include <thread>
 
 #include "omnid/v1/policy.pb.h"
 #include "policy_client.h"
@@ -145,14 +146,14 @@ class ServerSource final : public ActionSource {
   ServerSource(const ServerSourceOptions& o, const ServerPolicyFacts& facts, int worker)
       : options_(o),
         facts_(facts),
-        client_(o.target, o.timeout_s),
+        client_(o.target, o.timeout_s, o.connection),
         robot_id_(o.robot_id + "-" + std::to_string(worker)) {}
 
   SourceNeeds needs() const override { return {facts_.needs_images, false, facts_.cameras}; }
 
   void reset(const EpisodeInfo& episode) override {
     if (session_) session_->Close();
-    session_ = client_.OpenSession();
+    session_ = client_.OpenSession(robot_id_);
     episode_ = episode;
     episode_id_ = ServerEpisodeId(episode);
     last_sent_step_ = -1;
@@ -160,6 +161,32 @@ class ServerSource final : public ActionSource {
 
   ActionChunk next(std::span<const ObservationFrame> history) override {
     if (!session_) throw ActionSourceError("server source: next() before reset()");
+    // A session that fails (its replica gone: UNAVAILABLE) is reopened, through the load
+    // balancer to another replica, and the whole history re-sent, until reconnect_s has passed.
+    const auto give_up = std::chrono::steady_clock::now() +
+                         std::chrono::milliseconds(int64_t(options_.reconnect_s * 1000));
+    for (;;) {
+      v1::PredictResponse resp;
+      int newest = -1;
+      const grpc::Status s = Send(history, &resp, &newest);
+      if (s.ok()) return Chunk(resp, newest);
+      const bool transient = s.error_code() == grpc::StatusCode::UNAVAILABLE ||
+                             s.error_code() == grpc::StatusCode::CANCELLED;
+      if (!transient || std::chrono::steady_clock::now() > give_up)
+        throw ActionSourceError("omnid-server " + options_.target + ": " +
+                                std::to_string(int(s.error_code())) + " " + s.error_message());
+      ++reconnects_;
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      session_ = client_.OpenSession(robot_id_);
+      last_sent_step_ = -1;  // the new session has no history: send it all
+    }
+  }
+
+  int reconnects() const { return reconnects_; }
+
+ private:
+  grpc::Status Send(std::span<const ObservationFrame> history, v1::PredictResponse* resp,
+                    int* newest_out) {
     v1::PredictRequest req;
     req.set_policy(options_.policy);
     req.set_robot_id(robot_id_);
@@ -192,13 +219,11 @@ class ServerSource final : public ActionSource {
       throw ActionSourceError("server source: no new observation to send");
     // Seeded from the episode and step, so a rollout is reproducible.
     req.set_seed(episode_.seed * 1000003ull + uint64_t(newest));
-    v1::PredictResponse resp;
-    grpc::Status s = session_->Predict(req, &resp);
-    if (!s.ok()) {
-      session_.reset();
-      throw ActionSourceError("omnid-server " + options_.target + ": " +
-                              std::to_string(int(s.error_code())) + " " + s.error_message());
-    }
+    *newest_out = newest;
+    return session_->Predict(req, resp);
+  }
+
+  ActionChunk Chunk(const v1::PredictResponse& resp, int newest) {
     last_sent_step_ = newest;
     if (options_.arm_log)
       options_.arm_log->Record(episode_.seed,
@@ -226,6 +251,7 @@ class ServerSource final : public ActionSource {
   EpisodeInfo episode_;
   std::unique_ptr<client::PolicySession> session_;
   int last_sent_step_ = -1;
+  int reconnects_ = 0;
 };
 
 }  // namespace
@@ -240,7 +266,7 @@ ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options, 
     *error = "--image-encoding: expected raw or png, got '" + options.image_encoding + "'";
     return {};
   }
-  client::PolicyClient probe(options.target, options.timeout_s);
+  client::PolicyClient probe(options.target, options.timeout_s, options.connection);
   if (!probe.WaitReady(std::min(options.timeout_s, 5.0))) {
     *error = "cannot reach omnid-server at " + options.target;
     return {};

@@ -11,6 +11,7 @@
 
 #include "omnid/sim/action_source.h"
 #include "omnid/v1/policy.pb.h"
+#include "policy_client.h"
 
 namespace omnid::sim {
 
@@ -44,8 +45,11 @@ struct ServerSourceOptions {
   std::string experiment;              ///< join this A/B experiment (empty: none)
   std::string
       sampler;  ///< "ddim:10", "ddpm", "consistency:80,2,0.5", "flow:3:heun" (empty: the policy's)
-  std::string image_encoding = "raw";      ///< "raw" or "png" for RGB and depth
-  double timeout_s = 30;                   ///< per-request deadline
+  std::string image_encoding = "raw";    ///< "raw" or "png" for RGB and depth
+  double timeout_s = 30;                 ///< per-request deadline
+  client::ConnectionOptions connection;  ///< TLS / mTLS files and a bearer token
+  /// A failed session (a replica gone) is reopened and the history re-sent, for this long.
+  double reconnect_s = 5;
   std::shared_ptr<EpisodeArmLog> arm_log;  ///< when set, each episode's robot and arm go here
 };
 
