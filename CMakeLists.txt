@@ -41,6 +41,9 @@ find_package(nlohmann_json REQUIRED)
 find_package(SQLite3 REQUIRED)
 find_package(CLI11 CONFIG REQUIRED)
 find_package(OpenSSL REQUIRED)
+# PostgreSQL (the shared outcome store of a fleet): libpqxx, found through pkg-config.
+pkg_check_modules(PQXX REQUIRED IMPORTED_TARGET libpqxx)
+set(OMNID_PQXX_LIBRARIES PkgConfig::PQXX)
 
 if(OMNID_BUILD_TESTS)
   enable_testing()

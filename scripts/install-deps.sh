@@ -9,7 +9,7 @@ packages=(
   # server and clients
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
   libeigen3-dev libopencv-dev libyaml-cpp-dev prometheus-cpp-dev nlohmann-json3-dev
-  libsqlite3-dev libgtest-dev libgmock-dev libcli11-dev libssl-dev openssl
+  libsqlite3-dev libgtest-dev libgmock-dev libcli11-dev libssl-dev openssl libpqxx-dev
   # simulator
   libmujoco-dev libqhull-dev libosmesa6-dev libegl-dev libhdf5-dev
   # training and the Python client

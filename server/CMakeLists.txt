@@ -23,7 +23,8 @@ add_library(omnid_server_core STATIC
   service/mapping.cc
   service/policy_service.cc
   service/server_state.cc
-  service/auth.cc)
+  service/auth.cc
+  service/session_registry.cc)
 target_include_directories(omnid_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
                                                     ${CMAKE_SOURCE_DIR}/plugins/sdk)
 target_link_libraries(omnid_server_core PUBLIC
@@ -36,3 +37,13 @@ omnid_warnings(omnid_server_core)
 add_executable(omnid-server main.cc)
 target_link_libraries(omnid-server PRIVATE omnid_server_core gRPC::grpc++_reflection CLI11::CLI11)
 omnid_warnings(omnid-server)
+
+# The PostgreSQL outcome store as a module the server opens only when configured (see the top of
+# postgres_store.cc), beside the plugins.
+add_library(omnid_outcomes_postgres MODULE experiment/postgres_store.cc)
+target_include_directories(omnid_outcomes_postgres PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(omnid_outcomes_postgres PRIVATE ${OMNID_PQXX_LIBRARIES})
+set_target_properties(omnid_outcomes_postgres PROPERTIES PREFIX "lib" OUTPUT_NAME omnid_outcomes_postgres
+                      LIBRARY_OUTPUT_DIRECTORY ${OMNID_PLUGIN_OUTPUT_DIR} CXX_VISIBILITY_PRESET hidden)
+omnid_warnings(omnid_outcomes_postgres)
+add_dependencies(omnid-server omnid_outcomes_postgres)

@@ -174,7 +174,7 @@ int main(int argc, char** argv) {
     batcher.Stop();
     return 1;
   }
-  omnid::PolicyService service(&batcher);
+  omnid::PolicyService service(&batcher, config.limits, &metrics);
   service.SetExperimentHandlers(state.Handlers());
   service.SetAuth(config.auth.tokens.empty() ? nullptr : auth.get());
   service.SetReload([&state](auto done) { state.ReloadAsync(std::move(done)); });

@@ -62,6 +62,8 @@ struct OutcomesConfig {
   std::string path;                // sqlite: the file ("" = in memory)
   std::string dsn;                 // postgres: a libpq connection string
   double refresh_s = 1.0;          // postgres: how often other replicas' outcomes are read in
+  std::vector<std::string>
+      module_dirs;  // where libomnid_outcomes_postgres.so is (the plugin folders)
 };
 
 struct SamplerConfig {

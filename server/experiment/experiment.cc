@@ -212,8 +212,13 @@ int ChooseArm(BanditMode mode, const std::vector<ArmStats>& stats, double epsilo
   return best;
 }
 
-Experiment::Experiment(ExperimentConfig config, std::shared_ptr<Policy> policy)
-    : config_(std::move(config)), policy_(std::move(policy)), rng_(StableHash(config_.salt)) {
+Experiment::Experiment(ExperimentConfig config, std::shared_ptr<Policy> policy,
+                       ExperimentLimits limits, Metrics* metrics)
+    : config_(std::move(config)),
+      policy_(std::move(policy)),
+      limits_(limits),
+      metrics_(metrics),
+      rng_(StableHash(config_.salt)) {
   const size_t n = config_.arms.size();
   stats_.resize(n);
   latency_ms_.resize(n);
@@ -258,42 +263,88 @@ std::vector<float> Experiment::ArmWeights(int arm) const {
   return arm_weights_[size_t(arm)];
 }
 
+void Experiment::EvictIdle(std::chrono::steady_clock::time_point now) {
+  const auto idle = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+      std::chrono::duration<double>(limits_.episode_idle_s));
+  int n = 0;
+  while (!lru_.empty() && now - lru_.back().used > idle) {
+    index_.erase(lru_.back().key);
+    lru_.pop_back();
+    ++n;
+  }
+  if (n > 0 && metrics_) metrics_->Evicted("experiment_episode", "ttl", n);
+}
+
+bool Experiment::CachedArm(const Key& key, int* arm) {
+  const auto now = std::chrono::steady_clock::now();
+  EvictIdle(now);
+  auto it = index_.find(key);
+  if (it == index_.end()) return false;
+  it->second->used = now;
+  lru_.splice(lru_.begin(), lru_, it->second);
+  *arm = it->second->arm;
+  return true;
+}
+
+void Experiment::Remember(const Key& key, int arm) {
+  lru_.push_front({key, arm, std::chrono::steady_clock::now()});
+  index_[key] = lru_.begin();
+  int n = 0;
+  while (lru_.size() > limits_.max_episodes) {
+    index_.erase(lru_.back().key);
+    lru_.pop_back();
+    ++n;
+  }
+  if (n > 0 && metrics_) metrics_->Evicted("experiment_episode", "lru", n);
+}
+
+int Experiment::ChooseNew(const std::string& robot_id, const std::string& episode_id) {
+  if (config_.mode != BanditMode::kFixed)
+    return ChooseArm(config_.mode, stats_, config_.epsilon, config_.min_exploration, rng_);
+  const std::string h =
+      config_.salt + "\x1f" + robot_id +
+      (config_.assignment == AssignmentKind::kPerEpisode ? "\x1f" + episode_id : "");
+  const double bucket = double(StableHash(h) % 1000000ull) / 10000.0;  // [0, 100)
+  double acc = 0;
+  for (size_t i = 0; i < config_.arms.size(); ++i) {
+    acc += config_.arms[i].split;
+    if (bucket < acc) return int(i);
+  }
+  return int(config_.arms.size()) - 1;
+}
+
 Status Experiment::Assign(const std::string& robot_id, const std::string& episode_id,
                           OutcomeStore* store, int* arm) {
   if (robot_id.empty())
     return InvalidArgument("robot_id: required to join experiment '" + config_.name + "'");
   std::lock_guard<std::mutex> lock(mu_);
-  const auto key = std::make_pair(robot_id, episode_id);
-  if (auto it = episodes_.find(key); it != episodes_.end()) {
-    *arm = it->second;
-    return Status::Ok();
+  const Key key{robot_id, episode_id};
+  if (CachedArm(key, arm)) return Status::Ok();
+  std::string stored;
+  if (Status s = store->Lookup(config_.name, robot_id, episode_id, &stored); !s.ok()) return s;
+  if (stored.empty()) {
+    // Bandits choose from every replica's outcomes, at most refresh_s old.
+    if (config_.mode != BanditMode::kFixed && store->shared() &&
+        std::chrono::steady_clock::now() - refreshed_ >
+            std::chrono::duration<double>(limits_.refresh_s))
+      if (Status s = RefreshLocked(store); !s.ok()) return s;
+    const int chosen = ChooseNew(robot_id, episode_id);
+    if (Status s = store->Assign(
+            {config_.name, robot_id, episode_id, config_.arms[size_t(chosen)].name}, &stored);
+        !s.ok())
+      return s;
+    if (stored == config_.arms[size_t(chosen)].name) stats_[size_t(chosen)].assigned += 1;
   }
-  int chosen;
-  if (config_.mode == BanditMode::kFixed) {
-    const std::string h =
-        config_.salt + "\x1f" + robot_id +
-        (config_.assignment == AssignmentKind::kPerEpisode ? "\x1f" + episode_id : "");
-    const double bucket = double(StableHash(h) % 1000000ull) / 10000.0;  // [0, 100)
-    double acc = 0;
-    chosen = int(config_.arms.size()) - 1;
-    for (size_t i = 0; i < config_.arms.size(); ++i) {
-      acc += config_.arms[i].split;
-      if (bucket < acc) {
-        chosen = int(i);
-        break;
-      }
-    }
-  } else {
-    chosen = ChooseArm(config_.mode, stats_, config_.epsilon, config_.min_exploration, rng_);
-  }
-  if (Status s =
-          store->Assign({config_.name, robot_id, episode_id, config_.arms[size_t(chosen)].name});
-      !s.ok())
-    return s;
-  episodes_[key] = chosen;
-  stats_[size_t(chosen)].assigned += 1;
-  *arm = chosen;
+  int a = ArmIndex(stored);
+  if (a < 0) a = ChooseNew(robot_id, episode_id);  // an arm removed from the config since
+  Remember(key, a);
+  *arm = a;
   return Status::Ok();
+}
+
+size_t Experiment::cached_episodes() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return lru_.size();
 }
 
 void Experiment::RecordLatency(int arm, double ms) {
@@ -314,11 +365,16 @@ Status Experiment::Report(const v1::ReportOutcomeRequest& r, OutcomeStore* store
   for (const auto& [k, v] : r.metrics()) {
     if (!std::isfinite(v)) return InvalidArgument("metrics[\"" + k + "\"]: non-finite value");
   }
-  int a;
+  int a = -1;
   {
     std::lock_guard<std::mutex> lock(mu_);
-    auto it = episodes_.find({r.robot_id(), r.episode_id()});
-    a = it == episodes_.end() ? -1 : it->second;
+    if (!CachedArm({r.robot_id(), r.episode_id()}, &a)) a = -1;
+  }
+  if (a < 0) {  // not in this replica's cache: the store knows every replica's assignments
+    std::string stored;
+    if (Status s = store->Lookup(config_.name, r.robot_id(), r.episode_id(), &stored); !s.ok())
+      return s;
+    a = ArmIndex(stored);
   }
   if (a < 0)
     return Status(StatusCode::kFailedPrecondition,
@@ -347,22 +403,20 @@ Status Experiment::Report(const v1::ReportOutcomeRequest& r, OutcomeStore* store
   return Status::Ok();
 }
 
-void Experiment::Restore(const std::vector<StoredAssignment>& assignments,
-                         const std::vector<StoredOutcome>& outcomes) {
+Status Experiment::RefreshLocked(OutcomeStore* store) {
+  std::map<std::string, ArmTotals> totals;
+  if (Status s = store->Totals(config_.name, &totals); !s.ok()) return s;
+  for (size_t i = 0; i < config_.arms.size(); ++i) {
+    const ArmTotals& t = totals[config_.arms[i].name];  // arms removed since are left out
+    stats_[i] = ArmStats{t.episodes, t.successes, t.reward_sum, t.assigned};
+  }
+  refreshed_ = std::chrono::steady_clock::now();
+  return Status::Ok();
+}
+
+Status Experiment::Refresh(OutcomeStore* store) {
   std::lock_guard<std::mutex> lock(mu_);
-  for (const auto& a : assignments) {
-    const int i = ArmIndex(a.arm);
-    if (i < 0) continue;  // an arm removed from the config since
-    episodes_[{a.robot_id, a.episode_id}] = i;
-    stats_[size_t(i)].assigned += 1;
-  }
-  for (const auto& o : outcomes) {
-    const int i = ArmIndex(o.arm);
-    if (i < 0) continue;
-    stats_[size_t(i)].episodes += 1;
-    stats_[size_t(i)].successes += o.success ? 1 : 0;
-    stats_[size_t(i)].reward_sum += o.reward;
-  }
+  return RefreshLocked(store);
 }
 
 v1::ExperimentReport Experiment::Summary() const {
@@ -403,7 +457,8 @@ v1::ExperimentReport Experiment::Summary() const {
 Status ExperimentRegistry::Create(const std::vector<std::string>& files,
                                   std::shared_ptr<OutcomeStore> store,
                                   const std::map<std::string, std::shared_ptr<Policy>>& policies,
-                                  Metrics* metrics, std::unique_ptr<ExperimentRegistry>* out) {
+                                  Metrics* metrics, std::unique_ptr<ExperimentRegistry>* out,
+                                  ExperimentLimits limits) {
   auto reg = std::make_unique<ExperimentRegistry>();
   reg->metrics_ = metrics;
   reg->store_ = std::move(store);
@@ -417,13 +472,9 @@ Status ExperimentRegistry::Create(const std::vector<std::string>& files,
       return InvalidArgument(f + ": key 'policy': no policy named '" + c.policy + "'");
     if (reg->experiments_.count(c.name))
       return InvalidArgument(f + ": key 'name': experiment '" + c.name + "' is defined twice");
-    auto e = std::make_unique<Experiment>(c, it->second);
+    auto e = std::make_unique<Experiment>(c, it->second, limits, metrics);
     if (Status s = e->Validate(); !s.ok()) return s;
-    std::vector<StoredAssignment> assignments;
-    std::vector<StoredOutcome> outcomes;
-    if (Status s = reg->store_->LoadAssignments(c.name, &assignments); !s.ok()) return s;
-    if (Status s = reg->store_->LoadOutcomes(c.name, &outcomes); !s.ok()) return s;
-    e->Restore(assignments, outcomes);
+    if (Status s = e->Refresh(reg->store_.get()); !s.ok()) return s;
     reg->experiments_[c.name] = std::move(e);
   }
   for (const auto& [name, p] : policies) {
@@ -488,6 +539,7 @@ Status ExperimentRegistry::GetExperiment(const v1::GetExperimentRequest& r,
   auto it = experiments_.find(r.name());
   if (it == experiments_.end())
     return NotFound("experiment: no experiment named '" + r.name() + "'");
+  if (Status s = it->second->Refresh(store_.get()); !s.ok()) return s;  // every replica's outcomes
   *out = it->second->Summary();
   return Status::Ok();
 }

@@ -11,6 +11,8 @@
 // Thread safety: all public methods are thread-safe.
 #pragma once
 
+#include <chrono>
+#include <list>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -67,15 +69,25 @@ struct ArmStats {
 int ChooseArm(BanditMode mode, const std::vector<ArmStats>& stats, double epsilon,
               double min_exploration, std::mt19937_64& rng);
 
+// How many episodes' arms an experiment keeps in memory (the store has them all), and how stale
+// its view of a shared store's outcomes may get.
+struct ExperimentLimits {
+  size_t max_episodes = 100000;
+  double episode_idle_s = 86400;
+  double refresh_s = 1.0;  // a shared store's totals are read at most this long ago
+};
+
 class Experiment {
  public:
-  Experiment(ExperimentConfig config, std::shared_ptr<Policy> policy);
+  Experiment(ExperimentConfig config, std::shared_ptr<Policy> policy, ExperimentLimits limits = {},
+             Metrics* metrics = nullptr);
 
   const ExperimentConfig& config() const { return config_; }
   // Validates the arms against the policy (experts, profiles, gate).
   Status Validate() const;
 
-  // The arm of this request's episode, assigning one on first sight.
+  // The arm of this request's episode: the cached one, else the store's, else a new assignment
+  // (fixed split: a stable hash; bandits: drawn from the store's totals), stored first-writer-wins.
   Status Assign(const std::string& robot_id, const std::string& episode_id, OutcomeStore* store,
                 int* arm);
   // Weights (expert order) for an arm; empty for a gate arm.
@@ -83,20 +95,37 @@ class Experiment {
   void RecordLatency(int arm, double ms);
   Status Report(const v1::ReportOutcomeRequest& r, OutcomeStore* store,
                 v1::ReportOutcomeResponse* out, int* arm);
-  void Restore(const std::vector<StoredAssignment>& assignments,
-               const std::vector<StoredOutcome>& outcomes);
+  // Reads every arm's totals from the store (every replica's outcomes).
+  Status Refresh(OutcomeStore* store);
   v1::ExperimentReport Summary() const;
   int ArmIndex(const std::string& name) const;
+  size_t cached_episodes() const;
 
  private:
+  using Key = std::pair<std::string, std::string>;  // (robot, episode)
+  struct Cached {
+    Key key;
+    int arm;
+    std::chrono::steady_clock::time_point used;
+  };
+  bool CachedArm(const Key& key, int* arm);
+  void Remember(const Key& key, int arm);
+  void EvictIdle(std::chrono::steady_clock::time_point now);
+  int ChooseNew(const std::string& robot_id, const std::string& episode_id);
+  Status RefreshLocked(OutcomeStore* store);
+
   ExperimentConfig config_;
   std::shared_ptr<Policy> policy_;
+  ExperimentLimits limits_;
+  Metrics* metrics_;
   std::vector<std::vector<float>> arm_weights_;
   int control_ = 0;
   mutable std::mutex mu_;
   std::vector<ArmStats> stats_;
-  std::map<std::pair<std::string, std::string>, int> episodes_;  // (robot, episode) -> arm
-  std::vector<std::vector<double>> latency_ms_;                  // recent per-arm latencies
+  std::chrono::steady_clock::time_point refreshed_{};
+  std::list<Cached> lru_;  // most recently used first
+  std::map<Key, std::list<Cached>::iterator> index_;
+  std::vector<std::vector<double>> latency_ms_;  // recent per-arm latencies (this replica's)
   std::vector<size_t> latency_next_;
   std::mt19937_64 rng_;
 };
@@ -107,7 +136,8 @@ class ExperimentRegistry {
   // store (shared by every generation of a server, and by replicas on a shared database).
   static Status Create(const std::vector<std::string>& files, std::shared_ptr<OutcomeStore> store,
                        const std::map<std::string, std::shared_ptr<Policy>>& policies,
-                       Metrics* metrics, std::unique_ptr<ExperimentRegistry>* out);
+                       Metrics* metrics, std::unique_ptr<ExperimentRegistry>* out,
+                       ExperimentLimits limits = {});
 
   // The engine's arm resolver: `experiment`, else the policy's default experiment.
   Status ResolveArm(const Policy& policy, const std::string& experiment,

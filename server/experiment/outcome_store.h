@@ -1,17 +1,22 @@
-// OutcomeStore: episode assignments and outcomes of experiments in SQLite (WAL, synchronous FULL).
-// A call that returned Ok has been committed: it survives a SIGKILL of the server.
-// Thread safety: all methods are thread-safe (one connection behind a mutex).
+// OutcomeStore: where experiments keep episode assignments and outcomes, durably: an outcome is
+// acknowledged only once committed (it survives a SIGKILL of the server). Two backends:
+//
+//   sqlite    one server (WAL, synchronous FULL); the embedded default
+//   postgres  a fleet of replicas on one shared database (libpqxx): an episode is assigned and
+//             counted once wherever it is reported, and every replica reads every outcome
+//
+// Assignments follow "first writer wins": Assign stores the arm unless the episode has one and
+// returns the arm actually stored, so replicas (and a server that evicted its cache) agree.
+// Thread safety: all methods are thread-safe.
 #pragma once
 
 #include <map>
 #include <memory>
-#include <mutex>
 #include <string>
 #include <vector>
 
 #include "common/status.h"
-
-struct sqlite3;
+#include "config/server_config.h"
 
 namespace omnid {
 
@@ -25,24 +30,32 @@ struct StoredOutcome {
   double reward = 0;
 };
 
+// One arm's totals over the whole store (every replica's reports).
+struct ArmTotals {
+  int64_t assigned = 0, episodes = 0, successes = 0;
+  double reward_sum = 0;
+};
+
 class OutcomeStore {
  public:
-  ~OutcomeStore();
-  // ":memory:" keeps everything in memory.
-  static Status Open(const std::string& path, std::unique_ptr<OutcomeStore>* out);
+  virtual ~OutcomeStore() = default;
+  // sqlite at config.path ("" or ":memory:" = in memory), or postgres at config.dsn.
+  static Status Open(const OutcomesConfig& config, std::unique_ptr<OutcomeStore>* out);
+  // The SQLite store at `path` (tests).
+  static Status OpenSqlite(const std::string& path, std::unique_ptr<OutcomeStore>* out);
 
-  // Records an episode's arm; a second call for the same episode keeps the first arm.
-  Status Assign(const StoredAssignment& a);
+  // Records the episode's arm unless it already has one; *stored is the arm it has now.
+  virtual Status Assign(const StoredAssignment& a, std::string* stored) = 0;
+  // The episode's arm, or "" when it has none.
+  virtual Status Lookup(const std::string& experiment, const std::string& robot_id,
+                        const std::string& episode_id, std::string* arm) = 0;
   // Records an outcome once per episode; *duplicate is true (and nothing changes) on a repeat.
-  Status Record(const StoredOutcome& o, const std::string& metrics_json, bool* duplicate);
-  Status LoadAssignments(const std::string& experiment, std::vector<StoredAssignment>* out);
-  Status LoadOutcomes(const std::string& experiment, std::vector<StoredOutcome>* out);
-
- private:
-  OutcomeStore() = default;
-  Status Exec(const std::string& sql);
-  sqlite3* db_ = nullptr;
-  std::mutex mu_;
+  virtual Status Record(const StoredOutcome& o, const std::string& metrics_json,
+                        bool* duplicate) = 0;
+  // Per arm name: assignments and outcomes of the experiment.
+  virtual Status Totals(const std::string& experiment, std::map<std::string, ArmTotals>* out) = 0;
+  // Whether other processes write to it too (their outcomes appear between reads).
+  virtual bool shared() const = 0;
 };
 
 }  // namespace omnid

@@ -5,6 +5,7 @@
 
 #include "engine/frame_cache.h"
 #include "service/mapping.h"
+#include "service/session_registry.h"
 
 namespace omnid {
 namespace {
@@ -28,22 +29,38 @@ class StreamSession final
     : public grpc::ServerBidiReactor<v1::PredictRequest, v1::PredictResponse> {
  public:
   StreamSession(grpc::CallbackServerContext* ctx, Batcher* batcher, const PolicyService* service,
-                const ExperimentHandlers* experiments)
-      : ctx_(ctx), batcher_(batcher), service_(service), experiments_(experiments) {
+                const ExperimentHandlers* experiments, SessionRegistry* registry)
+      : ctx_(ctx),
+        batcher_(batcher),
+        service_(service),
+        experiments_(experiments),
+        registry_(registry) {
+    SessionRegistry::Handle h;
+    h.end_if_idle = [this](const char* why) { return EndIfIdle(why); };
+    if (!registry_->Admit(this, std::move(h))) {
+      registry_ = nullptr;
+      End(Status(StatusCode::kResourceExhausted,
+                 "server busy: limits.max_sessions sessions, none idle"));
+      return;
+    }
     StartRead(&request_);
   }
 
   void OnReadDone(bool ok) override {
-    if (!ok) return Finish(grpc::Status::OK);  // the client closed its side
+    if (!ok) return End(Status::Ok());  // the client closed its side
+    {
+      std::lock_guard<std::mutex> lock(state_mu_);
+      if (finished_) return;  // evicted while this read was arriving
+      busy_ = true;
+    }
+    registry_->Touch(this);
     if (Status a = service_->Authorize(ctx_, Scope::kPredict, request_.robot_id()); !a.ok())
-      return Finish(ToGrpc(a));
+      return End(a);
     if (!request_.policy().empty()) policy_name_ = request_.policy();
     std::shared_ptr<const Generation> gen = batcher_->generation();
     std::shared_ptr<Policy> policy = gen ? gen->Find(policy_name_) : nullptr;
-    if (gen == nullptr)
-      return Finish(ToGrpc(Status(StatusCode::kUnavailable, "policies are still loading")));
-    if (policy == nullptr)
-      return Finish(ToGrpc(NotFound("policy: no policy named '" + policy_name_ + "'")));
+    if (gen == nullptr) return End(Status(StatusCode::kUnavailable, "policies are still loading"));
+    if (policy == nullptr) return End(NotFound("policy: no policy named '" + policy_name_ + "'"));
     if (request_.episode_id() != episode_id_ || policy_name_ != history_policy_) {
       history_.clear();  // a new episode starts with a fresh history
       episode_id_ = request_.episode_id();
@@ -59,21 +76,51 @@ class StreamSession final
       if (history_.size() > n) history_.pop_front();
     }
     if (history_.empty())
-      return Finish(ToGrpc(InvalidArgument(
-          "observations: the first request of a session needs at least one observation")));
+      return End(InvalidArgument(
+          "observations: the first request of a session needs at least one observation"));
     Submit(n);
   }
 
   void OnWriteDone(bool ok) override {
-    if (!ok) return Finish(grpc::Status(grpc::StatusCode::CANCELLED, "stream closed"));
+    if (!ok) return End(Status(StatusCode::kCancelled, "stream closed"));
+    {
+      std::lock_guard<std::mutex> lock(state_mu_);
+      busy_ = false;
+    }
     request_.Clear();
     StartRead(&request_);
   }
 
   void OnCancel() override { cancelled_ = true; }
-  void OnDone() override { delete this; }
+  void OnDone() override {
+    if (registry_) registry_->Remove(this);
+    delete this;
+  }
 
  private:
+  // Finishes the stream once, with `s`.
+  void End(const Status& s) {
+    {
+      std::lock_guard<std::mutex> lock(state_mu_);
+      if (finished_) return;
+      finished_ = true;
+    }
+    Finish(ToGrpc(s));
+  }
+
+  // The registry's eviction: only a session with no request in flight ends (with its read
+  // pending, which Finish completes with ok = false).
+  bool EndIfIdle(const char* why) {
+    {
+      std::lock_guard<std::mutex> lock(state_mu_);
+      if (busy_ || finished_) return false;
+      finished_ = true;
+    }
+    registry_ = nullptr;  // the registry has let go of this session already
+    Finish(ToGrpc(Status(StatusCode::kUnavailable, why)));
+    return true;
+  }
+
   // The full history as one request; until the session has n observations, the oldest repeats.
   void Submit(size_t n) {
     full_ = request_;
@@ -115,6 +162,9 @@ class StreamSession final
   std::shared_ptr<FrameCache> frames_;
   size_t frames_capacity_ = 0;
   std::atomic<bool> cancelled_{false};
+  SessionRegistry* registry_;
+  std::mutex state_mu_;
+  bool busy_ = false, finished_ = false;  // a request in flight; Finish called
 };
 
 }  // namespace
@@ -148,7 +198,7 @@ grpc::ServerUnaryReactor* PolicyService::Predict(grpc::CallbackServerContext* ct
 
 grpc::ServerBidiReactor<v1::PredictRequest, v1::PredictResponse>* PolicyService::StreamPredict(
     grpc::CallbackServerContext* ctx) {
-  return new StreamSession(ctx, batcher_, this, &experiments_);
+  return new StreamSession(ctx, batcher_, this, &experiments_, &sessions_);
 }
 
 namespace {

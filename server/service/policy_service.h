@@ -10,6 +10,7 @@
 #include "engine/batcher.h"
 #include "omnid/v1/policy.grpc.pb.h"
 #include "service/auth.h"
+#include "service/session_registry.h"
 
 namespace omnid {
 
@@ -32,7 +33,8 @@ using ReloadFn = std::function<void(std::function<void(const Status&, uint64_t)>
 
 class PolicyService final : public v1::PolicyService::CallbackService {
  public:
-  explicit PolicyService(Batcher* batcher) : batcher_(batcher) {}
+  PolicyService(Batcher* batcher, const LimitsConfig& limits = {}, Metrics* metrics = nullptr)
+      : batcher_(batcher), sessions_(size_t(limits.max_sessions), limits.session_idle_s, metrics) {}
   void SetExperimentHandlers(ExperimentHandlers h) { experiments_ = std::move(h); }
   // Bearer tokens (null: every call passes) and the admin reload.
   void SetAuth(TokenAuth* auth) { auth_ = auth; }
@@ -68,6 +70,7 @@ class PolicyService final : public v1::PolicyService::CallbackService {
   ExperimentHandlers experiments_;
   TokenAuth* auth_ = nullptr;
   ReloadFn reload_;
+  SessionRegistry sessions_;
 };
 
 }  // namespace omnid

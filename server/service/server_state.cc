@@ -56,8 +56,12 @@ Status ServerState::Load(const ServerConfig& config, uint64_t id, Loaded* out) {
     gen->policies[p->name()] = std::move(p);
   }
   std::unique_ptr<ExperimentRegistry> reg;
+  ExperimentLimits limits;
+  limits.max_episodes = size_t(config.limits.max_episodes);
+  limits.episode_idle_s = config.limits.episode_idle_s;
+  limits.refresh_s = config.outcomes.refresh_s;
   if (Status s = ExperimentRegistry::Create(config.experiment_files, store_, gen->policies,
-                                            metrics_, &reg);
+                                            metrics_, &reg, limits);
       !s.ok())
     return Status(s.code(), "cannot load experiments: " + s.message());
   std::shared_ptr<ExperimentRegistry> experiments(std::move(reg));
@@ -75,10 +79,9 @@ Status ServerState::Load(const ServerConfig& config, uint64_t id, Loaded* out) {
 Status ServerState::Start() {
   if (!config_.experiment_files.empty()) {
     std::unique_ptr<OutcomeStore> store;
-    if (Status s = OutcomeStore::Open(
-            config_.outcomes_db.empty() ? ":memory:" : config_.outcomes_db, &store);
-        !s.ok())
-      return s;
+    OutcomesConfig oc = config_.outcomes;
+    oc.module_dirs = config_.plugin_dirs;
+    if (Status s = OutcomeStore::Open(oc, &store); !s.ok()) return s;
     store_ = std::move(store);
   }
   Loaded loaded;

@@ -108,8 +108,8 @@ TEST(Experiment, StickyAssignmentDependsOnlyOnSaltAndRobot) {
   ExperimentConfig c;
   ASSERT_TRUE(LoadExperimentConfig(f, &c).ok());
   std::unique_ptr<OutcomeStore> s1, s2;
-  ASSERT_TRUE(OutcomeStore::Open(":memory:", &s1).ok());
-  ASSERT_TRUE(OutcomeStore::Open(":memory:", &s2).ok());
+  ASSERT_TRUE(OutcomeStore::OpenSqlite(":memory:", &s1).ok());
+  ASSERT_TRUE(OutcomeStore::OpenSqlite(":memory:", &s2).ok());
   Experiment e1(c, policy), e2(c, policy);  // two replicas
   ASSERT_TRUE(e1.Validate().ok());
   int differ = 0;
@@ -124,6 +124,72 @@ TEST(Experiment, StickyAssignmentDependsOnlyOnSaltAndRobot) {
   }
   EXPECT_GT(differ, 70);
   EXPECT_LT(differ, 130);
+}
+
+// The episode map is bounded: past max_episodes the least recently used episode leaves memory,
+// and its arm comes back from the store, so a bandit's episode keeps its arm.
+TEST(Experiment, EvictedEpisodesKeepTheirArmFromTheStore) {
+  auto policy = test::MustLoad("policies/gab.yaml");
+  const std::string f =
+      Write("bounded.yaml",
+            "name: b\npolicy: gab\nmode: thompson\narms:\n  a: {weights: {ga: 1}}\n"
+            "  b: {weights: {gb: 1}}\n");
+  ExperimentConfig c;
+  ASSERT_TRUE(LoadExperimentConfig(f, &c).ok());
+  std::unique_ptr<OutcomeStore> store;
+  ASSERT_TRUE(OutcomeStore::OpenSqlite(":memory:", &store).ok());
+  ExperimentLimits limits;
+  limits.max_episodes = 8;
+  Metrics metrics;
+  Experiment e(c, policy, limits, &metrics);
+  std::vector<int> first(50);
+  auto robot = [](int i) {
+    return std::string("robot-") + std::to_string(i);
+  };  // (GCC 12's -Wrestrict)
+  for (int i = 0; i < 50; ++i)
+    ASSERT_TRUE(e.Assign(robot(i), "ep", store.get(), &first[size_t(i)]).ok());
+  EXPECT_EQ(e.cached_episodes(), 8u);
+  for (int i = 0; i < 50; ++i) {
+    int again = -1;
+    ASSERT_TRUE(e.Assign(robot(i), "ep", store.get(), &again).ok());
+    EXPECT_EQ(again, first[size_t(i)]) << "episode " << i;
+  }
+  EXPECT_EQ(e.cached_episodes(), 8u);
+  // An outcome of an evicted episode is still counted under its arm.
+  v1::ReportOutcomeRequest r;
+  r.set_experiment("b");
+  r.set_robot_id(robot(0));
+  r.set_episode_id("ep");
+  r.set_success(true);
+  r.set_reward(1);
+  v1::ReportOutcomeResponse out;
+  int arm = -1;
+  ASSERT_TRUE(e.Report(r, store.get(), &out, &arm).ok());
+  EXPECT_EQ(arm, first[0]);
+}
+
+// Two replicas on one store: the first to assign an episode decides its arm for both.
+TEST(Experiment, TheFirstReplicaToAssignAnEpisodeWins) {
+  auto policy = test::MustLoad("policies/gab.yaml");
+  const std::string f = Write("shared.yaml",
+                              "name: s\npolicy: gab\nmode: epsilon_greedy\nepsilon: 1.0\narms:\n"
+                              "  a: {weights: {ga: 1}}\n  b: {weights: {gb: 1}}\n");
+  ExperimentConfig c;
+  ASSERT_TRUE(LoadExperimentConfig(f, &c).ok());
+  const std::string db = ::testing::TempDir() + "/shared_store.sqlite";
+  std::remove(db.c_str());
+  std::unique_ptr<OutcomeStore> s1, s2;
+  ASSERT_TRUE(OutcomeStore::OpenSqlite(db, &s1).ok());
+  ASSERT_TRUE(OutcomeStore::OpenSqlite(db, &s2).ok());
+  Experiment e1(c, policy), e2(c, policy);
+  for (int i = 0; i < 40; ++i) {
+    int a1 = -1, a2 = -1;
+    const std::string robot = std::string("robot-") + std::to_string(i);
+    ASSERT_TRUE(e1.Assign(robot, "ep", s1.get(), &a1).ok());
+    ASSERT_TRUE(
+        e2.Assign(robot, "ep", s2.get(), &a2).ok());  // a random draw of its own, unless stored
+    EXPECT_EQ(a1, a2) << robot;
+  }
 }
 
 }  // namespace
