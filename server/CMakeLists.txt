@@ -19,12 +19,14 @@ add_library(omnid_server_core STATIC
   engine/tick.cc
   metrics/metrics.cc
   experiment/experiment.cc
+  experiment/experiment_config.cc
   experiment/outcome_store.cc
   service/mapping.cc
   service/policy_service.cc
   service/server_state.cc
   service/auth.cc
-  service/session_registry.cc)
+  service/session_registry.cc
+  service/health_agent.cc)
 target_include_directories(omnid_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
                                                     ${CMAKE_SOURCE_DIR}/plugins/sdk)
 target_link_libraries(omnid_server_core PUBLIC

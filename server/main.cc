@@ -7,16 +7,19 @@
 #include <signal.h>
 
 #include <CLI/CLI.hpp>
+#include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <sstream>
 #include <string>
+#include <thread>
 
 #include "config/server_config.h"
 #include "engine/batcher.h"
 #include "metrics/metrics.h"
 #include "service/auth.h"
+#include "service/health_agent.h"
 #include "service/policy_service.h"
 #include "service/server_state.h"
 
@@ -30,8 +33,8 @@ std::string ExeDir() {
 }
 
 struct Options {
-  std::string config, listen, metrics_listen;
-  bool no_batching = false;
+  std::string config, listen, metrics_listen, health_agent_listen;
+  bool no_batching = false, check = false;
   int max_batch = 0;
 };
 
@@ -39,8 +42,13 @@ int ParseOptions(int argc, char** argv, Options* o, CLI::App* app) {
   app->add_option("--config", o->config, "server.yaml")->required();
   app->add_option("--listen", o->listen,
                   "gRPC address (overrides server.yaml's listen; port 0 picks one)");
+  app->add_option("--health-agent-listen", o->health_agent_listen,
+                  "HAProxy agent-check address (overrides health_agent_listen; '' disables)");
   app->add_option("--metrics-listen", o->metrics_listen,
                   "Prometheus /metrics address (overrides metrics_listen; '' disables)");
+  app->add_flag("--check", o->check,
+                "load the configuration, plugins, models, policies and experiments, then exit "
+                "(0: it would serve)");
   app->add_flag("--no-batching", o->no_batching,
                 "one request at a time (batching.enabled: false), the baseline");
   app->add_option("--max-batch", o->max_batch, "overrides batching.max_batch")
@@ -89,6 +97,10 @@ std::shared_ptr<grpc::ServerCredentials> Credentials(const omnid::TlsConfig& tls
   return grpc::SslServerCredentials(opt);
 }
 
+// grpc.health.v1 names: "" and omnid.v1.PolicyService are readiness (NOT_SERVING from SIGTERM
+// on); "liveness" stays SERVING while the process drains (Kubernetes' livenessProbe).
+constexpr char kLiveness[] = "liveness";
+
 // Builds and starts the gRPC server on config.listen; null (and a message) if it cannot listen.
 std::unique_ptr<grpc::Server> StartGrpc(const omnid::ServerConfig& config,
                                         omnid::PolicyService* service, int* port) {
@@ -108,6 +120,7 @@ std::unique_ptr<grpc::Server> StartGrpc(const omnid::ServerConfig& config,
   // Policies are loaded before the port opens, so the server is SERVING from its first call.
   auto* health = server->GetHealthCheckService();
   health->SetServingStatus(omnid::v1::PolicyService::service_full_name(), true);
+  health->SetServingStatus(kLiveness, true);
   health->SetServingStatus(true);
   return server;
 }
@@ -133,6 +146,7 @@ int LoadConfig(int argc, char** argv, omnid::ServerConfig* config, Options* opt)
   }
   if (app.count("--listen")) config->listen = opt->listen;
   if (app.count("--metrics-listen")) config->metrics_listen = opt->metrics_listen;
+  if (app.count("--health-agent-listen")) config->health_agent_listen = opt->health_agent_listen;
   if (opt->no_batching) config->batching.enabled = false;
   if (opt->max_batch > 0) config->batching.max_batch = opt->max_batch;
   config->plugin_dirs.push_back(
@@ -140,18 +154,39 @@ int LoadConfig(int argc, char** argv, omnid::ServerConfig* config, Options* opt)
   return -1;
 }
 
-}  // namespace
+// SIGTERM: NOT_SERVING first, serving on for drain_delay_s, then in-flight calls get
+// drain_timeout_s.
+void Drain(const omnid::LimitsConfig& limits, grpc::Server* server, omnid::HealthAgent* agent) {
+  agent->SetServing(false);
+  server->GetHealthCheckService()->SetServingStatus(false);  // "" and the service: not ready
+  server->GetHealthCheckService()->SetServingStatus(kLiveness, true);  // but alive while draining
+  if (limits.drain_delay_s > 0) {  // still serving while routers notice NOT_SERVING
+    std::cout << "omnid-server: not serving; accepting calls for " << limits.drain_delay_s
+              << " s more" << std::endl;
+    std::this_thread::sleep_for(std::chrono::duration<double>(limits.drain_delay_s));
+  }
+  server->Shutdown(std::chrono::system_clock::now() +
+                   std::chrono::milliseconds(int64_t(limits.drain_timeout_s * 1000)));
+}
 
-int main(int argc, char** argv) {
-  Options opt;
-  omnid::ServerConfig config;
-  if (int rc = LoadConfig(argc, argv, &config, &opt); rc >= 0) return rc;
-  // Signals are taken by one thread with sigwait; every other thread has them blocked.
-  sigset_t signals;
-  sigemptyset(&signals);
-  for (int sig : {SIGTERM, SIGINT, SIGHUP}) sigaddset(&signals, sig);
-  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+// --check: everything loads (the configuration, plugins, models, policies, experiments).
+int Check(const omnid::ServerConfig& config, const Options& opt) {
+  omnid::Metrics metrics;
+  omnid::Batcher batcher(config.batching, config.limits, config.threads, &metrics);
+  omnid::ServerState state(config, opt.config, &metrics, &batcher);
+  const omnid::Status s = state.Start();
+  if (s.ok()) {
+    for (const auto& name : batcher.generation()->Names())
+      std::cout << "omnid-server: policy '" << name << "' loads\n";
+    std::cout << "omnid-server: " << opt.config << " is valid" << std::endl;
+  } else {
+    std::cerr << "omnid-server: " << s.message() << "\n";
+  }
+  batcher.Stop();
+  return s.ok() ? 0 : 1;
+}
 
+int Serve(const omnid::ServerConfig& config, const Options& opt, const sigset_t& signals) {
   omnid::Metrics metrics;
   int metrics_port = -1, port = 0;
   try {
@@ -171,8 +206,7 @@ int main(int argc, char** argv) {
   // Everything the service reads is in place before the port opens.
   if (omnid::Status s = state.Start(); !s.ok()) {
     std::cerr << "omnid-server: " << s.message() << "\n";
-    batcher.Stop();
-    return 1;
+    return batcher.Stop(), 1;
   }
   omnid::PolicyService service(&batcher, config.limits, &metrics);
   service.SetExperimentHandlers(state.Handlers());
@@ -180,14 +214,37 @@ int main(int argc, char** argv) {
   service.SetReload([&state](auto done) { state.ReloadAsync(std::move(done)); });
   std::unique_ptr<grpc::Server> server = StartGrpc(config, &service, &port);
   if (server == nullptr) return batcher.Stop(), 1;
+  omnid::HealthAgent agent;
+  if (!config.health_agent_listen.empty()) {
+    int agent_port = -1;
+    if (omnid::Status s = agent.Start(config.health_agent_listen, &agent_port); !s.ok()) {
+      std::cerr << "omnid-server: " << s.message() << "\n";
+      return batcher.Stop(), 1;
+    }
+    agent.SetServing(true);
+    std::cout << "omnid-server: health agent on " << agent_port << std::endl;
+  }
   for (const auto& name : batcher.generation()->Names())
     std::cout << "omnid-server: loaded policy '" << name << "'\n";
   PrintBanner(config, port, metrics_port);
   ServeUntilSignal(state, signals);
-  server->GetHealthCheckService()->SetServingStatus(false);
-  server->Shutdown(std::chrono::system_clock::now() +
-                   std::chrono::milliseconds(int64_t(config.limits.drain_timeout_s * 1000)));
+  Drain(config.limits, server.get(), &agent);
   batcher.Stop();
   std::cout << "omnid-server: stopped" << std::endl;
   return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Options opt;
+  omnid::ServerConfig config;
+  if (int rc = LoadConfig(argc, argv, &config, &opt); rc >= 0) return rc;
+  if (opt.check) return Check(config, opt);
+  // Signals are taken by one thread with sigwait; every other thread has them blocked.
+  sigset_t signals;
+  sigemptyset(&signals);
+  for (int sig : {SIGTERM, SIGINT, SIGHUP}) sigaddset(&signals, sig);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  return Serve(config, opt, signals);
 }

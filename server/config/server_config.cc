@@ -184,8 +184,8 @@ void ParseLimits(const YamlReader& r, const YAML::Node& l, LimitsConfig* L) {
   r.OnlyKeys(l, "limits",
              {"max_request_bytes", "max_views", "max_history", "max_inflight", "max_image_side",
               "max_sampler_steps", "max_extra_values", "max_request_pixels", "max_string_bytes",
-              "max_queued_bytes", "drain_timeout_s", "max_sessions", "session_idle_s",
-              "max_episodes", "episode_idle_s"});
+              "max_queued_bytes", "drain_delay_s", "drain_timeout_s", "max_sessions",
+              "session_idle_s", "max_episodes", "episode_idle_s"});
   auto i64 = [&](const char* k, long long lo, long long hi, auto* v) {
     if (l[k]) *v = decltype(+*v)(r.Int(l[k], std::string("limits.") + k, lo, hi));
   };
@@ -204,7 +204,11 @@ void ParseLimits(const YamlReader& r, const YAML::Node& l, LimitsConfig* L) {
   i64("max_queued_bytes", 1024, 1ll << 40, &L->max_queued_bytes);
   i64("max_sessions", 1, 1 << 24, &L->max_sessions);
   i64("max_episodes", 1, 1 << 28, &L->max_episodes);
+  dbl("drain_delay_s", &L->drain_delay_s);
   dbl("drain_timeout_s", &L->drain_timeout_s);
+  if (L->drain_delay_s < 0 || L->drain_timeout_s < 0)
+    r.Fail("limits.drain_delay_s", "seconds >= 0",
+           l["drain_delay_s"] ? l["drain_delay_s"] : l["drain_timeout_s"]);
   dbl("session_idle_s", &L->session_idle_s);
   dbl("episode_idle_s", &L->episode_idle_s);
 }
@@ -267,13 +271,15 @@ std::vector<std::string> FilesOf(const YamlReader& r, const YAML::Node& n, const
 void ParseServer(const std::string& path, ServerConfig* c) {
   YamlReader r(path);
   const YAML::Node& y = r.root();
-  r.OnlyKeys(
-      y, "",
-      {"listen", "metrics_listen", "plugin_dirs", "model_repository", "policies", "experiments",
-       "outcomes_db", "outcomes", "batching", "threads", "limits", "tls", "auth"});
+  r.OnlyKeys(y, "",
+             {"listen", "metrics_listen", "health_agent_listen", "plugin_dirs", "model_repository",
+              "policies", "experiments", "outcomes_db", "outcomes", "batching", "threads", "limits",
+              "tls", "auth"});
   c->file = path;
   if (y["listen"]) c->listen = r.String(y["listen"], "listen");
   if (y["metrics_listen"]) c->metrics_listen = r.String(y["metrics_listen"], "metrics_listen");
+  if (y["health_agent_listen"])
+    c->health_agent_listen = r.String(y["health_agent_listen"], "health_agent_listen");
   if (y["plugin_dirs"])
     for (const auto& d : r.Strings(y["plugin_dirs"], "plugin_dirs"))
       c->plugin_dirs.push_back(r.Resolve(d));

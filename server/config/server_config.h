@@ -34,7 +34,11 @@ struct LimitsConfig {
   long long max_request_pixels = 1ll << 22;  // all images of one request, measured before decoding
   int max_string_bytes = 256;  // robot_id, episode_id, policy, profile, experiment, map keys
   long long max_queued_bytes = 256ll << 20;  // wire bytes of admitted, unanswered requests
-  double drain_timeout_s = 30.0;             // SIGTERM: how long in-flight calls get to finish
+  // SIGTERM: health turns NOT_SERVING and the server keeps serving drain_delay_s (load balancers
+  // and Kubernetes stop routing to it), then stops accepting and gives in-flight calls
+  // drain_timeout_s to finish. terminationGracePeriodSeconds must exceed their sum.
+  double drain_delay_s = 0.0;
+  double drain_timeout_s = 30.0;
   // Bounded per-robot state: StreamPredict sessions and the experiments' episode maps. Beyond
   // the count the least recently used goes; idle past the time it goes too.
   int max_sessions = 4096;
@@ -105,6 +109,7 @@ struct ServerConfig {
   std::string file;
   std::string listen = "0.0.0.0:50051";
   std::string metrics_listen = "0.0.0.0:9464";
+  std::string health_agent_listen;  // HAProxy agent-check port ("" = none)
   std::vector<std::string> plugin_dirs;
   std::string model_repository;
   std::vector<PolicyConfig> policies;

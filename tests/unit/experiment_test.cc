@@ -192,5 +192,90 @@ TEST(Experiment, TheFirstReplicaToAssignAnEpisodeWins) {
   }
 }
 
+// A store other processes write to as well: SQLite on one file, two handles, seen as shared.
+class SharedFile : public OutcomeStore {
+ public:
+  explicit SharedFile(std::unique_ptr<OutcomeStore> s) : s_(std::move(s)) {}
+  Status Assign(const StoredAssignment& a, std::string* stored) override {
+    return s_->Assign(a, stored);
+  }
+  Status Lookup(const std::string& e, const std::string& r, const std::string& ep,
+                std::string* arm) override {
+    return s_->Lookup(e, r, ep, arm);
+  }
+  Status Record(const StoredOutcome& o, const std::string& m, bool* duplicate) override {
+    return s_->Record(o, m, duplicate);
+  }
+  Status Totals(const std::string& e, std::map<std::string, ArmTotals>* out) override {
+    return s_->Totals(e, out);
+  }
+  bool shared() const override { return true; }
+
+ private:
+  std::unique_ptr<OutcomeStore> s_;
+};
+
+// How many of `n` new episodes replica `e` sends to arm b.
+int NewEpisodesOnB(Experiment& e, OutcomeStore* store, const std::string& tag, int n) {
+  int on_b = 0;
+  for (int i = 0; i < n; ++i) {
+    int arm = -1;
+    EXPECT_TRUE(e.Assign(tag + std::to_string(i), "ep", store, &arm).ok());
+    on_b += arm == 1;
+  }
+  return on_b;
+}
+
+// The staleness bound: a bandit's choice on one replica uses every replica's outcomes as of at
+// most refresh_s ago (plus a GetExperiment, which reads them at once). Replica 2 learns that arm
+// b always succeeds; replica 1 keeps its old view within the bound and follows once it refreshes.
+TEST(Experiment, BanditsLearnFromOtherReplicasWithinRefreshS) {
+  auto policy = test::MustLoad("policies/gab.yaml");
+  const std::string f = Write("stale.yaml",
+                              "name: t\npolicy: gab\nmode: thompson\narms:\n"
+                              "  a: {weights: {ga: 1}}\n  b: {weights: {gb: 1}}\n");
+  ExperimentConfig c;
+  ASSERT_TRUE(LoadExperimentConfig(f, &c).ok());
+  const std::string db = ::testing::TempDir() + "/stale_store.sqlite";
+  std::remove(db.c_str());
+  std::unique_ptr<OutcomeStore> h1, h2, h3;
+  ASSERT_TRUE(OutcomeStore::OpenSqlite(db, &h1).ok());
+  ASSERT_TRUE(OutcomeStore::OpenSqlite(db, &h2).ok());
+  ASSERT_TRUE(OutcomeStore::OpenSqlite(db, &h3).ok());
+  SharedFile s1(std::move(h1)), s2(std::move(h2)), s3(std::move(h3));
+  ExperimentLimits hour, every;
+  hour.refresh_s = 3600;
+  every.refresh_s = 0;
+  Experiment stale(c, policy, hour), learner(c, policy), fresh(c, policy, every);
+  int first = -1;
+  ASSERT_TRUE(stale.Assign("early", "ep", &s1, &first).ok());  // reads the (empty) totals now
+  for (int i = 0; i < 200; ++i) {
+    const std::string robot = "r2-" + std::to_string(i);
+    int arm = -1;
+    ASSERT_TRUE(learner.Assign(robot, "ep", &s2, &arm).ok());
+    v1::ReportOutcomeRequest r;
+    r.set_experiment("t");
+    r.set_robot_id(robot);
+    r.set_episode_id("ep");
+    r.set_success(arm == 1);
+    r.set_reward(arm == 1 ? 1 : 0);
+    v1::ReportOutcomeResponse out;
+    ASSERT_TRUE(learner.Report(r, &s2, &out, &arm).ok());
+  }
+  // Within the bound: replica 1 still draws from its old (empty) posterior, about half to b.
+  const int within = NewEpisodesOnB(stale, &s1, "stale-", 100);
+  EXPECT_GT(within, 25);
+  EXPECT_LT(within, 75);
+  // refresh_s 0: every new episode's draw reads the shared totals, so b gets nearly all.
+  EXPECT_GT(NewEpisodesOnB(fresh, &s3, "fresh-", 100), 85);
+  // A refresh (what GetExperiment and an expired bound do) brings replica 1 up to date.
+  ASSERT_TRUE(stale.Refresh(&s1).ok());
+  EXPECT_GT(NewEpisodesOnB(stale, &s1, "after-", 100), 85);
+  const auto report = stale.Summary();
+  int64_t episodes = 0;
+  for (const auto& arm : report.arms()) episodes += arm.episodes();
+  EXPECT_EQ(episodes, 200);  // every replica's outcomes, each counted once
+}
+
 }  // namespace
 }  // namespace omnid
