@@ -12,7 +12,11 @@ function(omnid_add_plugin name)
     CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
   target_include_directories(omnid_plugin_${name} PRIVATE ${CMAKE_SOURCE_DIR}/plugins/sdk)
   target_link_options(omnid_plugin_${name} PRIVATE
-    -Wl,--version-script=${CMAKE_SOURCE_DIR}/plugins/sdk/omnid_plugin.map -Wl,--no-undefined)
+    -Wl,--version-script=${CMAKE_SOURCE_DIR}/plugins/sdk/omnid_plugin.map)
+  # (Under sanitizers the runtime's symbols come from the executable that loads the plugin.)
+  if(NOT OMNID_SANITIZE AND NOT OMNID_FUZZ)
+    target_link_options(omnid_plugin_${name} PRIVATE -Wl,--no-undefined)
+  endif()
   set_property(TARGET omnid_plugin_${name} APPEND PROPERTY
     LINK_DEPENDS ${CMAKE_SOURCE_DIR}/plugins/sdk/omnid_plugin.map)
   target_link_libraries(omnid_plugin_${name} PRIVATE ${P_LIBRARIES})

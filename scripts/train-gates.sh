@@ -24,7 +24,10 @@ steps="${OMNID_GATE_STEPS:-500}"
 threads="${OMNID_GATE_THREADS:-2}"
 limit="${OMNID_TIME_LIMIT_MIN:-90}"   # per session: checkpoint, export and stop; rerun to finish
 models="${OMNID_MODELS_DIR:-config/models}"   # the experts' folders; the gate goes beside them
-variants=(nominal background lighting camera_shift distractors object_color depth_noise)
+# dead_depth and dead_rgb (the front camera's depth invalid, its RGB black) teach the gate to move weight
+# off an expert whose sensor died (it moved weight toward the point-cloud expert
+# when depth was blank without them); the chained sensor-health gate (config/models/<task>_health) backs it up.
+variants=(nominal background lighting camera_shift distractors object_color depth_noise dead_depth dead_rgb)
 mkdir -p "$runs/data" "$runs/train"
 
 train_gate() {

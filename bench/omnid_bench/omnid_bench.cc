@@ -153,6 +153,13 @@ class ChildServer {
     }
     return (utime + stime) / double(sysconf(_SC_CLK_TCK));
   }
+  // Peak resident memory of the server process so far (VmHWM), MiB.
+  double PeakRssMib() const {
+    std::istringstream in(ReadFile("/proc/" + std::to_string(pid_) + "/status"));
+    for (std::string line; std::getline(in, line);)
+      if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
+    return 0;
+  }
 
  private:
   void Read() {
@@ -678,6 +685,7 @@ int main(int argc, char** argv) {
                              {"max", Num(Percentile(pr.latency_ms, 1.0))}};
         res["server_cpu_cores"] = wall > 0 ? Num((cpu1 - cpu0) / wall) : json(nullptr);
         res["client_cpu_cores"] = wall > 0 ? Num((self1 - self0) / wall) : json(nullptr);
+        if (system != "torch") res["server_peak_rss_mib"] = server.PeakRssMib();
         json batch = json::object(), enc_batch = json::object(), phases = json::object();
         double bsum = 0, bcount = 0;
         for (const auto& [key, v] : after.values) {

@@ -5,7 +5,9 @@
 name: lift_gated
 experts: [lift_rgb, lift_pc]
 weights: {lift_rgb: 0.5, lift_pc: 0.5}
-gate: lift_gate
+# The learned gate's weights times the sensor-health gate's (config/models/lift_health): a dead
+# camera (blank depth, black or blown-out RGB, a frozen stream) takes its expert out.
+gates: [lift_gate, lift_health]
 # 50 DDIM steps: the step count with the best success of the experts alone and composed on nominal
 # (5 to 100 steps, seeds 20000-20049, scripts/sampler-steps.sh; docs/results.md).
 sampler: {kind: ddim, steps: 50}

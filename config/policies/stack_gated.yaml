@@ -5,6 +5,8 @@
 name: stack_gated
 experts: [stack_rgb, stack_pc]
 weights: {stack_rgb: 0.5, stack_pc: 0.5}
-gate: stack_gate
+# The learned gate's weights times the sensor-health gate's (config/models/stack_health): a dead
+# camera (blank depth, black or blown-out RGB, a frozen stream) takes its expert out.
+gates: [stack_gate, stack_health]
 sampler: {kind: ddim, steps: 10}
 composition: convex

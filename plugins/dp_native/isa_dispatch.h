@@ -10,7 +10,12 @@ namespace omnid::dp_native {
 
 // Whether this CPU runs x86-64-v3 code (always false off x86-64). The parity tests ask it too.
 inline bool cpu_has_v3() {
-#if defined(__x86_64__) && defined(__GNUC__)
+#if defined(__x86_64__) && defined(__clang__)
+  // clang 14 knows no "x86-64-v3" string: the features that level adds over v2 that matter here.
+  __builtin_cpu_init();
+  return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") &&
+         __builtin_cpu_supports("bmi2") && __builtin_cpu_supports("avx");
+#elif defined(__x86_64__) && defined(__GNUC__)
   __builtin_cpu_init();
   return __builtin_cpu_supports("x86-64-v3");
 #else

@@ -12,13 +12,16 @@
 #include <yaml-cpp/yaml.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstring>
+#include <list>
 #include <map>
 #include <mutex>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include "omnid_plugin.hpp"
@@ -68,6 +71,8 @@ class SensorHealthGate final : public omnid::sdk::Gate {
     t_.depth_valid = ReadRamp(depth, "valid", t_.depth_valid);
     t_.depth_noise = ReadRamp(depth, "noise", t_.depth_noise);
     if (cfg["frozen_after"]) t_.frozen_after = cfg["frozen_after"].as<int>();
+    if (cfg["max_streams"]) max_streams_ = std::max(1, cfg["max_streams"].as<int>());
+    if (cfg["stream_idle_s"]) stream_idle_s_ = cfg["stream_idle_s"].as<double>();
     use_depth_ = !cfg["use_depth"] || cfg["use_depth"].as<bool>();
 
     // Which sensors each expert reads: from `experts` in gate.yaml, else from its modality.
@@ -94,17 +99,30 @@ class SensorHealthGate final : public omnid::sdk::Gate {
       const YAML::Node base = cfg["base_weights"];
       base_.push_back(base && base[name] ? base[name].as<float>() : 1.0f);
     }
+    // The gate asks only for the sensors some expert reads: a request need not carry a camera
+    // stream no expert uses (the side camera's RGB, say) for the gate to run.
     for (const auto& c : cameras_) {
-      names_.push_back(c + ".rgb");
-      if (use_depth_) names_.push_back(c + ".depth");
+      for (const char* kind : {".rgb", ".depth"}) {
+        const std::string s = c + kind;
+        if (kind == std::string(".depth") && !use_depth_) continue;
+        bool read = false;
+        for (const auto& sensors : expert_sensors_)
+          read = read || std::find(sensors.begin(), sensors.end(), s) != sensors.end();
+        if (!read) continue;
+        names_.push_back(s);
+        cams_.push_back(c);
+        specs_.push_back({kind == std::string(".rgb") ? OMNID_INPUT_RGB : OMNID_INPUT_DEPTH,
+                          nullptr,
+                          nullptr,
+                          h_,
+                          w_,
+                          0,
+                          0,
+                          {0, 0, 0},
+                          {0, 0, 0}});
+      }
     }
-    for (size_t i = 0; i < cameras_.size(); ++i) {
-      specs_.push_back(
-          {OMNID_INPUT_RGB, nullptr, cameras_[i].c_str(), h_, w_, 0, 0, {0, 0, 0}, {0, 0, 0}});
-      if (use_depth_)
-        specs_.push_back(
-            {OMNID_INPUT_DEPTH, nullptr, cameras_[i].c_str(), h_, w_, 0, 0, {0, 0, 0}, {0, 0, 0}});
-    }
+    for (size_t i = 0; i < specs_.size(); ++i) specs_[i].camera = cams_[i].c_str();
     for (size_t i = 0; i < specs_.size(); ++i) specs_[i].name = names_[i].c_str();
     info_.n_inputs = int32_t(specs_.size());
     info_.inputs = specs_.data();
@@ -118,15 +136,14 @@ class SensorHealthGate final : public omnid::sdk::Gate {
     const size_t E = base_.size();
     for (int64_t b = 0; b < B; ++b) {
       std::map<std::string, double> quality;
-      for (const auto& cam : cameras_) {
-        const omnid_tensor& rgb = omnid::sdk::input(obs, cam + ".rgb");
-        const auto* px =
-            static_cast<const uint8_t*>(rgb.data) + (b * T + (T - 1)) * int64_t(h_) * w_ * 3;
-        quality[cam + ".rgb"] = std::min(RgbQuality(px), Frozen(obs.robot_ids[b], cam, px));
-        if (use_depth_) {
-          const omnid_tensor& d = omnid::sdk::input(obs, cam + ".depth");
-          const auto* dp = static_cast<const float*>(d.data) + (b * T + (T - 1)) * int64_t(h_) * w_;
-          quality[cam + ".depth"] = DepthQuality(dp);
+      for (size_t i = 0; i < names_.size(); ++i) {
+        const omnid_tensor& t = omnid::sdk::input(obs, names_[i]);
+        const int64_t frame = (b * T + (T - 1)) * int64_t(h_) * w_;
+        if (specs_[i].kind == OMNID_INPUT_RGB) {
+          const auto* px = static_cast<const uint8_t*>(t.data) + frame * 3;
+          quality[names_[i]] = std::min(RgbQuality(px), Frozen(obs.robot_ids[b], cams_[i], px));
+        } else {
+          quality[names_[i]] = DepthQuality(static_cast<const float*>(t.data) + frame);
         }
       }
       double total = 0;
@@ -192,7 +209,7 @@ class SensorHealthGate final : public omnid::sdk::Gate {
     uint64_t h = 14695981039346656037ull;  // FNV-1a
     for (int i = 0; i < h_ * w_ * 3; ++i) h = (h ^ px[i]) * 1099511628211ull;
     std::lock_guard<std::mutex> lock(mu_);
-    Stream& s = streams_[std::string(robot) + "/" + cam];
+    Stream& s = Touch(std::string(robot) + "/" + cam);
     s.repeats = s.seen && s.hash == h ? s.repeats + 1 : 0;
     s.hash = h;
     s.seen = true;
@@ -200,12 +217,38 @@ class SensorHealthGate final : public omnid::sdk::Gate {
   }
 
   struct Stream {
+    std::string key;
     bool seen = false;
     uint64_t hash = 0;
     int repeats = 0;
+    std::chrono::steady_clock::time_point used;
   };
 
-  std::vector<std::string> cameras_, names_;
+  // The stream of `key`, most recently used now. Bounded: past max_streams the least recently
+  // used stream goes, and streams idle past stream_idle_s go (a robot that comes back starts a
+  // new count, so at worst a frozen camera is noticed frozen_after requests later).
+  Stream& Touch(const std::string& key) {
+    const auto now = std::chrono::steady_clock::now();
+    while (!lru_.empty() &&
+           (lru_.size() >= size_t(max_streams_) ||
+            now - lru_.back().used > std::chrono::duration<double>(stream_idle_s_))) {
+      if (lru_.back().key == key) break;
+      index_.erase(lru_.back().key);
+      lru_.pop_back();
+    }
+    auto it = index_.find(key);
+    if (it == index_.end()) {
+      lru_.emplace_front();
+      lru_.front().key = key;
+      it = index_.emplace(key, lru_.begin()).first;
+    } else {
+      lru_.splice(lru_.begin(), lru_, it->second);
+    }
+    it->second->used = now;
+    return *it->second;
+  }
+
+  std::vector<std::string> cameras_, names_, cams_;  // names_[i] = cams_[i] + ".rgb" | ".depth"
   int h_ = 84, w_ = 84;
   bool use_depth_ = true;
   Thresholds t_;
@@ -214,7 +257,10 @@ class SensorHealthGate final : public omnid::sdk::Gate {
   std::vector<omnid_input_spec> specs_;
   omnid_gate_info info_{};
   std::mutex mu_;
-  std::map<std::string, Stream> streams_;  // per robot and camera
+  int max_streams_ = 4096;      // gate.yaml max_streams: robot x camera streams remembered
+  double stream_idle_s_ = 600;  // gate.yaml stream_idle_s
+  std::list<Stream> lru_;       // per robot and camera, most recently used first
+  std::unordered_map<std::string, std::list<Stream>::iterator> index_;
 };
 
 }  // namespace

@@ -72,6 +72,14 @@ T load(const char* p) {
   return v;
 }
 
+// dtype size x shape in bytes, or UINT64_MAX when the product overflows (no file is that big).
+inline uint64_t checked_bytes(const std::vector<int64_t>& shape, size_t es) {
+  uint64_t n = es;
+  for (int64_t dim : shape)
+    if (__builtin_mul_overflow(n, uint64_t(dim), &n)) return UINT64_MAX;
+  return n;
+}
+
 }  // namespace safetensors_detail
 
 class SafetensorsFile {
@@ -80,26 +88,31 @@ class SafetensorsFile {
   // (truncated, header not JSON, a malformed entry, offsets outside the buffer or not matching
   // dtype x shape). Tensors may come in any order and with gaps between them.
   static SafetensorsFile Read(const std::string& path) {
-    namespace d = safetensors_detail;
-    SafetensorsFile f;
-    f.path_ = path;
     std::ifstream in(path, std::ios::binary);
     if (!in) throw std::runtime_error(path + ": cannot open");
     in.seekg(0, std::ios::end);
     const auto size = uint64_t(in.tellg());
     in.seekg(0);
+    std::string bytes(size, '\0');
+    in.read(bytes.data(), std::streamsize(size));
+    if (!in) throw std::runtime_error(path + ": read failed");
+    return Parse(path, bytes);
+  }
+
+  // The same from a file's bytes; `path` only labels the errors (fuzzing, tests, memory-held
+  // models).
+  static SafetensorsFile Parse(const std::string& path, const std::string& bytes) {
+    namespace d = safetensors_detail;
+    SafetensorsFile f;
+    f.path_ = path;
+    const uint64_t size = bytes.size();
     if (size < 8) throw std::runtime_error(path + ": truncated (no header size)");
-    char len_bytes[8];
-    in.read(len_bytes, 8);
-    const auto header_len = d::load<uint64_t>(len_bytes);
+    const auto header_len = d::load<uint64_t>(bytes.data());
     if (header_len > d::kMaxHeader || 8 + header_len > size)
       throw std::runtime_error(path + ": header size " + std::to_string(header_len) +
                                " exceeds the file");
-    std::string header(header_len, '\0');
-    in.read(header.data(), std::streamsize(header_len));
-    f.data_.resize(size - 8 - header_len);
-    in.read(f.data_.data(), std::streamsize(f.data_.size()));
-    if (!in) throw std::runtime_error(path + ": read failed");
+    const std::string header = bytes.substr(8, header_len);
+    f.data_.assign(bytes.begin() + std::ptrdiff_t(8 + header_len), bytes.end());
 
     nlohmann::json root;
     try {
@@ -133,7 +146,7 @@ class SafetensorsFile {
         if (dim < 0) throw std::runtime_error(path + ": tensor '" + name + "': negative dimension");
       if (e.end < e.begin || e.end > f.data_.size())
         throw std::runtime_error(path + ": tensor '" + name + "': data offsets outside the file");
-      if (e.end - e.begin != uint64_t(e.numel()) * es)
+      if (e.end - e.begin != d::checked_bytes(e.shape, es))
         throw std::runtime_error(path + ": tensor '" + name +
                                  "': " + std::to_string(e.end - e.begin) + " bytes for " + e.dtype +
                                  " " + shape_string(e.shape));

@@ -119,7 +119,7 @@ void ParsePolicy(const std::string& path, const std::string& model_repository, P
     if (!y["profiles"].IsMap())
       r.Fail("profiles", "a mapping of profile name to weights", y["profiles"]);
     for (const auto& kv : y["profiles"]) {
-      const std::string name = kv.first.as<std::string>();
+      const std::string name = r.Key(kv.first, "profiles");
       p->profiles[name] = r.Weights(kv.second, "profiles." + name);
       check_names(p->profiles[name], "profiles." + name);
     }
@@ -156,6 +156,8 @@ Status LoadPolicyConfig(const std::string& path, const std::string& model_reposi
     ParsePolicy(path, model_repository, out);
   } catch (const ConfigError& e) {
     return InvalidArgument(e.message);
+  } catch (const YAML::Exception& e) {  // what the typed readers did not foresee
+    return InvalidArgument(path + ": malformed: " + e.what());
   }
   return Status::Ok();
 }
@@ -319,6 +321,8 @@ Status LoadServerConfig(const std::string& path, ServerConfig* out) {
     *out = std::move(c);
   } catch (const ConfigError& e) {
     return InvalidArgument(e.message);
+  } catch (const YAML::Exception& e) {  // what the typed readers did not foresee
+    return InvalidArgument(path + ": malformed: " + e.what());
   }
   return Status::Ok();
 }

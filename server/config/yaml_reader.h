@@ -44,10 +44,16 @@ class YamlReader {
     throw ConfigError(file_ + ": key '" + key + "': expected " + expected + ", got " + shown);
   }
 
+  // A mapping's key as a string; a key that is a list or a mapping is refused.
+  std::string Key(const YAML::Node& k, const std::string& where) const {
+    if (!k || !k.IsScalar()) Fail(where.empty() ? "(top level)" : where, "string keys", k);
+    return k.Scalar();
+  }
+
   void OnlyKeys(const YAML::Node& map, const std::string& where,
                 const std::set<std::string>& allowed) const {
     for (const auto& kv : map) {
-      const std::string k = kv.first.as<std::string>();
+      const std::string k = Key(kv.first, where);
       if (!allowed.count(k)) {
         std::string list;
         for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
@@ -99,7 +105,7 @@ class YamlReader {
     if (!n || !n.IsMap()) Fail(key, "a mapping of expert name to weight", n);
     WeightMap out;
     for (const auto& kv : n) {
-      const std::string name = kv.first.as<std::string>();
+      const std::string name = Key(kv.first, key);
       out[name] = float(Double(kv.second, key + "." + name));
     }
     return out;

@@ -155,8 +155,9 @@ void Batcher::RunGates(Policy& policy, const std::vector<Job*>& rows) {
       for (size_t e = 0; e < E; ++e) pattern[e] = j->plan->available[e] && !j->cond[e].empty();
       by_pattern[pattern].push_back(j);
     }
-    for (auto& [pattern, group] : by_pattern) {
-      RunIsolated(group, [&](const std::vector<Job*>& part) {
+    for (auto& entry : by_pattern) {  // (not a structured binding: clang 14 cannot capture one)
+      const std::vector<bool>& pattern = entry.first;
+      RunIsolated(entry.second, [&](const std::vector<Job*>& part) {
         std::vector<BatchRow> in;
         for (Job* j : part) in.push_back(Row(j, j->plan->gate_inputs[g]));
         InputBatch batch(gate.inputs(), in, policy.n_obs_steps());

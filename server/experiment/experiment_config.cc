@@ -14,7 +14,7 @@ std::vector<ArmConfig> ParseArms(const YamlReader& r) {
   std::vector<ArmConfig> out;
   for (const auto& kv : arms) {
     ArmConfig a;
-    a.name = kv.first.as<std::string>();
+    a.name = r.Key(kv.first, "arms");
     const std::string key = "arms." + a.name;
     const YAML::Node& n = kv.second;
     if (!n.IsMap()) r.Fail(key, "a mapping with weights, profile or gate", n);
@@ -38,7 +38,7 @@ void ParseSplits(const YamlReader& r, ExperimentConfig* c) {
   if (const YAML::Node split = r.root()["split"]) {
     if (!split.IsMap()) r.Fail("split", "a mapping of arm name to percent", split);
     for (const auto& kv : split) {
-      const std::string name = kv.first.as<std::string>();
+      const std::string name = r.Key(kv.first, "split");
       auto it = std::find_if(c->arms.begin(), c->arms.end(),
                              [&](const ArmConfig& a) { return a.name == name; });
       if (it == c->arms.end())
@@ -113,6 +113,8 @@ Status LoadExperimentConfig(const std::string& path, ExperimentConfig* out) {
     *out = std::move(c);
   } catch (const ConfigError& e) {
     return InvalidArgument(e.message);
+  } catch (const YAML::Exception& e) {  // what the typed readers did not foresee
+    return InvalidArgument(path + ": malformed: " + e.what());
   }
   return Status::Ok();
 }

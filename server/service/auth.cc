@@ -79,6 +79,8 @@ Status LoadTokens(const std::string& path, std::vector<TokenEntry>* out) {
     }
   } catch (const ConfigError& e) {
     return InvalidArgument(e.message);
+  } catch (const YAML::Exception& e) {  // what the typed readers did not foresee
+    return InvalidArgument(path + ": malformed: " + e.what());
   }
   return Status::Ok();
 }

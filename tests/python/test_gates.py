@@ -80,6 +80,24 @@ def test_a_frozen_stream_is_caught_on_the_robots_session(client):
     assert min(fresh) > 0
 
 
+def test_the_gates_stream_memory_is_bounded(tmp_path):
+    # max_streams 2: a third robot evicts the least recently used stream, whose count starts over.
+    s = Server(write_config(tmp_path, ["health_small.yaml"]))
+    c = s.client()
+    frame = textured(5)
+
+    def gcam(robot, f):
+        return c.predict("health_small", obs(f, PLANE), seed=1, robot_id=robot).applied_weights["gcam"]
+
+    assert gcam("a", frame) > 0 and gcam("a", frame) > 0  # repeats: 0, 1
+    assert gcam("a", frame) == pytest.approx(0.0, abs=1e-6)  # repeats 2: frozen
+    gcam("b", textured(6))
+    gcam("c", textured(7))  # evicts a
+    assert gcam("a", frame) > 0  # a's stream was forgotten: counting again from 0
+    c.close()
+    assert s.stop() == 0
+
+
 def test_request_weights_come_before_the_gate(client):
     source, w = weights(client, obs(textured(4), np.zeros((84, 84), np.float32)), weights={"gdep": 1.0})
     assert source == "request" and w["gdep"] == 1.0

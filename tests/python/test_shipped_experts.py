@@ -80,12 +80,27 @@ def test_the_gated_policy_runs_its_learned_gate_in_closed_loop(server, tmp_path,
     if not (CONFIG / "policies" / ("%s.yaml" % policy)).exists():
         pytest.skip("no gated %s policy shipped (scripts/train-gates.sh makes its gate)" % task)
     d = server.client().describe(policy)
-    assert d["gate"] == "%s_gate" % task
-    before = server.metric("omnid_expert_calls_total", policy=policy, expert=d["gate"], call="gate")
+    gates = ["%s_gate" % task, "%s_health" % task]  # the learned gate, then the sensor-health gate
+    assert d["gate"] == ",".join(gates)
+    calls = lambda g: server.metric("omnid_expert_calls_total", policy=policy, expert=g, call="gate")  # noqa: E731
+    before = [calls(g) for g in gates]
     r = rollout(server, tmp_path, task, policy, episodes=1, variant="depth_noise")
-    # Every request of the episode was weighted by the gate.
-    after = server.metric("omnid_expert_calls_total", policy=policy, expert=d["gate"], call="gate")
-    assert after - before >= r["requests"]
+    # Every request of the episode was weighted by both gates, and the weights reported sum to 1.
+    for g, b in zip(gates, before):
+        assert calls(g) - b >= r["requests"], g
+    assert abs(sum(r["mean_applied_weights"].values()) - 1) < 1e-4, r["mean_applied_weights"]
+
+
+@pytest.mark.parametrize("variant, dead", [("dead_depth", "pc"), ("dead_rgb", "rgb")])
+def test_the_gated_lift_policy_moves_weight_off_a_dead_camera(server, tmp_path, variant, dead):
+    """omnid-sim's dead_depth (the front camera's depth all invalid) and dead_rgb (its RGB black):
+    over a closed-loop episode, the expert reading the dead sensor gets (almost) no weight."""
+    r = rollout(server, tmp_path, "lift", "lift_gated", episodes=1, variant=variant)
+    w = r["mean_applied_weights"]
+    assert set(w) == {"lift_rgb", "lift_pc"}, w
+    assert w["lift_" + dead] < 0.02, w
+    nominal = rollout(server, tmp_path, "lift", "lift_gated", episodes=1)["mean_applied_weights"]
+    assert nominal["lift_" + dead] > 0.1, nominal  # healthy sensors: the learned gate's weights
 
 
 def test_the_stack_policy_runs_its_trained_experts_in_closed_loop(server, tmp_path):

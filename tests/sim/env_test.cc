@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "scene_fixtures.h"
@@ -227,6 +228,14 @@ TEST(Env, EveryVariantChangesWhatTheCamerasSee) {
       EXPECT_GT(dropped, 0.01 * b.depth.size());
       EXPECT_LT(dropped, 0.4 * b.depth.size());
       EXPECT_NE(a.depth, b.depth);
+    } else if (v == Variant::kDeadDepth) {
+      EXPECT_EQ(a.rgb, b.rgb);
+      EXPECT_EQ(std::count(b.depth.begin(), b.depth.end(), 0.f), long(b.depth.size()));
+      EXPECT_EQ(n.views[1].depth, f.views[1].depth);  // only the front camera dies
+    } else if (v == Variant::kDeadRgb) {
+      EXPECT_EQ(std::count(b.rgb.begin(), b.rgb.end(), 0), long(b.rgb.size()));
+      EXPECT_EQ(a.depth, b.depth);
+      EXPECT_EQ(n.views[1].rgb, f.views[1].rgb);
     } else {
       EXPECT_GT(MeanAbsDiff(a.rgb, b.rgb), 0.5) << VariantName(v);
     }

@@ -74,6 +74,24 @@ TEST(ServerConfig, UnknownKeyIsRefused) {
   EXPECT_NE(s.message().find("unknown key 'batchin'"), std::string::npos) << s.message();
 }
 
+// Found by fuzz_config: a key that is itself a mapping ("? {a: b}") threw out of the loader (a
+// crash at startup, or on SIGHUP of a serving replica). Now an error naming the place.
+TEST(ServerConfig, AKeyThatIsNotAStringIsRefused) {
+  const std::string file = WriteTemp("complex_key.yaml", "? {a: b}\n: 1\n");
+  ServerConfig c;
+  Status s = LoadServerConfig(file, &c);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.message().find("expected string keys, got a mapping"), std::string::npos)
+      << s.message();
+  PolicyConfig p;
+  const std::string policy =
+      WriteTemp("complex_profile.yaml", "name: x\nexperts: [ga]\nprofiles: {? [a]: {ga: 1}}\n");
+  s = LoadPolicyConfig(policy, DataDir() + "/models", &p);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.message().find("key 'profiles': expected string keys"), std::string::npos)
+      << s.message();
+}
+
 TEST(ServerConfig, MissingModelRepositoryIsNamed) {
   const std::string file = WriteTemp("norepo.yaml", "model_repository: does/not/exist\n");
   ServerConfig c;

@@ -70,5 +70,16 @@ TEST(SafetensorsReader, RefusesATruncatedFile) {
   EXPECT_THROW(SafetensorsFile::Read(path2), std::runtime_error);
 }
 
+// 4 x 2^62 x 4 bytes wraps to 0 in 64 bits: a shape whose size overflows must not pass as empty.
+TEST(SafetensorsReader, RefusesAShapeWhoseSizeOverflows) {
+  std::string file(8, '\0');
+  const std::string header =
+      R"({"a":{"dtype":"F32","shape":[4611686018427387904,4],"data_offsets":[0,0]}})";
+  const uint64_t n = header.size();
+  std::memcpy(file.data(), &n, 8);
+  file += header;
+  EXPECT_THROW(SafetensorsFile::Parse("overflow", file), std::runtime_error);
+}
+
 }  // namespace
 }  // namespace omnid::sdk

@@ -78,6 +78,13 @@ void ShiftColour(float* rgb, double hue_shift_deg, double sat_scale, double val_
   rgb[2] = static_cast<float>(bb + m);
 }
 
+// The dead-sensor variants: a camera whose depth sensor returns no valid pixel, or whose RGB sensor
+// returns black (what a disconnected or covered camera sends).
+void KillSensor(Variant variant, CameraView* view) {
+  if (variant == Variant::kDeadDepth) std::fill(view->depth.begin(), view->depth.end(), 0.f);
+  if (variant == Variant::kDeadRgb) std::fill(view->rgb.begin(), view->rgb.end(), std::uint8_t{0});
+}
+
 }  // namespace
 
 // MuJoCo's default handlers append to MUJOCO_LOG.TXT in the working directory and wait for Enter
@@ -224,7 +231,8 @@ void TabletopEnv::ApplyVariant(std::mt19937_64& rng) {
   switch (config_.variant) {
     case Variant::kNominal:
     case Variant::kDepthNoise:  // applied to images in Observe
-      break;
+    case Variant::kDeadDepth:
+    case Variant::kDeadRgb: break;
     case Variant::kBackground: {
       const int table_geom = mj_name2id(m, mjOBJ_GEOM, "table");
       const int floor_geom = mj_name2id(m, mjOBJ_GEOM, "floor");
@@ -378,6 +386,7 @@ ObservationFrame TabletopEnv::Observe(bool with_images, const std::vector<std::s
       CameraView v;
       renderer_->Render(model_, data_, camera_ids_[c], &v);
       if (config_.variant == Variant::kDepthNoise) ApplyDepthNoise(&v, noise_rng_[c]);
+      if (config_.cameras[c] == "front") KillSensor(config_.variant, &v);
       f.views.push_back(std::move(v));
     }
   }

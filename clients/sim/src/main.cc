@@ -102,7 +102,8 @@ struct OptionDef {
 const std::vector<OptionDef> kEnvOptions = {
     {"task", "lift, stack or push"},
     {"variant",
-     "nominal, background, lighting, camera_shift, distractors, object_color, depth_noise"},
+     "nominal, background, lighting, camera_shift, distractors, object_color, depth_noise, "
+     "dead_depth (the front camera's depth all invalid), dead_rgb (the front camera black)"},
     {"seed", "episode i resets from seed S + i (default 0)"},
     {"image-size", "camera images are PX x PX (default 84)"},
     {"quiet", "no progress bar", true}};
@@ -465,6 +466,12 @@ int Rollout(const Args& a) {
               {"subgoal", e.subgoal},
               {"length", e.length}};
     if (!e.error.empty()) j["error"] = e.error;
+    if (!e.weight_sum.empty()) {
+      json w = json::object();
+      for (const auto& [name, sum] : e.weight_sum)
+        w[name] = sum / std::max<size_t>(1, e.latency_ms.size());
+      j["mean_weights"] = w;
+    }
     episodes.push_back(j);
   }
   json report = {
@@ -486,6 +493,7 @@ int Rollout(const Args& a) {
       {"latency_ms",
        {{"p50", s.latency_p50_ms}, {"p95", s.latency_p95_ms}, {"p99", s.latency_p99_ms}}},
       {"requests", s.requests},
+      {"mean_applied_weights", s.mean_weights},
       {"errors", s.failed_with_error},
       {"n_obs_steps", opt.n_obs_steps},
       {"n_action_steps", opt.n_action_steps},

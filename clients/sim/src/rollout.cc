@@ -31,6 +31,11 @@ TimedChunk Ask(ActionSource& source, const std::deque<ObservationFrame>& history
   return out;
 }
 
+void Record(const TimedChunk& c, EpisodeResult* result) {
+  result->latency_ms.push_back(c.latency_ms);
+  for (const auto& [name, w] : c.chunk.weights) result->weight_sum[name] += w;
+}
+
 int ExecutableSteps(const RolloutOptions& options, const ActionChunk& chunk) {
   const int size = static_cast<int>(chunk.actions.size());
   if (options.n_action_steps > 0) return std::min(options.n_action_steps, size);
@@ -86,7 +91,7 @@ EpisodeResult RunEpisode(TabletopEnv& env, ActionSource& source, const RolloutOp
       Action action{};
       if (options.temporal_ensemble_k >= 0) {
         TimedChunk c = Ask(source, history);
-        result.latency_ms.push_back(c.latency_ms);
+        Record(c, &result);
         ensemble.push_back({step, std::move(c.chunk.actions)});
         while (!ensemble.empty() &&
                ensemble.front().start + static_cast<int>(ensemble.front().actions.size()) <= step)
@@ -107,7 +112,7 @@ EpisodeResult RunEpisode(TabletopEnv& env, ActionSource& source, const RolloutOp
           plan_pos = 0;
           if (pending.valid()) {
             TimedChunk c = pending.get();
-            result.latency_ms.push_back(c.latency_ms);
+            Record(c, &result);
             const int skip = step - pending_step;
             const int n = ExecutableSteps(options, c.chunk);
             const int end = std::min(static_cast<int>(c.chunk.actions.size()), skip + n);
@@ -115,7 +120,7 @@ EpisodeResult RunEpisode(TabletopEnv& env, ActionSource& source, const RolloutOp
           }
           if (plan.empty()) {
             TimedChunk c = Ask(source, history);
-            result.latency_ms.push_back(c.latency_ms);
+            Record(c, &result);
             const int n = ExecutableSteps(options, c.chunk);
             plan.assign(c.chunk.actions.begin(), c.chunk.actions.begin() + n);
           }
@@ -206,6 +211,7 @@ RolloutSummary RunRollouts(const EnvConfig& env_config, const ActionSourceFactor
     s.failed_with_error += r.error.empty() ? 0 : 1;
     length_sum += r.length;
     latencies.insert(latencies.end(), r.latency_ms.begin(), r.latency_ms.end());
+    for (const auto& [name, w] : r.weight_sum) s.mean_weights[name] += w;
     s.episodes.push_back(std::move(r));
   }
   const int n = static_cast<int>(s.episodes.size());
@@ -214,6 +220,7 @@ RolloutSummary RunRollouts(const EnvConfig& env_config, const ActionSourceFactor
   std::tie(s.subgoal_wilson_low, s.subgoal_wilson_high) = WilsonInterval(s.subgoals, n);
   s.mean_length = n ? length_sum / n : 0.0;
   s.requests = static_cast<int>(latencies.size());
+  for (auto& [name, w] : s.mean_weights) w /= std::max(1, s.requests);
   s.latency_p50_ms = Percentile(latencies, 50);
   s.latency_p95_ms = Percentile(latencies, 95);
   s.latency_p99_ms = Percentile(latencies, 99);

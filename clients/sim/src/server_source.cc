@@ -235,6 +235,7 @@ class ServerSource final : public ActionSource {
     ActionChunk chunk;
     chunk.n_action_steps = int(resp.n_action_steps());
     chunk.dt = resp.dt();
+    for (const auto& [name, w] : resp.applied_weights()) chunk.weights[name] = w;
     for (uint32_t h = 0; h < resp.horizon(); ++h) {
       Action a;
       for (int k = 0; k < kActionDim; ++k) a[size_t(k)] = resp.actions(int(h) * kActionDim + k);

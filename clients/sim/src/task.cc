@@ -15,7 +15,7 @@ constexpr std::array<std::pair<TaskKind, std::string_view>, 3> kTasks = {{
     {TaskKind::kPush, "push"},
 }};
 
-constexpr std::array<std::pair<Variant, std::string_view>, 7> kVariants = {{
+constexpr std::array<std::pair<Variant, std::string_view>, 9> kVariants = {{
     {Variant::kNominal, "nominal"},
     {Variant::kBackground, "background"},
     {Variant::kLighting, "lighting"},
@@ -23,6 +23,8 @@ constexpr std::array<std::pair<Variant, std::string_view>, 7> kVariants = {{
     {Variant::kDistractors, "distractors"},
     {Variant::kObjectColor, "object_color"},
     {Variant::kDepthNoise, "depth_noise"},
+    {Variant::kDeadDepth, "dead_depth"},
+    {Variant::kDeadRgb, "dead_rgb"},
 }};
 
 using Vec3 = std::array<double, 3>;

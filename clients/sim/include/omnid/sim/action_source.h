@@ -5,6 +5,7 @@
 #include <array>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
 #include <span>
 #include <stdexcept>
@@ -27,6 +28,8 @@ struct ActionChunk {
   int n_action_steps = 0;
   /// Seconds between actions (0.1 at the simulator's 10 Hz); 0 = unknown.
   double dt = 0;
+  /// The expert weights the server applied to this chunk (empty for sources without experts).
+  std::map<std::string, double> weights;
 };
 
 /// What a source is told when an episode starts.

@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -39,6 +40,8 @@ struct EpisodeResult {
   int length = 0;                  ///< control steps taken
   std::string error;               ///< set when the source or renderer failed
   std::vector<double> latency_ms;  ///< one entry per ActionSource::next call
+  /// Per expert, the applied weights summed over the episode's chunks (latency_ms.size() of them).
+  std::map<std::string, double> weight_sum;
 };
 
 /// Sees every step of the episodes it asks for. Called from worker threads, possibly
@@ -66,6 +69,7 @@ struct RolloutSummary {
   double latency_p50_ms = 0, latency_p95_ms = 0, latency_p99_ms = 0;
   int requests = 0;
   int failed_with_error = 0;
+  std::map<std::string, double> mean_weights;  ///< per expert, over every chunk of every episode
 };
 
 /// Runs the episodes; throws std::runtime_error when an environment cannot be created.

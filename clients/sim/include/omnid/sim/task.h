@@ -21,6 +21,8 @@ enum class Variant {
   kObjectColor,  ///< cube colours shifted in hue and brightness.
   kDepthNoise,   ///< depth noise growing with distance, dropped pixels (depth 0) at edges and at
                  ///< random.
+  kDeadDepth,    ///< the front camera's depth sensor dead: every pixel invalid (0).
+  kDeadRgb,      ///< the front camera's RGB sensor dead: every pixel black.
 };
 
 std::optional<TaskKind> ParseTask(std::string_view name);
