@@ -156,11 +156,15 @@ class Soak:
             if len(self.failures) < 20:
                 self.failures.append(text)
 
-    def send_hostile(self, stub, kind, rng, robot) -> float:
+    def send_hostile(self, channel, kind, rng, robot) -> float:
         req, want = self.hostile_request(kind, rng, robot)
+        # Serialized before the clock starts: the time is the transport's and the server's.
+        data = req.SerializeToString()
+        predict = channel.unary_unary("/omnid.v1.PolicyService/Predict", request_serializer=None,
+                                      response_deserializer=None)
         t0 = time.monotonic()
         try:
-            stub.Predict(req, timeout=self.args.timeout_s)
+            predict(data, timeout=self.args.timeout_s)
             got = "OK"
         except self.grpc.RpcError as e:
             got = e.code()
@@ -194,7 +198,7 @@ class Soak:
                     self.valid_failed += 1
                 self.fail(f"valid session: {e.code()} {e.details()}")
             if chooser.random() < self.args.hostile:
-                self.send_hostile(stub, self.KINDS[chooser.randrange(len(self.KINDS))], rng, robot)
+                self.send_hostile(channel, self.KINDS[chooser.randrange(len(self.KINDS))], rng, robot)
         channel.close()
 
 
@@ -249,10 +253,9 @@ def main() -> int:
         stub.Predict(soak.valid_request(rng, "probe"), timeout=args.timeout_s)
     single = {}
     big = grpc.insecure_channel(address, options=[("grpc.max_send_message_length", -1)])
-    big_stub = policy_pb2_grpc.PolicyServiceStub(big)
     for kind in Soak.KINDS:
         hwm0 = status_kb(server.pid, "VmHWM")
-        elapsed = soak.send_hostile(big_stub, kind, rng, "probe")
+        elapsed = soak.send_hostile(big, kind, rng, "probe")
         single[kind] = {"ms": 1000 * elapsed, "peak_rss_added_mib": (status_kb(server.pid, "VmHWM") - hwm0) / 1024}
         print(f"soak: {kind:15s} rejected in {single[kind]['ms']:.1f} ms, peak RSS +{single[kind]['peak_rss_added_mib']:.1f} MiB",
               file=sys.stderr)

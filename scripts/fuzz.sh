@@ -62,8 +62,8 @@ for t in "${targets[@]}"; do
     result=FAILED status=1
     tail -40 "$log"
   fi
-  execs=$(grep -o 'stat::number_of_executed_units: [0-9]*' "$log" | tail -1 | awk '{print $2}')
-  rate=$(grep -o 'stat::average_exec_per_sec: [0-9]*' "$log" | tail -1 | awk '{print $2}')
+  execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | tail -1 | awk '{print $2}')
+  rate=$(grep -o 'stat::average_exec_per_sec: *[0-9]*' "$log" | tail -1 | awk '{print $2}')
   echo "fuzz: $t executions ${execs:-?} (${rate:-?}/s), corpus $(ls "$corpus" | wc -l) files: $result"
 done
 exit $status

@@ -16,3 +16,9 @@ echo "== ctest"
 ctest --test-dir "$OMNID_BUILD_DIR" --output-on-failure -j "$(nproc)" --timeout 600
 echo "== pytest"
 PYTHONDONTWRITEBYTECODE=1 /usr/bin/python3 -m pytest -q -p no:cacheprovider tests/python
+# The fuzz targets for a short time each and the unit tests under ASan + UBSan (build-fuzz/, clang;
+# docs/hardening.md). OMNID_FUZZ_S=0 skips this step.
+if [ "${OMNID_FUZZ_S:-20}" != 0 ]; then
+  echo "== fuzz + sanitizers (${OMNID_FUZZ_S:-20} s a target)"
+  bash scripts/fuzz.sh --time "${OMNID_FUZZ_S:-20}" --unit-tests
+fi

@@ -159,3 +159,17 @@ def test_cli_prints_the_experiment_report(server):
     assert out.returncode == 0, out.stderr
     rep = json.loads(out.stdout)
     assert rep["control_arm"] == "control" and {a["name"] for a in rep["arms"]} == {"control", "blend"}
+
+
+def test_an_invalid_request_is_assigned_no_arm(server):
+    """The arm is assigned only after the request validated: a refused request neither counts as
+    experiment traffic nor fixes an episode's arm."""
+    c = server.client()
+    before = server.metric("omnid_experiment_requests_total", experiment="gab_episode")
+    bad = [dict(proprio=np.array([np.nan, 0, 0, 0], np.float32))] * 2
+    with pytest.raises(grpc.RpcError) as e:
+        c.predict("gab", bad, seed=1, robot_id="robot-bad", episode_id="e1", experiment="gab_episode")
+    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert server.metric("omnid_experiment_requests_total", experiment="gab_episode") == before
+    arm_of(c, "robot-bad", experiment="gab_episode")
+    assert server.metric("omnid_experiment_requests_total", experiment="gab_episode") == before + 1

@@ -126,3 +126,29 @@ def test_sessions_are_bounded_lru_and_idle_ttl(server, client):
     for s in sessions:
         s.close()
     assert client.health() == "SERVING"
+
+
+def rgb_request(n_obs: int):
+    r = pb.PredictRequest(policy="gcam", seed=1)
+    for _ in range(n_obs):
+        o = r.observations.add()
+        o.proprio.extend([0, 0, 0, 0])
+        v = o.views["front"]
+        v.rgb.encoding, v.rgb.width, v.rgb.height = pb.IMAGE_ENCODING_RGB8, 84, 84
+        v.rgb.data = bytes(84 * 84 * 3)
+        v.intrinsics.fx = v.intrinsics.fy = 80
+    return r
+
+
+def test_the_bytes_held_by_queued_requests_are_bounded(tmp_path):
+    # Two 84 x 84 RGB frames (about 42 KB) fit under max_queued_bytes 50000; three (63 KB) never can.
+    s = Server(write_config(tmp_path, ["gcam.yaml"], extra="limits: {max_queued_bytes: 50000}\n"))
+    c = s.client()
+    assert c.predict_request(rgb_request(2)).actions.shape == (8, 2)
+    with pytest.raises(grpc.RpcError) as e:
+        c.predict_request(rgb_request(3))
+    assert e.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
+    assert "limits.max_queued_bytes (50000)" in e.value.details(), e.value.details()
+    assert c.predict_request(rgb_request(2)).actions.shape == (8, 2)  # nothing stays counted
+    c.close()
+    assert s.stop() == 0, s.output()

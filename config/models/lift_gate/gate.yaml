@@ -14,5 +14,6 @@ training:
   lr: 0.001
   drop_prob: 0.2
   data: [lift_gate_nominal_10.hdf5, lift_gate_background_10.hdf5, lift_gate_lighting_10.hdf5, lift_gate_camera_shift_10.hdf5,
-    lift_gate_distractors_10.hdf5, lift_gate_object_color_10.hdf5, lift_gate_depth_noise_10.hdf5]
+    lift_gate_distractors_10.hdf5, lift_gate_object_color_10.hdf5, lift_gate_depth_noise_10.hdf5, lift_gate_dead_depth_10.hdf5,
+    lift_gate_dead_rgb_10.hdf5]
   experts: [lift_pc, lift_rgb]
