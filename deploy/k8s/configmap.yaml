@@ -38,7 +38,7 @@ data:
     name: lift_gated
     experts: [lift_rgb, lift_pc]
     weights: {lift_rgb: 0.5, lift_pc: 0.5}
-    gate: lift_gate
+    gates: [lift_gate, lift_health]   # the learned gate times the sensor-health gate
     sampler: {kind: ddim, steps: 50}
     composition: convex
   lift_weights.yaml: |

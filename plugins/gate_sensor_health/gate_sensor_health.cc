@@ -8,7 +8,8 @@
 //   depth: valid-pixel fraction and noise (median |d - median3x3(d)| over valid pixels, metres).
 // Each measure maps to a quality in [0, 1] through a linear ramp between a "bad" and a "good"
 // threshold (gate.yaml); a sensor's quality is the minimum of its measures, an expert's weight is
-// its base weight times the minimum quality of the sensors it reads. The server renormalizes.
+// its base weight times the minimum (expert_quality: min, the default) or the mean (mean) quality
+// of the sensors it reads. The server renormalizes.
 #include <yaml-cpp/yaml.h>
 
 #include <algorithm>
@@ -71,9 +72,24 @@ class SensorHealthGate final : public omnid::sdk::Gate {
     t_.depth_valid = ReadRamp(depth, "valid", t_.depth_valid);
     t_.depth_noise = ReadRamp(depth, "noise", t_.depth_noise);
     if (cfg["frozen_after"]) t_.frozen_after = cfg["frozen_after"].as<int>();
-    if (cfg["max_streams"]) max_streams_ = std::max(1, cfg["max_streams"].as<int>());
-    if (cfg["stream_idle_s"]) stream_idle_s_ = cfg["stream_idle_s"].as<double>();
+    // The server's bound on per-robot state (limits.max_sessions robots, limits.session_idle_s)
+    // sets this gate's: one stream per robot and camera. gate.yaml may set a tighter one.
+    if (args.max_robot_states > 0)
+      max_streams_ =
+          int(std::min<int64_t>(args.max_robot_states * int64_t(cfg["cameras"].size()), 1 << 30));
+    if (args.robot_state_idle_s > 0) stream_idle_s_ = args.robot_state_idle_s;
+    if (cfg["max_streams"])
+      max_streams_ = std::min(max_streams_, std::max(1, cfg["max_streams"].as<int>()));
+    if (cfg["stream_idle_s"])
+      stream_idle_s_ = std::min(stream_idle_s_, cfg["stream_idle_s"].as<double>());
     use_depth_ = !cfg["use_depth"] || cfg["use_depth"].as<bool>();
+    if (cfg["expert_quality"]) {
+      const std::string q = cfg["expert_quality"].as<std::string>();
+      if (q != "min" && q != "mean")
+        throw std::runtime_error(file + ": key 'expert_quality': expected min or mean, got '" + q +
+                                 "'");
+      mean_quality_ = q == "mean";
+    }
 
     // Which sensors each expert reads: from `experts` in gate.yaml, else from its modality.
     const YAML::Node map = cfg["experts"];
@@ -131,6 +147,11 @@ class SensorHealthGate final : public omnid::sdk::Gate {
 
   const omnid_gate_info& info() const override { return info_; }
 
+  omnid_state_stats state_stats() override {
+    std::lock_guard<std::mutex> lock(mu_);
+    return {int64_t(lru_.size()), evicted_lru_, evicted_ttl_};
+  }
+
   void weights(const omnid_observation_batch& obs, const float* const*, float* out) override {
     const int64_t B = obs.batch, T = obs.n_steps;
     const size_t E = base_.size();
@@ -148,9 +169,14 @@ class SensorHealthGate final : public omnid::sdk::Gate {
       }
       double total = 0;
       for (size_t e = 0; e < E; ++e) {
-        double q = 1.0;
-        for (const auto& s : expert_sensors_[e])
-          q = std::min(q, quality.count(s) ? quality[s] : 1.0);
+        double q = 1.0, sum = 0;
+        for (const auto& s : expert_sensors_[e]) {
+          const double qs = quality.count(s) ? quality[s] : 1.0;
+          q = std::min(q, qs);
+          sum += qs;
+        }
+        if (mean_quality_ && !expert_sensors_[e].empty())
+          q = sum / double(expert_sensors_[e].size());
         out[b * int64_t(E) + int64_t(e)] = float(base_[e] * q);
         total += out[b * int64_t(E) + int64_t(e)];
       }
@@ -229,10 +255,11 @@ class SensorHealthGate final : public omnid::sdk::Gate {
   // new count, so at worst a frozen camera is noticed frozen_after requests later).
   Stream& Touch(const std::string& key) {
     const auto now = std::chrono::steady_clock::now();
-    while (!lru_.empty() &&
-           (lru_.size() >= size_t(max_streams_) ||
-            now - lru_.back().used > std::chrono::duration<double>(stream_idle_s_))) {
-      if (lru_.back().key == key) break;
+    while (!lru_.empty()) {
+      const bool full = lru_.size() >= size_t(max_streams_);
+      const bool idle = now - lru_.back().used > std::chrono::duration<double>(stream_idle_s_);
+      if ((!full && !idle) || lru_.back().key == key) break;
+      ++(idle ? evicted_ttl_ : evicted_lru_);
       index_.erase(lru_.back().key);
       lru_.pop_back();
     }
@@ -251,14 +278,16 @@ class SensorHealthGate final : public omnid::sdk::Gate {
   std::vector<std::string> cameras_, names_, cams_;  // names_[i] = cams_[i] + ".rgb" | ".depth"
   int h_ = 84, w_ = 84;
   bool use_depth_ = true;
+  bool mean_quality_ = false;  // expert_quality: mean (else min) over the sensors an expert reads
   Thresholds t_;
   std::vector<std::vector<std::string>> expert_sensors_;
   std::vector<float> base_;
   std::vector<omnid_input_spec> specs_;
   omnid_gate_info info_{};
   std::mutex mu_;
-  int max_streams_ = 4096;      // gate.yaml max_streams: robot x camera streams remembered
-  double stream_idle_s_ = 600;  // gate.yaml stream_idle_s
+  int64_t evicted_lru_ = 0, evicted_ttl_ = 0;
+  int max_streams_ = 4096;      // robot x camera streams remembered (server limits, gate.yaml)
+  double stream_idle_s_ = 600;  // limits.session_idle_s, or gate.yaml stream_idle_s if smaller
   std::list<Stream> lru_;       // per robot and camera, most recently used first
   std::unordered_map<std::string, std::list<Stream>::iterator> index_;
 };

@@ -30,7 +30,7 @@ extern "C" {
 #endif
 
 #define OMNID_ABI_MAJOR 1
-#define OMNID_ABI_MINOR 1
+#define OMNID_ABI_MINOR 2
 
 #define OMNID_ENTRY_SYMBOL "omnid_plugin_entry"
 
@@ -188,6 +188,12 @@ typedef struct omnid_create_args {
   const char* const* expert_modalities;
   const int32_t* expert_cond_dims;
   int32_t n_obs_steps; /* gates: the policy's */
+  /* ---- ABI 1.2 ---- */
+  /* The bound on per-robot state a plugin keeps (keyed by robot_ids): at most this many robots
+   * (server.yaml limits.max_sessions), each forgotten after robot_state_idle_s seconds unseen
+   * (limits.session_idle_s). 0: the plugin's own bound. */
+  int64_t max_robot_states;
+  double robot_state_idle_s;
 } omnid_create_args;
 
 /* ---- expert ---------------------------------------------------------------------------------- */
@@ -224,6 +230,13 @@ typedef struct omnid_expert_api {
 } omnid_expert_api;
 
 /* ---- gate ------------------------------------------------------------------------------------ */
+/* Per-robot state a plugin keeps, for the server's /metrics (omnid_state_evictions_total). */
+typedef struct omnid_state_stats {
+  int64_t entries;     /* held now */
+  int64_t evicted_lru; /* since create: dropped to stay within the bound */
+  int64_t evicted_ttl; /* since create: dropped for being idle */
+} omnid_state_stats;
+
 typedef struct omnid_gate_info {
   int32_t n_inputs;
   const omnid_input_spec* inputs; /* observation inputs the gate reads (may be 0) */
@@ -242,6 +255,8 @@ typedef struct omnid_gate_api {
                           float* out_weights, omnid_error* err);
   /* Required. */
   void (*destroy)(void* gate);
+  /* ---- ABI 1.2, optional (NULL: the gate keeps no per-robot state) ---- */
+  omnid_status (*state_stats)(void* gate, omnid_state_stats* out, omnid_error* err);
 } omnid_gate_api;
 
 /* ---- the entry table ------------------------------------------------------------------------- */

@@ -107,6 +107,8 @@ class Gate {
   virtual const omnid_gate_info& info() const = 0;
   virtual void weights(const omnid_observation_batch& obs, const float* const* conds,
                        float* out_weights) = 0;
+  // A gate that keeps per-robot state reports it here (ABI 1.2); the default: none.
+  virtual omnid_state_stats state_stats() { return {}; }
 };
 
 template <typename T>
@@ -156,7 +158,10 @@ struct GateTable {
     return guarded(err, [&] { static_cast<Gate*>(g)->weights(*obs, conds, out); });
   }
   static void destroy(void* g) { delete static_cast<Gate*>(g); }
-  static constexpr omnid_gate_api api{&create, &describe, &weights, &destroy};
+  static omnid_status state_stats(void* g, omnid_state_stats* out, omnid_error* err) {
+    return guarded(err, [&] { *out = static_cast<Gate*>(g)->state_stats(); });
+  }
+  static constexpr omnid_gate_api api{&create, &describe, &weights, &destroy, &state_stats};
 };
 
 }  // namespace omnid::sdk

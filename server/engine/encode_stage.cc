@@ -179,6 +179,10 @@ void Batcher::RunGates(Policy& policy, const std::vector<Job*>& rows) {
         return Status::Ok();
       });
     }
+    int64_t lru = 0, ttl = 0;
+    gate.NewEvictions(&lru, &ttl);
+    if (lru > 0) metrics_->Evicted("gate_stream", "lru", int(lru));
+    if (ttl > 0) metrics_->Evicted("gate_stream", "ttl", int(ttl));
   }
   for (Job* j : rows) {
     if (j->failed()) continue;

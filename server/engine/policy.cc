@@ -58,14 +58,14 @@ Status SamplerSpecFrom(const SamplerConfig& c, SamplerSpec* out) {
 }
 
 Status Policy::Load(const PolicyConfig& config, const std::vector<std::string>& plugin_dirs,
-                    std::shared_ptr<Policy>* out) {
+                    std::shared_ptr<Policy>* out, const RobotStateLimits& state_limits) {
   auto p = std::shared_ptr<Policy>(new Policy());
   p->config_ = config;
   if (Status s = p->LoadExperts(plugin_dirs); !s.ok()) return s;
   if (Status s = p->CheckExperts(); !s.ok()) return s;
   if (Status s = p->CheckFamilies(); !s.ok()) return s;
   if (Status s = p->LoadDefaults(); !s.ok()) return s;
-  if (Status s = p->LoadGates(plugin_dirs); !s.ok()) return s;
+  if (Status s = p->LoadGates(plugin_dirs, state_limits); !s.ok()) return s;
   *out = std::move(p);
   return Status::Ok();
 }
@@ -216,7 +216,8 @@ Status Policy::LoadDefaults() {
   return Status::Ok();
 }
 
-Status Policy::LoadGates(const std::vector<std::string>& plugin_dirs) {
+Status Policy::LoadGates(const std::vector<std::string>& plugin_dirs,
+                         const RobotStateLimits& limits) {
   const std::string& pname = config_.name;
   std::vector<const Expert*> experts;
   for (const auto& e : experts_) experts.push_back(e.get());
@@ -227,7 +228,8 @@ Status Policy::LoadGates(const std::vector<std::string>& plugin_dirs) {
         !s.ok())
       return s;
     std::unique_ptr<Gate> g;
-    if (Status s = Gate::Create(ref.name, lib, ref.config_path, experts, n_obs_steps_, &g); !s.ok())
+    if (Status s = Gate::Create(ref.name, lib, ref.config_path, experts, n_obs_steps_, limits, &g);
+        !s.ok())
       return Internal("policy '" + pname + "': " + s.message());
     gates_.push_back(std::move(g));
   }

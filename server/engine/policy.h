@@ -20,8 +20,9 @@ namespace omnid {
 
 class Policy {
  public:
+  // `state_limits` bounds the per-robot state its gates keep (server.yaml limits).
   static Status Load(const PolicyConfig& config, const std::vector<std::string>& plugin_dirs,
-                     std::shared_ptr<Policy>* out);
+                     std::shared_ptr<Policy>* out, const RobotStateLimits& state_limits = {});
 
   const std::string& name() const { return config_.name; }
   const PolicyConfig& config() const { return config_; }
@@ -61,7 +62,7 @@ class Policy {
   Status CheckExperts();
   Status CheckFamilies();
   Status LoadDefaults();
-  Status LoadGates(const std::vector<std::string>& plugin_dirs);
+  Status LoadGates(const std::vector<std::string>& plugin_dirs, const RobotStateLimits& limits);
 
   PolicyConfig config_;
   std::vector<std::unique_ptr<Expert>> experts_;

@@ -49,7 +49,8 @@ Status ServerState::Load(const ServerConfig& config, uint64_t id, Loaded* out) {
   gen->id = id;
   for (const auto& pc : config.policies) {
     std::shared_ptr<Policy> p;
-    if (Status s = Policy::Load(pc, config.plugin_dirs, &p); !s.ok())
+    const RobotStateLimits state_limits{config.limits.max_sessions, config.limits.session_idle_s};
+    if (Status s = Policy::Load(pc, config.plugin_dirs, &p, state_limits); !s.ok())
       return Status(s.code(), "cannot load policy from " + pc.file + ": " + s.message());
     if (gen->policies.count(p->name()))
       return InvalidArgument(pc.file + ": policy '" + p->name() + "' is defined twice");

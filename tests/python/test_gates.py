@@ -1,6 +1,8 @@
 """The sensor-health gate on the real server: degraded sensors lose their experts' weight."""
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -85,6 +87,7 @@ def test_the_gates_stream_memory_is_bounded(tmp_path):
     s = Server(write_config(tmp_path, ["health_small.yaml"]))
     c = s.client()
     frame = textured(5)
+    lru = lambda: s.metric("omnid_state_evictions_total", what="gate_stream", why="lru")  # noqa: E731
 
     def gcam(robot, f):
         return c.predict("health_small", obs(f, PLANE), seed=1, robot_id=robot).applied_weights["gcam"]
@@ -92,8 +95,28 @@ def test_the_gates_stream_memory_is_bounded(tmp_path):
     assert gcam("a", frame) > 0 and gcam("a", frame) > 0  # repeats: 0, 1
     assert gcam("a", frame) == pytest.approx(0.0, abs=1e-6)  # repeats 2: frozen
     gcam("b", textured(6))
+    assert lru() == 0
     gcam("c", textured(7))  # evicts a
+    assert lru() == 1
     assert gcam("a", frame) > 0  # a's stream was forgotten: counting again from 0
+    assert lru() == 2  # (and a evicted b)
+    c.close()
+    assert s.stop() == 0
+
+
+def test_the_servers_limits_bound_the_gates_streams(tmp_path):
+    """Without max_streams in gate.yaml, server.yaml's limits.max_sessions (robots) times the gate's
+    cameras bounds the streams, and limits.session_idle_s forgets idle ones."""
+    s = Server(write_config(tmp_path, ["health.yaml"], extra="limits: {max_sessions: 1, session_idle_s: 1.0}\n"))
+    c = s.client()
+    ev = lambda why: s.metric("omnid_state_evictions_total", what="gate_stream", why=why)  # noqa: E731
+    w = lambda robot: c.predict("health", obs(textured(1), PLANE), seed=1, robot_id=robot)  # noqa: E731
+    w("a")
+    w("b")  # one robot x one camera: b evicts a
+    assert ev("lru") == 1 and ev("ttl") == 0
+    time.sleep(1.5)
+    w("c")  # b idle past session_idle_s: gone for that, not for room
+    assert ev("ttl") == 1 and ev("lru") == 1
     c.close()
     assert s.stop() == 0
 

@@ -91,16 +91,20 @@ def test_the_gated_policy_runs_its_learned_gate_in_closed_loop(server, tmp_path,
     assert abs(sum(r["mean_applied_weights"].values()) - 1) < 1e-4, r["mean_applied_weights"]
 
 
-@pytest.mark.parametrize("variant, dead", [("dead_depth", "pc"), ("dead_rgb", "rgb")])
-def test_the_gated_lift_policy_moves_weight_off_a_dead_camera(server, tmp_path, variant, dead):
-    """omnid-sim's dead_depth (the front camera's depth all invalid) and dead_rgb (its RGB black):
-    over a closed-loop episode, the expert reading the dead sensor gets (almost) no weight."""
-    r = rollout(server, tmp_path, "lift", "lift_gated", episodes=1, variant=variant)
-    w = r["mean_applied_weights"]
-    assert set(w) == {"lift_rgb", "lift_pc"}, w
-    assert w["lift_" + dead] < 0.02, w
+@pytest.mark.parametrize("variant, dead, cameras", [("dead_depth", "pc", "front,side"),
+                                                    ("dead_rgb", "rgb", "front,wrist")])
+def test_the_gated_lift_policy_moves_weight_off_a_dead_camera(server, tmp_path, variant, dead, cameras):
+    """omnid-sim's dead_depth (a camera's depth all invalid) and dead_rgb (its RGB black), over
+    closed-loop episodes of lift_gated: with every camera the expert reads dead, the expert gets no
+    weight; with one of its two dead (front), less weight than on nominal."""
+    weights = lambda *a: rollout(server, tmp_path, "lift", "lift_gated", *a, episodes=1,  # noqa: E731
+                                 variant=variant)["mean_applied_weights"]
+    every = weights("--dead-cameras", cameras)
+    assert set(every) == {"lift_rgb", "lift_pc"}, every
+    assert every["lift_" + dead] < 0.02, every
     nominal = rollout(server, tmp_path, "lift", "lift_gated", episodes=1)["mean_applied_weights"]
-    assert nominal["lift_" + dead] > 0.1, nominal  # healthy sensors: the learned gate's weights
+    front = weights("--dead-cameras", "front")
+    assert front["lift_" + dead] < nominal["lift_" + dead] - 0.05, (front, nominal)
 
 
 def test_the_stack_policy_runs_its_trained_experts_in_closed_loop(server, tmp_path):

@@ -386,7 +386,9 @@ ObservationFrame TabletopEnv::Observe(bool with_images, const std::vector<std::s
       CameraView v;
       renderer_->Render(model_, data_, camera_ids_[c], &v);
       if (config_.variant == Variant::kDepthNoise) ApplyDepthNoise(&v, noise_rng_[c]);
-      if (config_.cameras[c] == "front") KillSensor(config_.variant, &v);
+      if (std::find(config_.dead_cameras.begin(), config_.dead_cameras.end(), config_.cameras[c]) !=
+          config_.dead_cameras.end())
+        KillSensor(config_.variant, &v);
       f.views.push_back(std::move(v));
     }
   }

@@ -1,4 +1,5 @@
 // omnid-sim: the MuJoCo tabletop client. Commands: demos, rollout, render, sweep, ab.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -103,7 +104,8 @@ const std::vector<OptionDef> kEnvOptions = {
     {"task", "lift, stack or push"},
     {"variant",
      "nominal, background, lighting, camera_shift, distractors, object_color, depth_noise, "
-     "dead_depth (the front camera's depth all invalid), dead_rgb (the front camera black)"},
+     "dead_depth (the --dead-cameras' depth all invalid), dead_rgb (their RGB black)"},
+    {"dead-cameras", "cameras the dead_* variants kill, comma-separated (default front)"},
     {"seed", "episode i resets from seed S + i (default 0)"},
     {"image-size", "camera images are PX x PX (default 84)"},
     {"quiet", "no progress bar", true}};
@@ -239,6 +241,16 @@ sim::EnvConfig EnvFromArgs(const Args& a) {
   const auto v = sim::ParseVariant(variant);
   if (!v) throw std::invalid_argument("--variant: unknown variant '" + variant + "'");
   c.variant = *v;
+  if (a.Has("dead-cameras")) {
+    c.dead_cameras.clear();
+    std::stringstream list(a.Get("dead-cameras"));
+    for (std::string cam; std::getline(list, cam, ',');) {
+      if (std::find(c.cameras.begin(), c.cameras.end(), cam) == c.cameras.end())
+        throw std::invalid_argument("--dead-cameras: unknown camera '" + cam +
+                                    "' (front, side, wrist)");
+      c.dead_cameras.push_back(cam);
+    }
+  }
   const int size = static_cast<int>(a.Int("image-size", 84));
   if (size < 16 || size > 640) throw std::invalid_argument("--image-size: expected 16..640");
   c.image_width = c.image_height = size;
@@ -259,6 +271,8 @@ json EnvArgs(const sim::EnvConfig& c, std::uint64_t seed) {
       {"action",
        "absolute grip-point target x y z (m, world) + gripper command (-1 open, 1 closed)"},
       {"seed", seed}};
+  if (c.variant == sim::Variant::kDeadDepth || c.variant == sim::Variant::kDeadRgb)
+    kwargs["dead_cameras"] = c.dead_cameras;
   // type 0: not one of robomimic's simulators; rollouts of this data happen in omnid-sim.
   return {{"env_name", "omnid-sim/" + std::string(sim::TaskName(c.task))},
           {"type", 0},

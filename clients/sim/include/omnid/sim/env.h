@@ -24,6 +24,8 @@ struct EnvConfig {
   int image_width = 84;
   int image_height = 84;
   std::vector<std::string> cameras = {"front", "side", "wrist"};
+  /// The cameras whose sensor the dead_depth / dead_rgb variants kill.
+  std::vector<std::string> dead_cameras = {"front"};
 };
 
 /// Thread contract: an environment is used from one thread; its renderer is created lazily on
