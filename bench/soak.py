@@ -202,6 +202,16 @@ class Soak:
         channel.close()
 
 
+def median_growth(after: list) -> dict:
+    if not after:
+        return {}
+    k = max(1, len(after) // 5)
+    first = float(np.median([s["rss_mib"] for s in after[:k]]))
+    last = float(np.median([s["rss_mib"] for s in after[-k:]]))
+    return {"rss_mib_median_first_fifth": first, "rss_mib_median_last_fifth": last,
+            "rss_growth_median_pct": 100 * (last - first) / first}
+
+
 def describe_policy(pb, stub, policy: str) -> dict:
     d = stub.DescribePolicy(pb.DescribePolicyRequest(policy=policy), timeout=10)
     views = {c.name: (c.rgb, c.depth, c.height or 84, c.width or 84) for c in d.cameras}
@@ -292,6 +302,9 @@ def main() -> int:
         "single_hostile": single, "failures": soak.failures, "samples": samples,
     }
     report["rss_growth_pct"] = 100 * (report["rss_mib_last"] - base) / base if base else 0
+    # Hostile requests in flight (a 32 MiB message) make single samples jump: compare the medians
+    # of the first and the last fifth of the post-warm-up samples as well.
+    report.update(median_growth(after))
     report["rss_growth_max_pct"] = 100 * (report["rss_mib_max_after_warmup"] - base) / base if base else 0
     wrong = sum(h["wrong"] for h in soak.hostile.values())
     report["ok"] = alive and soak.valid_failed == 0 and wrong == 0 and soak.valid_ok > 0
@@ -313,8 +326,9 @@ def main() -> int:
         ax.set_ylim(0, max(s["rss_mib"] for s in samples) * 1.15)
         fig.tight_layout()
         fig.savefig(args.plot, dpi=110)
-    summary = {k: report[k] for k in ("ok", "valid_ok", "valid_failed", "rss_mib_after_warmup", "rss_mib_last",
-                                      "rss_growth_pct", "rss_growth_max_pct", "server_alive")}
+    summary = {k: report.get(k) for k in ("ok", "valid_ok", "valid_failed", "rss_mib_after_warmup", "rss_mib_last",
+                                          "rss_growth_pct", "rss_growth_max_pct", "rss_growth_median_pct",
+                                          "server_alive")}
     summary["hostile"] = {k: v["expected"] for k, v in soak.hostile.items()}
     summary["hostile_wrong"] = wrong
     summary["single_hostile_max_ms"] = max(v["ms"] for v in single.values())

@@ -15,6 +15,7 @@
 #include <string>
 #include <thread>
 
+#include "common/memory_trim.h"
 #include "config/server_config.h"
 #include "engine/batcher.h"
 #include "metrics/metrics.h"
@@ -172,6 +173,7 @@ void Drain(const omnid::LimitsConfig& limits, grpc::Server* server, omnid::Healt
 // --check: everything loads (the configuration, plugins, models, policies, experiments).
 int Check(const omnid::ServerConfig& config, const Options& opt) {
   omnid::Metrics metrics;
+  omnid::MemoryTrimmer trimmer(std::chrono::seconds(5));  // freed buffers back to the kernel
   omnid::Batcher batcher(config.batching, config.limits, config.threads, &metrics);
   omnid::ServerState state(config, opt.config, &metrics, &batcher);
   const omnid::Status s = state.Start();
@@ -201,6 +203,7 @@ int Serve(const omnid::ServerConfig& config, const Options& opt, const sigset_t&
     std::cerr << "omnid-server: bad tokens file: " << s.message() << "\n";
     return 2;
   }
+  omnid::MemoryTrimmer trimmer(std::chrono::seconds(5));  // freed buffers back to the kernel
   omnid::Batcher batcher(config.batching, config.limits, config.threads, &metrics);
   omnid::ServerState state(config, opt.config, &metrics, &batcher);
   // Everything the service reads is in place before the port opens.
