@@ -113,3 +113,17 @@ def test_the_stack_policy_runs_its_trained_experts_in_closed_loop(server, tmp_pa
     d = server.client().describe("stack")
     assert d["action_dim"] == 4 and all(e["plugin"] == "dp_native" for e in d["experts"])
     rollout(server, tmp_path, "stack", "stack", episodes=1)
+
+
+@pytest.mark.parametrize("policy", ["lift_cm", "lift_cm_gated"])
+def test_the_few_step_policies_run_their_consistency_students_in_closed_loop(server, tmp_path, policy):
+    if not (CONFIG / "policies" / ("%s.yaml" % policy)).exists():
+        pytest.skip("no %s policy shipped (scripts/train-fewstep.sh makes its experts)" % policy)
+    d = server.client().describe(policy)
+    assert d["family"] == "consistency" and d["sampler"]["kind"] == "consistency", d
+    calls = lambda: server.metric("omnid_expert_calls_total", policy=policy, call="predict")  # noqa: E731
+    before = calls()
+    r = rollout(server, tmp_path, "lift", policy, episodes=1)
+    # Two consistency steps a chunk: two predict calls per expert and request (batched or not,
+    # at most 2 x 2 x requests rows; at least one call per step).
+    assert 2 <= calls() - before <= 4 * r["requests"]
