@@ -75,6 +75,10 @@ class Soak:
         self.hostile = {}       # kind -> {"expected": n, "wrong": n}
         self.failures = []      # the first few unexpected answers
         self.stop = threading.Event()
+        self.kinds = [k for k in args.kinds.split(",") if k]
+        for k in self.kinds:
+            if k not in self.KINDS:
+                raise SystemExit(f"--kinds: unknown kind '{k}' (of {','.join(self.KINDS)})")
 
     # ---- requests -------------------------------------------------------------------------
     def observation(self, rng: np.random.Generator):
@@ -198,7 +202,7 @@ class Soak:
                     self.valid_failed += 1
                 self.fail(f"valid session: {e.code()} {e.details()}")
             if chooser.random() < self.args.hostile:
-                self.send_hostile(channel, self.KINDS[chooser.randrange(len(self.KINDS))], rng, robot)
+                self.send_hostile(channel, self.kinds[chooser.randrange(len(self.kinds))], rng, robot)
         channel.close()
 
 
@@ -229,6 +233,7 @@ def main() -> int:
     ap.add_argument("--sample-s", type=float, default=5)
     ap.add_argument("--hostile", type=float, default=0.5, help="chance of a hostile request after each session")
     ap.add_argument("--episode-chunks", type=int, default=4, help="chunks per StreamPredict session")
+    ap.add_argument("--kinds", default=",".join(Soak.KINDS), help="the hostile kinds to send, comma-separated")
     ap.add_argument("--timeout-s", type=float, default=60)
     ap.add_argument("--max-string-bytes", type=int, default=256, help="the server's limits.max_string_bytes")
     ap.add_argument("--max-request-bytes", type=int, default=32 << 20, help="the server's limits.max_request_bytes")
