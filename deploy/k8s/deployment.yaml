@@ -1,7 +1,9 @@
 # Three omnid replicas. Readiness and liveness are the gRPC health service itself
 # (grpc.health.v1: "" is readiness, NOT_SERVING while loading and from SIGTERM on; "liveness"
 # stays SERVING while a replica drains). Requests and limits come from the measured per-chunk
-# cost (docs/deploy.md, "Capacity"): one replica on 2 cores serves the robots listed there.
+# cost (docs/deploy.md, "Capacity", 2026-12-16): on 2 cores a replica serves 16-32 robots at 10 Hz
+# with the 50-step lift policies (25 ms CPU a chunk) and 128+ with their 2-step consistency
+# students (4 ms); peak RSS 201-214 MiB. replicas = robots / 16 (or / 128), plus one spare.
 apiVersion: apps/v1
 kind: Deployment
 metadata:
