@@ -46,7 +46,8 @@ def test_render_writes_a_png_per_variant(tmp_path):
     run("render", "--task", "stack", "--variant", "all", "--out-dir", str(tmp_path), "--seeds", "1")
     names = sorted(p.name for p in tmp_path.glob("*.png"))
     assert names == sorted(f"{v}.png" for v in ("nominal", "background", "lighting", "camera_shift",
-                                                 "distractors", "object_color", "depth_noise"))
+                                                 "distractors", "object_color", "depth_noise",
+                                                 "dead_depth", "dead_rgb"))
 
 
 @pytest.mark.parametrize("args, message", [
