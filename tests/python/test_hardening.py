@@ -1,14 +1,16 @@
 """Hostile but well-formed input and bounded per-robot state, against the real omnid-server."""
 from __future__ import annotations
 
-import struct
+import sys
 import time
-import zlib
 
 import numpy as np
 import pytest
 
-from omnid_testing import Server, write_config
+from omnid_testing import REPO, Server, write_config
+
+sys.path.insert(0, str(REPO / "bench"))
+from soak import jpeg_header_only, png_header_only  # noqa: E402  (the soak sends the same bombs)
 
 grpc = pytest.importorskip("grpc")
 pb = pytest.importorskip("omnid.v1.policy_pb2")
@@ -27,21 +29,6 @@ def client(server):
     c = server.client()
     yield c
     c.close()
-
-
-def png_header_only(width: int, height: int) -> bytes:
-    """A tiny PNG that declares width x height RGB and carries one compressed row: a
-    decompression bomb if the server trusted it."""
-    def chunk(kind, data):
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\x00" * (1 + 3 * 8)))
-            + chunk(b"IEND", b""))
-
-
-def jpeg_header_only(width: int, height: int) -> bytes:
-    sof = b"\xff\xc0" + struct.pack(">HBHHB", 17, 8, height, width, 3) + b"\x01\x11\x00\x02\x11\x00\x03\x11\x00"
-    return b"\xff\xd8" + sof + b"\xff\xd9"
 
 
 def cam_request(data: bytes, encoding, policy="gcam"):
