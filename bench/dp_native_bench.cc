@@ -13,6 +13,7 @@
 #include <dlfcn.h>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -116,6 +117,42 @@ double encode_flops(const ExpertConfig& c, int obs_dim) {
     }
     cam += 2.0 * cin * c.rgb.num_kp * h * w + 2.0 * 2 * c.rgb.num_kp * c.rgb.feature_dim;
     step += cam * double(c.cameras.size());
+  }
+  if (c.has_bev()) {
+    // bev.py: the shared ResNet over every view, the value projection, then per OFG block the
+    // offset/logit projections, the bilinear samples (4 taps x 2 FLOPs per channel), the output
+    // projection and the FFN; then the reduction convolutions and the linear head.
+    const auto& b = c.bev;
+    const double views = double(c.cameras.size());
+    int h = b.crop_height, w = b.crop_width, cin = 3;
+    auto conv = [&](int in, int out, int k, int s) {
+      const int ho = (h + 2 * (k / 2) - k) / s + 1, wo = (w + 2 * (k / 2) - k) / s + 1;
+      return 2.0 * in * out * k * k * ho * wo;
+    };
+    double cam = conv(3, b.backbone_widths[0], 3, 2);
+    h = (h - 1) / 2 + 1, w = (w - 1) / 2 + 1, cin = b.backbone_widths[0];
+    for (size_t i = 0; i < b.backbone_widths.size(); ++i) {
+      const int wd = b.backbone_widths[i], s = i == 0 ? 1 : 2;
+      cam += conv(cin, wd, 3, s);
+      if (s != 1 || cin != wd) cam += conv(cin, wd, 1, s);
+      h = (h - 1) / s + 1, w = (w - 1) / s + 1;
+      cam += conv(wd, wd, 3, 1);
+      cin = wd;
+    }
+    cam += 2.0 * cin * b.value_dim * h * w;
+    const double q = double(b.nx) * b.ny, d = b.query_dim;
+    const double taps = double(b.heads) * views * b.anchors * b.points;
+    double block = 2.0 * q * d * taps * 3 + q * taps * (b.value_dim / b.heads) * 8 +
+                   2.0 * q * b.value_dim * d + 4.0 * q * d * b.ffn_dim;
+    if (b.self_attention) block += 8.0 * q * d * d + 4.0 * q * q * d;
+    double reduce = 0;
+    int rh = b.ny, rw = b.nx, rc = b.query_dim;
+    for (int ch : b.reduce_channels) {
+      rh = (rh + 1) / 2, rw = (rw + 1) / 2;
+      reduce += 2.0 * rc * ch * 9 * rh * rw;
+      rc = ch;
+    }
+    step += cam * views + block * b.blocks + reduce + 2.0 * rc * rh * rw * b.feature_dim;
   }
   if (c.has_points()) {
     int cin = 3;
@@ -263,6 +300,35 @@ int main(int argc, char** argv) {
         for (size_t p = 0; p < f32[i].size(); ++p)
           f32[i][p] = in.bounds_min[p % 3] + (in.bounds_max[p % 3] - in.bounds_min[p % 3]) * u(rng);
         t.data = f32[i].data();
+      } else if (in.kind == OMNID_INPUT_CAMERA) {
+        // fx fy cx cy, then a world-from-camera pose 0.6 m above the table looking down, the
+        // view of most BEV anchors (a view that sees none would skip its samples).
+        t.dtype = OMNID_DTYPE_F32, t.ndim = 3;
+        t.shape[2] = 20;
+        const float f = 0.9f * float(in.width);
+        const std::array<float, 20> camera{f,
+                                           f,
+                                           0.5f * float(in.width),
+                                           0.5f * float(in.height),
+                                           1,
+                                           0,
+                                           0,
+                                           0,
+                                           0,
+                                           -1,
+                                           0,
+                                           0,
+                                           0,
+                                           0,
+                                           -1,
+                                           0.6f,
+                                           0,
+                                           0,
+                                           0,
+                                           1};
+        f32[i].resize(size_t(frames * 20));
+        for (size_t p = 0; p < f32[i].size(); ++p) f32[i][p] = camera[p % 20];
+        t.data = f32[i].data();
       } else {
         t.dtype = OMNID_DTYPE_F32, t.ndim = 3;
         t.shape[2] = in.length;
@@ -285,12 +351,20 @@ int main(int argc, char** argv) {
     for (auto& v : t) v = int64_t(rng() % uint32_t(spec.schedule.num_train_timesteps));
     const Timing enc = measure(
         [&] {
-          if (!expert->Encode(obs, cond.data()).ok()) std::exit(1);
+          const omnid::Status st = expert->Encode(obs, cond.data());
+          if (!st.ok()) {
+            std::cerr << "encode: " << st.message() << "\n";
+            std::exit(1);
+          }
         },
         min_time);
     const Timing step = measure(
         [&] {
-          if (!expert->Predict(b, x.data(), t.data(), cond.data(), eps.data()).ok()) std::exit(1);
+          const omnid::Status st = expert->Predict(b, x.data(), t.data(), cond.data(), eps.data());
+          if (!st.ok()) {
+            std::cerr << "predict: " << st.message() << "\n";
+            std::exit(1);
+          }
         },
         min_time);
     const int used = int(std::min<int64_t>(threads, b));
@@ -302,9 +376,9 @@ int main(int argc, char** argv) {
     const auto& [b, used, enc, step] = results[bi];
     const double peak = used > 1 ? peakn : peak1;
     // encode hands images and point clouds (row x step x camera) to the threads; low-dim is serial.
-    const int64_t enc_tasks = (cfg.has_rgb()      ? int64_t(cfg.cameras.size())
-                               : cfg.has_points() ? 1
-                                                  : 0) *
+    const int64_t enc_tasks = (cfg.has_rgb() || cfg.has_bev() ? int64_t(cfg.cameras.size())
+                               : cfg.has_points()             ? 1
+                                                              : 0) *
                               b * cfg.n_obs_steps;
     const double enc_peak = std::min<int64_t>(threads, enc_tasks) > 1 ? peakn : peak1;
     const double step_rate = step_flops * double(b) / (step.min_ms * 1e-3) / 1e9;

@@ -8,6 +8,7 @@
 #   scripts/train-all.sh lift_pc lift_rgb   # only these experts
 #   scripts/train-all.sh --demos-only       # only the demonstrations (runs/data/<task>.hdf5)
 #   OMNID_TRAIN_JOBS=2 OMNID_TIME_LIMIT_MIN=60 scripts/train-all.sh   # two at a time, 60 min each per run
+#   OMNID_RUNS_DIR=/tmp/r OMNID_MODELS_DIR=/tmp/m scripts/train-all.sh  # elsewhere than runs/, config/models/
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -22,6 +23,7 @@ jobs="${OMNID_TRAIN_JOBS:-1}"
 limit="${OMNID_TIME_LIMIT_MIN:-90}"
 threads="${OMNID_TRAIN_THREADS:-$(( $(nproc) / jobs ))}"; [ "$threads" -ge 1 ] || threads=1
 mkdir -p "$runs/data" "$runs/train"
+py="${OMNID_TRAIN_PYTHON:-/usr/bin/python3}"   # the interpreter that runs omnid_train
 
 # Steps are below omnid_train's defaults so that all six experts train in one working day on the
 # 2-core machine; the loss curves in config/models/<expert>/loss.png show where each stopped.
@@ -34,7 +36,14 @@ mkdir -p "$runs/data" "$runs/train"
 # to 6.3 cm from the red cube and its picks from 2 to 29 of 350 episodes; stack_pc's probe did
 # not move (9.5 -> 10.1 cm; docs/training.md, docs/results.md).
 # lift_bev and stack_bev: OmniD's BEV encoder over all three views (docs/training.md, "BEV
-# expert"), batch 32 (omnid_train's bev default).
+# encoder"), batch 32 (omnid_train's bev default). lift_bev is what shipped: a 3000-step schedule
+# that a session's time limit stopped at step 1077 ("3000@1077"), then a warm restart on a new
+# 1800-step schedule from those weights ("+1800": --init-from, so the LR warms up again and the
+# optimizer starts fresh; docs/results.md, "BEV expert").
+#
+# Steps: "N" trains a cosine schedule to N (resuming a checkpoint); "N@S" the same schedule
+# stopped after step S (--stop-at); "N,M" then resumes it on a new M-step schedule; "+N" warm-starts
+# a new N-step run in runs/train/<expert>.warm from the stages before (--init-from).
 # name        task   modality    cameras      steps
 experts=(
   "lift_state  lift  state      -            4000"
@@ -43,7 +52,7 @@ experts=(
   "stack_state stack state      -            2000"
   "stack_pc    stack pointcloud front,side   3000,6000"
   "stack_rgb   stack rgb        front,wrist  2000,6000"
-  "lift_bev    lift  bev        front,side,wrist  3000"
+  "lift_bev    lift  bev        front,side,wrist  3000@1077,+1800"
   "stack_bev   stack bev        front,side,wrist  3000"
 )
 
@@ -84,33 +93,52 @@ last_step() {
 
 train_one() {
   local name=$1 task=$2 modality=$3 cameras=$4 steps=$5
-  local dir="$runs/train/$name" dest="config/models/$name"
+  local dir="$runs/train/$name" dest="${OMNID_MODELS_DIR:-config/models}/$name"
   mkdir -p "$runs/train"
   if ! mkdir "$dir.lock" 2>/dev/null; then echo "== $name: another run holds $dir.lock, skipped"; return 0; fi
   trap 'rmdir "$dir.lock" 2>/dev/null' RETURN
   # steps "2000,5000" is a warm restart: a 2000-step cosine schedule, then --resume on a new
   # 5000-step schedule from that checkpoint (the LR comes back up and decays again).
-  local last=0 s
+  local last=0 s stop warm=""
   if [ -f "$dir/DONE" ]; then echo "== $name: done"; else
     for s in ${steps//,/ }; do
+      if [ "${s#+}" != "$s" ]; then
+        warm="$dir.warm"
+        [ -f "$warm/DONE" ] && continue
+        local args=(--data "$runs/data/$task.hdf5" --out "$warm" --steps "${s#+}" --seed 0
+                    --threads "$threads" --time-limit-min "$limit")
+        if [ -f "$warm/checkpoint.pt" ]; then args+=(--resume); else args+=(--init-from "$dir"); fi
+        echo "== train $name: warm restart from $dir, ${s#+} steps (log $warm/train_log.csv)"
+        PYTHONPATH=training nice "$py" -m omnid_train "${args[@]}"
+        [ "$(last_step "$warm")" -ge "${s#+}" ] || break
+        touch "$warm/DONE"
+        continue
+      fi
+      stop="${s#*@}"; s="${s%@*}"; [ "$stop" = "$s" ] && stop=""
       last=$(last_step "$dir")
-      [ "$last" -ge "$s" ] && continue
+      [ "$last" -ge "${stop:-$s}" ] && continue
       local args=(--data "$runs/data/$task.hdf5" --modality "$modality" --out "$dir" --steps "$s" --seed 0
                   --threads "$threads" --time-limit-min "$limit")
       [ "$cameras" != "-" ] && args+=(--cameras "$cameras")
+      [ -n "$stop" ] && args+=(--stop-at "$stop")
       [ -f "$dir/checkpoint.pt" ] && args+=(--resume)
-      echo "== train $name: $modality on $task, to step $s (log $dir/train_log.csv)"
-      PYTHONPATH=training nice /usr/bin/python3 -m omnid_train "${args[@]}"
+      echo "== train $name: $modality on $task, to step ${stop:-$s} of $s (log $dir/train_log.csv)"
+      PYTHONPATH=training nice "$py" -m omnid_train "${args[@]}"
       # A stage is finished only when its schedule is complete (a time limit checkpoints and
       # stops early; the next run resumes the same stage).
-      [ "$(last_step "$dir")" -ge "$s" ] || break
+      [ "$(last_step "$dir")" -ge "${stop:-$s}" ] || break
     done
-    [ "$(last_step "$dir")" -ge "${steps##*,}" ] && touch "$dir/DONE"
+    case "$steps" in
+      *+*) [ -f "$dir.warm/DONE" ] && touch "$dir/DONE" ;;
+      *) s="${steps##*,}"; [ "$(last_step "$dir")" -ge "${s#*@}" ] && touch "$dir/DONE" ;;
+    esac
   fi
-  if [ -f "$dir/weights.safetensors" ]; then
+  local src="$dir"
+  case "$steps" in *+*) src="$dir.warm" ;; esac
+  if [ -f "$src/weights.safetensors" ]; then
     mkdir -p "$dest"
-    cp "$dir/expert.yaml" "$dir/weights.safetensors" "$dir/train_log.csv" "$dir/loss.png" "$dest/"
-    [ -f "$dir/eval.json" ] && cp "$dir/eval.json" "$dest/"
+    cp "$src/expert.yaml" "$src/weights.safetensors" "$src/train_log.csv" "$src/loss.png" "$dest/"
+    if [ -f "$src/eval.json" ]; then cp "$src/eval.json" "$dest/"; fi
   fi
 }
 

@@ -115,6 +115,22 @@ def test_the_stack_policy_runs_its_trained_experts_in_closed_loop(server, tmp_pa
     rollout(server, tmp_path, "stack", "stack", episodes=1)
 
 
+def test_the_bev_policy_runs_omnid_bev_expert_in_closed_loop(server, tmp_path):
+    """lift_bev: the trained BEV expert reads front, side and wrist with their cameras; under
+    camera_shift (poses moved each episode, reported in the bundle) it runs alone and composed."""
+    if not (CONFIG / "policies" / "lift_bev.yaml").exists():
+        pytest.skip("no lift_bev policy shipped (scripts/train-all.sh makes its BEV expert)")
+    d = server.client().describe("lift_bev")
+    cams = {c["name"] for c in d["cameras"]}
+    assert {"front", "side", "wrist"} <= cams, d["cameras"]
+    assert {e["name"] for e in d["experts"]} == {"lift_bev", "lift_rgb"}
+    alone = rollout(server, tmp_path, "lift", "lift_bev", "--weights", "lift_bev=1", episodes=1,
+                    variant="camera_shift")
+    assert alone["mean_applied_weights"]["lift_bev"] == pytest.approx(1.0), alone["mean_applied_weights"]
+    both = rollout(server, tmp_path, "lift", "lift_bev", episodes=1, variant="camera_shift")
+    assert all(w > 0.1 for w in both["mean_applied_weights"].values()), both["mean_applied_weights"]
+
+
 @pytest.mark.parametrize("policy", ["lift_cm", "lift_cm_gated"])
 def test_the_few_step_policies_run_their_consistency_students_in_closed_loop(server, tmp_path, policy):
     if not (CONFIG / "policies" / ("%s.yaml" % policy)).exists():

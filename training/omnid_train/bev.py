@@ -76,6 +76,7 @@ class DeformableCrossAttention(nn.Module):
         self.offsets = nn.Linear(d, n * 2)
         self.weights = nn.Linear(d, n)
         self.out = nn.Linear(value_dim, d)
+        self.trace = None  # a list: forward appends its sampling locations and weights (bev_attention.py)
         nn.init.zeros_(self.offsets.weight)
         nn.init.zeros_(self.weights.weight)
         nn.init.zeros_(self.weights.bias)
@@ -103,7 +104,9 @@ class DeformableCrossAttention(nn.Module):
         hf, wf = value.shape[-2:]
         vals = value.reshape(n * v * h, dh, hf, wf)
         s = F.grid_sample(vals, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
-        s = s.reshape(n, v, h, dh, nq, a, p)
+        # (N V H dh Q AP) -> (N H Q dh V AP): one batched mat-vec per (sample, head, query) sums
+        # over views, anchors and points (cheaper on CPU than a broadcast multiply and a sum).
+        s = s.reshape(n, v, h, dh, nq, a * p).permute(0, 2, 4, 3, 1, 5).reshape(n * h * nq, dh, v * a * p)
         # Softmax over views x points per (query, head, anchor), invalid views masked out.
         ok = valid.permute(0, 2, 1, 3)                                           # (N, Q, V, A)
         mask = ok[:, :, None, :, :, None].expand(n, nq, h, v, a, p)
@@ -111,10 +114,12 @@ class DeformableCrossAttention(nn.Module):
         w = torch.softmax(lg, dim=-1).reshape(n, nq, h, a, v, p).permute(0, 1, 2, 4, 3, 5)
         w = w * mask
         seen = ok.any(dim=2).sum(dim=-1).clamp(min=1).to(q.dtype)               # (N, Q)
-        # Weighted sum over views, anchors and points without permuting the large sample tensor.
-        w = (w / seen[:, :, None, None, None, None]).permute(0, 3, 2, 1, 4, 5).contiguous()[:, :, :, None]
-        out = (s * w).sum(dim=(1, 5, 6))                                         # (N, H, dh, Q)
-        out = out.permute(0, 3, 1, 2).reshape(n * nq, h * dh).contiguous()
+        w = w / seen[:, :, None, None, None, None]                             # (N, Q, H, V, A, P)
+        if self.trace is not None:
+            self.trace.append({"loc": loc.detach(), "weight": w.detach(), "valid": ok.detach()})
+        w = w.permute(0, 2, 1, 3, 4, 5)                                          # (N, H, Q, V, A, P)
+        out = torch.bmm(s, w.reshape(n * h * nq, v * a * p, 1))                 # (N H Q, dh, 1)
+        out = out.reshape(n, h, nq, dh).permute(0, 2, 1, 3).reshape(n * nq, h * dh)
         return self.out(out).reshape(n, nq, d)
 
 

@@ -1,0 +1,89 @@
+#!/usr/bin/env bash
+# The BEV rows of docs/results.md ("BEV expert"): OmniD's BEV expert (config/models/lift_bev) alone,
+# composed with fixed weights (config/policies/lift_bev) and gated (lift_bev_gated), 50 episodes a
+# cell on seeds S..S+49 (OMNID_SEED, default 20000: the seeds of the 50-step lift table, so the
+# rows pair with its lift_pc / lift_rgb / composed / gated columns), against a server started here
+# on the shipped experts. Cells already in the output folder are kept (delete one to rerun it).
+#
+#   scripts/eval-bev.sh table      # lift_bev, composed_bev, gated_bev on all seven variants
+#   scripts/eval-bev.sh views      # the camera ablation: the BEV expert served with front only,
+#                                  # front + side, on OMNID_VARIANTS (default nominal background camera_shift)
+#   scripts/eval-bev.sh sweep      # w_bev against w_rgb (grid OMNID_GRID, default 0.25) on OMNID_VARIANTS
+#   OMNID_SEED=30000 scripts/eval-bev.sh table   # -> docs/results/lift_bev/seed30000
+#
+# Then: python3 -m omnid_train.results_table docs/results/lift_ddim50/seed20000 docs/results/lift_bev/seed20000
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+mode="${1:-table}"
+episodes="${OMNID_EPISODES:-50}"
+seed="${OMNID_SEED:-20000}"
+bin="${OMNID_BUILD_DIR:-build}/bin"
+tmp="$(mktemp -d)"
+trap 'rm -rf "$tmp"' EXIT
+
+# The shipped models and policies, plus the camera-ablation experts cut from lift_bev
+# (python3 -m omnid_train.bev_views: the same weights, fewer views) and their policy.
+mkdir -p "$tmp/models" "$tmp/policies"
+for d in config/models/*/; do ln -s "$root/$d" "$tmp/models/$(basename "$d")"; done
+for f in config/policies/*.yaml; do ln -s "$root/$f" "$tmp/policies/"; done
+if [ "$mode" = views ]; then
+  PYTHONPATH=training /usr/bin/python3 -m omnid_train.bev_views config/models/lift_bev "$tmp/models/lift_bev_front" --cameras front
+  PYTHONPATH=training /usr/bin/python3 -m omnid_train.bev_views config/models/lift_bev "$tmp/models/lift_bev_front_side" \
+    --cameras front,side
+  cat > "$tmp/policies/lift_bev_views.yaml" <<'YAML'
+name: lift_bev_views
+experts: [lift_bev, lift_bev_front_side, lift_bev_front]
+weights: {lift_bev: 1.0, lift_bev_front_side: 0.0, lift_bev_front: 0.0}
+sampler: {kind: ddim, steps: 50}
+composition: convex
+YAML
+fi
+
+source scripts/lib/server.sh
+cat > "$tmp/server.yaml" <<YAML
+metrics_listen: ''
+plugin_dirs: [$root/${OMNID_BUILD_DIR:-build}/plugins]
+model_repository: $tmp/models
+policies: [$tmp/policies]
+outcomes_db: $tmp/outcomes.sqlite
+YAML
+omnid_start_server "$bin" "$tmp/server.yaml"
+trap 'kill -TERM $OMNID_SERVER_PID 2>/dev/null || true; wait $OMNID_SERVER_PID 2>/dev/null || true; rm -rf "$tmp"' EXIT
+addr="127.0.0.1:$OMNID_PORT"
+
+cell() {  # cell OUT_JSON VARIANT POLICY [omnid-sim args...]
+  local json=$1 variant=$2 policy=$3
+  shift 3
+  [ -f "$json" ] && { echo "kept $json"; return 0; }
+  mkdir -p "$(dirname "$json")"
+  echo "$(date +%T) seed $seed $variant $(basename "$json" .json)"
+  "$bin/omnid-sim" rollout --task lift --variant "$variant" --episodes "$episodes" --seed "$seed" \
+    --parallel 2 --quiet --server "$addr" --policy "$policy" "$@" --json "$json.tmp"
+  mv "$json.tmp" "$json"
+}
+
+suffix=""; [ "$seed" = 20000 ] || suffix="/seed$seed"
+case "$mode" in
+  table)
+    out="${OMNID_OUT:-docs/results/lift_bev/seed$seed}"
+    for v in ${OMNID_VARIANTS:-nominal background lighting camera_shift distractors object_color depth_noise}; do
+      cell "$out/$v/lift_bev.json" "$v" lift_bev --weights lift_bev=1
+      cell "$out/$v/composed_bev.json" "$v" lift_bev
+      cell "$out/$v/gated_bev.json" "$v" lift_bev_gated
+    done ;;
+  views)
+    out="${OMNID_OUT:-docs/results/lift_bev_views/seed$seed}"
+    for v in ${OMNID_VARIANTS:-nominal background camera_shift}; do
+      cell "$out/$v/lift_bev_front.json" "$v" lift_bev_views --weights lift_bev_front=1
+      cell "$out/$v/lift_bev_front_side.json" "$v" lift_bev_views --weights lift_bev_front_side=1
+    done ;;
+  sweep)
+    out="${OMNID_OUT:-docs/results/lift_bev_sweep$suffix}"
+    mkdir -p "$out"
+    variants="${OMNID_VARIANTS:-nominal background camera_shift}"
+    "$bin/omnid-sim" sweep --server "$addr" --policy lift_bev --task lift --experts lift_bev,lift_rgb \
+      --grid "${OMNID_GRID:-0.25}" --episodes "$episodes" --variant "${variants// /,}" --seed "$seed" \
+      --parallel 2 --csv "$out/sweep.csv" --png "$out/sweep.png" ;;
+  *) echo "usage: scripts/eval-bev.sh table|views|sweep" >&2; exit 2 ;;
+esac

@@ -1,0 +1,130 @@
+"""scripts/train-all.sh's stage syntax ("N", "N@S", "N,M", "+N"): the omnid_train runs it starts,
+in order, when it resumes, and what it copies into the models folder. omnid_train is replaced by
+a stand-in interpreter (OMNID_TRAIN_PYTHON) that records its arguments and writes what a run
+writes, so the script's bookkeeping is tested without training anything."""
+import json
+import os
+import stat
+import subprocess
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+# Records argv, then behaves like omnid_train: train_log.csv up to --stop-at / --steps (or only
+# to FAKE_STOP_EARLY, as a time limit would), a checkpoint, an exported expert.
+FAKE = r'''#!/usr/bin/python3
+import json, os, sys
+args = sys.argv[3:]  # "-m omnid_train ..."
+with open(os.environ["FAKE_CALLS"], "a") as f:
+    f.write(json.dumps(args) + "\n")
+def val(k):
+    return args[args.index(k) + 1] if k in args else None
+out, steps, stop = val("--out"), int(val("--steps")), val("--stop-at")
+target = min(steps, int(stop)) if stop else steps
+early = os.environ.get("FAKE_STOP_EARLY")
+if early:
+    target = min(target, int(early))
+os.makedirs(out, exist_ok=True)
+with open(os.path.join(out, "train_log.csv"), "w") as f:
+    f.write("step,loss,lr,ema_decay,elapsed_s\n%d,0.1,0,0.9,1\n" % target)
+for name in ("checkpoint.pt", "weights.safetensors", "loss.png"):
+    open(os.path.join(out, name), "w").write(out)
+open(os.path.join(out, "expert.yaml"), "w").write("from: %s\n" % out)
+'''
+
+
+@pytest.fixture
+def env(tmp_path):
+    runs, models, build = tmp_path / "runs", tmp_path / "models", tmp_path / "build"
+    (runs / "data").mkdir(parents=True)
+    for task in ("lift", "stack"):
+        (runs / "data" / f"{task}.hdf5").write_text("")
+    (build / "bin").mkdir(parents=True)
+    sim = build / "bin" / "omnid-sim"
+    sim.write_text("#!/bin/sh\nexit 1\n")
+    fake = tmp_path / "fake_python"
+    fake.write_text(FAKE)
+    for f in (sim, fake):
+        f.chmod(f.stat().st_mode | stat.S_IEXEC)
+    e = dict(os.environ, OMNID_RUNS_DIR=str(runs), OMNID_MODELS_DIR=str(models), OMNID_BUILD_DIR=str(build),
+             OMNID_TRAIN_PYTHON=str(fake), FAKE_CALLS=str(tmp_path / "calls.jsonl"))
+    e.pop("FAKE_STOP_EARLY", None)
+    return e, runs, models, tmp_path / "calls.jsonl"
+
+
+def run(env, *experts, **extra):
+    e = dict(env, **extra)
+    p = subprocess.run(["bash", os.path.join(ROOT, "scripts", "train-all.sh"), *experts], env=e, cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stdout + p.stderr
+    return p.stdout
+
+
+def calls(path):
+    if not path.exists():
+        return []
+    out = [json.loads(line) for line in path.read_text().splitlines()]
+    path.unlink()
+    return out
+
+
+def flag(args, k):
+    return args[args.index(k) + 1] if k in args else None
+
+
+def test_stop_at_then_warm_restart(env):
+    e, runs, models, log = env
+    run(e, "lift_bev")
+    c = calls(log)
+    assert len(c) == 2
+    first, warm = c
+    assert flag(first, "--out") == str(runs / "train" / "lift_bev")
+    assert (flag(first, "--steps"), flag(first, "--stop-at")) == ("3000", "1077")
+    assert "--resume" not in first and flag(first, "--modality") == "bev"
+    assert flag(first, "--cameras") == "front,side,wrist"
+    assert flag(warm, "--out") == str(runs / "train" / "lift_bev.warm")
+    assert flag(warm, "--steps") == "1800" and flag(warm, "--init-from") == str(runs / "train" / "lift_bev")
+    assert "--modality" not in warm and "--resume" not in warm
+    # What ships is the warm restart's export.
+    assert (models / "lift_bev" / "expert.yaml").read_text() == "from: %s\n" % (runs / "train" / "lift_bev.warm")
+    # Done: a rerun trains nothing.
+    assert "done" in run(e, "lift_bev")
+    assert calls(log) == []
+
+
+def test_interrupted_stages_resume(env):
+    e, runs, models, log = env
+    run(e, "lift_bev", FAKE_STOP_EARLY="500")   # a time limit at step 500 of the first stage
+    c = calls(log)
+    assert len(c) == 1 and flag(c[0], "--stop-at") == "1077"
+    assert not (models / "lift_bev").exists() or "warm" not in (models / "lift_bev" / "expert.yaml").read_text()
+    run(e, "lift_bev", FAKE_STOP_EARLY="1000")  # resumes stage 1, stops again; then the warm run
+    c = calls(log)
+    assert len(c) == 1 and "--resume" in c[0] and flag(c[0], "--stop-at") == "1077"
+    run(e, "lift_bev")                           # stage 1 done, warm run to 1800
+    c = calls(log)
+    assert [flag(x, "--out") for x in c] == [str(runs / "train" / "lift_bev"), str(runs / "train" / "lift_bev.warm")]
+    assert "--resume" in c[0] and flag(c[1], "--init-from") == str(runs / "train" / "lift_bev")
+    run(e, "lift_bev", FAKE_STOP_EARLY="0")      # nothing left to do
+    assert calls(log) == []
+
+
+def test_warm_restart_resumes_its_own_checkpoint(env):
+    e, runs, models, log = env
+    run(e, "lift_bev", FAKE_STOP_EARLY="1077")
+    c = calls(log)
+    assert len(c) == 2 and flag(c[1], "--init-from")  # the warm run stopped at 1077 of 1800
+    run(e, "lift_bev")
+    c = calls(log)
+    assert len(c) == 1 and flag(c[0], "--out") == str(runs / "train" / "lift_bev.warm")
+    assert "--resume" in c[0] and "--init-from" not in c[0]
+
+
+def test_resume_on_a_new_schedule(env):
+    e, runs, models, log = env
+    run(e, "lift_rgb")
+    c = calls(log)
+    assert [(flag(x, "--steps"), "--resume" in x) for x in c] == [("2000", False), ("5000", True)]
+    assert all(flag(x, "--stop-at") is None for x in c)
+    assert (models / "lift_rgb" / "expert.yaml").read_text() == "from: %s\n" % (runs / "train" / "lift_rgb")
