@@ -126,7 +126,7 @@ BevEncoder::BevEncoder(const ExpertConfig& cfg, const WeightLoader& wl, const st
 }
 
 void BevEncoder::cross_attention(const Block& blk, const Matrix& qp,
-                                 const std::vector<Matrix>& values, int hf, int wf,
+                                 const std::vector<ViewValue>& values,
                                  const std::vector<std::vector<Projection>>& proj,
                                  Matrix* out) const {
   const int H = cfg_.heads, V = views_, A = cfg_.anchors, P = cfg_.points, vd = cfg_.value_dim,
@@ -161,7 +161,8 @@ void BevEncoder::cross_attention(const Block& blk, const Matrix& qp,
           const auto [v, p] = picked[k];
           const Projection& r = proj[size_t(v)][size_t(q * A + a)];
           const int o = (((h * V + v) * A + a) * P + p) * 2;
-          BilinearAccumulate(values[size_t(v)], hf, wf, h * dh, dh, r.u + off(o, q),
+          const ViewValue& vv = values[size_t(v)];
+          BilinearAccumulate(vv.value, vv.hf, vv.wf, h * dh, dh, r.u + off(o, q),
                              r.v + off(o + 1, q), probs[k] / float(seen),
                              acc.col(q).data() + h * dh);
         }
@@ -193,19 +194,29 @@ void BevEncoder::self_attention(const Block& blk, const Matrix& q, const Matrix&
   blk.out_proj.apply(heads, out);
 }
 
+BevEncoder::ViewValue BevEncoder::view_value(const uint8_t* image) const {
+  const auto& b = cfg_;
+  ViewValue out;
+  Matrix f;
+  backbone_.forward(CropToFloat(image, b.image_height, b.image_width, b.crop_height, b.crop_width),
+                    b.crop_height, b.crop_width, &f, &out.hf, &out.wf);
+  value_.apply(f, &out.value);
+  return out;
+}
+
 Matrix BevEncoder::bev(const std::vector<const uint8_t*>& images,
+                       const std::vector<const float*>& cameras) const {
+  std::vector<ViewValue> values;
+  for (int v = 0; v < views_; ++v) values.push_back(view_value(images[size_t(v)]));
+  return bev(values, cameras);
+}
+
+Matrix BevEncoder::bev(const std::vector<ViewValue>& values,
                        const std::vector<const float*>& cameras) const {
   const auto& b = cfg_;
   const int top = (b.image_height - b.crop_height) / 2, left = (b.image_width - b.crop_width) / 2;
-  std::vector<Matrix> values(static_cast<size_t>(views_));
   std::vector<std::vector<Projection>> proj(static_cast<size_t>(views_));
-  int hf = 0, wf = 0;
   for (int v = 0; v < views_; ++v) {
-    Matrix f;
-    backbone_.forward(
-        CropToFloat(images[size_t(v)], b.image_height, b.image_width, b.crop_height, b.crop_width),
-        b.crop_height, b.crop_width, &f, &hf, &wf);
-    value_.apply(f, &values[size_t(v)]);
     float cam[20];
     std::copy(cameras[size_t(v)], cameras[size_t(v)] + 20, cam);
     cam[2] -= float(left);  // the crop moves the principal point
@@ -215,7 +226,7 @@ Matrix BevEncoder::bev(const std::vector<const uint8_t*>& images,
   }
   Matrix q = query_embed_, t, u;
   for (const Block& blk : blocks_) {
-    cross_attention(blk, q + query_embed_, values, hf, wf, proj, &t);
+    cross_attention(blk, q + query_embed_, values, proj, &t);
     q += t;
     blk.norm1.apply(&q);
     if (b.self_attention) {
@@ -234,7 +245,14 @@ Matrix BevEncoder::bev(const std::vector<const uint8_t*>& images,
 
 void BevEncoder::forward(const std::vector<const uint8_t*>& images,
                          const std::vector<const float*>& cameras, float* out) const {
-  Matrix x = bev(images, cameras), y, cols;
+  std::vector<ViewValue> values;
+  for (int v = 0; v < views_; ++v) values.push_back(view_value(images[size_t(v)]));
+  forward(values, cameras, out);
+}
+
+void BevEncoder::forward(const std::vector<ViewValue>& values,
+                         const std::vector<const float*>& cameras, float* out) const {
+  Matrix x = bev(values, cameras), y, cols;
   int hh = cfg_.ny, ww = cfg_.nx;
   for (size_t i = 0; i < reduce_.size(); ++i) {
     reduce_[i].apply(x, hh, ww, &y, &cols);

@@ -39,21 +39,33 @@ class BevEncoder {
  public:
   BevEncoder(const ExpertConfig& cfg, const WeightLoader& wl, const std::string& name);
   int out_dim() const { return feature_dim_; }
+  int views() const { return views_; }
+  // One view's value map: the shared backbone and the value projection of its centre crop,
+  // [value_dim, Hf * Wf]. Independent per view, so callers may compute the views in parallel.
+  struct ViewValue {
+    Matrix value;
+    int hf = 0, wf = 0;
+  };
+  ViewValue view_value(const uint8_t* image) const;
   // images[v]: u8 [image_height, image_width, 3]; cameras[v]: 20 floats for that image (as the
   // server's CAMERA input); out: feature_dim floats.
   void forward(const std::vector<const uint8_t*>& images, const std::vector<const float*>& cameras,
                float* out) const;
+  // The same from the views' value maps (view_value of each image, in `cameras` order).
+  void forward(const std::vector<ViewValue>& values, const std::vector<const float*>& cameras,
+               float* out) const;
   // The BEV map [query_dim, ny * nx] before the reduction (for tests and pictures).
   Matrix bev(const std::vector<const uint8_t*>& images,
              const std::vector<const float*>& cameras) const;
+  Matrix bev(const std::vector<ViewValue>& values, const std::vector<const float*>& cameras) const;
 
  private:
   struct Block {
     Linear offsets, weights, out, ffn0, ffn2, in_proj, out_proj;
     LayerNorm norm1, norm2, norm3;
   };
-  void cross_attention(const Block& b, const Matrix& qp, const std::vector<Matrix>& values, int hf,
-                       int wf, const std::vector<std::vector<Projection>>& proj, Matrix* out) const;
+  void cross_attention(const Block& b, const Matrix& qp, const std::vector<ViewValue>& values,
+                       const std::vector<std::vector<Projection>>& proj, Matrix* out) const;
   void self_attention(const Block& b, const Matrix& q, const Matrix& pos, Matrix* out) const;
 
   ExpertConfig::Bev cfg_;

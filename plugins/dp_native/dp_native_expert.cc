@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <iterator>
 #include <memory>
 #include <string>
 #include <thread>
@@ -275,6 +276,21 @@ class DpNativeExpert final : public omnid::sdk::Expert {
       expect(k, OMNID_DTYPE_F32, {batch, steps, 20});
       bev_cameras.push_back(static_cast<const float*>(k.data));
     }
+    // With fewer BEV frames than threads (a session's one new frame), a frame is two phases:
+    // every view's backbone as its own task, so the frame's views spread over the threads, then
+    // the frame's attention. With more frames, one task per frame keeps each view's value map in
+    // cache between the two (storing them all first was slower at batch 16).
+    const bool split_views = bev_ && batch * steps < pool_.size();
+    const int bev_views = split_views ? bev_->views() : 0;
+    std::vector<BevEncoder::ViewValue> bev_values(size_t(batch * steps * bev_views));
+    if (split_views) {
+      pool_.run(int(bev_values.size()), [&](int i) {
+        const int64_t frame = i / bev_views;
+        const int view = i % bev_views;
+        bev_values[size_t(i)] = bev_->view_value(bev_images[size_t(view)] +
+                                                 size_t(frame) * size_t(bh) * size_t(bw) * 3);
+      });
+    }
     for (int64_t b = 0; b < batch; ++b)
       for (int s = 0; s < steps; ++s) {
         for (size_t c = 0; c < rgb_.size(); ++c) tasks.push_back({0, int(c), b, s});
@@ -292,13 +308,18 @@ class DpNativeExpert final : public omnid::sdk::Expert {
         rgb_[size_t(k.index)].forward(images[size_t(k.index)] + size_t(frame) * image_size,
                                       dst + k.index * cfg_.rgb.feature_dim);
       } else if (k.kind == 2) {
-        std::vector<const uint8_t*> im;
         std::vector<const float*> cam;
-        for (size_t c = 0; c < bev_images.size(); ++c) {
-          im.push_back(bev_images[c] + size_t(frame) * size_t(bh) * size_t(bw) * 3);
-          cam.push_back(bev_cameras[c] + frame * 20);
+        for (size_t c = 0; c < bev_cameras.size(); ++c) cam.push_back(bev_cameras[c] + frame * 20);
+        std::vector<BevEncoder::ViewValue> values;
+        if (split_views) {
+          values.assign(std::make_move_iterator(bev_values.begin() + frame * bev_views),
+                        std::make_move_iterator(bev_values.begin() + (frame + 1) * bev_views));
+        } else {
+          for (size_t c = 0; c < bev_images.size(); ++c)
+            values.push_back(
+                bev_->view_value(bev_images[c] + size_t(frame) * size_t(bh) * size_t(bw) * 3));
         }
-        bev_->forward(im, cam, dst + rgb_dim);
+        bev_->forward(values, cam, dst + rgb_dim);
       } else {
         points_->forward(cloud + frame * np * 3, np, dst + rgb_dim + bev_dim);
       }

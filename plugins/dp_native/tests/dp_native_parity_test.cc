@@ -164,6 +164,11 @@ TEST_P(PyTorchParity, FramesEncodedOneByOneCombineToTheCondition) {
   Inputs in;
   MakeInputs(ref, spec, rows, &in);
   ExpectFramesCombineToCondition(*expert, in, rows, 1e-6);
+  // One row's frames one at a time: fewer frames than threads, where a BEV expert runs each
+  // view's backbone as its own task before the frame's attention.
+  Inputs one;
+  MakeInputs(ref, spec, 1, &one);
+  ExpectFramesCombineToCondition(*expert, one, 1, 1e-6);
 }
 
 INSTANTIATE_TEST_SUITE_P(
