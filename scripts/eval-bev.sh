@@ -5,10 +5,11 @@
 # rows pair with its lift_pc / lift_rgb / composed / gated columns), against a server started here
 # on the shipped experts. Cells already in the output folder are kept (delete one to rerun it).
 #
-#   scripts/eval-bev.sh table      # lift_bev, composed_bev, gated_bev on all seven variants
+#   scripts/eval-bev.sh table      # lift_bev, composed_bev, gated_bev (OMNID_COLUMNS) on all seven variants
 #   scripts/eval-bev.sh views      # the camera ablation: the BEV expert served with front only,
 #                                  # front + side, on OMNID_VARIANTS (default nominal background camera_shift)
-#   scripts/eval-bev.sh sweep      # w_bev against w_rgb (grid OMNID_GRID, default 0.25) on OMNID_VARIANTS
+#   scripts/eval-bev.sh sweep      # w_bev against w_rgb (OMNID_WEIGHTS, default 0.25 0.5 0.75) on
+#                                  # OMNID_VARIANTS (default nominal background camera_shift)
 #   OMNID_SEED=30000 scripts/eval-bev.sh table   # -> docs/results/lift_bev/seed30000
 #
 # Then: python3 -m omnid_train.results_table docs/results/lift_ddim50/seed20000 docs/results/lift_bev/seed20000
@@ -63,14 +64,18 @@ cell() {  # cell OUT_JSON VARIANT POLICY [omnid-sim args...]
   mv "$json.tmp" "$json"
 }
 
-suffix=""; [ "$seed" = 20000 ] || suffix="/seed$seed"
 case "$mode" in
   table)
     out="${OMNID_OUT:-docs/results/lift_bev/seed$seed}"
     for v in ${OMNID_VARIANTS:-nominal background lighting camera_shift distractors object_color depth_noise}; do
-      cell "$out/$v/lift_bev.json" "$v" lift_bev --weights lift_bev=1
-      cell "$out/$v/composed_bev.json" "$v" lift_bev
-      cell "$out/$v/gated_bev.json" "$v" lift_bev_gated
+      for c in ${OMNID_COLUMNS:-lift_bev composed_bev gated_bev}; do
+        case "$c" in
+          lift_bev) cell "$out/$v/lift_bev.json" "$v" lift_bev --weights lift_bev=1 ;;
+          composed_bev) cell "$out/$v/composed_bev.json" "$v" lift_bev ;;
+          gated_bev) cell "$out/$v/gated_bev.json" "$v" lift_bev_gated ;;
+          *) echo "OMNID_COLUMNS: unknown column $c (lift_bev, composed_bev, gated_bev)" >&2; exit 2 ;;
+        esac
+      done
     done ;;
   views)
     out="${OMNID_OUT:-docs/results/lift_bev_views/seed$seed}"
@@ -79,11 +84,15 @@ case "$mode" in
       cell "$out/$v/lift_bev_front_side.json" "$v" lift_bev_views --weights lift_bev_front_side=1
     done ;;
   sweep)
-    out="${OMNID_OUT:-docs/results/lift_bev_sweep$suffix}"
-    mkdir -p "$out"
-    variants="${OMNID_VARIANTS:-nominal background camera_shift}"
-    "$bin/omnid-sim" sweep --server "$addr" --policy lift_bev --task lift --experts lift_bev,lift_rgb \
-      --grid "${OMNID_GRID:-0.25}" --episodes "$episodes" --variant "${variants// /,}" --seed "$seed" \
-      --parallel 2 --csv "$out/sweep.csv" --png "$out/sweep.png" ;;
+    # The weight sweep as cells (paired with every other column of the row): w_bev in
+    # OMNID_WEIGHTS (default 0.25 0.5 0.75), w_rgb = 1 - w_bev; w_bev 0 and 1 are the lift_rgb
+    # and lift_bev columns.
+    out="${OMNID_OUT:-docs/results/lift_bev/seed$seed}"
+    for v in ${OMNID_VARIANTS:-nominal background camera_shift}; do
+      for w in ${OMNID_WEIGHTS:-0.25 0.5 0.75}; do
+        r=$(/usr/bin/python3 -c "import sys; print(round(1 - float(sys.argv[1]), 6))" "$w")
+        cell "$out/$v/composed_bev_w$w.json" "$v" lift_bev --weights "lift_bev=$w,lift_rgb=$r"
+      done
+    done ;;
   *) echo "usage: scripts/eval-bev.sh table|views|sweep" >&2; exit 2 ;;
 esac
