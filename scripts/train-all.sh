@@ -39,11 +39,13 @@ py="${OMNID_TRAIN_PYTHON:-/usr/bin/python3}"   # the interpreter that runs omnid
 # encoder"), batch 32 (omnid_train's bev default). lift_bev is what shipped: a 3000-step schedule
 # that a session's time limit stopped at step 1077 ("3000@1077"), then a warm restart on a new
 # 1800-step schedule from those weights ("+1800": --init-from, so the LR warms up again and the
-# optimizer starts fresh; docs/results.md, "BEV expert").
+# optimizer starts fresh), then that run resumed on a 3300-step schedule ("3300": 1500 more steps;
+# docs/results.md, "BEV expert").
 #
 # Steps: "N" trains a cosine schedule to N (resuming a checkpoint); "N@S" the same schedule
 # stopped after step S (--stop-at); "N,M" then resumes it on a new M-step schedule; "+N" warm-starts
-# a new N-step run in runs/train/<expert>.warm from the stages before (--init-from).
+# a new N-step run in runs/train/<expert>.warm from the stages before (--init-from), and the
+# stages after it resume that run.
 # name        task   modality    cameras      steps
 experts=(
   "lift_state  lift  state      -            4000"
@@ -52,7 +54,7 @@ experts=(
   "stack_state stack state      -            2000"
   "stack_pc    stack pointcloud front,side   3000,6000"
   "stack_rgb   stack rgb        front,wrist  2000,6000"
-  "lift_bev    lift  bev        front,side,wrist  3000@1077,+1800"
+  "lift_bev    lift  bev        front,side,wrist  3000@1077,+1800,3300"
   "stack_bev   stack bev        front,side,wrist  3000"
 )
 
@@ -98,43 +100,44 @@ train_one() {
   if ! mkdir "$dir.lock" 2>/dev/null; then echo "== $name: another run holds $dir.lock, skipped"; return 0; fi
   trap 'rmdir "$dir.lock" 2>/dev/null' RETURN
   # steps "2000,5000" is a warm restart: a 2000-step cosine schedule, then --resume on a new
-  # 5000-step schedule from that checkpoint (the LR comes back up and decays again).
-  local last=0 s stop warm=""
+  # 5000-step schedule from that checkpoint (the LR comes back up and decays again). After a
+  # "+N" stage the run is runs/train/<expert>.warm, and later stages resume that one.
+  local s stop target cur="$dir"
+  for s in ${steps//,/ }; do
+    [ "${s#+}" != "$s" ] && cur="$dir.warm"
+  done
   if [ -f "$dir/DONE" ]; then echo "== $name: done"; else
+    local run="$dir" finished=1
     for s in ${steps//,/ }; do
+      local args=(--data "$runs/data/$task.hdf5" --seed 0 --threads "$threads" --time-limit-min "$limit")
       if [ "${s#+}" != "$s" ]; then
-        warm="$dir.warm"
-        [ -f "$warm/DONE" ] && continue
-        local args=(--data "$runs/data/$task.hdf5" --out "$warm" --steps "${s#+}" --seed 0
-                    --threads "$threads" --time-limit-min "$limit")
-        if [ -f "$warm/checkpoint.pt" ]; then args+=(--resume); else args+=(--init-from "$dir"); fi
-        echo "== train $name: warm restart from $dir, ${s#+} steps (log $warm/train_log.csv)"
-        PYTHONPATH=training nice "$py" -m omnid_train "${args[@]}"
-        [ "$(last_step "$warm")" -ge "${s#+}" ] || break
-        touch "$warm/DONE"
-        continue
+        local from="$run"
+        run="$dir.warm" target="${s#+}"
+        [ "$(last_step "$run")" -ge "$target" ] && continue
+        args+=(--out "$run" --steps "$target")
+        if [ -f "$run/checkpoint.pt" ]; then args+=(--resume); else args+=(--init-from "$from"); fi
+        echo "== train $name: warm restart from $from, $target steps (log $run/train_log.csv)"
+      else
+        stop="${s#*@}"; s="${s%@*}"; [ "$stop" = "$s" ] && stop=""
+        target="${stop:-$s}"
+        [ "$(last_step "$run")" -ge "$target" ] && continue
+        args+=(--out "$run" --steps "$s")
+        if [ "$run" = "$dir" ]; then
+          args+=(--modality "$modality")
+          [ "$cameras" != "-" ] && args+=(--cameras "$cameras")
+        fi
+        [ -n "$stop" ] && args+=(--stop-at "$stop")
+        [ -f "$run/checkpoint.pt" ] && args+=(--resume)
+        echo "== train $name: $modality on $task, to step $target of $s (log $run/train_log.csv)"
       fi
-      stop="${s#*@}"; s="${s%@*}"; [ "$stop" = "$s" ] && stop=""
-      last=$(last_step "$dir")
-      [ "$last" -ge "${stop:-$s}" ] && continue
-      local args=(--data "$runs/data/$task.hdf5" --modality "$modality" --out "$dir" --steps "$s" --seed 0
-                  --threads "$threads" --time-limit-min "$limit")
-      [ "$cameras" != "-" ] && args+=(--cameras "$cameras")
-      [ -n "$stop" ] && args+=(--stop-at "$stop")
-      [ -f "$dir/checkpoint.pt" ] && args+=(--resume)
-      echo "== train $name: $modality on $task, to step ${stop:-$s} of $s (log $dir/train_log.csv)"
       PYTHONPATH=training nice "$py" -m omnid_train "${args[@]}"
       # A stage is finished only when its schedule is complete (a time limit checkpoints and
       # stops early; the next run resumes the same stage).
-      [ "$(last_step "$dir")" -ge "${stop:-$s}" ] || break
+      if [ "$(last_step "$run")" -lt "$target" ]; then finished=0; break; fi
     done
-    case "$steps" in
-      *+*) [ -f "$dir.warm/DONE" ] && touch "$dir/DONE" ;;
-      *) s="${steps##*,}"; [ "$(last_step "$dir")" -ge "${s#*@}" ] && touch "$dir/DONE" ;;
-    esac
+    if [ "$finished" = 1 ]; then touch "$dir/DONE"; fi
   fi
-  local src="$dir"
-  case "$steps" in *+*) src="$dir.warm" ;; esac
+  local src="$cur"
   if [ -f "$src/weights.safetensors" ]; then
     mkdir -p "$dest"
     cp "$src/expert.yaml" "$src/weights.safetensors" "$src/train_log.csv" "$src/loss.png" "$dest/"

@@ -73,12 +73,12 @@ def flag(args, k):
     return args[args.index(k) + 1] if k in args else None
 
 
-def test_stop_at_then_warm_restart(env):
+def test_stop_at_then_warm_restart_then_its_resume(env):
     e, runs, models, log = env
-    run(e, "lift_bev")
+    run(e, "lift_bev")   # "3000@1077,+1800,3300"
     c = calls(log)
-    assert len(c) == 2
-    first, warm = c
+    assert len(c) == 3
+    first, warm, longer = c
     assert flag(first, "--out") == str(runs / "train" / "lift_bev")
     assert (flag(first, "--steps"), flag(first, "--stop-at")) == ("3000", "1077")
     assert "--resume" not in first and flag(first, "--modality") == "bev"
@@ -86,7 +86,11 @@ def test_stop_at_then_warm_restart(env):
     assert flag(warm, "--out") == str(runs / "train" / "lift_bev.warm")
     assert flag(warm, "--steps") == "1800" and flag(warm, "--init-from") == str(runs / "train" / "lift_bev")
     assert "--modality" not in warm and "--resume" not in warm
-    # What ships is the warm restart's export.
+    # The stage after the warm restart resumes the warm run on the longer schedule.
+    assert flag(longer, "--out") == str(runs / "train" / "lift_bev.warm")
+    assert flag(longer, "--steps") == "3300" and "--resume" in longer
+    assert "--init-from" not in longer and "--modality" not in longer
+    # What ships is the warm run's export.
     assert (models / "lift_bev" / "expert.yaml").read_text() == "from: %s\n" % (runs / "train" / "lift_bev.warm")
     # Done: a rerun trains nothing.
     assert "done" in run(e, "lift_bev")
@@ -98,14 +102,18 @@ def test_interrupted_stages_resume(env):
     run(e, "lift_bev", FAKE_STOP_EARLY="500")   # a time limit at step 500 of the first stage
     c = calls(log)
     assert len(c) == 1 and flag(c[0], "--stop-at") == "1077"
-    assert not (models / "lift_bev").exists() or "warm" not in (models / "lift_bev" / "expert.yaml").read_text()
-    run(e, "lift_bev", FAKE_STOP_EARLY="1000")  # resumes stage 1, stops again; then the warm run
+    assert not (models / "lift_bev").exists()  # nothing of the warm run to ship yet
+    run(e, "lift_bev", FAKE_STOP_EARLY="1000")  # resumes stage 1, stops again
     c = calls(log)
     assert len(c) == 1 and "--resume" in c[0] and flag(c[0], "--stop-at") == "1077"
-    run(e, "lift_bev")                           # stage 1 done, warm run to 1800
+    run(e, "lift_bev", FAKE_STOP_EARLY="2500")  # stage 1 done, the warm run, then its resume stops at 2500
     c = calls(log)
-    assert [flag(x, "--out") for x in c] == [str(runs / "train" / "lift_bev"), str(runs / "train" / "lift_bev.warm")]
+    assert [flag(x, "--out") for x in c] == [str(runs / "train" / "lift_bev")] + [str(runs / "train" / "lift_bev.warm")] * 2
     assert "--resume" in c[0] and flag(c[1], "--init-from") == str(runs / "train" / "lift_bev")
+    assert flag(c[2], "--steps") == "3300"
+    run(e, "lift_bev")                           # only the last stage is left
+    c = calls(log)
+    assert len(c) == 1 and flag(c[0], "--steps") == "3300" and "--resume" in c[0]
     run(e, "lift_bev", FAKE_STOP_EARLY="0")      # nothing left to do
     assert calls(log) == []
 
@@ -117,8 +125,8 @@ def test_warm_restart_resumes_its_own_checkpoint(env):
     assert len(c) == 2 and flag(c[1], "--init-from")  # the warm run stopped at 1077 of 1800
     run(e, "lift_bev")
     c = calls(log)
-    assert len(c) == 1 and flag(c[0], "--out") == str(runs / "train" / "lift_bev.warm")
-    assert "--resume" in c[0] and "--init-from" not in c[0]
+    assert [flag(x, "--out") for x in c] == [str(runs / "train" / "lift_bev.warm")] * 2
+    assert "--resume" in c[0] and "--init-from" not in c[0] and flag(c[0], "--steps") == "1800"
 
 
 def test_resume_on_a_new_schedule(env):
