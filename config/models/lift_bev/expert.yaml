@@ -64,6 +64,6 @@ normalization:
     min: [-0.10288479924201965, -0.10479416698217392, 0.010564547032117844, 0.0409894622862339]
     max: [0.1018364280462265, 0.10155942291021347, 0.2394876778125763, 0.07999999821186066]
   extra: {}
-training: {objective: ddpm, init_from: lift_bev, distill_from: null, freeze_encoder: false, steps: 1800,
-  total_steps: 1800, batch_size: 32, seed: 0, lr: 0.0001, warmup_steps: 180, ema_power: 0.75, dataset: lift.hdf5,
+training: {objective: ddpm, init_from: lift_bev, distill_from: null, freeze_encoder: false, steps: 3300,
+  total_steps: 3300, batch_size: 32, seed: 0, lr: 0.0001, warmup_steps: 180, ema_power: 0.75, dataset: lift.hdf5,
   episodes: 120, windows: 2568, parameters: 1988596}
