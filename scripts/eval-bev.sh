@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # The BEV rows of docs/results.md ("BEV expert"): OmniD's BEV expert (config/models/lift_bev) alone,
-# composed with fixed weights (config/policies/lift_bev) and gated (lift_bev_gated), 50 episodes a
+# composed with fixed weights (config/policies/lift_bev) and, where config/policies/lift_bev_gated.yaml
+# exists (not shipped yet), gated, 50 episodes a
 # cell on seeds S..S+49 (OMNID_SEED, default 20000: the seeds of the 50-step lift table, so the
 # rows pair with its lift_pc / lift_rgb / composed / gated columns), against a server started here
 # on the shipped experts. Cells already in the output folder are kept (delete one to rerun it).
 #
-#   scripts/eval-bev.sh table      # lift_bev, composed_bev, gated_bev (OMNID_COLUMNS) on all seven variants
+#   scripts/eval-bev.sh table      # lift_bev, composed_bev[, gated_bev] (OMNID_COLUMNS) on all seven variants
 #   scripts/eval-bev.sh views      # the camera ablation: the BEV expert served with front only,
 #                                  # front + side, on OMNID_VARIANTS (default nominal background camera_shift)
 #   scripts/eval-bev.sh sweep      # w_bev against w_rgb (OMNID_WEIGHTS, default 0.25 0.5 0.75) on
@@ -68,7 +69,9 @@ case "$mode" in
   table)
     out="${OMNID_OUT:-docs/results/lift_bev/seed$seed}"
     for v in ${OMNID_VARIANTS:-nominal background lighting camera_shift distractors object_color depth_noise}; do
-      for c in ${OMNID_COLUMNS:-lift_bev composed_bev gated_bev}; do
+      columns="lift_bev composed_bev"
+      [ -f config/policies/lift_bev_gated.yaml ] && columns="$columns gated_bev"
+      for c in ${OMNID_COLUMNS:-$columns}; do
         case "$c" in
           lift_bev) cell "$out/$v/lift_bev.json" "$v" lift_bev --weights lift_bev=1 ;;
           composed_bev) cell "$out/$v/composed_bev.json" "$v" lift_bev ;;

@@ -13,7 +13,7 @@
 #   OMNID_GATE_DEMOS=6 OMNID_GATE_STEPS=300 scripts/train-gates.sh lift   # smaller (shipped: 10 demos, 500 steps)
 #   OMNID_MODELS_DIR=/elsewhere OMNID_RUNS_DIR=/tmp/runs scripts/train-gates.sh lift  # other folders
 #   OMNID_GATE_NAME=lift_bev_gate OMNID_GATE_EXPERTS="lift_pc lift_rgb lift_bev" \
-#     OMNID_GATE_POLICY=config/policies/lift_bev_gated.yaml scripts/train-gates.sh lift   # lift_bev_gated's gate
+#     scripts/train-gates.sh lift   # another gate of the task, over other experts
 # The gate's expert names are those config/policies/<task>.yaml (OMNID_GATE_POLICY) gives the
 # expert folders, else the folder names.
 set -euo pipefail
