@@ -204,11 +204,16 @@ BevEncoder::ViewValue BevEncoder::view_value(const uint8_t* image) const {
   return out;
 }
 
-Matrix BevEncoder::bev(const std::vector<const uint8_t*>& images,
-                       const std::vector<const float*>& cameras) const {
+std::vector<BevEncoder::ViewValue> BevEncoder::view_values(
+    const std::vector<const uint8_t*>& images) const {
   std::vector<ViewValue> values;
   for (int v = 0; v < views_; ++v) values.push_back(view_value(images[size_t(v)]));
-  return bev(values, cameras);
+  return values;
+}
+
+Matrix BevEncoder::bev(const std::vector<const uint8_t*>& images,
+                       const std::vector<const float*>& cameras) const {
+  return bev(view_values(images), cameras);
 }
 
 Matrix BevEncoder::bev(const std::vector<ViewValue>& values,
@@ -245,9 +250,7 @@ Matrix BevEncoder::bev(const std::vector<ViewValue>& values,
 
 void BevEncoder::forward(const std::vector<const uint8_t*>& images,
                          const std::vector<const float*>& cameras, float* out) const {
-  std::vector<ViewValue> values;
-  for (int v = 0; v < views_; ++v) values.push_back(view_value(images[size_t(v)]));
-  forward(values, cameras, out);
+  forward(view_values(images), cameras, out);
 }
 
 void BevEncoder::forward(const std::vector<ViewValue>& values,

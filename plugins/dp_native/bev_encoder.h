@@ -47,6 +47,7 @@ class BevEncoder {
     int hf = 0, wf = 0;
   };
   ViewValue view_value(const uint8_t* image) const;
+  std::vector<ViewValue> view_values(const std::vector<const uint8_t*>& images) const;
   // images[v]: u8 [image_height, image_width, 3]; cameras[v]: 20 floats for that image (as the
   // server's CAMERA input); out: feature_dim floats.
   void forward(const std::vector<const uint8_t*>& images, const std::vector<const float*>& cameras,

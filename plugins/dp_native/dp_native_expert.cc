@@ -281,14 +281,16 @@ class DpNativeExpert final : public omnid::sdk::Expert {
     // the frame's attention. With more frames, one task per frame keeps each view's value map in
     // cache between the two (storing them all first was slower at batch 16).
     const bool split_views = bev_ && batch * steps < pool_.size();
+    const auto bev_image = [&](size_t view, int64_t frame) {
+      return bev_images[view] + size_t(frame) * size_t(bh) * size_t(bw) * 3;
+    };
     const int bev_views = split_views ? bev_->views() : 0;
     std::vector<BevEncoder::ViewValue> bev_values(size_t(batch * steps * bev_views));
     if (split_views) {
       pool_.run(int(bev_values.size()), [&](int i) {
         const int64_t frame = i / bev_views;
         const int view = i % bev_views;
-        bev_values[size_t(i)] = bev_->view_value(bev_images[size_t(view)] +
-                                                 size_t(frame) * size_t(bh) * size_t(bw) * 3);
+        bev_values[size_t(i)] = bev_->view_value(bev_image(size_t(view), frame));
       });
     }
     for (int64_t b = 0; b < batch; ++b)
@@ -316,8 +318,7 @@ class DpNativeExpert final : public omnid::sdk::Expert {
                         std::make_move_iterator(bev_values.begin() + (frame + 1) * bev_views));
         } else {
           for (size_t c = 0; c < bev_images.size(); ++c)
-            values.push_back(
-                bev_->view_value(bev_images[c] + size_t(frame) * size_t(bh) * size_t(bw) * 3));
+            values.push_back(bev_->view_value(bev_image(c, frame)));
         }
         bev_->forward(values, cam, dst + rgb_dim);
       } else {

@@ -32,7 +32,8 @@ def frame_obs(ds: SequenceDataset, episode: int, frame: int, n_obs: int) -> dict
 
 
 def trace(model, obs):
-    """Runs the expert's encoder on obs, recording every OFG block's cross-attention."""
+    """Runs the expert's encoder on obs, recording every OFG block's cross-attention; returns the
+    cropped images and cameras, the BEV maps and the records."""
     enc = model.obs_encoder.bev
     records = []
     for blk in enc.blocks:
@@ -48,7 +49,7 @@ def trace(model, obs):
     finally:
         for blk in enc.blocks:
             blk.cross.trace = None
-    return x, bev, records
+    return x, cam, bev, records
 
 
 def main(argv=None) -> int:
@@ -79,7 +80,7 @@ def main(argv=None) -> int:
         cube = np.asarray(g[a.target_key][a.frame], dtype=np.float64)[:3]
         eef = np.asarray(g["eef_pos"][a.frame], dtype=np.float64)
     obs = frame_obs(ds, a.demo, a.frame, cfg.n_obs_steps)
-    x, bev, records = trace(model, obs)
+    x, cam, bev, records = trace(model, obs)
     last = records[-1]
     newest = cfg.n_obs_steps - 1
     loc = last["loc"][newest].numpy()        # (Q, H, V, A, P, 2), normalized crop coordinates
@@ -102,10 +103,7 @@ def main(argv=None) -> int:
     cols = max(views, 3)
     fig, ax = plt.subplots(2, cols, figsize=(3.2 * cols, 6.6))
     from .bev import bev_reference_points, project
-    cams = torch.stack([obs[f"{c}_camera"][0, newest] for c in cfg.cameras])[None].clone()
-    cams[..., 2] -= (b.image_width - b.crop_width) // 2
-    cams[..., 3] -= (b.image_height - b.crop_height) // 2
-    ref_u, ref_ok = project(bev_reference_points(b), cams, b.crop_width, b.crop_height)
+    ref_u, ref_ok = project(bev_reference_points(b), cam[newest:newest + 1], b.crop_width, b.crop_height)
     ref_u, ref_ok = ref_u[0].numpy(), ref_ok[0].numpy()   # (V, Q, A, 2), (V, Q, A)
     for v, c in enumerate(cfg.cameras):
         axv = ax[0, v]

@@ -18,8 +18,9 @@ import sys
 
 import torch
 
-from .bev import bev_reference_points, project
+from .bev import bev_reference_points, crop_views, project
 from .export import load_expert, save_expert
+from .fixtures import look_at
 from .policy import DiffusionPolicy
 
 
@@ -65,24 +66,20 @@ def check_equivalent(model: DiffusionPolicy, sub: DiffusionPolicy, seed: int = 0
     g = torch.Generator().manual_seed(seed)
     t = cfg.n_obs_steps
     obs = {"proprio": torch.rand(1, t, cfg.proprio_dim, generator=g)}
+    intr = torch.tensor([b.image_width * 0.9, b.image_width * 0.9, b.image_width / 2, b.image_height / 2])
+    down = look_at((0.0, 0.0, 0.6), target=(0.0, 0.0, 0.0)).float()          # sees the workspace
+    up = look_at((0.0, 0.0, 0.6), target=(0.0, 0.0, 2.0), up=(1.0, 0.0, 0.0)).float()  # sees no anchor
     for cam in cfg.cameras:
         obs[f"{cam}_rgb"] = torch.randint(0, 256, (1, t, b.image_height, b.image_width, 3), generator=g,
                                           dtype=torch.uint8)
-        pose = torch.eye(4)
-        # Camera 0.6 m above the workspace centre looking straight down (z_cam = -z_world).
-        pose[:3, :3] = torch.tensor([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])
-        pose[2, 3] = 0.6
-        if cam not in sub.cfg.cameras:
-            pose[2, 2] = 1.0   # looking up, away from every anchor
-            pose[1, 1] = 1.0
-        k = torch.tensor([b.image_width * 0.9, b.image_width * 0.9, b.image_width / 2, b.image_height / 2])
-        obs[f"{cam}_camera"] = torch.cat([k, pose.reshape(-1)]).expand(1, t, 20).clone()
+        pose = down if cam in sub.cfg.cameras else up
+        obs[f"{cam}_camera"] = torch.cat([intr, pose.reshape(-1)]).expand(1, t, 20).clone()
     sub_obs = {k: v for k, v in obs.items()
                if not any(k.startswith(c + "_") for c in cfg.cameras if c not in sub.cfg.cameras)}
-    cams = torch.stack([sub_obs[f"{c}_camera"][0, 0] for c in sub.cfg.cameras])[None]
-    cams[..., 2] -= (b.image_width - b.crop_width) // 2     # the centre crop encode() applies
-    cams[..., 3] -= (b.image_height - b.crop_height) // 2
-    _, valid = project(bev_reference_points(b), cams, b.crop_width, b.crop_height)
+    imgs = torch.stack([sub_obs[f"{c}_rgb"][0] for c in sub.cfg.cameras], 1)
+    cams = torch.stack([sub_obs[f"{c}_camera"][0] for c in sub.cfg.cameras], 1)
+    _, cropped = crop_views(imgs, cams, b.crop_height, b.crop_width, False)  # as encode() crops
+    _, valid = project(bev_reference_points(b), cropped, b.crop_width, b.crop_height)
     if not valid.any():
         raise AssertionError("check_equivalent: no kept view sees an anchor, the check would prove nothing")
     with torch.no_grad():
