@@ -88,7 +88,22 @@ double unet_flops(const ExpertConfig& c) {
   return f;
 }
 
+// The diffusion transformer (docs/training.md, "Transformer backbone"): per token the embeddings,
+// qkv, attention over the horizon, projection, MLP and head; per row the modulations.
+double dit_flops(const ExpertConfig& c) {
+  const double e = c.transformer.n_emb, h = c.horizon, a = c.action_dim;
+  const double hidden = double(c.transformer.mlp_ratio) * e;
+  const double block =
+      h * (2 * e * 3 * e + 2 * 2 * h * e + 2 * e * e + 2 * 2 * e * hidden) + 2 * e * 6 * e;
+  return h * 2 * a * e + c.transformer.n_layer * block + 2 * e * 2 * e + h * 2 * e * a;
+}
+
+double step_flops_of(const ExpertConfig& c) {
+  return c.backbone == "transformer" ? dit_flops(c) : unet_flops(c);
+}
+
 int film_dim(const ExpertConfig& c) {
+  if (c.backbone == "transformer") return c.transformer.n_emb;
   const auto& d = c.unet.down_dims;
   int n = 0;
   for (size_t i = 0; i < d.size(); ++i) n += 2 * d[i];
@@ -100,12 +115,12 @@ int film_dim(const ExpertConfig& c) {
 double encode_flops(const ExpertConfig& c, int obs_dim) {
   double step = 0;
   if (c.has_rgb()) {
-    int h = c.rgb.crop_height, w = c.rgb.crop_width, cin = 3;
+    int h = c.rgb.crop_height, w = c.rgb.crop_width, cin = 3 + c.rgb.mask_labels;
     auto conv = [&](int in, int out, int k, int s) {
       const int ho = (h + 2 * (k / 2) - k) / s + 1, wo = (w + 2 * (k / 2) - k) / s + 1;
       return 2.0 * in * out * k * k * ho * wo;
     };
-    double cam = conv(3, c.rgb.backbone_widths[0], 3, 2);
+    double cam = conv(cin, c.rgb.backbone_widths[0], 3, 2);
     h = (h - 1) / 2 + 1, w = (w - 1) / 2 + 1, cin = c.rgb.backbone_widths[0];
     for (size_t i = 0; i < c.rgb.backbone_widths.size(); ++i) {
       const int wd = c.rgb.backbone_widths[i], s = i == 0 ? 1 : 2;
@@ -250,7 +265,7 @@ int main(int argc, char** argv) {
   // dp_native's condition carries the FiLM terms it precomputes; another plugin's is the
   // observation features alone.
   const int obs_dim = flops_dir == dir ? spec.cond_dim - film_dim(cfg) : spec.cond_dim;
-  const double step_flops = unet_flops(cfg), enc_flops = encode_flops(cfg, obs_dim);
+  const double step_flops = step_flops_of(cfg), enc_flops = encode_flops(cfg, obs_dim);
   const char* env_threads = std::getenv("OMNID_DP_NATIVE_THREADS");
   const int threads = env_threads ? std::atoi(env_threads)
                                   : int(std::clamp(std::thread::hardware_concurrency(), 1u, 2u));
@@ -291,6 +306,12 @@ int main(int argc, char** argv) {
         t.shape[2] = in.height, t.shape[3] = in.width, t.shape[4] = 3;
         u8[i].resize(size_t(frames * in.height * in.width * 3));
         for (auto& v : u8[i]) v = uint8_t(rng() & 0xff);
+        t.data = u8[i].data();
+      } else if (in.kind == OMNID_INPUT_MASK) {  // labels 0..3: background and a few objects
+        t.dtype = OMNID_DTYPE_U8, t.ndim = 4;
+        t.shape[2] = in.height, t.shape[3] = in.width;
+        u8[i].resize(size_t(frames * in.height * in.width));
+        for (auto& v : u8[i]) v = uint8_t(rng() & 0x3);
         t.data = u8[i].data();
       } else if (in.kind == OMNID_INPUT_POINTCLOUD) {
         t.dtype = OMNID_DTYPE_F32, t.ndim = 4;

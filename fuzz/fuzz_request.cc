@@ -2,8 +2,8 @@
 // and planned against real policies (the test data's gaussian experts and sensor-health gate, and
 // the shipped lift policies with their dp_native experts and learned gate): string and size
 // limits, composition, sampler, weights, every observation decoded (raw, PNG, JPEG, 16-bit PNG
-// depth) and each expert's and gate's inputs prepared. Anything may be refused; nothing may crash,
-// leak or read out of bounds.
+// depth, raw and PNG masks) and each expert's and gate's inputs prepared. Anything may be refused;
+// nothing may crash, leak or read out of bounds.
 #include <google/protobuf/stubs/logging.h>
 
 #include <cstdint>

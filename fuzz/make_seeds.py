@@ -40,7 +40,8 @@ def camera(rng, size=84, depth_enc=None):
     depth = np.full((size, size), 0.8, np.float32) + rng.normal(0, 0.01, (size, size)).astype(np.float32)
     pose = np.eye(4, dtype=np.float32)
     pose[:3, 3] = [0.5, 0.0, 0.6]
-    return dict(rgb=rgb, depth=depth, intrinsics=[80, 80, size / 2 - 0.5, size / 2 - 0.5],
+    mask = (rng.integers(0, 3, size=(size, size)) * (rng.random((size, size)) < 0.1)).astype(np.uint8)
+    return dict(rgb=rgb, depth=depth, mask=mask, intrinsics=[80, 80, size / 2 - 0.5, size / 2 - 0.5],
                 extrinsics=pose.reshape(-1).tolist())
 
 

@@ -20,15 +20,13 @@ cd "$root"
 mode="${1:-table}"
 episodes="${OMNID_EPISODES:-50}"
 seed="${OMNID_SEED:-20000}"
-bin="${OMNID_BUILD_DIR:-build}/bin"
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
 
 # The shipped models and policies, plus the camera-ablation experts cut from lift_bev
 # (python3 -m omnid_train.bev_views: the same weights, fewer views) and their policy.
-mkdir -p "$tmp/models" "$tmp/policies"
-for d in config/models/*/; do ln -s "$root/$d" "$tmp/models/$(basename "$d")"; done
-for f in config/policies/*.yaml; do ln -s "$root/$f" "$tmp/policies/"; done
+source scripts/lib/cells.sh
+omnid_link_shipped "$root" "$tmp"
 if [ "$mode" = views ]; then
   PYTHONPATH=training /usr/bin/python3 -m omnid_train.bev_views config/models/lift_bev "$tmp/models/lift_bev_front" --cameras front
   PYTHONPATH=training /usr/bin/python3 -m omnid_train.bev_views config/models/lift_bev "$tmp/models/lift_bev_front_side" \
@@ -41,29 +39,9 @@ sampler: {kind: ddim, steps: 50}
 composition: convex
 YAML
 fi
-
-source scripts/lib/server.sh
-cat > "$tmp/server.yaml" <<YAML
-metrics_listen: ''
-plugin_dirs: [$root/${OMNID_BUILD_DIR:-build}/plugins]
-model_repository: $tmp/models
-policies: [$tmp/policies]
-outcomes_db: $tmp/outcomes.sqlite
-YAML
-omnid_start_server "$bin" "$tmp/server.yaml"
-trap 'kill -TERM $OMNID_SERVER_PID 2>/dev/null || true; wait $OMNID_SERVER_PID 2>/dev/null || true; rm -rf "$tmp"' EXIT
-addr="127.0.0.1:$OMNID_PORT"
-
-cell() {  # cell OUT_JSON VARIANT POLICY [omnid-sim args...]
-  local json=$1 variant=$2 policy=$3
-  shift 3
-  [ -f "$json" ] && { echo "kept $json"; return 0; }
-  mkdir -p "$(dirname "$json")"
-  echo "$(date +%T) seed $seed $variant $(basename "$json" .json)"
-  "$bin/omnid-sim" rollout --task lift --variant "$variant" --episodes "$episodes" --seed "$seed" \
-    --parallel 2 --quiet --server "$addr" --policy "$policy" "$@" --json "$json.tmp"
-  mv "$json.tmp" "$json"
-}
+omnid_cells_server "$root" "$tmp"
+export OMNID_SEED="$seed" OMNID_EPISODES="$episodes"
+cell() { local json=$1; shift; omnid_cell "$json" lift "$@"; }  # cell OUT_JSON VARIANT POLICY [args]
 
 case "$mode" in
   table)

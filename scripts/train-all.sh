@@ -17,8 +17,12 @@ runs="${OMNID_RUNS_DIR:-$root/runs}"
 # Successful scripted demos per task (seed 1000). Stack gets more: its episodes have three stages
 # (pick, carry, place) against lift's one, and 120 demos left its experts picking in under 12 %
 # of episodes (docs/results.md).
+# Every demo records each camera's semantic mask (omnid-sim --masks); the masks change no image
+# and no random stream, so experts that do not read them train on exactly what they did before.
+# Stack has 300 demos since the mask experts (docs/training.md, "Mask experts"); the experts
+# trained before read the first 200 (--max-demos 200), which are the same episodes.
 lift_demos="${OMNID_DEMOS:-120}"
-stack_demos="${OMNID_DEMOS:-200}"
+stack_demos="${OMNID_DEMOS:-300}"
 jobs="${OMNID_TRAIN_JOBS:-1}"
 limit="${OMNID_TIME_LIMIT_MIN:-90}"
 threads="${OMNID_TRAIN_THREADS:-$(( $(nproc) / jobs ))}"; [ "$threads" -ge 1 ] || threads=1
@@ -46,16 +50,22 @@ py="${OMNID_TRAIN_PYTHON:-/usr/bin/python3}"   # the interpreter that runs omnid
 # stopped after step S (--stop-at); "N,M" then resumes it on a new M-step schedule; "+N" warm-starts
 # a new N-step run in runs/train/<expert>.warm from the stages before (--init-from), and the
 # stages after it resume that run.
-# name        task   modality    cameras      steps
+# lift_mask and stack_mask: the RGB experts with semantic masks as input channels, warm-started
+# from lift_rgb and stack_rgb (their colour filters kept, the mask channels starting at zero).
+# The optional last field is more omnid_train arguments for every stage; {models} is the folder
+# the experts are exported to.
+# name        task   modality    cameras      steps  [arguments]
 experts=(
   "lift_state  lift  state      -            4000"
   "lift_pc     lift  pointcloud front,side   3000"
   "lift_rgb    lift  rgb        front,wrist  2000,5000"
-  "stack_state stack state      -            2000"
-  "stack_pc    stack pointcloud front,side   3000,6000"
-  "stack_rgb   stack rgb        front,wrist  2000,6000"
+  "stack_state stack state      -            2000   --max-demos 200"
+  "stack_pc    stack pointcloud front,side   3000,6000 --max-demos 200"
+  "stack_rgb   stack rgb        front,wrist  2000,6000 --max-demos 200"
   "lift_bev    lift  bev        front,side,wrist  3000@1077,+1800,3300"
   "stack_bev   stack bev        front,side,wrist  3000"
+  "lift_mask   lift  rgb        front,wrist  1500   --init-from {models}/lift_rgb --mask-labels 1"
+  "stack_mask  stack rgb        front,wrist  3500   --init-from {models}/stack_rgb --mask-labels 2"
 )
 
 demos_only=0
@@ -81,7 +91,7 @@ for task in lift stack; do
   n="${task}_demos"; n="${!n}"
   if [ ! -f "$f" ]; then
     echo "== demos: $task ($n successful episodes, seed 1000)"
-    "$build/bin/omnid-sim" demos --task "$task" --episodes "$n" --seed 1000 --parallel "$(nproc)" --out "$f.tmp"
+    "$build/bin/omnid-sim" demos --task "$task" --episodes "$n" --seed 1000 --parallel "$(nproc)" --masks --out "$f.tmp"
     mv "$f.tmp" "$f"
   fi
 done
@@ -94,8 +104,11 @@ last_step() {
 }
 
 train_one() {
-  local name=$1 task=$2 modality=$3 cameras=$4 steps=$5
-  local dir="$runs/train/$name" dest="${OMNID_MODELS_DIR:-config/models}/$name"
+  local name=$1 task=$2 modality=$3 cameras=$4 steps=$5 more=${6:-}
+  local models="${OMNID_MODELS_DIR:-config/models}"
+  local dir="$runs/train/$name" dest="$models/$name"
+  local extra=()
+  read -r -a extra <<< "${more//\{models\}/$models}"
   mkdir -p "$runs/train"
   if ! mkdir "$dir.lock" 2>/dev/null; then echo "== $name: another run holds $dir.lock, skipped"; return 0; fi
   trap 'rmdir "$dir.lock" 2>/dev/null' RETURN
@@ -122,7 +135,7 @@ train_one() {
         target="${stop:-$s}"
         [ "$(last_step "$run")" -ge "$target" ] && continue
         args+=(--out "$run" --steps "$s")
-        if [ "$run" = "$dir" ]; then
+        if [ "$run" = "$dir" ] && [[ " ${extra[*]} " != *" --init-from "* ]]; then
           args+=(--modality "$modality")
           [ "$cameras" != "-" ] && args+=(--cameras "$cameras")
         fi
@@ -130,7 +143,7 @@ train_one() {
         [ -f "$run/checkpoint.pt" ] && args+=(--resume)
         echo "== train $name: $modality on $task, to step $target of $s (log $run/train_log.csv)"
       fi
-      PYTHONPATH=training nice "$py" -m omnid_train "${args[@]}"
+      PYTHONPATH=training nice "$py" -m omnid_train "${args[@]}" "${extra[@]}"
       # A stage is finished only when its schedule is complete (a time limit checkpoints and
       # stops early; the next run resumes the same stage).
       if [ "$(last_step "$run")" -lt "$target" ]; then finished=0; break; fi
@@ -147,9 +160,9 @@ train_one() {
 
 pids=()
 for e in "${experts[@]}"; do
-  read -r name task modality cameras steps <<< "$e"
+  read -r name task modality cameras steps more <<< "$e"
   want "$name" || continue
-  train_one "$name" "$task" "$modality" "$cameras" "$steps" &
+  train_one "$name" "$task" "$modality" "$cameras" "$steps" "$more" &
   pids+=($!)
   while [ "$(jobs -rp | wc -l)" -ge "$jobs" ]; do sleep 5; done
 done

@@ -277,6 +277,7 @@ bool MakeFrames(const v1::PolicyDescription& d, int seeds, int frames, FrameSet*
   for (const auto& c : d.cameras()) {
     cfg.cameras.push_back(c.name());
     if (c.width() > 0) width = int(c.width()), height = int(c.height());
+    cfg.masks = cfg.masks || c.mask();
   }
   cfg.image_width = width;
   cfg.image_height = height;
@@ -299,7 +300,8 @@ bool MakeFrames(const v1::PolicyDescription& d, int seeds, int frames, FrameSet*
         for (const auto& c : d.cameras()) {
           const sim::CameraView* v = frame.View(c.name());
           if (v == nullptr) return *error = "the simulator has no camera '" + c.name() + "'", false;
-          sim::FillObservationView(*v, e == 1, c.rgb(), c.depth(), &(*o.mutable_views())[c.name()]);
+          sim::FillObservationView(*v, e == 1, c.rgb(), c.depth(), c.mask(),
+                                   &(*o.mutable_views())[c.name()]);
         }
         (e == 0 ? out->raw : out->png).push_back(std::move(o));
       }

@@ -7,7 +7,8 @@ set(OMNID_DP_NATIVE_SOURCES
   ${CMAKE_CURRENT_SOURCE_DIR}/layers.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/obs_encoder.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/bev_encoder.cc
-  ${CMAKE_CURRENT_SOURCE_DIR}/unet.cc)
+  ${CMAKE_CURRENT_SOURCE_DIR}/unet.cc
+  ${CMAKE_CURRENT_SOURCE_DIR}/dit.cc)
 set(OMNID_DP_NATIVE_LIBRARIES Eigen3::Eigen yaml-cpp nlohmann_json::nlohmann_json Threads::Threads ${CMAKE_DL_LIBS})
 
 # The network runs in tight loops: -O3 whatever the build type. The server loads the baseline

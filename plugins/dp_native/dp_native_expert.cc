@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "bev_encoder.h"
+#include "dit.h"
 #include "expert_config.h"
 #include "isa_dispatch.h"
 #include "obs_encoder.h"
@@ -94,7 +95,10 @@ class DpNativeExpert final : public omnid::sdk::Expert {
     if (cfg_.cond_dim >= 0 && cfg_.cond_dim != obs_dim)
       throw std::runtime_error(cfg_.file + ": key 'cond_dim' is " + std::to_string(cfg_.cond_dim) +
                                " but the encoders give " + std::to_string(obs_dim));
-    unet_ = std::make_unique<ConditionalUnet1D>(cfg_, unet, obs_dim);
+    if (cfg_.backbone == "transformer")
+      unet_ = std::make_unique<DiT1D>(cfg_, unet, obs_dim);
+    else
+      unet_ = std::make_unique<ConditionalUnet1D>(cfg_, unet, obs_dim);
     for (const WeightLoader* wl : {&enc, &unet}) {
       const auto extra = wl->unused();
       if (!extra.empty())
@@ -250,12 +254,17 @@ class DpNativeExpert final : public omnid::sdk::Expert {
       int step;
     };
     std::vector<Task> tasks;
-    std::vector<const uint8_t*> images;
+    std::vector<const uint8_t*> images, masks;
     const int h = cfg_.rgb.image_height, w = cfg_.rgb.image_width;
     for (size_t c = 0; c < rgb_.size(); ++c) {
-      const omnid_tensor& t = omnid::sdk::input(obs, input_names_[c]);
+      const omnid_tensor& t = omnid::sdk::input(obs, cfg_.cameras[c] + "_rgb");
       expect(t, OMNID_DTYPE_U8, {batch, steps, h, w, 3});
       images.push_back(static_cast<const uint8_t*>(t.data));
+      if (cfg_.rgb.mask_labels > 0) {
+        const omnid_tensor& m = omnid::sdk::input(obs, cfg_.cameras[c] + "_mask");
+        expect(m, OMNID_DTYPE_U8, {batch, steps, h, w});
+        masks.push_back(static_cast<const uint8_t*>(m.data));
+      }
     }
     const float* cloud = nullptr;
     const int64_t np = cfg_.pointcloud.num_points;
@@ -306,9 +315,10 @@ class DpNativeExpert final : public omnid::sdk::Expert {
       float* dst = feats.col(k.row).data() + k.step * step_dim_;
       const int64_t frame = k.row * steps + k.step;
       if (k.kind == 0) {
-        const size_t image_size = size_t(h) * size_t(w) * 3;
-        rgb_[size_t(k.index)].forward(images[size_t(k.index)] + size_t(frame) * image_size,
-                                      dst + k.index * cfg_.rgb.feature_dim);
+        const size_t pixels = size_t(h) * size_t(w), c = size_t(k.index);
+        rgb_[c].forward(images[c] + size_t(frame) * pixels * 3,
+                        masks.empty() ? nullptr : masks[c] + size_t(frame) * pixels,
+                        dst + k.index * cfg_.rgb.feature_dim);
       } else if (k.kind == 2) {
         std::vector<const float*> cam;
         for (size_t c = 0; c < bev_cameras.size(); ++c) cam.push_back(bev_cameras[c] + frame * 20);
@@ -342,6 +352,11 @@ class DpNativeExpert final : public omnid::sdk::Expert {
       omnid_input_spec s = spec(OMNID_INPUT_RGB);
       s.height = cfg_.rgb.image_height;
       s.width = cfg_.rgb.image_width;
+      specs_.push_back(s);
+      if (cfg_.rgb.mask_labels == 0) continue;
+      input_names_.push_back(cam + "_mask");
+      input_cameras_.push_back(cam);
+      s.kind = OMNID_INPUT_MASK;
       specs_.push_back(s);
     }
     for (const auto& cam : cfg_.cameras) {
@@ -420,7 +435,7 @@ class DpNativeExpert final : public omnid::sdk::Expert {
   std::unique_ptr<BevEncoder> bev_;
   std::unique_ptr<PointNetEncoder> points_;
   std::unique_ptr<LowDimEncoder> lowdim_;
-  std::unique_ptr<ConditionalUnet1D> unet_;
+  std::unique_ptr<NoiseNet> unet_;  // the U-Net or the diffusion transformer
   int step_dim_ = 0, cond_dim_ = 0;
   std::vector<float> low_scale_, low_offset_;
   std::vector<std::string> input_names_, input_cameras_;

@@ -46,6 +46,19 @@ ExpertConfig ExpertConfig::Load(const std::string& path, const std::string& mode
   r.positive("n_obs_steps", c.n_obs_steps);
   r.positive("n_action_steps", c.n_action_steps);
 
+  r.opt(y, "backbone", "", &c.backbone);
+  if (c.backbone != "unet" && c.backbone != "transformer")
+    r.fail("backbone", "expected unet or transformer, got '" + c.backbone + "'");
+  const YAML::Node tr = y["transformer"];
+  r.opt(tr, "n_emb", "transformer", &c.transformer.n_emb);
+  r.opt(tr, "n_layer", "transformer", &c.transformer.n_layer);
+  r.opt(tr, "n_head", "transformer", &c.transformer.n_head);
+  r.opt(tr, "mlp_ratio", "transformer", &c.transformer.mlp_ratio);
+  r.positive("transformer.n_layer", c.transformer.n_layer);
+  r.positive("transformer.mlp_ratio", c.transformer.mlp_ratio);
+  if (c.transformer.n_head <= 0 || c.transformer.n_emb <= 0 || c.transformer.n_emb % 2 ||
+      c.transformer.n_emb % c.transformer.n_head)
+    r.fail("transformer", "n_emb must be even and divisible by n_head");
   const YAML::Node u = y["unet"];
   r.opt(u, "diffusion_step_embed_dim", "unet", &c.unet.step_embed_dim);
   r.opt(u, "down_dims", "unet", &c.unet.down_dims);
@@ -121,6 +134,9 @@ ExpertConfig ExpertConfig::Load(const std::string& path, const std::string& mode
     r.opt(n, "backbone_widths", "rgb", &c.rgb.backbone_widths);
     r.opt(n, "num_kp", "rgb", &c.rgb.num_kp);
     r.opt(n, "feature_dim", "rgb", &c.rgb.feature_dim);
+    r.opt(n, "mask_labels", "rgb", &c.rgb.mask_labels);
+    if (c.rgb.mask_labels < 0 || c.rgb.mask_labels > 255)
+      r.fail("rgb.mask_labels", "expected 0..255, got " + std::to_string(c.rgb.mask_labels));
     if (c.cameras.empty()) r.fail("cameras", "an rgb expert needs at least one camera");
     r.positive("rgb.backbone_widths", c.rgb.backbone_widths);
     r.positive("rgb.num_kp", c.rgb.num_kp);

@@ -29,10 +29,15 @@ struct ExpertConfig {
     int kernel_size = 5, n_groups = 8;
     bool cond_predict_scale = true;
   } unet;
+  std::string backbone = "unet";  // unet | transformer
+  struct Transformer {            // omnid_train's TransformerConfig (dit.py)
+    int n_emb = 128, n_layer = 6, n_head = 4, mlp_ratio = 4;
+  } transformer;
   struct Rgb {
     int image_height = 84, image_width = 84, crop_height = 76, crop_width = 76;
     std::vector<int> backbone_widths{16, 32, 64};
     int num_kp = 32, feature_dim = 64;
+    int mask_labels = 0;  // semantic-mask labels read as extra input channels (0: no masks)
   } rgb;
   struct Bev {  // OmniD's BEV encoder (docs/training.md, "BEV expert")
     int image_height = 84, image_width = 84, crop_height = 76, crop_width = 76;

@@ -201,4 +201,16 @@ void relu_inplace(Matrix* x) {
   *x = x->cwiseMax(0.0f);
 }
 
+Matrix SinusoidalEmbedding(float t, int dim) {
+  const int half = dim / 2;
+  const float c = float(-(std::log(10000.0) / double(half - 1)));
+  Matrix e(dim, 1);
+  for (int k = 0; k < half; ++k) {
+    const float arg = t * std::exp(float(k) * c);
+    e(k, 0) = std::sin(arg);
+    e(half + k, 0) = std::cos(arg);
+  }
+  return e;
+}
+
 }  // namespace omnid::dp_native

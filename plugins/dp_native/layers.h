@@ -76,6 +76,10 @@ struct Conv2d {
 };
 
 // Mish(x) = x tanh(softplus(x)), with PyTorch's softplus threshold (x > 20: softplus = x).
+// SinusoidalPosEmb of t in float32 as PyTorch computes it: a [dim, 1] column of
+// [sin(t f_k), cos(t f_k)], f_k = exp(-k ln(10000) / (dim/2 - 1)).
+Matrix SinusoidalEmbedding(float t, int dim);
+
 void mish_inplace(float* x, Eigen::Index n);
 inline void mish_inplace(Matrix* x) {
   mish_inplace(x->data(), x->size());

@@ -23,8 +23,9 @@ std::vector<float> linspace_pm1(int n) {
 
 }  // namespace
 
-Backbone::Backbone(const std::vector<int>& widths, const WeightLoader& wl, const std::string& bb) {
-  conv1_.load(wl, bb + ".conv1", 3, widths[0], 3, 2, 1);
+Backbone::Backbone(const std::vector<int>& widths, const WeightLoader& wl, const std::string& bb,
+                   int in_channels) {
+  conv1_.load(wl, bb + ".conv1", in_channels, widths[0], 3, 2, 1);
   gn1_.load(wl, bb + ".gn1", widths[0], group_count(widths[0]));
   int cin = widths[0];
   for (size_t i = 0; i < widths.size(); ++i) {
@@ -85,6 +86,21 @@ Matrix CropToFloat(const uint8_t* image, int height, int width, int crop_h, int 
   return x;
 }
 
+Matrix CropToFloat(const uint8_t* image, const uint8_t* mask, int labels, int height, int width,
+                   int crop_h, int crop_w) {
+  Matrix rgb = CropToFloat(image, height, width, crop_h, crop_w);
+  if (labels == 0) return rgb;
+  Matrix x = Matrix::Zero(3 + labels, rgb.cols());
+  x.topRows(3) = rgb;
+  const int top = (height - crop_h) / 2, left = (width - crop_w) / 2;
+  for (int r = 0; r < crop_h; ++r)
+    for (int c = 0; c < crop_w; ++c) {
+      const int label = mask[size_t(top + r) * size_t(width) + size_t(left + c)];
+      if (label >= 1 && label <= labels) x(2 + label, r * crop_w + c) = 1.0f;
+    }
+  return x;
+}
+
 RgbEncoder::RgbEncoder(const ExpertConfig& cfg, const WeightLoader& wl, const std::string& name)
     : height_(cfg.rgb.image_height),
       width_(cfg.rgb.image_width),
@@ -92,7 +108,8 @@ RgbEncoder::RgbEncoder(const ExpertConfig& cfg, const WeightLoader& wl, const st
       crop_w_(cfg.rgb.crop_width),
       num_kp_(cfg.rgb.num_kp),
       feature_dim_(cfg.rgb.feature_dim),
-      backbone_(cfg.rgb.backbone_widths, wl, name + ".backbone") {
+      mask_labels_(cfg.rgb.mask_labels),
+      backbone_(cfg.rgb.backbone_widths, wl, name + ".backbone", 3 + cfg.rgb.mask_labels) {
   const int cin = backbone_.out_channels();
   const auto kw = wl.get(name + ".pool.nets.weight", {num_kp_, cin, 1, 1});
   kp_w_ = Eigen::Map<const Matrix>(kw.data(), cin, num_kp_);
@@ -101,11 +118,11 @@ RgbEncoder::RgbEncoder(const ExpertConfig& cfg, const WeightLoader& wl, const st
   fc_.load(wl, name + ".fc", 2 * num_kp_, feature_dim_);
 }
 
-void RgbEncoder::forward(const uint8_t* image, float* out) const {
+void RgbEncoder::forward(const uint8_t* image, const uint8_t* mask, float* out) const {
   Matrix x;
   int hh = 0, ww = 0;
-  backbone_.forward(CropToFloat(image, height_, width_, crop_h_, crop_w_), crop_h_, crop_w_, &x,
-                    &hh, &ww);
+  backbone_.forward(CropToFloat(image, mask, mask_labels_, height_, width_, crop_h_, crop_w_),
+                    crop_h_, crop_w_, &x, &hh, &ww);
   // SpatialSoftmax: logits [pixels, num_kp], softmax down each column.
   Matrix logits = x.transpose() * kp_w_;
   logits.rowwise() += kp_b_;

@@ -18,9 +18,11 @@ namespace omnid::dp_native {
 // basic block per width (the first stride 1, the others stride 2).
 class Backbone {
  public:
-  Backbone(const std::vector<int>& widths, const WeightLoader& wl, const std::string& name);
+  Backbone(const std::vector<int>& widths, const WeightLoader& wl, const std::string& name,
+           int in_channels = 3);
   int out_channels() const { return out_channels_; }
-  // x: [3, h * w] floats in [0, 1] (pixels row-major) -> y: [out_channels, ho * wo].
+  // x: [in_channels, h * w] floats (colours in [0, 1], then any mask channels; pixels row-major)
+  // -> y: [out_channels, ho * wo].
   void forward(Matrix x, int h, int w, Matrix* y, int* ho, int* wo) const;
 
  private:
@@ -38,16 +40,21 @@ class Backbone {
 // The centre crop of a u8 HWC image as [3, crop_h * crop_w] floats in [0, 1].
 Matrix CropToFloat(const uint8_t* image, int height, int width, int crop_h, int crop_w);
 
+// The same crop with `labels` one-hot channels appended: row 3 + k is 1 where mask == k + 1.
+Matrix CropToFloat(const uint8_t* image, const uint8_t* mask, int labels, int height, int width,
+                   int crop_h, int crop_w);
+
 // Backbone, SpatialSoftmax keypoints and a linear head, on the centre crop of one u8 HWC image.
 class RgbEncoder {
  public:
   RgbEncoder(const ExpertConfig& cfg, const WeightLoader& wl, const std::string& name);
   int out_dim() const { return feature_dim_; }
-  // image: u8 [image_height, image_width, 3]; out: feature_dim floats.
-  void forward(const uint8_t* image, float* out) const;
+  // image: u8 [image_height, image_width, 3]; mask: u8 [image_height, image_width] labels when
+  // the expert reads masks (rgb.mask_labels > 0), else nullptr; out: feature_dim floats.
+  void forward(const uint8_t* image, const uint8_t* mask, float* out) const;
 
  private:
-  int height_, width_, crop_h_, crop_w_, num_kp_, feature_dim_;
+  int height_, width_, crop_h_, crop_w_, num_kp_, feature_dim_, mask_labels_;
   Backbone backbone_;
   Matrix kp_w_;  // [channels, num_kp]: the transposed 1x1 keypoint conv
   Eigen::RowVectorXf kp_b_;

@@ -85,16 +85,8 @@ ConditionalUnet1D::ConditionalUnet1D(const ExpertConfig& cfg, const WeightLoader
 
 Vector ConditionalUnet1D::time_film(float t) const {
   // SinusoidalPosEmb in float32 as PyTorch computes it.
-  const int half = step_dim_ / 2;
-  const float c = float(-(std::log(10000.0) / double(half - 1)));
-  Matrix e(step_dim_, 1);
-  for (int k = 0; k < half; ++k) {
-    const float arg = t * std::exp(float(k) * c);
-    e(k, 0) = std::sin(arg);
-    e(half + k, 0) = std::cos(arg);
-  }
   Matrix h, temb;
-  step1_.apply(e, &h);
+  step1_.apply(SinusoidalEmbedding(t, step_dim_), &h);
   mish_inplace(&h);
   step3_.apply(h, &temb);
   mish_inplace(&temb);

@@ -12,24 +12,20 @@
 
 #include "expert_config.h"
 #include "layers.h"
+#include "noise_net.h"
 #include "weight_loader.h"
 
 namespace omnid::dp_native {
 
-class ConditionalUnet1D {
+class ConditionalUnet1D final : public NoiseNet {
  public:
   ConditionalUnet1D(const ExpertConfig& cfg, const WeightLoader& wl, int obs_dim);
 
-  int obs_dim() const { return obs_dim_; }
-  int film_dim() const { return film_dim_; }
-
-  // obs: [obs_dim, n] encoder outputs (one column per row) -> film: [film_dim, n].
-  void film_from_obs(const Matrix& obs, Matrix* film) const;
-
-  // n rows: x_t and out [n, horizon, action_dim]; t [n] the (float) timestep the step embedding
-  // reads; cond row r at cond + r * cond_stride holds [obs (obs_dim), film (film_dim)].
+  int obs_dim() const override { return obs_dim_; }
+  int film_dim() const override { return film_dim_; }
+  void film_from_obs(const Matrix& obs, Matrix* film) const override;
   void forward(int64_t n, const float* x_t, const float* t, const float* cond, int64_t cond_stride,
-               float* out) const;
+               float* out) const override;
 
  private:
   struct ResBlock {

@@ -156,6 +156,7 @@ inline int32_t parse_input_kind(const std::string& kind) {
   if (kind == "proprio") return OMNID_INPUT_PROPRIO;
   if (kind == "camera") return OMNID_INPUT_CAMERA;
   if (kind == "extra") return OMNID_INPUT_EXTRA;
+  if (kind == "mask") return OMNID_INPUT_MASK;
   return 0;
 }
 
@@ -176,7 +177,7 @@ inline std::vector<InputDecl> read_inputs(const YamlReader& r, const YAML::Node&
     d.spec.kind = parse_input_kind(kind);
     if (d.spec.kind == 0)
       r.fail(at + ".kind",
-             "'" + kind + "' is not rgb, depth, pointcloud, proprio, camera or extra");
+             "'" + kind + "' is not rgb, depth, mask, pointcloud, proprio, camera or extra");
     if (d.name.empty()) r.fail(at + ".name", "missing");
     for (const auto& o : out)
       if (o.name == d.name) r.fail(at + ".name", "'" + d.name + "' is declared twice");
@@ -188,11 +189,12 @@ inline std::vector<InputDecl> read_inputs(const YamlReader& r, const YAML::Node&
     r.opt(n, "bounds_min", at, &lo);
     r.opt(n, "bounds_max", at, &hi);
     const int32_t k = d.spec.kind;
-    if (k == OMNID_INPUT_RGB || k == OMNID_INPUT_DEPTH || k == OMNID_INPUT_CAMERA ||
-        k == OMNID_INPUT_POINTCLOUD) {
+    const bool image = k == OMNID_INPUT_RGB || k == OMNID_INPUT_DEPTH || k == OMNID_INPUT_MASK ||
+                       k == OMNID_INPUT_CAMERA;
+    if (image || k == OMNID_INPUT_POINTCLOUD) {
       if (d.camera.empty()) r.fail(at + ".camera", "a " + kind + " input names its camera");
     }
-    if (k == OMNID_INPUT_RGB || k == OMNID_INPUT_DEPTH || k == OMNID_INPUT_CAMERA) {
+    if (image) {
       r.positive(at + ".height", d.spec.height);
       r.positive(at + ".width", d.spec.width);
     }

@@ -30,7 +30,7 @@ extern "C" {
 #endif
 
 #define OMNID_ABI_MAJOR 1
-#define OMNID_ABI_MINOR 2
+#define OMNID_ABI_MINOR 3
 
 #define OMNID_ENTRY_SYMBOL "omnid_plugin_entry"
 
@@ -118,14 +118,16 @@ typedef enum omnid_input_kind {
   OMNID_INPUT_PROPRIO = 4,    /* f32 [B, T, length], raw robot units */
   OMNID_INPUT_CAMERA = 5,     /* f32 [B, T, 20] for `camera`: fx fy cx cy (for the resized image)
                                  then the 4x4 world-from-camera extrinsics, row-major */
-  OMNID_INPUT_EXTRA = 6       /* f32 [B, T, length], the request's extra tensor `name` */
+  OMNID_INPUT_EXTRA = 6,      /* f32 [B, T, length], the request's extra tensor `name` */
+  OMNID_INPUT_MASK = 7        /* ABI 1.3: u8 [B, T, H, W] semantic labels of `camera` (0 =
+                                 background), resized (nearest) to height x width */
 } omnid_input_kind;
 
 typedef struct omnid_input_spec {
   int32_t kind;       /* omnid_input_kind */
   const char* name;   /* unique within the plugin; for EXTRA the request's tensor name */
-  const char* camera; /* RGB, DEPTH, CAMERA: one camera; POINTCLOUD: comma-separated cameras */
-  int32_t height;     /* RGB, DEPTH, CAMERA: the image size the plugin wants */
+  const char* camera; /* RGB, DEPTH, MASK, CAMERA: one camera; POINTCLOUD: comma-separated */
+  int32_t height;     /* RGB, DEPTH, MASK, CAMERA: the image size the plugin wants */
   int32_t width;
   int32_t length;     /* PROPRIO, EXTRA: values per step */
   int32_t num_points; /* POINTCLOUD */

@@ -215,7 +215,7 @@ class TorchScriptExpert final : public sdk::Expert {
   at::Tensor input_tensor(const omnid_observation_batch& obs, const sdk::InputDecl& d,
                           int steps) const {
     const omnid_tensor& t = sdk::input(obs, d.name);
-    const bool rgb = d.spec.kind == OMNID_INPUT_RGB;
+    const bool rgb = d.spec.kind == OMNID_INPUT_RGB || d.spec.kind == OMNID_INPUT_MASK;  // u8
     if (t.dtype != (rgb ? OMNID_DTYPE_U8 : OMNID_DTYPE_F32))
       throw InvalidArgument("input '" + d.name + "': expected " + (rgb ? "u8" : "f32"));
     std::vector<int64_t> shape(t.shape, t.shape + t.ndim);
@@ -259,11 +259,13 @@ class TorchScriptExpert final : public sdk::Expert {
     for (const auto& d : decls_) {
       omnid_tensor t{};
       t.name = d.name.c_str();
-      t.dtype = d.spec.kind == OMNID_INPUT_RGB ? OMNID_DTYPE_U8 : OMNID_DTYPE_F32;
+      const bool u8 = d.spec.kind == OMNID_INPUT_RGB || d.spec.kind == OMNID_INPUT_MASK;
+      t.dtype = u8 ? OMNID_DTYPE_U8 : OMNID_DTYPE_F32;
       std::vector<int64_t> shape{1, info_.n_obs_steps};
       switch (d.spec.kind) {
         case OMNID_INPUT_RGB: shape.insert(shape.end(), {d.spec.height, d.spec.width, 3}); break;
-        case OMNID_INPUT_DEPTH: shape.insert(shape.end(), {d.spec.height, d.spec.width}); break;
+        case OMNID_INPUT_DEPTH:
+        case OMNID_INPUT_MASK: shape.insert(shape.end(), {d.spec.height, d.spec.width}); break;
         case OMNID_INPUT_POINTCLOUD: shape.insert(shape.end(), {d.spec.num_points, 3}); break;
         case OMNID_INPUT_CAMERA: shape.push_back(20); break;
         default: shape.push_back(d.spec.length);

@@ -240,4 +240,44 @@ bool ReadJpegHeader(std::string_view data, ImageHeader* out) {
   return false;
 }
 
+Status DecodeMask(const EncodedImage& img, const std::string& field, const LimitsConfig& limits,
+                  PixelBudget* budget, cv::Mat* out) {
+  const std::string_view data = img.data;
+  switch (MaskEncoding(img.encoding)) {
+    case MaskEncoding::kLabel8: {
+      const int64_t w = img.width, h = img.height;
+      if (Status s = CheckSide(field, w, h, limits); !s.ok()) return s;
+      const size_t want = size_t(w) * size_t(h);
+      if (data.size() != want)
+        return InvalidArgument(field + ".data: LABEL8 " + Size(w, h) + " needs " +
+                               std::to_string(want) + " bytes, got " + std::to_string(data.size()));
+      if (Status s = budget->Take(field, w, h); !s.ok()) return s;
+      cv::Mat m(int(h), int(w), CV_8UC1);
+      std::memcpy(m.data, data.data(), want);
+      *out = m;
+      return Status::Ok();
+    }
+    case MaskEncoding::kPng: {
+      ImageHeader hdr;
+      if (Status s = ProbeCompressed(img, true, field, limits, budget, &hdr); !s.ok()) return s;
+      if (hdr.bit_depth != 8 || hdr.channels != 1)
+        return InvalidArgument(field + ": expected an 8-bit single-channel PNG of labels, got " +
+                               std::to_string(hdr.bit_depth) + "-bit with " +
+                               std::to_string(hdr.channels) + " channels");
+      cv::Mat m = Imdecode(data);
+      if (m.empty()) return InvalidArgument(field + ".data: not a decodable PNG");
+      if (m.type() != CV_8UC1)
+        return InvalidArgument(field + ": expected an 8-bit single-channel PNG of labels");
+      if (m.cols != hdr.width || m.rows != hdr.height)
+        return InvalidArgument(field + ": the PNG header says " + Size(hdr.width, hdr.height) +
+                               " but it decodes to " + Size(m.cols, m.rows));
+      *out = m;
+      return Status::Ok();
+    }
+    default:
+      return InvalidArgument(field + ".encoding: expected LABEL8 or PNG, got " +
+                             std::to_string(img.encoding));
+  }
+}
+
 }  // namespace omnid

@@ -1,4 +1,5 @@
-// Decoding of one encoded image (raw RGB8 / uint16 / float32, PNG, JPEG, 16-bit PNG depth) with
+// Decoding of one encoded image (raw RGB8 / uint16 / float32 / label8, PNG, JPEG, 16-bit PNG depth,
+// 8-bit PNG masks) with
 // its checks: a PNG or JPEG is measured from its header (PNG IHDR, JPEG SOF) and refused if it is
 // larger than limits.max_image_side or would take the request past limits.max_request_pixels
 // before any pixel is decoded, so a small file that declares a huge image allocates nothing.
@@ -32,5 +33,8 @@ Status DecodeRgb(const EncodedImage& img, const std::string& field, const Limits
                  PixelBudget* budget, cv::Mat* out);
 Status DecodeDepth(const EncodedImage& img, const std::string& field, const LimitsConfig& limits,
                    PixelBudget* budget, cv::Mat* out);
+// A semantic mask as CV_8UC1 labels (0 = background), raw LABEL8 or an 8-bit one-channel PNG.
+Status DecodeMask(const EncodedImage& img, const std::string& field, const LimitsConfig& limits,
+                  PixelBudget* budget, cv::Mat* out);
 
 }  // namespace omnid

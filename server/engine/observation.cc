@@ -34,6 +34,15 @@ Status DecodeView(const ViewInput& v, const std::string& field, const LimitsConf
       return InvalidArgument(field + ".depth: expected " + Size(out->rgb.cols, out->rgb.rows) +
                              " (the size of rgb), got " + Size(out->depth.cols, out->depth.rows));
   }
+  if (v.mask.present) {
+    if (Status s = DecodeMask(v.mask, field + ".mask", limits, budget, &out->mask); !s.ok())
+      return s;
+    const cv::Mat& ref = !out->rgb.empty() ? out->rgb : out->depth;
+    if (!ref.empty() && ref.size() != out->mask.size())
+      return InvalidArgument(field + ".mask: expected " + Size(ref.cols, ref.rows) +
+                             " (the size of " + (!out->rgb.empty() ? "rgb" : "depth") + "), got " +
+                             Size(out->mask.cols, out->mask.rows));
+  }
   if (v.has_intrinsics) {
     const float* k = v.intrinsics;
     if (!AllFinite(k, 4)) return InvalidArgument(field + ".intrinsics: non-finite value");
@@ -160,42 +169,59 @@ std::string StepField(int64_t s, const ObservationBundle& b, const std::string& 
   return "observations[" + std::to_string(s + b.first_index) + "].views[\"" + cam + "\"]";
 }
 
-// RGB, DEPTH and CAMERA inputs of one camera.
+// One step of a CAMERA input: fx fy cx cy for the image resized to W x H, then the extrinsics.
+Status PrepareCamera(const DecodedView& v, const cv::Mat& img, int W, int H,
+                     const std::string& field, const std::string& consumer, float* dst) {
+  if (!v.has_intrinsics)
+    return InvalidArgument(field + ".intrinsics: required by '" + consumer + "'");
+  if (Status st = CheckRigid(v.world_from_camera, field + ".extrinsics"); !st.ok()) return st;
+  ScaledIntrinsics(v, img.cols, img.rows, W, H, dst);
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) dst[4 + r * 4 + c] = v.world_from_camera(r, c);
+  return Status::Ok();
+}
+
+// RGB, DEPTH, MASK and CAMERA inputs of one camera.
 Status PrepareImage(const InputSpec& spec, const ObservationBundle& bundle,
                     const std::string& consumer, PreparedInput* p, std::string* missing) {
   const int64_t T = int64_t(bundle.steps.size());
   const std::string& cam = spec.cameras[0];
   const bool rgb = spec.kind == OMNID_INPUT_RGB, depth = spec.kind == OMNID_INPUT_DEPTH;
+  const bool mask = spec.kind == OMNID_INPUT_MASK;
   const int H = spec.height, W = spec.width;
-  if (rgb) {
+  if (rgb || mask) {
     p->dtype = OMNID_DTYPE_U8;
-    p->shape = {T, H, W, 3};
-    p->u8.resize(size_t(T) * size_t(H) * size_t(W) * 3);
+    p->shape = rgb ? std::vector<int64_t>{T, H, W, 3} : std::vector<int64_t>{T, H, W};
+    p->u8.resize(size_t(T) * size_t(H) * size_t(W) * (rgb ? 3 : 1));
   } else {
     p->shape = depth ? std::vector<int64_t>{T, H, W} : std::vector<int64_t>{T, 20};
     p->f32.resize(size_t(T) * (depth ? size_t(H) * size_t(W) : 20));
   }
   for (int64_t s = 0; s < T; ++s) {
     const DecodedView* v = FindView(bundle.steps[size_t(s)], cam);
-    const cv::Mat* img = v == nullptr ? nullptr : (rgb ? &v->rgb : &v->depth);
+    const cv::Mat* img = v == nullptr ? nullptr : (rgb ? &v->rgb : mask ? &v->mask : &v->depth);
     if (spec.kind == OMNID_INPUT_CAMERA && v != nullptr)
       img = !v->rgb.empty() ? &v->rgb : &v->depth;
     if (img == nullptr || img->empty()) {
-      *missing = "camera '" + cam + "' " + (rgb ? "rgb" : depth ? "depth" : "image") + " missing";
+      *missing = "camera '" + cam + "' " +
+                 (rgb     ? "rgb"
+                  : depth ? "depth"
+                  : mask  ? "mask"
+                          : "image") +
+                 " missing";
       return Status::Ok();
     }
     const std::string field = StepField(s, bundle, cam);
-    if (Status st = CheckAspect(field + (rgb ? ".rgb" : ".depth"), img->cols, img->rows, W, H);
+    if (Status st = CheckAspect(field + (rgb    ? ".rgb"
+                                         : mask ? ".mask"
+                                                : ".depth"),
+                                img->cols, img->rows, W, H);
         !st.ok())
       return st;
     if (spec.kind == OMNID_INPUT_CAMERA) {
-      if (!v->has_intrinsics)
-        return InvalidArgument(field + ".intrinsics: required by '" + consumer + "'");
-      if (Status st = CheckRigid(v->world_from_camera, field + ".extrinsics"); !st.ok()) return st;
-      float* dst = p->f32.data() + s * 20;
-      ScaledIntrinsics(*v, img->cols, img->rows, W, H, dst);
-      for (int r = 0; r < 4; ++r)
-        for (int c = 0; c < 4; ++c) dst[4 + r * 4 + c] = v->world_from_camera(r, c);
+      if (Status st = PrepareCamera(*v, *img, W, H, field, consumer, p->f32.data() + s * 20);
+          !st.ok())
+        return st;
       continue;
     }
     cv::Mat resized;
@@ -205,8 +231,8 @@ Status PrepareImage(const InputSpec& spec, const ObservationBundle& bundle,
       cv::resize(*img, resized, cv::Size(W, H), 0, 0, rgb ? cv::INTER_AREA : cv::INTER_NEAREST);
     }
     if (!resized.isContinuous()) resized = resized.clone();
-    if (rgb) {
-      const size_t n = size_t(H) * size_t(W) * 3;
+    if (rgb || mask) {  // labels resize nearest (above), colours by area
+      const size_t n = size_t(H) * size_t(W) * (rgb ? 3 : 1);
       std::memcpy(p->u8.data() + size_t(s) * n, resized.data, n);
     } else {
       const size_t n = size_t(H) * size_t(W);
@@ -348,6 +374,7 @@ Status PrepareInputs(const std::vector<InputSpec>& specs, const ObservationBundl
     switch (spec.kind) {
       case OMNID_INPUT_RGB:
       case OMNID_INPUT_DEPTH:
+      case OMNID_INPUT_MASK:
       case OMNID_INPUT_CAMERA: s = PrepareImage(spec, bundle, consumer, &p, missing); break;
       case OMNID_INPUT_POINTCLOUD:
         s = PreparePointCloud(spec, bundle, consumer, &p, missing);

@@ -26,6 +26,7 @@ namespace omnid {
 struct DecodedView {
   cv::Mat rgb;    // CV_8UC3 in RGB order, or empty
   cv::Mat depth;  // CV_32FC1 metres (0 = no return), or empty
+  cv::Mat mask;   // CV_8UC1 semantic labels (0 = background), or empty
   bool has_intrinsics = false;
   float fx = 0, fy = 0, cx = 0, cy = 0;
   Eigen::Matrix4f world_from_camera = Eigen::Matrix4f::Identity();

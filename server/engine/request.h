@@ -18,17 +18,18 @@ namespace omnid {
 
 enum class RgbEncoding { kUnspecified = 0, kRgb8 = 1, kPng = 2, kJpeg = 3 };
 enum class DepthEncoding { kUnspecified = 0, kUint16Mm = 1, kFloat32M = 2, kPng16Mm = 3 };
+enum class MaskEncoding { kUnspecified = 0, kLabel8 = 1, kPng = 2 };
 
 struct EncodedImage {
   bool present = false;
-  int encoding = 0;  // RgbEncoding or DepthEncoding
+  int encoding = 0;  // RgbEncoding, DepthEncoding or MaskEncoding
   uint32_t width = 0, height = 0;
   std::string_view data;
 };
 
 struct ViewInput {
   std::string name;
-  EncodedImage rgb, depth;
+  EncodedImage rgb, depth, mask;
   bool has_intrinsics = false;
   float intrinsics[4] = {0, 0, 0, 0};  // fx, fy, cx, cy
   std::vector<float> extrinsics;       // 16 row-major values, or empty (identity)

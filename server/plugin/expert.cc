@@ -22,6 +22,7 @@ Status CheckSpec(const InputSpec& in, const std::string& where) {
   switch (in.kind) {
     case OMNID_INPUT_RGB:
     case OMNID_INPUT_DEPTH:
+    case OMNID_INPUT_MASK:
     case OMNID_INPUT_CAMERA:
       if (in.cameras.size() != 1) return Internal(where + ": needs exactly one camera");
       if (in.height <= 0 || in.width <= 0) return Internal(where + ": needs an image size");

@@ -46,6 +46,7 @@ void DescribeExpert(const Expert& e, v1::ExpertDescription* ed,
       c.set_rgb(in.kind == OMNID_INPUT_RGB);
       c.set_depth(in.kind == OMNID_INPUT_DEPTH || in.kind == OMNID_INPUT_POINTCLOUD);
       c.set_intrinsics(in.kind == OMNID_INPUT_CAMERA);
+      c.set_mask(in.kind == OMNID_INPUT_MASK);
       *ed->add_cameras() = c;
       auto& u = (*cams)[cam];
       u.set_name(cam);
@@ -56,6 +57,7 @@ void DescribeExpert(const Expert& e, v1::ExpertDescription* ed,
       u.set_rgb(u.rgb() || c.rgb());
       u.set_depth(u.depth() || c.depth());
       u.set_intrinsics(u.intrinsics() || c.intrinsics());
+      u.set_mask(u.mask() || c.mask());
     }
   }
 }
@@ -73,6 +75,9 @@ void ToObservationInput(const v1::Observation& o, ObservationInput* out) {
     if (v.has_depth())
       view.depth = ImageView(int(v.depth().encoding()), v.depth().width(), v.depth().height(),
                              v.depth().data());
+    if (v.has_mask())
+      view.mask =
+          ImageView(int(v.mask().encoding()), v.mask().width(), v.mask().height(), v.mask().data());
     if (v.has_intrinsics()) {
       view.has_intrinsics = true;
       const auto& k = v.intrinsics();

@@ -1,4 +1,4 @@
-"""The few-step families, per-frame encoding and BEV experts through the real server.
+"""The few-step families, per-frame encoding, BEV and mask experts through the real server.
 
 Experts are omnid_train's small seeded parity experts (random weights) served by dp_native, so
 these tests need torch (Debian's python3-torch) and skip without it.
@@ -29,7 +29,17 @@ def experts(tmp_path_factory):
         model = fixtures.small_expert(modality, seed=3)
         model.cfg.family.family = family
         save_expert(model, str(root / name), {"note": "random test expert"})
+    mask = fixtures.small_expert("rgb", seed=4)
+    mask.cfg.rgb.mask_labels = 2
+    torch.manual_seed(4)
+    mask = fixtures.DiffusionPolicy(mask.cfg)
+    with torch.no_grad():
+        for p in mask.parameters():
+            p.add_(torch.randn_like(p) * 0.05)
+    save_expert(mask.eval(), str(root / "rgb_mask"), {"note": "random test expert"})
     pol = tmp_path_factory.mktemp("policies")
+    (pol / "mask.yaml").write_text("name: mask\nexperts: [rgb_mask, rgb]\nweights: {rgb_mask: 0.5, rgb: 0.5}\n"
+                                   "sampler: {kind: ddim, steps: 4}\n")
     (pol / "rgb.yaml").write_text("name: rgb\nexperts: [rgb]\nsampler: {kind: ddim, steps: 4}\n")
     (pol / "cm.yaml").write_text("name: cm\nexperts: [rgb_cm, pc_edm]\nweights: {rgb_cm: 0.5, pc_edm: 0.5}\n"
                                  "sampler: {kind: consistency, steps: 2}\n")
@@ -142,3 +152,43 @@ def test_a_bev_view_with_bad_camera_parameters_is_invalid_argument(client, case)
     assert err.value.code() == grpc.StatusCode.INVALID_ARGUMENT
     assert want in err.value.details(), err.value.details()
     assert client.health() == "SERVING"
+
+
+def masked(obs, label_of=lambda r, c: 1 if r < 40 else 2 if c > 60 else 0, encoding=None):
+    """The frames with a mask in every view."""
+    rows, cols = np.mgrid[0:84, 0:84]
+    m = np.vectorize(label_of)(rows, cols).astype(np.uint8)
+    out = []
+    for o in obs:
+        o = dict(o, views={k: dict(v, mask=m) for k, v in o["views"].items()})
+        out.append(o)
+    return out
+
+
+def test_a_mask_expert_reads_the_masks_and_is_dropped_without_them(client):
+    d = client.describe("mask")
+    cams = {(c["name"], c["mask"]) for e in d["experts"] if e["name"] == "rgb_mask" for c in e["cameras"]}
+    assert cams == {("front", False), ("front", True), ("wrist", False), ("wrist", True)}
+    assert all(c["mask"] for c in d["cameras"] if c["name"] in ("front", "wrist"))
+    obs = [frame(1), frame(2)]
+    r = client.predict("mask", masked(obs), seed=2)
+    assert r.skipped_experts == [] and r.applied_weights == {"rgb_mask": 0.5, "rgb": 0.5}
+    # The masks reach the expert: other labels give another chunk, the PNG encoding the same one.
+    other = client.predict("mask", masked(obs, lambda r, c: 2 if r < 40 else 0), seed=2)
+    assert not np.array_equal(other.actions, r.actions)
+    png = client.predict("mask", masked(obs), seed=2, image_encoding="png")
+    np.testing.assert_array_equal(png.actions, r.actions)
+    # Without masks (a client that has no detector) the mask expert is dropped, the rest renormalized.
+    bare = client.predict("mask", obs, seed=2)
+    assert bare.skipped_experts == ["rgb_mask"] and bare.applied_weights == {"rgb": 1.0, "rgb_mask": 0.0}
+    alone = client.predict("mask", obs, seed=2, weights={"rgb": 1.0})
+    np.testing.assert_array_equal(bare.actions, alone.actions)
+
+
+def test_a_mask_of_another_size_is_invalid_argument_naming_the_field(client):
+    obs = masked([frame(1), frame(2)])
+    obs[1]["views"]["wrist"]["mask"] = np.zeros((42, 42), np.uint8)
+    with pytest.raises(grpc.RpcError) as e:
+        client.predict("mask", obs, seed=1)
+    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+    assert 'observations[1].views["wrist"].mask: expected 84x84 (the size of rgb), got 42x42' in e.value.details()

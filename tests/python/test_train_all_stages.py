@@ -136,3 +136,18 @@ def test_resume_on_a_new_schedule(env):
     assert [(flag(x, "--steps"), "--resume" in x) for x in c] == [("2000", False), ("5000", True)]
     assert all(flag(x, "--stop-at") is None for x in c)
     assert (models / "lift_rgb" / "expert.yaml").read_text() == "from: %s\n" % (runs / "train" / "lift_rgb")
+
+
+def test_a_rows_own_arguments_reach_every_run(env):
+    e, runs, models, log = env
+    run(e, "stack_mask")   # "3500 --init-from {models}/stack_rgb --mask-labels 2"
+    c = calls(log)
+    assert len(c) == 1
+    assert flag(c[0], "--init-from") == str(models / "stack_rgb")  # {models} is the models folder
+    assert flag(c[0], "--mask-labels") == "2" and flag(c[0], "--steps") == "3500"
+    # The warm start takes modality and cameras from the expert it starts from.
+    assert "--modality" not in c[0] and "--cameras" not in c[0]
+    run(e, "stack_rgb")    # "2000,6000 --max-demos 200": both stages read the first 200 demos
+    c = calls(log)
+    assert [flag(x, "--max-demos") for x in c] == ["200", "200"]
+    assert flag(c[0], "--modality") == "rgb"

@@ -112,3 +112,79 @@ def test_min_max_normalization_maps_limits_to_minus_one_and_one():
     a = torch.tensor([[[-0.02, 0.0, 0.02, 1.0]]])
     torch.testing.assert_close(model.normalize_action(a), torch.tensor([[[-1.0, 0.0, 1.0, 1.0]]]))
     torch.testing.assert_close(model.unnormalize_action(model.normalize_action(a)), a)
+
+
+def masked_model(labels=2, dropout=0.0):
+    cfg = ExpertConfig(modality="rgb", cameras=["front"], normalization=NORM)
+    cfg.rgb.image_height = cfg.rgb.image_width = 36
+    cfg.rgb.crop_height = cfg.rgb.crop_width = 32
+    cfg.rgb.mask_labels, cfg.rgb.mask_dropout = labels, dropout
+    torch.manual_seed(0)
+    return DiffusionPolicy(cfg).eval()
+
+
+def test_a_mask_expert_reads_one_hot_labels_beside_the_colours():
+    m = masked_model()
+    assert m.obs_encoder.rgb["front"].backbone.conv1.in_channels == 5
+    obs = {"proprio": torch.rand(2, 2, 4),
+           "front_rgb": torch.randint(0, 256, (2, 2, 36, 36, 3), dtype=torch.uint8),
+           "front_mask": torch.zeros(2, 2, 36, 36, dtype=torch.uint8)}
+    base = m.encode(obs)
+    # A label the expert does not know (3) counts as background; a known one changes the features.
+    obs["front_mask"][:, :, 10:20, 10:20] = 3
+    assert torch.equal(m.encode(obs), base)
+    obs["front_mask"][:, :, 10:20, 10:20] = 1
+    assert not torch.allclose(m.encode(obs), base)
+    with pytest.raises(ValueError, match="front_mask: this expert reads semantic masks"):
+        m.encode({k: v for k, v in obs.items() if k != "front_mask"})
+    with pytest.raises(ValueError, match=r"front_mask: expected \(2, 2, 36, 36\)"):
+        m.encode(dict(obs, front_mask=obs["front_mask"][:, :, :30]))
+
+
+def test_mask_dropout_blanks_labels_in_training_only():
+    m = masked_model(labels=1, dropout=1.0)
+    obs = {"front_mask": torch.ones(4, 2, 36, 36, dtype=torch.uint8)}
+    g = torch.Generator().manual_seed(0)
+    m.train()
+    assert m.obs_encoder.mask_channels(obs, "front", 4, 2, g).sum() == 0
+    m.eval()
+    assert m.obs_encoder.mask_channels(obs, "front", 4, 2, g).sum() == 8 * 36 * 36
+
+
+def test_widening_a_warm_start_keeps_the_rgb_experts_predictions():
+    from omnid_train.train import widen_inputs
+    cfg = ExpertConfig(modality="rgb", cameras=["front"], normalization=NORM)
+    cfg.rgb.image_height = cfg.rgb.image_width = 36
+    cfg.rgb.crop_height = cfg.rgb.crop_width = 32
+    torch.manual_seed(1)
+    src = DiffusionPolicy(cfg).eval()
+    wide = masked_model(labels=2)
+    wide.load_state_dict(widen_inputs(src.state_dict(), wide.state_dict()), strict=True)
+    obs = {"proprio": torch.rand(2, 2, 4),
+           "front_rgb": torch.randint(0, 256, (2, 2, 36, 36, 3), dtype=torch.uint8),
+           "front_mask": torch.randint(0, 3, (2, 2, 36, 36), dtype=torch.uint8)}
+    torch.testing.assert_close(wide.encode(obs), src.encode(obs), rtol=0, atol=1e-6)
+
+
+def test_the_transformer_backbone_has_the_unets_interface():
+    cfg = ExpertConfig(modality="state", normalization=NORM, backbone="transformer")
+    cfg.transformer.n_emb, cfg.transformer.n_layer = 32, 2
+    torch.manual_seed(0)
+    m = DiffusionPolicy(cfg).eval()
+    cond = m.encode({"proprio": torch.rand(3, 2, 4)})
+    x = torch.randn(3, 16, 4)
+    # adaLN-Zero: untrained, every block is the identity and the output is zero.
+    assert torch.count_nonzero(m.predict(x, torch.tensor([1, 2, 3]), cond)) == 0
+    with torch.no_grad():
+        for p in m.parameters():
+            p.add_(torch.randn_like(p) * 0.05)
+    eps = m.predict(x, torch.tensor([1, 2, 3]), cond)
+    assert eps.shape == (3, 16, 4)
+    # Rows are independent, and every chunk step sees every other (no causal mask).
+    torch.testing.assert_close(m.predict(x[1:2], torch.tensor([2]), cond[1:2]), eps[1:2])
+    x2 = x.clone()
+    x2[0, -1] += 1.0
+    assert not torch.allclose(m.predict(x2, torch.tensor([1, 2, 3]), cond)[0, 0], eps[0, 0])
+    with pytest.raises(ValueError, match="divisible by n_head"):
+        cfg.transformer.n_head = 5
+        DiffusionPolicy(cfg)

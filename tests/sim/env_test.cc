@@ -232,6 +232,10 @@ TEST(Env, EveryVariantChangesWhatTheCamerasSee) {
       EXPECT_EQ(a.rgb, b.rgb);
       EXPECT_EQ(std::count(b.depth.begin(), b.depth.end(), 0.f), long(b.depth.size()));
       EXPECT_EQ(n.views[1].depth, f.views[1].depth);  // only the front camera dies
+    } else if (v == Variant::kMaskNoise) {  // only masks change, and none are rendered here
+      EXPECT_EQ(a.rgb, b.rgb);
+      EXPECT_EQ(a.depth, b.depth);
+      EXPECT_TRUE(b.mask.empty());
     } else if (v == Variant::kDeadRgb) {
       EXPECT_EQ(std::count(b.rgb.begin(), b.rgb.end(), 0), long(b.rgb.size()));
       EXPECT_EQ(a.depth, b.depth);
@@ -247,6 +251,96 @@ TEST(Env, EveryVariantChangesWhatTheCamerasSee) {
       EXPECT_LT(std::sqrt(moved), 0.031);
     }
   }
+}
+
+long CountLabel(const CameraView& v, std::uint8_t label) {
+  return long(std::count(v.mask.begin(), v.mask.end(), label));
+}
+
+TEST(Env, MasksLabelEachTaskObjectWhereItIsDrawn) {
+  auto env = MakeEnv(TaskKind::kStack, Variant::kNominal, 84, /*masks=*/true);
+  env->Reset(4);
+  const ObservationFrame f = env->Observe(true);
+  const CameraView* front = f.View("front");
+  ASSERT_NE(front, nullptr);
+  ASSERT_EQ(front->mask.size(), 84u * 84u);
+  // Both blocks are in view; the blue 7 cm block covers more pixels than the red 5 cm cube.
+  const long red = CountLabel(*front, 1), blue = CountLabel(*front, 2);
+  EXPECT_GT(red, 10);
+  EXPECT_GT(blue, red);
+  for (std::uint8_t m : front->mask) EXPECT_LE(m, 2);
+  // Each label sits where its object projects: the mask at the projected centre of the red
+  // cube's top face is 1, at the blue block's 2.
+  for (size_t i = 0; i < 2; ++i) {
+    const ObjectPose& o = f.objects[i];
+    const double below_top = i == 0 ? 0.02 : 0.03;  // half sizes 2.5 and 3.5 cm, less 5 mm
+    const auto uvz = testing::Project(*front, {o.pos[0], o.pos[1], o.pos[2] + below_top});
+    const int u = int(std::lround(uvz[0])), v = int(std::lround(uvz[1]));
+    ASSERT_TRUE(u >= 0 && v >= 0 && u < 84 && v < 84);
+    EXPECT_EQ(front->mask[size_t(v) * 84 + size_t(u)], i + 1) << o.name;
+  }
+  // Without the flag no mask is rendered, and the images do not change with it.
+  auto plain = MakeEnv(TaskKind::kStack);
+  plain->Reset(4);
+  const ObservationFrame g = plain->Observe(true);
+  EXPECT_TRUE(g.View("front")->mask.empty());
+  EXPECT_EQ(g.View("front")->rgb, front->rgb);
+  EXPECT_EQ(g.View("front")->depth, front->depth);
+}
+
+TEST(Env, DistractorsAreNotInTheMask) {
+  auto nominal = MakeEnv(TaskKind::kLift, Variant::kNominal, 84, true);
+  auto cluttered = MakeEnv(TaskKind::kLift, Variant::kDistractors, 84, true);
+  nominal->Reset(6);
+  cluttered->Reset(6);
+  const ObservationFrame n = nominal->Observe(true), c = cluttered->Observe(true);
+  // The same cube, labelled alike (a distractor may hide a few of its pixels, never add any).
+  EXPECT_GT(CountLabel(*n.View("front"), 1), 10);
+  EXPECT_LE(CountLabel(*c.View("front"), 1), CountLabel(*n.View("front"), 1));
+  for (std::uint8_t m : c.View("front")->mask) EXPECT_LE(m, 1);
+}
+
+TEST(Env, MaskNoiseDropsShiftsOrErodesAndIsReproducible) {
+  auto clean = MakeEnv(TaskKind::kStack, Variant::kNominal, 84, true);
+  auto noisy = MakeEnv(TaskKind::kStack, Variant::kMaskNoise, 84, true);
+  auto again = MakeEnv(TaskKind::kStack, Variant::kMaskNoise, 84, true);
+  int changed = 0, dropped = 0, frames = 0;
+  for (std::uint64_t seed = 0; seed < 6; ++seed) {
+    clean->Reset(seed);
+    noisy->Reset(seed);
+    again->Reset(seed);
+    for (int k = 0; k < 4; ++k) {
+      const ObservationFrame a = clean->Observe(true, {"front"});
+      const ObservationFrame b = noisy->Observe(true, {"front"});
+      const ObservationFrame c = again->Observe(true, {"front"});
+      EXPECT_EQ(b.View("front")->mask, c.View("front")->mask);
+      EXPECT_EQ(a.View("front")->rgb, b.View("front")->rgb);  // images stay nominal
+      changed += a.View("front")->mask != b.View("front")->mask;
+      for (std::uint8_t label : {1, 2}) {
+        const long na = CountLabel(*a.View("front"), label),
+                   nb = CountLabel(*b.View("front"), label);
+        EXPECT_LE(nb, na);  // shifting and eroding never grow a mask
+        dropped += na > 0 && nb == 0;
+      }
+      ++frames;
+    }
+  }
+  EXPECT_GT(changed, frames / 2);
+  EXPECT_GT(dropped, 0);  // 15 % per object and frame: 48 draws
+  EXPECT_LT(dropped, frames);
+}
+
+TEST(Env, SkippingMaskFramesKeepsTheMaskNoiseStream) {
+  auto rendered = MakeEnv(TaskKind::kLift, Variant::kMaskNoise, 84, true);
+  auto skipped = MakeEnv(TaskKind::kLift, Variant::kMaskNoise, 84, true);
+  rendered->Reset(9);
+  skipped->Reset(9);
+  for (int k = 0; k < 3; ++k) {
+    rendered->Observe(true, {"front"});
+    skipped->SkipImages({"front"});
+  }
+  EXPECT_EQ(rendered->Observe(true, {"front"}).View("front")->mask,
+            skipped->Observe(true, {"front"}).View("front")->mask);
 }
 
 }  // namespace

@@ -12,11 +12,12 @@
 namespace omnid::sim::testing {
 
 inline std::unique_ptr<TabletopEnv> MakeEnv(TaskKind task, Variant variant = Variant::kNominal,
-                                            int size = 84) {
+                                            int size = 84, bool masks = false) {
   EnvConfig c;
   c.task = task;
   c.variant = variant;
   c.image_width = c.image_height = size;
+  c.masks = masks;
   std::string error;
   auto env = TabletopEnv::Create(c, &error);
   EXPECT_NE(env, nullptr) << error;

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <functional>
 #include <opencv2/imgcodecs.hpp>
 
 #include "service/mapping.h"
@@ -212,6 +213,97 @@ TEST(PrepareInputs, RefusesAnotherAspectRatio) {
   Status s = PrepareInputs({spec}, b, "e", &out, &missing);
   EXPECT_EQ(s.message(),
             "observations[0].views[\"front\"].rgb: expected the aspect ratio of 128x84, got 84x84");
+}
+
+v1::MaskImage RawMask(int w, int h, const std::function<uint8_t(int, int)>& label) {
+  v1::MaskImage m;
+  m.set_encoding(v1::MASK_ENCODING_LABEL8);
+  m.set_width(uint32_t(w));
+  m.set_height(uint32_t(h));
+  std::string data(size_t(w) * h, '\0');
+  for (int r = 0; r < h; ++r)
+    for (int c = 0; c < w; ++c) data[size_t(r) * w + c] = char(label(r, c));
+  m.set_data(data);
+  return m;
+}
+
+InputSpec MaskSpec(int size) {
+  InputSpec spec;
+  spec.kind = OMNID_INPUT_MASK;
+  spec.name = "front_mask";
+  spec.cameras = {"front"};
+  spec.height = spec.width = size;
+  return spec;
+}
+
+TEST(Masks, ResizeNearestSoLabelsStayLabels) {
+  // Left half label 1, right half label 2: an area resize would blend them into 1.5s.
+  Obs obs = History(2);
+  for (int i = 0; i < 2; ++i)
+    *(*obs[i].mutable_views())["front"].mutable_mask() =
+        RawMask(84, 84, [](int, int c) { return c < 42 ? 1 : 2; });
+  ObservationBundle b;
+  ASSERT_TRUE(Decode(obs, &b).ok());
+  std::vector<PreparedInput> out;
+  std::string missing;
+  ASSERT_TRUE(PrepareInputs({MaskSpec(42)}, b, "e", &out, &missing).ok());
+  ASSERT_TRUE(missing.empty());
+  EXPECT_EQ(out[0].dtype, OMNID_DTYPE_U8);
+  EXPECT_EQ(out[0].shape, (std::vector<int64_t>{2, 42, 42}));
+  for (int c = 0; c < 42; ++c) EXPECT_EQ(out[0].u8[size_t(c)], c < 21 ? 1 : 2) << c;
+}
+
+TEST(Masks, APngMaskDecodesToTheSameLabels) {
+  cv::Mat labels(84, 84, CV_8UC1, cv::Scalar(0));
+  labels(cv::Rect(10, 20, 5, 5)).setTo(2);
+  std::vector<uchar> buf;
+  cv::imencode(".png", labels, buf);
+  Obs obs = History(2);
+  for (int i = 0; i < 2; ++i) {
+    auto* m = (*obs[i].mutable_views())["front"].mutable_mask();
+    m->set_encoding(v1::MASK_ENCODING_PNG);
+    m->set_data(std::string(buf.begin(), buf.end()));
+  }
+  ObservationBundle b;
+  ASSERT_TRUE(Decode(obs, &b).ok());
+  const cv::Mat& got = b.steps[1].views.at("front").mask;
+  ASSERT_EQ(got.type(), CV_8UC1);
+  EXPECT_EQ(got.at<uint8_t>(22, 12), 2);
+  EXPECT_EQ(got.at<uint8_t>(0, 0), 0);
+  EXPECT_EQ(cv::countNonZero(got), 25);
+}
+
+TEST(Masks, BadMasksNameTheField) {
+  Obs obs = History(2);
+  *(*obs[1].mutable_views())["front"].mutable_mask() = RawMask(42, 42, [](int, int) { return 1; });
+  EXPECT_EQ(Decode(obs).message(),
+            "observations[1].views[\"front\"].mask: expected 84x84 (the size of rgb), got 42x42");
+  auto* m = (*obs[1].mutable_views())["front"].mutable_mask();
+  *m = RawMask(84, 84, [](int, int) { return 1; });
+  m->set_data(m->data().substr(10));
+  EXPECT_NE(Decode(obs).message().find("views[\"front\"].mask.data: LABEL8 84x84 needs 7056 bytes"),
+            std::string::npos);
+  m->set_encoding(v1::MaskEncoding(9));
+  EXPECT_NE(Decode(obs).message().find("mask.encoding: expected LABEL8 or PNG, got 9"),
+            std::string::npos);
+  cv::Mat rgb(84, 84, CV_8UC3, cv::Scalar(1, 2, 3));  // a colour PNG is not a label map
+  std::vector<uchar> buf;
+  cv::imencode(".png", rgb, buf);
+  m->set_encoding(v1::MASK_ENCODING_PNG);
+  m->set_data(std::string(buf.begin(), buf.end()));
+  EXPECT_NE(Decode(obs).message().find("mask: expected an 8-bit single-channel PNG of labels"),
+            std::string::npos);
+}
+
+TEST(Masks, AViewWithoutAMaskIsMissingNotAnError) {
+  Obs obs = History(2);
+  *(*obs[1].mutable_views())["front"].mutable_mask() = RawMask(84, 84, [](int, int) { return 1; });
+  ObservationBundle b;
+  ASSERT_TRUE(Decode(obs, &b).ok());  // the older frame has none
+  std::vector<PreparedInput> out;
+  std::string missing;
+  ASSERT_TRUE(PrepareInputs({MaskSpec(84)}, b, "e", &out, &missing).ok());
+  EXPECT_EQ(missing, "camera 'front' mask missing");
 }
 
 TEST(PointCloud, UnprojectsAPlaneThroughTheExtrinsics) {

@@ -23,6 +23,17 @@ class UnetConfig:
 
 
 @dataclass
+class TransformerConfig:
+    """The adaLN-Zero diffusion transformer (dit.py). 6 layers of width 128 hold 1.90 M parameters
+    beside the default U-Net's 1.80 M (an RGB expert's condition; docs/training.md)."""
+    n_emb: int = 128
+    n_layer: int = 6
+    n_head: int = 4
+    mlp_ratio: int = 4
+    p_drop_attn: float = 0.1  # training only
+
+
+@dataclass
 class RgbConfig:
     image_height: int = 84  # the size the server resizes each camera's image to
     image_width: int = 84
@@ -31,6 +42,10 @@ class RgbConfig:
     backbone_widths: List[int] = field(default_factory=lambda: [16, 32, 64])
     num_kp: int = 32
     feature_dim: int = 64
+    # Semantic masks (Imit-Diff's prior, docs/training.md "Mask experts"): labels 1..mask_labels of
+    # each camera's <camera>_mask enter the backbone as one-hot channels beside RGB; 0 = no masks.
+    mask_labels: int = 0
+    mask_dropout: float = 0.0  # training only: per frame and label, that label's mask is blanked
 
 
 @dataclass
@@ -85,7 +100,10 @@ class ExpertConfig:
     n_obs_steps: int = 2
     n_action_steps: int = 8
     dt: float = 0.1
+    # The noise-prediction network: Diffusion Policy's U-Net ("unet") or a diffusion transformer.
+    backbone: str = "unet"
     unet: UnetConfig = field(default_factory=UnetConfig)
+    transformer: TransformerConfig = field(default_factory=TransformerConfig)
     rgb: RgbConfig = field(default_factory=RgbConfig)
     pointcloud: PointCloudConfig = field(default_factory=PointCloudConfig)
     bev: BevConfig = field(default_factory=BevConfig)
@@ -102,7 +120,7 @@ class ExpertConfig:
     @staticmethod
     def from_dict(d: dict) -> "ExpertConfig":
         d = dict(d)
-        sub = {"unet": UnetConfig, "rgb": RgbConfig, "pointcloud": PointCloudConfig,
+        sub = {"unet": UnetConfig, "transformer": TransformerConfig, "rgb": RgbConfig, "pointcloud": PointCloudConfig,
                "bev": BevConfig, "lowdim": LowDimConfig, "schedule": ScheduleConfig, "family": FamilyConfig}
         for k, cls in sub.items():
             if k in d and isinstance(d[k], dict):

@@ -6,6 +6,7 @@ Layout (as omnid-sim writes it):
     data/demo_<i>/obs/gripper         (T, 1)
     data/demo_<i>/obs/<cam>_rgb       (T, H, W, 3) uint8
     data/demo_<i>/obs/<cam>_depth     (T, H, W) float32 metres, 0 = no return
+    data/demo_<i>/obs/<cam>_mask      (T, H, W) uint8 semantic labels, 0 = background (--masks)
     <cam>_intrinsics (fx, fy, cx, cy) and <cam>_extrinsics (4x4 world-from-camera): a per-step
     (a BEV expert reads them as <cam>_camera, 20 floats per step)
     dataset under obs/ if present (wrist cameras move), else an attribute of the demo group, else
@@ -68,6 +69,8 @@ class SequenceDataset:
             arrays[k] = []
         for cam in cfg.cameras if cfg.modality in ("rgb", "bev") else []:
             arrays[f"{cam}_rgb"] = []
+            if cfg.modality == "rgb" and cfg.rgb.mask_labels:
+                arrays[f"{cam}_mask"] = []
             if cfg.modality == "bev":
                 arrays[f"{cam}_camera"] = []
         clouds = []  # per frame, the workspace points (at most CLOUD_CAP_FACTOR * num_points)
@@ -94,6 +97,14 @@ class SequenceDataset:
                         if img.shape[1:] != want:
                             raise ValueError(f"{name}/obs/{cam}_rgb: expected {want} images, got {img.shape[1:]}")
                         arrays[f"{cam}_rgb"].append(img)
+                        if cfg.rgb.mask_labels:
+                            key = f"{cam}_mask"
+                            if key not in g["obs"]:
+                                raise ValueError(f"{name}/obs/{key}: missing (record demos with omnid-sim --masks)")
+                            mask = np.asarray(g["obs"][key], dtype=np.uint8)
+                            if mask.shape != img.shape[:3]:
+                                raise ValueError(f"{name}/obs/{key}: expected {img.shape[:3]}, got {mask.shape}")
+                            arrays[key].append(mask)
                 if cfg.modality == "bev":
                     bv = cfg.bev
                     for cam in cfg.cameras:

@@ -85,12 +85,14 @@ class SpatialSoftmax(nn.Module):
 class RgbEncoder(nn.Module):
     """robomimic VisualCore shape: backbone -> SpatialSoftmax -> flatten -> Linear(2*num_kp, dim).
 
-    Input float images (N, 3, crop_h, crop_w) in [0, 1].
+    Input float images (N, 3, crop_h, crop_w) in [0, 1]; a mask expert's input has one more
+    channel per mask label (1 where the label is drawn, else 0) after the three colours.
     """
 
-    def __init__(self, widths: Sequence[int] = (16, 32, 64), num_kp: int = 32, feature_dim: int = 64):
+    def __init__(self, widths: Sequence[int] = (16, 32, 64), num_kp: int = 32, feature_dim: int = 64,
+                 in_channels: int = 3):
         super().__init__()
-        self.backbone = ResNetBackbone(widths)
+        self.backbone = ResNetBackbone(widths, in_channels)
         self.pool = SpatialSoftmax(self.backbone.out_channels, num_kp)
         self.fc = nn.Linear(num_kp * 2, feature_dim)
         self.out_dim = feature_dim

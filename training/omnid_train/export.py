@@ -26,6 +26,9 @@ def input_specs(cfg: ExpertConfig) -> list:
         for cam in cfg.cameras:
             specs.append({"kind": "rgb", "name": f"{cam}_rgb", "camera": cam,
                           "height": cfg.rgb.image_height, "width": cfg.rgb.image_width})
+            if cfg.rgb.mask_labels:
+                specs.append({"kind": "mask", "name": f"{cam}_mask", "camera": cam,
+                              "height": cfg.rgb.image_height, "width": cfg.rgb.image_width})
     if cfg.modality == "bev":
         for cam in cfg.cameras:
             specs.append({"kind": "rgb", "name": f"{cam}_rgb", "camera": cam,

@@ -95,6 +95,9 @@ def reference_inputs(model: DiffusionPolicy, batch: int, seed: int = 0) -> dict:
         if spec["kind"] == "rgb":
             obs[spec["name"]] = torch.randint(0, 256, (batch, t, spec["height"], spec["width"], 3),
                                               generator=g, dtype=torch.uint8)
+        elif spec["kind"] == "mask":  # labels 0..K, K+1 (unknown to the expert: background)
+            obs[spec["name"]] = torch.randint(0, cfg.rgb.mask_labels + 2, (batch, t, spec["height"], spec["width"]),
+                                              generator=g, dtype=torch.uint8)
         elif spec["kind"] == "camera":
             obs[spec["name"]] = camera_input(spec["camera"], spec["height"], spec["width"], batch, t, g)
         elif spec["kind"] == "pointcloud":

@@ -9,6 +9,7 @@ split the same way:
 Observation inputs are what the server hands the plugin (omnid_plugin.h input kinds):
     "proprio"       float (B, T, proprio_dim), robot units (normalized inside)
     "<camera>_rgb"  uint8 (B, T, image_height, image_width, 3)
+    "<camera>_mask" uint8 (B, T, image_height, image_width) labels, 0 = background (rgb.mask_labels)
     "pointcloud"    float (B, T, num_points, 3), world frame, already cropped and subsampled
     "<extra key>"   float (B, T, length), robot units (normalized inside)
     "<camera>_camera" float (B, T, 20): fx fy cx cy of the image as given, then the row-major 4x4
@@ -25,6 +26,7 @@ from .encoders import PointNetEncoder, RgbEncoder, StateMlp
 from .families import edm_scalings, karras_sigmas
 from .normalize import scale_offset
 from .schedule import DDPMSchedule
+from .dit import DiT1D
 from .unet import ConditionalUnet1D
 
 Obs = Dict[str, torch.Tensor]
@@ -56,7 +58,8 @@ class ObsEncoder(nn.Module):
         dim = 0
         if cfg.modality == "rgb":
             r = cfg.rgb
-            self.rgb = nn.ModuleDict({cam: RgbEncoder(r.backbone_widths, r.num_kp, r.feature_dim)
+            self.rgb = nn.ModuleDict({cam: RgbEncoder(r.backbone_widths, r.num_kp, r.feature_dim,
+                                                      3 + r.mask_labels)
                                       for cam in cfg.cameras})
             dim += r.feature_dim * len(cfg.cameras)
         if cfg.modality in ("depth", "pointcloud"):
@@ -90,6 +93,25 @@ class ObsEncoder(nn.Module):
         for k in c.lowdim.extra_keys:
             self._lowdim_norm.append((k,) + scale_offset(norm["extra"][k]))
 
+    def mask_channels(self, obs: Obs, cam: str, b: int, t: int,
+                      generator: Optional[torch.Generator]) -> torch.Tensor:
+        """(B*T, H, W, mask_labels) uint8 one-hot of <cam>_mask; in training each label of each
+        frame is blanked with probability mask_dropout (a detector's misses)."""
+        r = self.cfg.rgb
+        key = f"{cam}_mask"
+        if key not in obs:
+            raise ValueError(f"{key}: this expert reads semantic masks (rgb.mask_labels = {r.mask_labels})")
+        m = obs[key]
+        if tuple(m.shape) != (b, t, r.image_height, r.image_width):
+            raise ValueError(f"{key}: expected ({b}, {t}, {r.image_height}, {r.image_width}), got {tuple(m.shape)}")
+        m = m.reshape(b * t, r.image_height, r.image_width, 1)
+        labels = torch.arange(1, r.mask_labels + 1, dtype=m.dtype)
+        onehot = (m == labels).to(torch.uint8)
+        if self.training and r.mask_dropout > 0:
+            keep = torch.rand((b * t, 1, 1, r.mask_labels), generator=generator) >= r.mask_dropout
+            onehot = onehot * keep.to(torch.uint8)
+        return onehot
+
     def forward(self, obs: Obs, generator: Optional[torch.Generator] = None) -> torch.Tensor:
         c = self.cfg
         b, t = None, c.n_obs_steps
@@ -103,8 +125,11 @@ class ObsEncoder(nn.Module):
                     raise ValueError(f"{cam}_rgb: expected (B, {t}, {r.image_height}, {r.image_width}, 3), "
                                      f"got {tuple(img.shape)}")
                 img = img.reshape(b * t, r.image_height, r.image_width, 3)
+                if r.mask_labels:
+                    img = torch.cat([img, self.mask_channels(obs, cam, b, t, generator)], dim=3)
                 img = crop_images(img, r.crop_height, r.crop_width, self.training, generator)
-                x = img.permute(0, 3, 1, 2).to(torch.float32) / 255.0
+                x = img.permute(0, 3, 1, 2).to(torch.float32)
+                x[:, :3] /= 255.0
                 feats.append(self.rgb[cam](x))
         if c.modality == "bev":
             bv = c.bev
@@ -140,11 +165,19 @@ class DiffusionPolicy(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.obs_encoder = ObsEncoder(cfg)
-        u = cfg.unet
-        self.noise_pred_net = ConditionalUnet1D(
-            input_dim=cfg.action_dim, global_cond_dim=self.obs_encoder.cond_dim,
-            diffusion_step_embed_dim=u.diffusion_step_embed_dim, down_dims=u.down_dims,
-            kernel_size=u.kernel_size, n_groups=u.n_groups, cond_predict_scale=u.cond_predict_scale)
+        u, tr = cfg.unet, cfg.transformer
+        if cfg.backbone == "unet":
+            self.noise_pred_net = ConditionalUnet1D(
+                input_dim=cfg.action_dim, global_cond_dim=self.obs_encoder.cond_dim,
+                diffusion_step_embed_dim=u.diffusion_step_embed_dim, down_dims=u.down_dims,
+                kernel_size=u.kernel_size, n_groups=u.n_groups, cond_predict_scale=u.cond_predict_scale)
+        elif cfg.backbone == "transformer":
+            self.noise_pred_net = DiT1D(
+                input_dim=cfg.action_dim, global_cond_dim=self.obs_encoder.cond_dim, horizon=cfg.horizon,
+                n_emb=tr.n_emb, n_layer=tr.n_layer, n_head=tr.n_head, mlp_ratio=tr.mlp_ratio,
+                p_drop_attn=tr.p_drop_attn)
+        else:
+            raise ValueError(f"backbone: expected unet or transformer, got {cfg.backbone!r}")
         self.schedule = DDPMSchedule(cfg.schedule)
         self.set_normalization(cfg.normalization)
 

@@ -55,6 +55,11 @@ def parse_args(argv=None):
     ap.add_argument("--n-obs-steps", type=int, default=2)
     ap.add_argument("--n-action-steps", type=int, default=8)
     ap.add_argument("--dt", type=float, default=0.1)
+    ap.add_argument("--backbone", choices=("unet", "transformer"), default="unet",
+                    help="noise-prediction network: Diffusion Policy's U-Net or an adaLN-Zero diffusion transformer")
+    ap.add_argument("--n-emb", type=int, default=None, help="transformer width (default 128)")
+    ap.add_argument("--n-layer", type=int, default=None, help="transformer blocks (default 6)")
+    ap.add_argument("--n-head", type=int, default=None, help="transformer attention heads (default 4)")
     ap.add_argument("--down-dims", default=None, help="U-Net widths, e.g. 48,96,192")
     ap.add_argument("--kernel-size", type=int, default=None)
     ap.add_argument("--step-embed-dim", type=int, default=None)
@@ -69,6 +74,11 @@ def parse_args(argv=None):
     ap.add_argument("--extra-keys", default="",
                     help="low-dim obs keys beyond proprio, e.g. object (privileged state: the client must "
                          "send them as Observation.extra); default none")
+    ap.add_argument("--mask-labels", type=int, default=None,
+                    help="rgb: read each camera's semantic mask, labels 1..K as input channels "
+                         "(demos from omnid-sim --masks; lift 1, stack 2)")
+    ap.add_argument("--mask-dropout", type=float, default=0.15,
+                    help="with --mask-labels: per frame and label, blank that label's mask in training")
     ap.add_argument("--no-proprio", action="store_true", help="vision only (rgb/depth/pointcloud)")
     ap.add_argument("--max-demos", type=int, default=None)
     ap.add_argument("--log-every", type=int, default=10)
@@ -95,6 +105,21 @@ def parse_args(argv=None):
     return ap.parse_args(argv)
 
 
+def widen_inputs(src: dict, dst: dict) -> dict:
+    """src's weights for dst's shapes: a first convolution with more input channels in dst (mask
+    channels added to a warm-started RGB expert) keeps src's colour filters and starts the new
+    channels at zero, so the widened expert first predicts exactly what src does."""
+    out = dict(src)
+    for k, w in src.items():
+        d = dst.get(k)
+        if (d is not None and w.ndim == 4 and d.shape[1] > w.shape[1]
+                and d.shape[:1] + d.shape[2:] == w.shape[:1] + w.shape[2:]):
+            wide = torch.zeros_like(d)
+            wide[:, :w.shape[1]] = w
+            out[k] = wide
+    return out
+
+
 def build_config(a, data_path: str) -> ExpertConfig:
     cfg = ExpertConfig(modality=a.modality, horizon=a.horizon, n_obs_steps=a.n_obs_steps,
                        n_action_steps=a.n_action_steps, dt=a.dt)
@@ -102,6 +127,10 @@ def build_config(a, data_path: str) -> ExpertConfig:
                    else list(DEFAULT_CAMERAS[a.modality]))
     if a.modality != "state" and not cfg.cameras:
         raise SystemExit(f"--modality {a.modality} needs --cameras")
+    cfg.backbone = a.backbone
+    for k in ("n_emb", "n_layer", "n_head"):
+        if getattr(a, k):
+            setattr(cfg.transformer, k, getattr(a, k))
     if a.down_dims:
         cfg.unet.down_dims = [int(x) for x in a.down_dims.split(",")]
     if a.kernel_size:
@@ -251,6 +280,10 @@ def main(argv=None) -> dict:
         if init is None and a.modality is None:
             raise SystemExit("--modality is required (or --init-from an expert folder)")
         cfg = warm_start_config(init, a) if init else build_config(a, a.data)
+        if a.mask_labels is not None:
+            if cfg.modality != "rgb":
+                raise SystemExit(f"--mask-labels: only rgb experts read masks, not {cfg.modality}")
+            cfg.rgb.mask_labels, cfg.rgb.mask_dropout = a.mask_labels, a.mask_dropout
         cfg.family.family = a.objective
         if a.sigma_max:
             cfg.family.sigma_max = a.sigma_max
@@ -276,7 +309,7 @@ def main(argv=None) -> dict:
     if ckpt is None and (a.init_from or a.distill_from):
         from .export import load_expert
         src = load_expert(a.init_from or a.distill_from)
-        model.load_state_dict(src.state_dict(), strict=True)
+        model.load_state_dict(widen_inputs(src.state_dict(), model.state_dict()), strict=True)
     if a.freeze_encoder:
         model.obs_encoder.requires_grad_(False)
     objective = make_objective(model, a)

@@ -27,14 +27,17 @@ _COMPOSITION = {
 
 
 def encode_png(image: np.ndarray) -> bytes:
-    """Encodes an HxWx3 uint8 RGB or an HxW uint16 image as PNG (pure Python, zlib)."""
+    """Encodes an HxWx3 uint8 RGB, an HxW uint8 (mask labels) or an HxW uint16 image as PNG
+    (pure Python, zlib)."""
     a = np.ascontiguousarray(image)
     if a.dtype == np.uint8 and a.ndim == 3 and a.shape[2] == 3:
         color, depth, rows = 2, 8, a.reshape(a.shape[0], -1)
+    elif a.dtype == np.uint8 and a.ndim == 2:
+        color, depth, rows = 0, 8, a
     elif a.dtype == np.uint16 and a.ndim == 2:
         color, depth, rows = 0, 16, a.astype(">u2").view(np.uint8).reshape(a.shape[0], -1)
     else:
-        raise ValueError("encode_png takes HxWx3 uint8 or HxW uint16, got %s %s" % (a.dtype, a.shape))
+        raise ValueError("encode_png takes HxWx3 uint8, HxW uint8 or HxW uint16, got %s %s" % (a.dtype, a.shape))
     raw = b"".join(b"\x00" + rows[i].tobytes() for i in range(rows.shape[0]))
 
     def chunk(tag: bytes, data: bytes) -> bytes:
@@ -73,9 +76,21 @@ def _depth(depth: Any, encoding: Optional[str]) -> pb.DepthImage:
     return pb.DepthImage(encoding=pb.DEPTH_ENCODING_FLOAT32_M, width=a.shape[1], height=a.shape[0], data=a.tobytes())
 
 
+def _mask(mask: Any, encoding: Optional[str]) -> pb.MaskImage:
+    if isinstance(mask, (bytes, bytearray)):
+        return pb.MaskImage(encoding=pb.MASK_ENCODING_PNG, data=bytes(mask))
+    a = np.ascontiguousarray(mask)
+    if a.ndim != 2 or a.dtype != np.uint8:
+        raise ValueError("mask must be HxW uint8 labels, got %s %s" % (a.dtype, a.shape))
+    if encoding == "png":
+        return pb.MaskImage(encoding=pb.MASK_ENCODING_PNG, width=a.shape[1], height=a.shape[0], data=encode_png(a))
+    return pb.MaskImage(encoding=pb.MASK_ENCODING_LABEL8, width=a.shape[1], height=a.shape[0], data=a.tobytes())
+
+
 def make_observation(obs: Any, image_encoding: Optional[str] = None) -> pb.Observation:
-    """Builds a pb.Observation from a dict: proprio, views {name: {rgb, depth, intrinsics,
-    extrinsics}}, extra {name: array}, timestamp. A pb.Observation passes through."""
+    """Builds a pb.Observation from a dict: proprio, views {name: {rgb, depth, mask, intrinsics,
+    extrinsics}}, extra {name: array}, timestamp. A pb.Observation passes through. A mask is HxW
+    uint8 labels (0 background, k the k-th task object) or PNG bytes."""
     if isinstance(obs, pb.Observation):
         return obs
     o = pb.Observation()
@@ -87,6 +102,8 @@ def make_observation(obs: Any, image_encoding: Optional[str] = None) -> pb.Obser
             v.rgb.CopyFrom(_image(view["rgb"], image_encoding))
         if view.get("depth") is not None:
             v.depth.CopyFrom(_depth(view["depth"], image_encoding))
+        if view.get("mask") is not None:
+            v.mask.CopyFrom(_mask(view["mask"], image_encoding))
         if view.get("intrinsics") is not None:
             fx, fy, cx, cy = [float(x) for x in np.asarray(view["intrinsics"]).ravel()[:4]]
             v.intrinsics.CopyFrom(pb.Intrinsics(fx=fx, fy=fy, cx=cx, cy=cy))

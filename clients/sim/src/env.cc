@@ -82,7 +82,10 @@ void ShiftColour(float* rgb, double hue_shift_deg, double sat_scale, double val_
 // returns black (what a disconnected or covered camera sends).
 void KillSensor(Variant variant, CameraView* view) {
   if (variant == Variant::kDeadDepth) std::fill(view->depth.begin(), view->depth.end(), 0.f);
-  if (variant == Variant::kDeadRgb) std::fill(view->rgb.begin(), view->rgb.end(), std::uint8_t{0});
+  if (variant == Variant::kDeadRgb) {
+    std::fill(view->rgb.begin(), view->rgb.end(), std::uint8_t{0});
+    std::fill(view->mask.begin(), view->mask.end(), std::uint8_t{0});  // a detector sees black
+  }
 }
 
 }  // namespace
@@ -148,6 +151,10 @@ std::unique_ptr<TabletopEnv> TabletopEnv::Create(const EnvConfig& config, std::s
   if (config.task == TaskKind::kPush) env->target_geom_ = id(mjOBJ_GEOM, "target");
   for (const auto& c : config.cameras) env->camera_ids_.push_back(id(mjOBJ_CAMERA, c));
   if (!error->empty()) return nullptr;
+  env->body_labels_.assign(static_cast<size_t>(m->nbody), 0);
+  for (size_t i = 0; i < env->object_bodies_.size(); ++i)
+    env->body_labels_[static_cast<size_t>(env->object_bodies_[i])] =
+        static_cast<std::uint8_t>(i + 1);
   env->Reset(0);
   return env;
 }
@@ -169,6 +176,9 @@ void TabletopEnv::Reset(std::uint64_t seed) {
   noise_rng_.assign(camera_ids_.size(), std::mt19937_64());
   for (size_t c = 0; c < noise_rng_.size(); ++c)
     noise_rng_[c].seed(SeedFor(seed, SeedStream::kSensorNoise) + 0x9E3779B97F4A7C15ull * c);
+  mask_rng_.assign(camera_ids_.size(), std::mt19937_64());
+  for (size_t c = 0; c < mask_rng_.size(); ++c)
+    mask_rng_[c].seed(SeedFor(seed, SeedStream::kMaskNoise) + 0x9E3779B97F4A7C15ull * c);
   PlaceObjects(layout);
   ApplyVariant(look);
   mj_forward(model_, data_);
@@ -232,7 +242,8 @@ void TabletopEnv::ApplyVariant(std::mt19937_64& rng) {
     case Variant::kNominal:
     case Variant::kDepthNoise:  // applied to images in Observe
     case Variant::kDeadDepth:
-    case Variant::kDeadRgb: break;
+    case Variant::kDeadRgb:
+    case Variant::kMaskNoise: break;  // applied to masks in Observe
     case Variant::kBackground: {
       const int table_geom = mj_name2id(m, mjOBJ_GEOM, "table");
       const int floor_geom = mj_name2id(m, mjOBJ_GEOM, "floor");
@@ -386,6 +397,10 @@ ObservationFrame TabletopEnv::Observe(bool with_images, const std::vector<std::s
       CameraView v;
       renderer_->Render(model_, data_, camera_ids_[c], &v);
       if (config_.variant == Variant::kDepthNoise) ApplyDepthNoise(&v, noise_rng_[c]);
+      if (config_.masks) {
+        renderer_->RenderMask(model_, data_, camera_ids_[c], body_labels_, &v);
+        if (config_.variant == Variant::kMaskNoise) ApplyMaskNoise(&v, mask_rng_[c]);
+      }
       if (std::find(config_.dead_cameras.begin(), config_.dead_cameras.end(), config_.cameras[c]) !=
           config_.dead_cameras.end())
         KillSensor(config_.variant, &v);
@@ -401,17 +416,56 @@ bool TabletopEnv::Selected(const std::vector<std::string>& cameras, size_t c) co
 }
 
 void TabletopEnv::SkipImages(const std::vector<std::string>& cameras) {
-  if (config_.variant != Variant::kDepthNoise) return;  // the only per-frame randomness
+  // The per-frame randomness: depth noise and mask noise. Their draws do not depend on the
+  // pixels, so the same draws on a blank frame of the camera's size leave each stream where
+  // rendering would.
+  const bool depth_noise = config_.variant == Variant::kDepthNoise;
+  const bool mask_noise = config_.masks && config_.variant == Variant::kMaskNoise;
+  if (!depth_noise && !mask_noise) return;
+  const size_t pixels = static_cast<size_t>(config_.image_width) * config_.image_height;
   for (size_t c = 0; c < camera_ids_.size(); ++c) {
     if (!Selected(cameras, c)) continue;
-    // The noise draws per pixel do not depend on the depth values: the same draws on a blank
-    // frame of the camera's size leave the stream where rendering would.
     CameraView blank;
     blank.intrinsics.width = config_.image_width;
     blank.intrinsics.height = config_.image_height;
-    blank.depth.assign(static_cast<size_t>(config_.image_width) * config_.image_height, 0.f);
-    ApplyDepthNoise(&blank, noise_rng_[c]);
+    blank.depth.assign(depth_noise ? pixels : 0, 0.f);
+    blank.mask.assign(mask_noise ? pixels : 0, 0);
+    if (depth_noise) ApplyDepthNoise(&blank, noise_rng_[c]);
+    if (mask_noise) ApplyMaskNoise(&blank, mask_rng_[c]);
   }
+}
+
+void TabletopEnv::ApplyMaskNoise(CameraView* view, std::mt19937_64& rng) const {
+  // A detector's failures, per frame and object: a miss (15 %), a box-like shift of up to 8 % of
+  // the image (every frame), and under-segmentation, an erosion by 1-2 pixels (half the frames).
+  const int w = view->intrinsics.width, h = view->intrinsics.height;
+  const int max_shift = std::max(1, static_cast<int>(std::lround(0.08 * std::max(w, h))));
+  std::vector<std::uint8_t> out(view->mask.size(), 0);
+  const size_t n_objects = object_bodies_.size();
+  for (size_t o = 0; o < n_objects; ++o) {
+    const auto label = static_cast<std::uint8_t>(o + 1);
+    const bool dropped = Uniform(rng, 0, 1) < 0.15;
+    const int dx = static_cast<int>(std::lround(Uniform(rng, -max_shift, max_shift)));
+    const int dy = static_cast<int>(std::lround(Uniform(rng, -max_shift, max_shift)));
+    const double erode_draw = Uniform(rng, 0, 1);
+    const int erode = erode_draw < 0.25 ? 1 : erode_draw < 0.5 ? 2 : 0;
+    if (dropped) continue;
+    auto at = [&](int x, int y) {
+      return x >= 0 && y >= 0 && x < w && y < h &&
+             view->mask[static_cast<size_t>(y) * w + x] == label;
+    };
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) {
+        if (!at(x, y)) continue;
+        bool keep = true;  // eroded: every pixel within `erode` (Chebyshev) is the object too
+        for (int ey = -erode; ey <= erode && keep; ++ey)
+          for (int ex = -erode; ex <= erode && keep; ++ex) keep = at(x + ex, y + ey);
+        const int tx = x + dx, ty = y + dy;
+        if (keep && tx >= 0 && ty >= 0 && tx < w && ty < h)
+          out[static_cast<size_t>(ty) * w + tx] = label;
+      }
+  }
+  view->mask = std::move(out);
 }
 
 void TabletopEnv::ApplyDepthNoise(CameraView* view, std::mt19937_64& rng) {

@@ -104,10 +104,15 @@ const std::vector<OptionDef> kEnvOptions = {
     {"task", "lift, stack or push"},
     {"variant",
      "nominal, background, lighting, camera_shift, distractors, object_color, depth_noise, "
-     "dead_depth (the --dead-cameras' depth all invalid), dead_rgb (their RGB black)"},
+     "dead_depth (the --dead-cameras' depth all invalid), dead_rgb (their RGB black), mask_noise "
+     "(semantic masks dropped, shifted or eroded; with --masks)"},
     {"dead-cameras", "cameras the dead_* variants kill, comma-separated (default front)"},
     {"seed", "episode i resets from seed S + i (default 0)"},
     {"image-size", "camera images are PX x PX (default 84)"},
+    {"masks",
+     "render semantic masks of the task objects (demos write <camera>_mask; rollouts send them "
+     "to a policy whose experts read masks even without this flag)",
+     true},
     {"quiet", "no progress bar", true}};
 const std::vector<OptionDef> kConnectionOptions = {
     {"ca", "TLS: the CA certificate to trust (PEM)"},
@@ -254,6 +259,9 @@ sim::EnvConfig EnvFromArgs(const Args& a) {
   const int size = static_cast<int>(a.Int("image-size", 84));
   if (size < 16 || size > 640) throw std::invalid_argument("--image-size: expected 16..640");
   c.image_width = c.image_height = size;
+  c.masks = a.Has("masks");
+  if (c.variant == sim::Variant::kMaskNoise && !c.masks && a.command == "demos")
+    throw std::invalid_argument("--variant mask_noise: needs --masks");
   return c;
 }
 
@@ -273,6 +281,7 @@ json EnvArgs(const sim::EnvConfig& c, std::uint64_t seed) {
       {"seed", seed}};
   if (c.variant == sim::Variant::kDeadDepth || c.variant == sim::Variant::kDeadRgb)
     kwargs["dead_cameras"] = c.dead_cameras;
+  if (c.masks) kwargs["masks"] = sim::TaskObjects(c.task);  // label i + 1 is object i
   // type 0: not one of robomimic's simulators; rollouts of this data happen in omnid-sim.
   return {{"env_name", "omnid-sim/" + std::string(sim::TaskName(c.task))},
           {"type", 0},
@@ -415,7 +424,7 @@ class FirstEpisodeRecorder final : public sim::EpisodeObserver {
 };
 
 int Rollout(const Args& a) {
-  const sim::EnvConfig env = EnvFromArgs(a);
+  sim::EnvConfig env = EnvFromArgs(a);
   sim::RolloutOptions opt;
   opt.episodes = static_cast<int>(a.Int("episodes", 10));
   opt.seed = a.Seed();
@@ -460,6 +469,7 @@ int Rollout(const Args& a) {
       opt.n_obs_steps = facts.n_obs_steps;  // the policy's, unless overridden
     source_name = "server " + server.target + " policy " + server.policy;
     source_needs_images = facts.needs_images;
+    env.masks = env.masks || facts.needs_masks;
   } else {
     source_name = "oracle";  // reads privileged state, needs no images
     factory = [&](int) { return std::make_unique<sim::ScriptedExpert>(env.task); };
@@ -576,7 +586,8 @@ int Sweep(const Args& a) {
   for (const std::string& variant : variants) {
     Args va = a;
     va.values["variant"] = variant;
-    const sim::EnvConfig env = EnvFromArgs(va);
+    sim::EnvConfig env = EnvFromArgs(va);
+    env.masks = env.masks || facts.needs_masks;
     for (const sim::WeightPoint& point : grid) {
       server.weights = point;
       auto factory = sim::MakeServerSourceFactory(server, &error);
@@ -691,7 +702,8 @@ int Ab(const Args& a) {
     std::cerr << "omnid-sim: " << error << "\n";
     return 2;
   }
-  const sim::EnvConfig env = EnvFromArgs(a);
+  sim::EnvConfig env = EnvFromArgs(a);
+  env.masks = env.masks || facts.needs_masks;
   sim::RolloutOptions opt;
   opt.episodes = static_cast<int>(a.Int("episodes", 200));
   opt.parallel = static_cast<int>(a.Int("robots", 16));

@@ -89,8 +89,8 @@ std::array<double, 16> WorldFromCamera(const mjModel* model, const mjData* data,
           0,    0,     0,     1};
 }
 
-void OffscreenRenderer::Render(const mjModel* model, mjData* data, int camera_id,
-                               CameraView* view) {
+void OffscreenRenderer::RenderPass(const mjModel* model, mjData* data, int camera_id,
+                                   bool segment) {
   Gl& gl = *gl_;
   gl.context_gl->MakeCurrent();
   mjvCamera cam;
@@ -98,10 +98,21 @@ void OffscreenRenderer::Render(const mjModel* model, mjData* data, int camera_id
   cam.type = mjCAMERA_FIXED;
   cam.fixedcamid = camera_id;
   mjv_updateScene(model, data, &gl.option, nullptr, &cam, mjCAT_ALL, &gl.scene);
+  // The segmentation pass: colour = segid + 1, segid = index into scene.geoms, no lighting.
+  gl.scene.flags[mjRND_SEGMENT] = segment;
+  gl.scene.flags[mjRND_IDCOLOR] = segment;
   const mjrRect viewport = {0, 0, width_, height_};
   mjr_setBuffer(mjFB_OFFSCREEN, &gl.context);
   mjr_render(viewport, &gl.scene, &gl.context);
-  mjr_readPixels(gl.rgb.data(), gl.depth.data(), viewport, &gl.context);
+  gl.scene.flags[mjRND_SEGMENT] = 0;
+  gl.scene.flags[mjRND_IDCOLOR] = 0;
+  mjr_readPixels(gl.rgb.data(), segment ? nullptr : gl.depth.data(), viewport, &gl.context);
+}
+
+void OffscreenRenderer::Render(const mjModel* model, mjData* data, int camera_id,
+                               CameraView* view) {
+  Gl& gl = *gl_;
+  RenderPass(model, data, camera_id, false);
 
   const double extent = model->stat.extent;
   const double near = model->vis.map.znear * extent;
@@ -121,6 +132,26 @@ void OffscreenRenderer::Render(const mjModel* model, mjData* data, int camera_id
   view->name = mj_id2name(model, mjOBJ_CAMERA, camera_id);
   view->intrinsics = IntrinsicsFromFovy(model->cam_fovy[camera_id], width_, height_);
   view->world_from_camera = WorldFromCamera(model, data, camera_id);
+}
+
+void OffscreenRenderer::RenderMask(const mjModel* model, mjData* data, int camera_id,
+                                   const std::vector<std::uint8_t>& body_labels, CameraView* view) {
+  Gl& gl = *gl_;
+  RenderPass(model, data, camera_id, true);
+  const size_t w = static_cast<size_t>(width_), h = static_cast<size_t>(height_);
+  view->mask.assign(w * h, 0);
+  for (size_t row = 0; row < h; ++row) {
+    const unsigned char* src = gl.rgb.data() + (h - 1 - row) * w * 3;  // bottom row first
+    for (size_t col = 0; col < w; ++col) {
+      const unsigned char* p = src + 3 * col;
+      const int segid = p[0] + (p[1] << 8) + (p[2] << 16) - 1;
+      if (segid < 0 || segid >= gl.scene.ngeom) continue;
+      const mjvGeom& g = gl.scene.geoms[segid];
+      if (g.objtype != mjOBJ_GEOM || g.objid < 0 || g.objid >= model->ngeom) continue;
+      const size_t body = static_cast<size_t>(model->geom_bodyid[g.objid]);
+      if (body < body_labels.size()) view->mask[row * w + col] = body_labels[body];
+    }
+  }
 }
 
 }  // namespace omnid::sim

@@ -187,8 +187,9 @@ bool RobomimicWriter::Write(const Demonstration& demo, std::string* error) {
   for (size_t v = 0; v < first.views.size(); ++v) {
     const CameraView& view0 = first.views[v];
     const hsize_t h = view0.intrinsics.height, w = view0.intrinsics.width;
-    std::vector<std::uint8_t> rgb;
+    std::vector<std::uint8_t> rgb, mask;
     std::vector<float> depth, extr;
+    const bool masks = !view0.mask.empty();
     rgb.reserve(T * h * w * 3);
     depth.reserve(T * h * w);
     for (const auto& f : demo.frames) {
@@ -200,6 +201,12 @@ bool RobomimicWriter::Write(const Demonstration& demo, std::string* error) {
       const CameraView& cv = f.views[v];
       rgb.insert(rgb.end(), cv.rgb.begin(), cv.rgb.end());
       depth.insert(depth.end(), cv.depth.begin(), cv.depth.end());
+      if (masks && cv.mask.size() != view0.mask.size()) {
+        *error = "frames differ in their masks";
+        ok = false;
+        break;
+      }
+      mask.insert(mask.end(), cv.mask.begin(), cv.mask.end());
       for (double c : cv.world_from_camera) extr.push_back(static_cast<float>(c));
     }
     if (!ok) break;
@@ -207,6 +214,9 @@ bool RobomimicWriter::Write(const Demonstration& demo, std::string* error) {
          WriteDataset(obs, view0.name + "_rgb", H5T_NATIVE_UINT8, {T, h, w, 3}, rgb.data(), error);
     ok = ok &&
          WriteDataset(obs, view0.name + "_depth", H5T_NATIVE_FLOAT, {T, h, w}, depth.data(), error);
+    if (masks)
+      ok = ok &&
+           WriteDataset(obs, view0.name + "_mask", H5T_NATIVE_UINT8, {T, h, w}, mask.data(), error);
     ok = ok && WriteDataset(obs, view0.name + "_extrinsics", H5T_NATIVE_FLOAT, {T, 4, 4},
                             extr.data(), error);
     CameraAttrs(g, view0);

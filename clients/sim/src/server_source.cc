@@ -100,7 +100,7 @@ std::string PngOf(const cv::Mat& m) {
 }  // namespace
 
 void FillObservationView(const CameraView& v, bool png, bool want_rgb, bool want_depth,
-                         v1::CameraView* out) {
+                         bool want_mask, v1::CameraView* out) {
   const int w = v.intrinsics.width, h = v.intrinsics.height;
   if (want_rgb && !v.rgb.empty()) {
     auto* img = out->mutable_rgb();
@@ -129,6 +129,19 @@ void FillObservationView(const CameraView& v, bool png, bool want_rgb, bool want
       d->set_encoding(v1::DEPTH_ENCODING_FLOAT32_M);
       d->set_data(std::string(reinterpret_cast<const char*>(v.depth.data()),
                               v.depth.size() * sizeof(float)));
+    }
+  }
+  if (want_mask && !v.mask.empty()) {
+    auto* m = out->mutable_mask();
+    m->set_width(uint32_t(w));
+    m->set_height(uint32_t(h));
+    if (png) {
+      cv::Mat labels(h, w, CV_8UC1, const_cast<uint8_t*>(v.mask.data()));
+      m->set_encoding(v1::MASK_ENCODING_PNG);
+      m->set_data(PngOf(labels));
+    } else {
+      m->set_encoding(v1::MASK_ENCODING_LABEL8);
+      m->set_data(std::string(reinterpret_cast<const char*>(v.mask.data()), v.mask.size()));
     }
   }
   auto* k = out->mutable_intrinsics();
@@ -212,7 +225,8 @@ class ServerSource final : public ActionSource {
         const CameraView* v = f.View(facts_.cameras[c]);
         if (v != nullptr)
           FillObservationView(*v, options_.image_encoding == "png", facts_.camera_rgb[c],
-                              facts_.camera_depth[c], &(*o->mutable_views())[facts_.cameras[c]]);
+                              facts_.camera_depth[c], facts_.camera_mask[c],
+                              &(*o->mutable_views())[facts_.cameras[c]]);
       }
     }
     if (req.observations_size() == 0)
@@ -302,12 +316,14 @@ ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options, 
       if (facts.cameras[i] == c.name()) {
         facts.camera_rgb[i] = facts.camera_rgb[i] || c.rgb();
         facts.camera_depth[i] = facts.camera_depth[i] || c.depth();
+        facts.camera_mask[i] = facts.camera_mask[i] || c.mask();
         return;
       }
     }
     facts.cameras.push_back(c.name());
     facts.camera_rgb.push_back(c.rgb());
     facts.camera_depth.push_back(c.depth());
+    facts.camera_mask.push_back(c.mask());
   };
   if (fixed.empty()) {
     for (const auto& c : d.cameras()) add_camera(c);
@@ -319,6 +335,7 @@ ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options, 
     }
   }
   facts.needs_images = !facts.cameras.empty();
+  for (bool m : facts.camera_mask) facts.needs_masks = facts.needs_masks || m;
   if (facts_out != nullptr) *facts_out = facts;
   return [options, facts](int worker) {
     return std::make_unique<ServerSource>(options, facts, worker);

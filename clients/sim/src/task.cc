@@ -15,7 +15,7 @@ constexpr std::array<std::pair<TaskKind, std::string_view>, 3> kTasks = {{
     {TaskKind::kPush, "push"},
 }};
 
-constexpr std::array<std::pair<Variant, std::string_view>, 9> kVariants = {{
+constexpr std::array<std::pair<Variant, std::string_view>, 10> kVariants = {{
     {Variant::kNominal, "nominal"},
     {Variant::kBackground, "background"},
     {Variant::kLighting, "lighting"},
@@ -25,6 +25,7 @@ constexpr std::array<std::pair<Variant, std::string_view>, 9> kVariants = {{
     {Variant::kDepthNoise, "depth_noise"},
     {Variant::kDeadDepth, "dead_depth"},
     {Variant::kDeadRgb, "dead_rgb"},
+    {Variant::kMaskNoise, "mask_noise"},
 }};
 
 using Vec3 = std::array<double, 3>;

@@ -4,7 +4,8 @@
 
 DIR/<case>/ gets expert.yaml, weights.safetensors and parity.safetensors (omnid_train.fixtures'
 format). Cases: the five modalities (bev with BEV self-attention) as omnid_train.fixtures builds them, an RGB expert with a
-non-square image and crop, a state expert that also reads an extra key, state / rgb / pointcloud
+non-square image and crop, an RGB expert that reads two-label semantic masks, an RGB expert and a consistency point-cloud
+expert on the diffusion transformer backbone, a state expert that also reads an extra key, state / rgb / pointcloud
 experts with omnid_train's default (training) sizes, one expert of each few-step family (edm,
 consistency, flow), the state expert with its
 U-Net tensors under a Diffusion Policy workspace's `model.` prefix, and a folder with one tensor
@@ -51,6 +52,18 @@ def with_extra(cfg):
     cfg.unet.down_dims = [16, 32, 64]
 
 
+def transformer(family):
+    def edit(cfg):
+        cfg.backbone = "transformer"
+        cfg.transformer.n_emb, cfg.transformer.n_layer, cfg.transformer.n_head = 32, 2, 4
+        cfg.family.family = family
+    return edit
+
+
+def with_masks(cfg):
+    cfg.rgb.mask_labels = 2  # stack's red cube and blue block
+
+
 def default_size(modality, seed):
     cfg = fixtures.ExpertConfig(modality=modality, cameras=list(fixtures.DEFAULT_CAMERAS[modality]))
     cfg.normalization = fixtures.small_expert("state").cfg.normalization
@@ -79,6 +92,10 @@ def main():
         write_case(a.out, m, fixtures.small_expert(m, seed=3), batch=3)
     write_case(a.out, "rgb_nonsquare", variant("rgb", 4, nonsquare), batch=2)
     write_case(a.out, "state_extra", variant("state", 5, with_extra), batch=3)
+    write_case(a.out, "rgb_mask", variant("rgb", 6, with_masks), batch=3)
+    # The diffusion transformer backbone (ddpm, and the consistency family on it).
+    write_case(a.out, "rgb_dit", variant("rgb", 7, transformer("ddpm")), batch=3)
+    write_case(a.out, "pointcloud_dit_consistency", variant("pointcloud", 8, transformer("consistency")), batch=3)
     for i, m in enumerate(["state", "rgb", "pointcloud", "bev"]):
         write_case(a.out, f"{m}_default_size", default_size(m, 10 + i), batch=2)
     # The few-step families: D(x, sigma) (edm, consistency) and the velocity (flow).

@@ -26,6 +26,8 @@ struct EnvConfig {
   std::vector<std::string> cameras = {"front", "side", "wrist"};
   /// The cameras whose sensor the dead_depth / dead_rgb variants kill.
   std::vector<std::string> dead_cameras = {"front"};
+  /// Render each view's semantic mask of the task objects (CameraView::mask) beside its images.
+  bool masks = false;
 };
 
 /// Thread contract: an environment is used from one thread; its renderer is created lazily on
@@ -84,6 +86,9 @@ class TabletopEnv {
   void ApplyVariant(std::mt19937_64& rng);
   void PlaceObjects(std::mt19937_64& rng);
   void ApplyDepthNoise(CameraView* view, std::mt19937_64& rng);
+  /// The mask_noise variant: per object, drop its pixels, shift them, or erode them. Draws the
+  /// same number of values from `rng` whatever the mask holds (so SkipImages can match it).
+  void ApplyMaskNoise(CameraView* view, std::mt19937_64& rng) const;
   /// Whether configured camera `c` is among `cameras` (all are when it is empty).
   bool Selected(const std::vector<std::string>& cameras, size_t c) const;
   bool InContact(int geom_a_body, int geom_b_body) const;
@@ -97,6 +102,8 @@ class TabletopEnv {
   int step_ = 0;
   std::uint64_t seed_ = 0;
   std::vector<std::mt19937_64> noise_rng_;  // per configured camera
+  std::vector<std::mt19937_64> mask_rng_;   // per configured camera (mask_noise)
+  std::vector<std::uint8_t> body_labels_;   // per body: 0, or 1 + its index in TaskObjects
   std::array<double, 2> push_target_{};
 
   // ids resolved once

@@ -24,6 +24,9 @@ struct CameraView {
   std::array<double, 16> world_from_camera{};
   std::vector<std::uint8_t> rgb;  ///< height x width x 3, uint8.
   std::vector<float> depth;  ///< height x width, metres along the optical axis (z); 0 = no reading.
+  /// height x width semantic labels: 0 background, i + 1 where task object i (TaskObjects order)
+  /// is drawn. Empty unless the environment renders masks (EnvConfig::masks).
+  std::vector<std::uint8_t> mask;
 };
 
 /// Pose of a task object in world coordinates; quaternion is (w, x, y, z) as in MuJoCo.

@@ -3,8 +3,10 @@
 
 #include <mujoco/mujoco.h>
 
+#include <cstdint>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "omnid/sim/observation.h"
 
@@ -26,12 +28,19 @@ class OffscreenRenderer {
   /// (linearized to metres with the model's near/far planes;
   /// 0 where nothing was drawn), intrinsics and extrinsics of `view`.
   void Render(const mjModel* model, mjData* data, int camera_id, CameraView* view);
+  /// Renders camera `camera_id`'s segmentation (MuJoCo's segment + id-colour pass, no lighting or
+  /// antialiasing) into view->mask: per pixel body_labels[body of the geom drawn there], 0 where
+  /// no geom is drawn or the body is not in body_labels (indexed by body id, size nbody).
+  void RenderMask(const mjModel* model, mjData* data, int camera_id,
+                  const std::vector<std::uint8_t>& body_labels, CameraView* view);
 
   int width() const { return width_; }
   int height() const { return height_; }
 
  private:
   OffscreenRenderer() = default;
+  // Renders camera_id into gl_'s buffers: colour and depth, or (segment) the segmentation ids.
+  void RenderPass(const mjModel* model, mjData* data, int camera_id, bool segment);
   struct Gl;
   std::unique_ptr<Gl> gl_;
   int width_ = 0, height_ = 0;

@@ -6,7 +6,13 @@
 
 namespace omnid::sim {
 
-enum class SeedStream : std::uint64_t { kLayout = 1, kVariant = 2, kSensorNoise = 3, kExpert = 4 };
+enum class SeedStream : std::uint64_t {
+  kLayout = 1,
+  kVariant = 2,
+  kSensorNoise = 3,
+  kExpert = 4,
+  kMaskNoise = 5
+};
 
 /// splitmix64 of (seed, stream): well-mixed, platform independent.
 inline std::uint64_t SeedFor(std::uint64_t seed, SeedStream stream) {

@@ -62,11 +62,14 @@ struct ServerPolicyFacts {
   std::vector<std::string> cameras;  ///< the views the policy reads ...
   std::vector<bool> camera_rgb;      ///< ... with their RGB
   std::vector<bool> camera_depth;    ///< ... and their depth
+  std::vector<bool> camera_mask;     ///< ... and their semantic mask
+  bool needs_masks = false;          ///< some camera's mask is read: render masks
 };
 
 /// One simulator view as a request's CameraView: RGB and/or depth (raw, or PNG and 16-bit PNG
 /// millimetres when `png`), intrinsics and world-from-camera extrinsics.
-void FillObservationView(const CameraView& v, bool png, bool rgb, bool depth, v1::CameraView* out);
+void FillObservationView(const CameraView& v, bool png, bool rgb, bool depth, bool mask,
+                         v1::CameraView* out);
 
 /// Parses a --sampler value "KIND[:STEPS][:METHOD][:SIGMAS]" into a request's Sampler: KIND as
 /// the server names it, STEPS an integer, METHOD euler or heun, SIGMAS comma-separated noise levels

@@ -23,6 +23,8 @@ enum class Variant {
                  ///< random.
   kDeadDepth,    ///< the front camera's depth sensor dead: every pixel invalid (0).
   kDeadRgb,      ///< the front camera's RGB sensor dead: every pixel black.
+  kMaskNoise,    ///< semantic masks fail as a detector's do: per frame and object, dropped,
+                 ///< shifted by a few pixels or eroded (images and depth are nominal).
 };
 
 std::optional<TaskKind> ParseTask(std::string_view name);
