@@ -112,25 +112,37 @@ int film_dim(const ExpertConfig& c) {
   return c.unet.cond_predict_scale ? 2 * n : n;
 }
 
+// The GroupNorm ResNet on an h x w input of cin channels; h, w become its output map's size.
+double resnet_flops(const std::vector<int>& widths, int cin, int* h, int* w) {
+  auto conv = [&](int in, int out, int k, int s) {
+    const int ho = (*h + 2 * (k / 2) - k) / s + 1, wo = (*w + 2 * (k / 2) - k) / s + 1;
+    return 2.0 * in * out * k * k * ho * wo;
+  };
+  double f = conv(cin, widths[0], 3, 2);
+  *h = (*h - 1) / 2 + 1, *w = (*w - 1) / 2 + 1, cin = widths[0];
+  for (size_t i = 0; i < widths.size(); ++i) {
+    const int wd = widths[i], s = i == 0 ? 1 : 2;
+    f += conv(cin, wd, 3, s);
+    if (s != 1 || cin != wd) f += conv(cin, wd, 1, s);
+    *h = (*h - 1) / s + 1, *w = (*w - 1) / s + 1;
+    f += conv(wd, wd, 3, 1);
+    cin = wd;
+  }
+  return f;
+}
+
 double encode_flops(const ExpertConfig& c, int obs_dim) {
   double step = 0;
   if (c.has_rgb()) {
-    int h = c.rgb.crop_height, w = c.rgb.crop_width, cin = 3 + c.rgb.mask_labels;
-    auto conv = [&](int in, int out, int k, int s) {
-      const int ho = (h + 2 * (k / 2) - k) / s + 1, wo = (w + 2 * (k / 2) - k) / s + 1;
-      return 2.0 * in * out * k * k * ho * wo;
-    };
-    double cam = conv(cin, c.rgb.backbone_widths[0], 3, 2);
-    h = (h - 1) / 2 + 1, w = (w - 1) / 2 + 1, cin = c.rgb.backbone_widths[0];
-    for (size_t i = 0; i < c.rgb.backbone_widths.size(); ++i) {
-      const int wd = c.rgb.backbone_widths[i], s = i == 0 ? 1 : 2;
-      cam += conv(cin, wd, 3, s);
-      if (s != 1 || cin != wd) cam += conv(cin, wd, 1, s);
-      h = (h - 1) / s + 1, w = (w - 1) / s + 1;
-      cam += conv(wd, wd, 3, 1);
-      cin = wd;
+    const auto& r = c.rgb;
+    int h = r.crop_height, w = r.crop_width;
+    double cam = resnet_flops(r.backbone_widths, 3 + r.mask_labels, &h, &w);
+    const int cin = r.backbone_widths.back();
+    if (r.hires_factor > 0) {  // the high-resolution path and its lateral conv, on its larger map
+      h = r.hires_factor * r.crop_height, w = r.hires_factor * r.crop_width;
+      cam += resnet_flops(r.hires_widths, 3, &h, &w) + 2.0 * r.hires_widths.back() * cin * h * w;
     }
-    cam += 2.0 * cin * c.rgb.num_kp * h * w + 2.0 * 2 * c.rgb.num_kp * c.rgb.feature_dim;
+    cam += 2.0 * cin * r.num_kp * h * w + 2.0 * 2 * r.num_kp * r.feature_dim;
     step += cam * double(c.cameras.size());
   }
   if (c.has_bev()) {

@@ -1,14 +1,17 @@
 """dp_native vs PyTorch on the same weights: encode and denoising-step latency per batch size.
 
     PYTHONPATH=training /usr/bin/python3 bench/expert_bench.py [--build build] [--modalities state,rgb,pointcloud]
-        [--batches 1,8,32,64] [--threads 1,2] [--min-time 0.3] [--out DIR] [--json FILE]
+        [--backbones unet[,transformer]] [--batches 1,8,32,64] [--threads 1,2] [--min-time 0.3] [--out DIR]
+        [--json FILE]
 
 For each modality it writes an expert with omnid_train's default sizes and random weights (or uses
 --expert DIR), times load_expert(DIR).encode / .predict in PyTorch (float32, CPU), runs
 build/bin/omnid-bench-expert on the same folder (the plugin through the server's loader, with its
 GEMM peak), once per thread count in --threads (both sides get the same count), and prints one
 table plus JSON. x = PyTorch median / plugin median ("min x": the same for the minimum times, which
-a shared machine disturbs less).
+a shared machine disturbs less). With two --backbones, each modality's expert is written once per
+backbone (the U-Net and the diffusion transformer at their default sizes, 1.80 M and 1.90 M
+parameters for rgb) and a last table gives transformer / U-Net per batch, from the same run.
 """
 import argparse
 import json
@@ -25,8 +28,8 @@ from omnid_train.export import input_specs, load_expert, save_expert
 from omnid_train.policy import DiffusionPolicy
 
 
-def default_expert(modality: str, out: str, seed: int = 0) -> str:
-    cfg = ExpertConfig(modality=modality, cameras=list(DEFAULT_CAMERAS[modality]))
+def default_expert(modality: str, out: str, seed: int = 0, backbone: str = "unet") -> str:
+    cfg = ExpertConfig(modality=modality, cameras=list(DEFAULT_CAMERAS[modality]), backbone=backbone)
     cfg.normalization = {"action": {"min": [-0.3, -0.3, 0.0, -1.0], "max": [0.3, 0.3, 0.4, 1.0]},
                          "proprio": {"min": [-0.3, -0.3, 0.0, -1.0], "max": [0.3, 0.3, 0.4, 1.0]},
                          "extra": {}}
@@ -86,6 +89,7 @@ def main():
     ap.add_argument("--build", default="build")
     ap.add_argument("--modalities", default="state,rgb,pointcloud")
     ap.add_argument("--expert", action="append", default=[], help="existing expert folder(s)")
+    ap.add_argument("--backbones", default="unet", help="unet, transformer or both (unet,transformer)")
     ap.add_argument("--batches", default="1,8,32,64")
     ap.add_argument("--threads", default="1,2", help="thread counts to compare at")
     ap.add_argument("--min-time", type=float, default=0.3)
@@ -96,7 +100,8 @@ def main():
     root = a.out or tempfile.mkdtemp(prefix="omnid_expert_bench_")
     experts = list(a.expert)
     if not experts:
-        experts = [default_expert(m, os.path.join(root, m)) for m in a.modalities.split(",") if m]
+        experts = [default_expert(m, os.path.join(root, f"{m}_{bb}"), backbone=bb)
+                   for m in a.modalities.split(",") if m for bb in a.backbones.split(",")]
     exe = os.path.join(a.build, "bin", "omnid-bench-expert")
     results = []
     for threads in [int(x) for x in a.threads.split(",")]:
@@ -106,6 +111,9 @@ def main():
                 [exe, "--expert", d, "--batches", a.batches, "--threads", str(threads),
                  "--min-time", str(a.min_time)], check=True, capture_output=True, text=True).stdout)
             native["threads"] = threads
+            net = load_expert(d)
+            native["backbone"] = net.cfg.backbone
+            native["parameters"] = sum(p.numel() for p in net.noise_pred_net.parameters())
             ref = torch_rows(d, batches, a.min_time)
             for n, r in zip(native["rows"], ref):
                 n["torch_encode_ms"] = r["encode_ms"]
@@ -124,7 +132,7 @@ def main():
     print("-" * len(hdr))
     for res in results:
         for r in res["rows"]:
-            print(f"{res['modality']:<10} {res['threads']:>3} {r['batch']:>5} | {r['encode_ms']['median']:>8.3f} "
+            print(f"{res['modality'][:5] + '/' + res['backbone'][:4]:<10} {res['threads']:>3} {r['batch']:>5} | {r['encode_ms']['median']:>8.3f} "
                   f"{r['torch_encode_ms']['median']:>8.3f} {r['encode_speedup']:>5.1f} "
                   f"{r['encode_speedup_min']:>5.1f} | {r['step_ms']['median']:>7.3f} "
                   f"{r['torch_step_ms']['median']:>7.3f} {r['step_speedup']:>5.1f} {r['step_speedup_min']:>5.1f} | "
@@ -133,6 +141,19 @@ def main():
         print(f"{'':<10} peak GEMM GFLOP/s {json.dumps(res['gemm_peak_gflops'])}; step "
               f"{res['step_mflop_per_row']:.2f} MFLOP/row, encode {res['encode_mflop_per_row']:.2f} "
               f"MFLOP/row, cond_dim {res['cond_dim']} (obs {res['obs_dim']})")
+    pairs = [(u, t) for u in results for t in results if u["backbone"] == "unet" and t["backbone"] == "transformer"
+             and u["modality"] == t["modality"] and u["threads"] == t["threads"]]
+    if pairs:
+        print("\ndenoising step, transformer / U-Net (plugin medians, then mins; torch medians), same run:")
+        print(f"{'modality':<10} {'thr':>3} {'batch':>5} | {'unet ms':>8} {'dit ms':>8} {'ratio':>6} {'min':>6} | "
+              f"{'torch':>6}   parameters unet / dit")
+        for u, t in pairs:
+            for ru, rt in zip(u["rows"], t["rows"]):
+                print(f"{u['modality']:<10} {u['threads']:>3} {ru['batch']:>5} | {ru['step_ms']['median']:>8.3f} "
+                      f"{rt['step_ms']['median']:>8.3f} {rt['step_ms']['median'] / ru['step_ms']['median']:>6.2f} "
+                      f"{rt['step_ms']['min'] / ru['step_ms']['min']:>6.2f} | "
+                      f"{rt['torch_step_ms']['median'] / ru['torch_step_ms']['median']:>6.2f}   "
+                      f"{u['parameters'] / 1e6:.2f} M / {t['parameters'] / 1e6:.2f} M")
     text = json.dumps({"torch": torch.__version__, "results": results}, indent=1)
     if a.json:
         with open(a.json, "w") as f:

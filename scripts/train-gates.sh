@@ -63,15 +63,21 @@ PY
 
   [ -x "$build/bin/omnid-sim" ] || bash scripts/build.sh
 
-  # One demo file per variant; seeds 3000, 3100, ... (disjoint from train-all.sh's 1000).
+  # One demo file per variant; seeds 3000, 3100, ... (disjoint from train-all.sh's 1000). The demos
+  # carry semantic masks (omnid-sim --masks; they change no image); a gate over a mask expert
+  # also sees mask_noise (seed 3900), the detector failing, so it learns to move weight off it.
+  local vars=("${variants[@]}")
+  for e in "${experts[@]}"; do
+    grep -Eq "mask_labels: [1-9]" "$e/expert.yaml" && { vars+=(mask_noise); break; }
+  done
   data=()
-  for i in "${!variants[@]}"; do
-    v=${variants[$i]}
+  for i in "${!vars[@]}"; do
+    v=${vars[$i]}
     f="$runs/data/${task}_gate_${v}_${demos}.hdf5"
     if [ ! -f "$f" ]; then
       echo "== demos: $task, variant $v ($demos successful episodes, seed $((3000 + 100 * i)))"
       "$build/bin/omnid-sim" demos --task "$task" --variant "$v" --episodes "$demos" --seed $((3000 + 100 * i)) \
-        --out "$f.tmp"
+        --masks --out "$f.tmp"
       mv "$f.tmp" "$f"
     fi
     data+=("$f")
@@ -79,7 +85,7 @@ PY
 
   # What the gate was trained from: the experts' weights and the schedule. A change restarts it.
   stamp=$( { for e in "${experts[@]}"; do echo "$e"; sha256sum < "$e/weights.safetensors"; done
-             echo "names=$names steps=$steps demos=$demos ${variants[*]}"; } | sha256sum | cut -d' ' -f1)
+             echo "names=$names steps=$steps demos=$demos ${vars[*]}"; } | sha256sum | cut -d' ' -f1)
   if [ -f "$dir/STAMP" ] && [ "$(cat "$dir/STAMP")" != "$stamp" ]; then
     echo "== $name: the experts or the schedule changed since $dir was trained; starting afresh"
     rm -rf "$dir"

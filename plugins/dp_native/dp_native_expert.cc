@@ -254,12 +254,18 @@ class DpNativeExpert final : public omnid::sdk::Expert {
       int step;
     };
     std::vector<Task> tasks;
-    std::vector<const uint8_t*> images, masks;
+    std::vector<const uint8_t*> images, masks, hires;
+    const int hk = cfg_.rgb.hires_factor;
     const int h = cfg_.rgb.image_height, w = cfg_.rgb.image_width;
     for (size_t c = 0; c < rgb_.size(); ++c) {
       const omnid_tensor& t = omnid::sdk::input(obs, cfg_.cameras[c] + "_rgb");
       expect(t, OMNID_DTYPE_U8, {batch, steps, h, w, 3});
       images.push_back(static_cast<const uint8_t*>(t.data));
+      if (hk > 0) {
+        const omnid_tensor& t2 = omnid::sdk::input(obs, cfg_.cameras[c] + "_rgb_hi");
+        expect(t2, OMNID_DTYPE_U8, {batch, steps, hk * h, hk * w, 3});
+        hires.push_back(static_cast<const uint8_t*>(t2.data));
+      }
       if (cfg_.rgb.mask_labels > 0) {
         const omnid_tensor& m = omnid::sdk::input(obs, cfg_.cameras[c] + "_mask");
         expect(m, OMNID_DTYPE_U8, {batch, steps, h, w});
@@ -316,9 +322,11 @@ class DpNativeExpert final : public omnid::sdk::Expert {
       const int64_t frame = k.row * steps + k.step;
       if (k.kind == 0) {
         const size_t pixels = size_t(h) * size_t(w), c = size_t(k.index);
-        rgb_[c].forward(images[c] + size_t(frame) * pixels * 3,
-                        masks.empty() ? nullptr : masks[c] + size_t(frame) * pixels,
-                        dst + k.index * cfg_.rgb.feature_dim);
+        rgb_[c].forward(
+            images[c] + size_t(frame) * pixels * 3,
+            masks.empty() ? nullptr : masks[c] + size_t(frame) * pixels,
+            hires.empty() ? nullptr : hires[c] + size_t(frame) * pixels * 3 * size_t(hk * hk),
+            dst + k.index * cfg_.rgb.feature_dim);
       } else if (k.kind == 2) {
         std::vector<const float*> cam;
         for (size_t c = 0; c < bev_cameras.size(); ++c) cam.push_back(bev_cameras[c] + frame * 20);
@@ -353,6 +361,14 @@ class DpNativeExpert final : public omnid::sdk::Expert {
       s.height = cfg_.rgb.image_height;
       s.width = cfg_.rgb.image_width;
       specs_.push_back(s);
+      if (cfg_.rgb.hires_factor > 0) {
+        input_names_.push_back(cam + "_rgb_hi");
+        input_cameras_.push_back(cam);
+        omnid_input_spec hi = s;
+        hi.height = cfg_.rgb.hires_factor * s.height;
+        hi.width = cfg_.rgb.hires_factor * s.width;
+        specs_.push_back(hi);
+      }
       if (cfg_.rgb.mask_labels == 0) continue;
       input_names_.push_back(cam + "_mask");
       input_cameras_.push_back(cam);

@@ -135,6 +135,11 @@ ExpertConfig ExpertConfig::Load(const std::string& path, const std::string& mode
     r.opt(n, "num_kp", "rgb", &c.rgb.num_kp);
     r.opt(n, "feature_dim", "rgb", &c.rgb.feature_dim);
     r.opt(n, "mask_labels", "rgb", &c.rgb.mask_labels);
+    r.opt(n, "hires_factor", "rgb", &c.rgb.hires_factor);
+    r.opt(n, "hires_widths", "rgb", &c.rgb.hires_widths);
+    if (c.rgb.hires_factor < 0 || c.rgb.hires_factor > 8)
+      r.fail("rgb.hires_factor", "expected 0..8, got " + std::to_string(c.rgb.hires_factor));
+    if (c.rgb.hires_factor > 0) r.positive("rgb.hires_widths", c.rgb.hires_widths);
     if (c.rgb.mask_labels < 0 || c.rgb.mask_labels > 255)
       r.fail("rgb.mask_labels", "expected 0..255, got " + std::to_string(c.rgb.mask_labels));
     if (c.cameras.empty()) r.fail("cameras", "an rgb expert needs at least one camera");

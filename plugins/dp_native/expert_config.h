@@ -37,7 +37,9 @@ struct ExpertConfig {
     int image_height = 84, image_width = 84, crop_height = 76, crop_width = 76;
     std::vector<int> backbone_widths{16, 32, 64};
     int num_kp = 32, feature_dim = 64;
-    int mask_labels = 0;  // semantic-mask labels read as extra input channels (0: no masks)
+    int mask_labels = 0;   // semantic-mask labels read as extra input channels (0: no masks)
+    int hires_factor = 0;  // dual resolution: also <camera>_rgb_hi at k times the size (0: off)
+    std::vector<int> hires_widths{8, 16, 32};
   } rgb;
   struct Bev {  // OmniD's BEV encoder (docs/training.md, "BEV expert")
     int image_height = 84, image_width = 84, crop_height = 76, crop_width = 76;

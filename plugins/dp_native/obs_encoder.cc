@@ -109,8 +109,18 @@ RgbEncoder::RgbEncoder(const ExpertConfig& cfg, const WeightLoader& wl, const st
       num_kp_(cfg.rgb.num_kp),
       feature_dim_(cfg.rgb.feature_dim),
       mask_labels_(cfg.rgb.mask_labels),
+      hires_factor_(cfg.rgb.hires_factor),
       backbone_(cfg.rgb.backbone_widths, wl, name + ".backbone", 3 + cfg.rgb.mask_labels) {
   const int cin = backbone_.out_channels();
+  if (hires_factor_ > 0) {
+    hires_ = std::make_unique<Backbone>(cfg.rgb.hires_widths, wl, name + ".hires");
+    const auto lw = wl.get(name + ".lateral.weight", {cin, hires_->out_channels(), 1, 1});
+    lateral_.w =
+        Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+            lw.data(), cin, hires_->out_channels());
+    const auto lb = wl.get(name + ".lateral.bias", {cin});
+    lateral_.b = Eigen::Map<const Vector>(lb.data(), cin);
+  }
   const auto kw = wl.get(name + ".pool.nets.weight", {num_kp_, cin, 1, 1});
   kp_w_ = Eigen::Map<const Matrix>(kw.data(), cin, num_kp_);
   const auto kb = wl.get(name + ".pool.nets.bias", {num_kp_});
@@ -118,11 +128,25 @@ RgbEncoder::RgbEncoder(const ExpertConfig& cfg, const WeightLoader& wl, const st
   fc_.load(wl, name + ".fc", 2 * num_kp_, feature_dim_);
 }
 
-void RgbEncoder::forward(const uint8_t* image, const uint8_t* mask, float* out) const {
+void RgbEncoder::forward(const uint8_t* image, const uint8_t* mask, const uint8_t* hires,
+                         float* out) const {
   Matrix x;
   int hh = 0, ww = 0;
   backbone_.forward(CropToFloat(image, mask, mask_labels_, height_, width_, crop_h_, crop_w_),
                     crop_h_, crop_w_, &x, &hh, &ww);
+  if (hires_) {
+    // FPN-style: lateral(high-resolution map) + the low-resolution map upsampled (nearest).
+    const int k = hires_factor_;
+    Matrix y, f;
+    int h2 = 0, w2 = 0;
+    hires_->forward(CropToFloat(hires, k * height_, k * width_, k * crop_h_, k * crop_w_),
+                    k * crop_h_, k * crop_w_, &y, &h2, &w2);
+    lateral_.apply(y, &f);
+    for (int r = 0; r < h2; ++r)
+      for (int c = 0; c < w2; ++c) f.col(r * w2 + c) += x.col((r / k) * ww + c / k);
+    x = std::move(f);
+    hh = h2, ww = w2;
+  }
   // SpatialSoftmax: logits [pixels, num_kp], softmax down each column.
   Matrix logits = x.transpose() * kp_w_;
   logits.rowwise() += kp_b_;

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -50,13 +51,17 @@ class RgbEncoder {
   RgbEncoder(const ExpertConfig& cfg, const WeightLoader& wl, const std::string& name);
   int out_dim() const { return feature_dim_; }
   // image: u8 [image_height, image_width, 3]; mask: u8 [image_height, image_width] labels when
-  // the expert reads masks (rgb.mask_labels > 0), else nullptr; out: feature_dim floats.
-  void forward(const uint8_t* image, const uint8_t* mask, float* out) const;
+  // the expert reads masks (rgb.mask_labels > 0), else nullptr; hires: u8 [k image_height,
+  // k image_width, 3] when it reads a second resolution (rgb.hires_factor k > 0), else nullptr;
+  // out: feature_dim floats.
+  void forward(const uint8_t* image, const uint8_t* mask, const uint8_t* hires, float* out) const;
 
  private:
-  int height_, width_, crop_h_, crop_w_, num_kp_, feature_dim_, mask_labels_;
+  int height_, width_, crop_h_, crop_w_, num_kp_, feature_dim_, mask_labels_, hires_factor_;
   Backbone backbone_;
-  Matrix kp_w_;  // [channels, num_kp]: the transposed 1x1 keypoint conv
+  std::unique_ptr<Backbone> hires_;  // dual resolution: the high-resolution path ...
+  Linear lateral_;                   // ... and its 1x1 lateral conv to the low path's channels
+  Matrix kp_w_;                      // [channels, num_kp]: the transposed 1x1 keypoint conv
   Eigen::RowVectorXf kp_b_;
   Linear fc_;
 };

@@ -188,3 +188,55 @@ def test_the_transformer_backbone_has_the_unets_interface():
     with pytest.raises(ValueError, match="divisible by n_head"):
         cfg.transformer.n_head = 5
         DiffusionPolicy(cfg)
+
+
+def hires_model(k=2):
+    cfg = ExpertConfig(modality="rgb", cameras=["front"], normalization=NORM)
+    cfg.rgb.image_height = cfg.rgb.image_width = 36
+    cfg.rgb.crop_height = cfg.rgb.crop_width = 32
+    cfg.rgb.hires_factor = k
+    torch.manual_seed(0)
+    return DiffusionPolicy(cfg).eval()
+
+
+def test_a_dual_resolution_expert_reads_both_views_and_starts_as_its_low_resolution_self():
+    m = hires_model()
+    hi = torch.randint(0, 256, (2, 2, 72, 72, 3), dtype=torch.uint8)
+    obs = {"proprio": torch.rand(2, 2, 4), "front_rgb": torch.randint(0, 256, (2, 2, 36, 36, 3), dtype=torch.uint8),
+           "front_rgb_hi": hi}
+    base = m.encode(obs)
+    # The lateral starts at zero: the high-resolution view does not matter yet ...
+    assert torch.equal(m.encode(dict(obs, front_rgb_hi=torch.zeros_like(hi))), base)
+    with torch.no_grad():
+        m.obs_encoder.rgb["front"].lateral.weight.normal_()
+    # ... and once trained it does.
+    assert not torch.allclose(m.encode(dict(obs, front_rgb_hi=torch.zeros_like(hi))), m.encode(obs))
+    with pytest.raises(ValueError, match="front_rgb_hi: this expert reads each camera at 2x"):
+        m.encode({k: v for k, v in obs.items() if k != "front_rgb_hi"})
+
+
+def test_dual_resolution_crops_the_same_part_of_both_views():
+    lo = torch.arange(8 * 8).reshape(1, 8, 8, 1).repeat(5, 1, 1, 1)
+    hi = lo.repeat_interleave(2, dim=1).repeat_interleave(2, dim=2)  # each pixel a 2x2 block
+    g = torch.Generator().manual_seed(3)
+    a, b = crop_images(lo, 6, 6, True, g, hires=hi, factor=2)
+    assert b.shape == (5, 12, 12, 1)
+    assert torch.equal(b[:, ::2, ::2], a)
+
+
+def test_a_crop_whose_maps_do_not_match_is_refused():
+    cfg = ExpertConfig(modality="rgb", cameras=["front"], normalization=NORM)
+    cfg.rgb.hires_factor = 2  # the default 76 crop: a 10 map, and 152 gives 19, not 20
+    with pytest.raises(ValueError, match="take a crop divisible by 8"):
+        DiffusionPolicy(cfg)
+
+
+def test_the_dataset_downsamples_high_resolution_demos_by_block_means():
+    import numpy as np
+    from omnid_train.dataset import downsample
+    img = np.zeros((1, 4, 4, 3), np.uint8)
+    img[0, :2, :2] = [[10, 20, 30], [11, 21, 31]]
+    img[0, 2:, 2:] = 255
+    d = downsample(img, 2)
+    assert d.shape == (1, 2, 2, 3)
+    assert d[0, 0, 0].tolist() == [11, 21, 31] and d[0, 1, 1].tolist() == [255] * 3 and d[0, 0, 1].tolist() == [0] * 3

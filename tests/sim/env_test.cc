@@ -343,5 +343,39 @@ TEST(Env, SkippingMaskFramesKeepsTheMaskNoiseStream) {
             skipped->Observe(true, {"front"}).View("front")->mask);
 }
 
+TEST(Env, ACameraCanBeRenderedAtItsOwnSize) {
+  EnvConfig c;
+  c.task = TaskKind::kLift;
+  c.camera_sizes["front"] = 168;  // a dual-resolution expert's high-resolution view
+  c.masks = true;
+  std::string error;
+  auto env = TabletopEnv::Create(c, &error);
+  ASSERT_NE(env, nullptr) << error;
+  env->Reset(3);
+  const ObservationFrame f = env->Observe(true);
+  const CameraView* front = f.View("front");
+  ASSERT_EQ(front->intrinsics.width, 168);
+  EXPECT_EQ(front->rgb.size(), 168u * 168u * 3u);
+  EXPECT_EQ(front->mask.size(), 168u * 168u);
+  EXPECT_EQ(f.View("side")->intrinsics.width, 84);  // the others keep theirs
+  // The same camera, twice the focal length in pixels: the same field of view.
+  auto small = testing::MakeEnv(TaskKind::kLift);
+  small->Reset(3);
+  const CameraView* f84 = small->Observe(true).View("front");
+  EXPECT_NEAR(front->intrinsics.fx, 2 * f84->intrinsics.fx, 1e-9);
+  // Its 2x2 block means match the 84 x 84 rendering closely (rasterization differs at edges).
+  double diff = 0;
+  for (int r = 0; r < 84; ++r)
+    for (int col = 0; col < 84; ++col)
+      for (int ch = 0; ch < 3; ++ch) {
+        int sum = 0;
+        for (int dr = 0; dr < 2; ++dr)
+          for (int dc = 0; dc < 2; ++dc)
+            sum += front->rgb[((2 * r + dr) * 168 + 2 * col + dc) * 3 + ch];
+        diff += std::abs(sum / 4.0 - f84->rgb[(r * 84 + col) * 3 + ch]);
+      }
+  EXPECT_LT(diff / (84 * 84 * 3), 6.0);
+}
+
 }  // namespace
 }  // namespace omnid::sim

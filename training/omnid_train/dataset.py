@@ -49,6 +49,14 @@ def lowdim_keys_in(path: str) -> List[str]:
                       if obs[k].ndim <= 2 and not k.endswith(("_intrinsics", "_extrinsics")))
 
 
+def downsample(images: np.ndarray, k: int) -> np.ndarray:
+    """(T, kH, kW, C) uint8 -> (T, H, W, C): the mean of each k x k block, rounded (what the server's
+    area resize of the high-resolution view gives the expert's low-resolution input)."""
+    t, h, w, c = images.shape
+    blocks = images.reshape(t, h // k, k, w // k, k, c).astype(np.uint32).sum(axis=(2, 4))
+    return ((blocks + (k * k) // 2) // (k * k)).astype(np.uint8)
+
+
 # Frames keep at most this many times num_points workspace points (a strided subset), so memory stays
 # bounded when the workspace box includes large surfaces.
 CLOUD_CAP_FACTOR = 4
@@ -71,6 +79,8 @@ class SequenceDataset:
             arrays[f"{cam}_rgb"] = []
             if cfg.modality == "rgb" and cfg.rgb.mask_labels:
                 arrays[f"{cam}_mask"] = []
+            if cfg.modality == "rgb" and cfg.rgb.hires_factor:
+                arrays[f"{cam}_rgb_hi"] = []
             if cfg.modality == "bev":
                 arrays[f"{cam}_camera"] = []
         clouds = []  # per frame, the workspace points (at most CLOUD_CAP_FACTOR * num_points)
@@ -94,6 +104,15 @@ class SequenceDataset:
                     for cam in cfg.cameras:
                         img = np.asarray(g["obs"][f"{cam}_rgb"], dtype=np.uint8)
                         want = (cfg.rgb.image_height, cfg.rgb.image_width, 3)
+                        k = cfg.rgb.hires_factor
+                        if k:  # demos rendered at k times the size: they are the hi-res view
+                            hi_want = (k * want[0], k * want[1], 3)
+                            if img.shape[1:] != hi_want:
+                                raise ValueError(f"{name}/obs/{cam}_rgb: a dual-resolution expert needs {hi_want} "
+                                                 f"images (omnid-sim demos --camera-size {cam}={hi_want[0]}), "
+                                                 f"got {img.shape[1:]}")
+                            arrays[f"{cam}_rgb_hi"].append(img)
+                            img = downsample(img, k)
                         if img.shape[1:] != want:
                             raise ValueError(f"{name}/obs/{cam}_rgb: expected {want} images, got {img.shape[1:]}")
                         arrays[f"{cam}_rgb"].append(img)

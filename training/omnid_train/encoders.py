@@ -90,15 +90,27 @@ class RgbEncoder(nn.Module):
     """
 
     def __init__(self, widths: Sequence[int] = (16, 32, 64), num_kp: int = 32, feature_dim: int = 64,
-                 in_channels: int = 3):
+                 in_channels: int = 3, hires_factor: int = 0, hires_widths: Sequence[int] = (8, 16, 32)):
         super().__init__()
         self.backbone = ResNetBackbone(widths, in_channels)
+        self.hires_factor = hires_factor
+        if hires_factor:
+            # FPN-style: the high-resolution map (a lighter backbone) through a 1x1 lateral conv,
+            # plus the low-resolution map upsampled (nearest) to its size. The lateral starts at
+            # zero, so a widened RGB expert first predicts what it did.
+            self.hires = ResNetBackbone(hires_widths, 3)
+            self.lateral = nn.Conv2d(self.hires.out_channels, self.backbone.out_channels, 1)
+            nn.init.zeros_(self.lateral.weight)
+            nn.init.zeros_(self.lateral.bias)
         self.pool = SpatialSoftmax(self.backbone.out_channels, num_kp)
         self.fc = nn.Linear(num_kp * 2, feature_dim)
         self.out_dim = feature_dim
 
-    def forward(self, x):
-        return self.fc(self.pool(self.backbone(x)))
+    def forward(self, x, hi=None):
+        f = self.backbone(x)
+        if self.hires_factor:
+            f = self.lateral(self.hires(hi)) + F.interpolate(f, scale_factor=self.hires_factor, mode="nearest")
+        return self.fc(self.pool(f))
 
 
 class PointNetEncoder(nn.Module):

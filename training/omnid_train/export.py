@@ -26,6 +26,10 @@ def input_specs(cfg: ExpertConfig) -> list:
         for cam in cfg.cameras:
             specs.append({"kind": "rgb", "name": f"{cam}_rgb", "camera": cam,
                           "height": cfg.rgb.image_height, "width": cfg.rgb.image_width})
+            if cfg.rgb.hires_factor:
+                k = cfg.rgb.hires_factor
+                specs.append({"kind": "rgb", "name": f"{cam}_rgb_hi", "camera": cam,
+                              "height": k * cfg.rgb.image_height, "width": k * cfg.rgb.image_width})
             if cfg.rgb.mask_labels:
                 specs.append({"kind": "mask", "name": f"{cam}_mask", "camera": cam,
                               "height": cfg.rgb.image_height, "width": cfg.rgb.image_width})

@@ -33,19 +33,55 @@ Obs = Dict[str, torch.Tensor]
 
 
 def crop_images(images: torch.Tensor, crop_h: int, crop_w: int, random: bool,
-                generator: Optional[torch.Generator] = None) -> torch.Tensor:
+                generator: Optional[torch.Generator] = None, hires: Optional[torch.Tensor] = None,
+                factor: int = 1):
     """(N, H, W, C) -> (N, crop_h, crop_w, C). Centre crop starts at ((H-ch)//2, (W-cw)//2); a random
-    crop draws each image's top-left corner uniformly from [0, H-ch] x [0, W-cw]."""
+    crop draws each image's top-left corner uniformly from [0, H-ch] x [0, W-cw]. With `hires`
+    (N, factor H, factor W, C'), returns both crops, the high-resolution one of factor times the
+    size at factor times the corner: the same part of the scene."""
     n, h, w, _ = images.shape
     if not random:
         top, left = (h - crop_h) // 2, (w - crop_w) // 2
-        return images[:, top:top + crop_h, left:left + crop_w]
+        lo = images[:, top:top + crop_h, left:left + crop_w]
+        if hires is None:
+            return lo
+        k = factor
+        return lo, hires[:, k * top:k * (top + crop_h), k * left:k * (left + crop_w)]
     top = torch.randint(0, h - crop_h + 1, (n,), generator=generator)
     left = torch.randint(0, w - crop_w + 1, (n,), generator=generator)
+    if hires is not None:
+        return (crop_at(images, top, left, crop_h, crop_w),
+                crop_at(hires, factor * top, factor * left, factor * crop_h, factor * crop_w))
+    return crop_at(images, top, left, crop_h, crop_w)
+
+
+def crop_at(images: torch.Tensor, top: torch.Tensor, left: torch.Tensor, crop_h: int, crop_w: int):
+    """Image i cropped from (top[i], left[i])."""
+    n = images.shape[0]
     rows = top[:, None] + torch.arange(crop_h)[None, :]
     cols = left[:, None] + torch.arange(crop_w)[None, :]
     idx = torch.arange(n)[:, None, None]
     return images[idx, rows[:, :, None], cols[:, None, :]]
+
+
+def backbone_out(size: int, widths) -> int:
+    """The side of ResNetBackbone's output map for an input side: the stem and every block after
+    the first halve it (3x3, stride 2, padding 1)."""
+    for _ in range(len(widths)):
+        size = (size - 1) // 2 + 1
+    return size
+
+
+def check_hires_sizes(r) -> None:
+    """A dual-resolution expert adds the low-resolution map upsampled k times to the
+    high-resolution one: their sizes must agree (e.g. crops 80 and 160 give 10 and 20)."""
+    k = r.hires_factor
+    for side, crop in (("height", r.crop_height), ("width", r.crop_width)):
+        lo, hi = backbone_out(crop, r.backbone_widths), backbone_out(k * crop, r.hires_widths)
+        if hi != k * lo:
+            raise ValueError(f"rgb.hires_factor {k}: a {crop} crop {side} gives a {lo} map and its {k * crop} "
+                             f"high-resolution crop a {hi} map, not {k * lo} (take a crop divisible by "
+                             f"{2 ** len(r.backbone_widths)})")
 
 
 class ObsEncoder(nn.Module):
@@ -58,8 +94,10 @@ class ObsEncoder(nn.Module):
         dim = 0
         if cfg.modality == "rgb":
             r = cfg.rgb
+            if r.hires_factor:
+                check_hires_sizes(r)
             self.rgb = nn.ModuleDict({cam: RgbEncoder(r.backbone_widths, r.num_kp, r.feature_dim,
-                                                      3 + r.mask_labels)
+                                                      3 + r.mask_labels, r.hires_factor, r.hires_widths)
                                       for cam in cfg.cameras})
             dim += r.feature_dim * len(cfg.cameras)
         if cfg.modality in ("depth", "pointcloud"):
@@ -92,6 +130,17 @@ class ObsEncoder(nn.Module):
             self._lowdim_norm.append(("proprio",) + scale_offset(norm["proprio"]))
         for k in c.lowdim.extra_keys:
             self._lowdim_norm.append((k,) + scale_offset(norm["extra"][k]))
+
+    def hires_image(self, obs: Obs, cam: str, b: int, t: int) -> torch.Tensor:
+        """<cam>_rgb_hi as (B*T, k H, k W, 3) uint8."""
+        r = self.cfg.rgb
+        key, k = f"{cam}_rgb_hi", r.hires_factor
+        want = (b, t, k * r.image_height, k * r.image_width, 3)
+        if key not in obs:
+            raise ValueError(f"{key}: this expert reads each camera at {k}x resolution too")
+        if tuple(obs[key].shape) != want:
+            raise ValueError(f"{key}: expected {want}, got {tuple(obs[key].shape)}")
+        return obs[key].reshape(b * t, k * r.image_height, k * r.image_width, 3)
 
     def mask_channels(self, obs: Obs, cam: str, b: int, t: int,
                       generator: Optional[torch.Generator]) -> torch.Tensor:
@@ -127,10 +176,16 @@ class ObsEncoder(nn.Module):
                 img = img.reshape(b * t, r.image_height, r.image_width, 3)
                 if r.mask_labels:
                     img = torch.cat([img, self.mask_channels(obs, cam, b, t, generator)], dim=3)
-                img = crop_images(img, r.crop_height, r.crop_width, self.training, generator)
+                hi = None
+                if r.hires_factor:
+                    img, hi = crop_images(img, r.crop_height, r.crop_width, self.training, generator,
+                                          hires=self.hires_image(obs, cam, b, t), factor=r.hires_factor)
+                    hi = hi.permute(0, 3, 1, 2).to(torch.float32) / 255.0
+                else:
+                    img = crop_images(img, r.crop_height, r.crop_width, self.training, generator)
                 x = img.permute(0, 3, 1, 2).to(torch.float32)
                 x[:, :3] /= 255.0
-                feats.append(self.rgb[cam](x))
+                feats.append(self.rgb[cam](x, hi))
         if c.modality == "bev":
             bv = c.bev
             imgs, cams = [], []

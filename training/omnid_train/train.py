@@ -79,6 +79,9 @@ def parse_args(argv=None):
                          "(demos from omnid-sim --masks; lift 1, stack 2)")
     ap.add_argument("--mask-dropout", type=float, default=0.15,
                     help="with --mask-labels: per frame and label, blank that label's mask in training")
+    ap.add_argument("--hires-factor", type=int, default=None,
+                    help="rgb: also read each camera at K times the image size through a lighter backbone, "
+                         "fused FPN-style (demos rendered at K x, e.g. omnid-sim demos --camera-size front=168)")
     ap.add_argument("--no-proprio", action="store_true", help="vision only (rgb/depth/pointcloud)")
     ap.add_argument("--max-demos", type=int, default=None)
     ap.add_argument("--log-every", type=int, default=10)
@@ -284,6 +287,12 @@ def main(argv=None) -> dict:
             if cfg.modality != "rgb":
                 raise SystemExit(f"--mask-labels: only rgb experts read masks, not {cfg.modality}")
             cfg.rgb.mask_labels, cfg.rgb.mask_dropout = a.mask_labels, a.mask_dropout
+        if a.hires_factor:
+            if cfg.modality != "rgb":
+                raise SystemExit(f"--hires-factor: only rgb experts read a second resolution, not {cfg.modality}")
+            cfg.rgb.hires_factor = a.hires_factor
+            if a.crop:
+                cfg.rgb.crop_height, cfg.rgb.crop_width = [int(x) for x in a.crop.lower().split("x")]
         cfg.family.family = a.objective
         if a.sigma_max:
             cfg.family.sigma_max = a.sigma_max

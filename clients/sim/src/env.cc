@@ -108,8 +108,9 @@ static void InstallMujocoHandlers() {
 std::unique_ptr<TabletopEnv> TabletopEnv::Create(const EnvConfig& config, std::string* error) {
   InstallMujocoHandlers();
   std::unique_ptr<TabletopEnv> env(new TabletopEnv(config));
-  const std::string xml =
-      BuildMjcf(config.task, config.variant, std::max(config.image_width, config.image_height));
+  int largest = std::max(config.image_width, config.image_height);
+  for (const auto& [camera, side] : config.camera_sizes) largest = std::max(largest, side);
+  const std::string xml = BuildMjcf(config.task, config.variant, largest);
   {
     std::lock_guard<std::mutex> lock(CompileMutex());
     mjVFS vfs;
@@ -160,7 +161,7 @@ std::unique_ptr<TabletopEnv> TabletopEnv::Create(const EnvConfig& config, std::s
 }
 
 TabletopEnv::~TabletopEnv() {
-  renderer_.reset();
+  renderers_.clear();
   if (data_) mj_deleteData(data_);
   if (model_) mj_deleteModel(model_);
   if (nominal_) mj_deleteModel(nominal_);
@@ -386,19 +387,14 @@ ObservationFrame TabletopEnv::Observe(bool with_images, const std::vector<std::s
     f.objects.push_back(t);
   }
   if (with_images) {
-    if (!renderer_) {
-      std::string error;
-      renderer_ =
-          OffscreenRenderer::Create(model_, config_.image_width, config_.image_height, &error);
-      if (!renderer_) throw std::runtime_error("renderer: " + error);
-    }
     for (size_t c = 0; c < camera_ids_.size(); ++c) {
       if (!Selected(cameras, c)) continue;
+      OffscreenRenderer& renderer = RendererFor(config_.CameraSize(config_.cameras[c]));
       CameraView v;
-      renderer_->Render(model_, data_, camera_ids_[c], &v);
+      renderer.Render(model_, data_, camera_ids_[c], &v);
       if (config_.variant == Variant::kDepthNoise) ApplyDepthNoise(&v, noise_rng_[c]);
       if (config_.masks) {
-        renderer_->RenderMask(model_, data_, camera_ids_[c], body_labels_, &v);
+        renderer.RenderMask(model_, data_, camera_ids_[c], body_labels_, &v);
         if (config_.variant == Variant::kMaskNoise) ApplyMaskNoise(&v, mask_rng_[c]);
       }
       if (std::find(config_.dead_cameras.begin(), config_.dead_cameras.end(), config_.cameras[c]) !=
@@ -408,6 +404,19 @@ ObservationFrame TabletopEnv::Observe(bool with_images, const std::vector<std::s
     }
   }
   return f;
+}
+
+OffscreenRenderer& TabletopEnv::RendererFor(std::pair<int, int> size) {
+  auto& r = renderers_[size];
+  if (!r) {
+    std::string error;
+    r = OffscreenRenderer::Create(model_, size.first, size.second, &error);
+    if (!r) {
+      renderers_.erase(size);
+      throw std::runtime_error("renderer: " + error);
+    }
+  }
+  return *r;
 }
 
 bool TabletopEnv::Selected(const std::vector<std::string>& cameras, size_t c) const {
@@ -422,12 +431,13 @@ void TabletopEnv::SkipImages(const std::vector<std::string>& cameras) {
   const bool depth_noise = config_.variant == Variant::kDepthNoise;
   const bool mask_noise = config_.masks && config_.variant == Variant::kMaskNoise;
   if (!depth_noise && !mask_noise) return;
-  const size_t pixels = static_cast<size_t>(config_.image_width) * config_.image_height;
   for (size_t c = 0; c < camera_ids_.size(); ++c) {
     if (!Selected(cameras, c)) continue;
+    const auto [w, h] = config_.CameraSize(config_.cameras[c]);
+    const size_t pixels = static_cast<size_t>(w) * static_cast<size_t>(h);
     CameraView blank;
-    blank.intrinsics.width = config_.image_width;
-    blank.intrinsics.height = config_.image_height;
+    blank.intrinsics.width = w;
+    blank.intrinsics.height = h;
     blank.depth.assign(depth_noise ? pixels : 0, 0.f);
     blank.mask.assign(mask_noise ? pixels : 0, 0);
     if (depth_noise) ApplyDepthNoise(&blank, noise_rng_[c]);

@@ -109,6 +109,9 @@ const std::vector<OptionDef> kEnvOptions = {
     {"dead-cameras", "cameras the dead_* variants kill, comma-separated (default front)"},
     {"seed", "episode i resets from seed S + i (default 0)"},
     {"image-size", "camera images are PX x PX (default 84)"},
+    {"camera-size",
+     "CAM=PX[,CAM=PX]: these cameras at PX x PX instead (rollouts render a camera at the largest "
+     "size the policy's experts ask for even without this)"},
     {"masks",
      "render semantic masks of the task objects (demos write <camera>_mask; rollouts send them "
      "to a policy whose experts read masks even without this flag)",
@@ -259,6 +262,21 @@ sim::EnvConfig EnvFromArgs(const Args& a) {
   const int size = static_cast<int>(a.Int("image-size", 84));
   if (size < 16 || size > 640) throw std::invalid_argument("--image-size: expected 16..640");
   c.image_width = c.image_height = size;
+  if (a.Has("camera-size")) {
+    std::stringstream list(a.Get("camera-size"));
+    for (std::string item; std::getline(list, item, ',');) {
+      const size_t eq = item.find('=');
+      const std::string cam = item.substr(0, eq);
+      if (eq == std::string::npos ||
+          std::find(c.cameras.begin(), c.cameras.end(), cam) == c.cameras.end())
+        throw std::invalid_argument(
+            "--camera-size: expected CAM=PX with CAM front, side or wrist, got '" + item + "'");
+      const int px = std::atoi(item.substr(eq + 1).c_str());
+      if (px < 16 || px > 640)
+        throw std::invalid_argument("--camera-size: " + cam + ": expected 16..640 pixels");
+      c.camera_sizes[cam] = px;
+    }
+  }
   c.masks = a.Has("masks");
   if (c.variant == sim::Variant::kMaskNoise && !c.masks && a.command == "demos")
     throw std::invalid_argument("--variant mask_noise: needs --masks");
@@ -469,7 +487,7 @@ int Rollout(const Args& a) {
       opt.n_obs_steps = facts.n_obs_steps;  // the policy's, unless overridden
     source_name = "server " + server.target + " policy " + server.policy;
     source_needs_images = facts.needs_images;
-    env.masks = env.masks || facts.needs_masks;
+    sim::AskedFor(facts, &env);
   } else {
     source_name = "oracle";  // reads privileged state, needs no images
     factory = [&](int) { return std::make_unique<sim::ScriptedExpert>(env.task); };
@@ -587,7 +605,7 @@ int Sweep(const Args& a) {
     Args va = a;
     va.values["variant"] = variant;
     sim::EnvConfig env = EnvFromArgs(va);
-    env.masks = env.masks || facts.needs_masks;
+    sim::AskedFor(facts, &env);
     for (const sim::WeightPoint& point : grid) {
       server.weights = point;
       auto factory = sim::MakeServerSourceFactory(server, &error);
@@ -703,7 +721,7 @@ int Ab(const Args& a) {
     return 2;
   }
   sim::EnvConfig env = EnvFromArgs(a);
-  env.masks = env.masks || facts.needs_masks;
+  sim::AskedFor(facts, &env);
   sim::RolloutOptions opt;
   opt.episodes = static_cast<int>(a.Int("episodes", 200));
   opt.parallel = static_cast<int>(a.Int("robots", 16));

@@ -317,6 +317,7 @@ ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options, 
         facts.camera_rgb[i] = facts.camera_rgb[i] || c.rgb();
         facts.camera_depth[i] = facts.camera_depth[i] || c.depth();
         facts.camera_mask[i] = facts.camera_mask[i] || c.mask();
+        facts.camera_width[i] = std::max(facts.camera_width[i], int(c.width()));
         return;
       }
     }
@@ -324,6 +325,7 @@ ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options, 
     facts.camera_rgb.push_back(c.rgb());
     facts.camera_depth.push_back(c.depth());
     facts.camera_mask.push_back(c.mask());
+    facts.camera_width.push_back(int(c.width()));
   };
   if (fixed.empty()) {
     for (const auto& c : d.cameras()) add_camera(c);
@@ -340,6 +342,14 @@ ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options, 
   return [options, facts](int worker) {
     return std::make_unique<ServerSource>(options, facts, worker);
   };
+}
+
+void AskedFor(const ServerPolicyFacts& facts, EnvConfig* env) {
+  env->masks = env->masks || facts.needs_masks;
+  for (size_t i = 0; i < facts.cameras.size(); ++i) {
+    const int want = facts.camera_width[i];
+    if (want > env->CameraSize(facts.cameras[i]).first) env->camera_sizes[facts.cameras[i]] = want;
+  }
 }
 
 }  // namespace omnid::sim

@@ -174,8 +174,8 @@ TEST_P(PyTorchParity, FramesEncodedOneByOneCombineToTheCondition) {
 INSTANTIATE_TEST_SUITE_P(
     Experts, PyTorchParity,
     ::testing::Combine(::testing::Values("state", "rgb", "depth", "pointcloud", "rgb_nonsquare",
-                                         "state_extra", "rgb_mask", "rgb_dit",
-                                         "pointcloud_dit_consistency", "state_dp_prefix",
+                                         "state_extra", "rgb_mask", "rgb_dual_resolution",
+                                         "rgb_dit", "pointcloud_dit_consistency", "state_dp_prefix",
                                          "state_default_size", "rgb_default_size",
                                          "pointcloud_default_size", "pointcloud_edm",
                                          "rgb_consistency", "state_flow", "bev",

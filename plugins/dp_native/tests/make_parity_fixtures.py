@@ -4,7 +4,7 @@
 
 DIR/<case>/ gets expert.yaml, weights.safetensors and parity.safetensors (omnid_train.fixtures'
 format). Cases: the five modalities (bev with BEV self-attention) as omnid_train.fixtures builds them, an RGB expert with a
-non-square image and crop, an RGB expert that reads two-label semantic masks, an RGB expert and a consistency point-cloud
+non-square image and crop, an RGB expert that reads two-label semantic masks, a dual-resolution RGB expert (with a mask), an RGB expert and a consistency point-cloud
 expert on the diffusion transformer backbone, a state expert that also reads an extra key, state / rgb / pointcloud
 experts with omnid_train's default (training) sizes, one expert of each few-step family (edm,
 consistency, flow), the state expert with its
@@ -60,6 +60,14 @@ def transformer(family):
     return edit
 
 
+def dual_resolution(cfg):
+    cfg.rgb.hires_factor = 2
+    cfg.rgb.image_height, cfg.rgb.image_width = 36, 40
+    cfg.rgb.crop_height, cfg.rgb.crop_width = 32, 32  # maps 8 x 8 (low) and 16 x 16 (high)
+    cfg.rgb.hires_widths = [8, 8]  # rgb.backbone_widths [8, 16]: both stride 4
+    cfg.rgb.mask_labels = 1
+
+
 def with_masks(cfg):
     cfg.rgb.mask_labels = 2  # stack's red cube and blue block
 
@@ -93,6 +101,7 @@ def main():
     write_case(a.out, "rgb_nonsquare", variant("rgb", 4, nonsquare), batch=2)
     write_case(a.out, "state_extra", variant("state", 5, with_extra), batch=3)
     write_case(a.out, "rgb_mask", variant("rgb", 6, with_masks), batch=3)
+    write_case(a.out, "rgb_dual_resolution", variant("rgb", 9, dual_resolution), batch=2)
     # The diffusion transformer backbone (ddpm, and the consistency family on it).
     write_case(a.out, "rgb_dit", variant("rgb", 7, transformer("ddpm")), batch=3)
     write_case(a.out, "pointcloud_dit_consistency", variant("pointcloud", 8, transformer("consistency")), batch=3)

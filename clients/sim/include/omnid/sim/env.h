@@ -6,9 +6,11 @@
 
 #include <array>
 #include <cstdint>
+#include <map>
 #include <memory>
 #include <random>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "omnid/sim/action_source.h"
@@ -28,6 +30,15 @@ struct EnvConfig {
   std::vector<std::string> dead_cameras = {"front"};
   /// Render each view's semantic mask of the task objects (CameraView::mask) beside its images.
   bool masks = false;
+  /// Cameras rendered at another (square) size than image_width x image_height: a policy with a
+  /// dual-resolution expert asks for its camera at twice the size, the others keep theirs.
+  std::map<std::string, int> camera_sizes;
+  /// Camera `name`'s image size, width then height.
+  std::pair<int, int> CameraSize(const std::string& name) const {
+    const auto it = camera_sizes.find(name);
+    return it == camera_sizes.end() ? std::pair<int, int>{image_width, image_height}
+                                    : std::pair<int, int>{it->second, it->second};
+  }
 };
 
 /// Thread contract: an environment is used from one thread; its renderer is created lazily on
@@ -91,6 +102,8 @@ class TabletopEnv {
   void ApplyMaskNoise(CameraView* view, std::mt19937_64& rng) const;
   /// Whether configured camera `c` is among `cameras` (all are when it is empty).
   bool Selected(const std::vector<std::string>& cameras, size_t c) const;
+  /// The renderer of one image size, created on first use (bound to the calling thread).
+  OffscreenRenderer& RendererFor(std::pair<int, int> size);
   bool InContact(int geom_a_body, int geom_b_body) const;
   std::array<double, 3> BodyPos(int body) const;
 
@@ -98,7 +111,7 @@ class TabletopEnv {
   mjModel* model_ = nullptr;
   mjData* data_ = nullptr;
   mjModel* nominal_ = nullptr;  // untouched copy; variants start from it at every reset
-  std::unique_ptr<OffscreenRenderer> renderer_;
+  std::map<std::pair<int, int>, std::unique_ptr<OffscreenRenderer>> renderers_;  // per image size
   int step_ = 0;
   std::uint64_t seed_ = 0;
   std::vector<std::mt19937_64> noise_rng_;  // per configured camera

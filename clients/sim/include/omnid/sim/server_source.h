@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "omnid/sim/action_source.h"
+#include "omnid/sim/env.h"
 #include "omnid/v1/policy.pb.h"
 #include "policy_client.h"
 
@@ -63,8 +64,13 @@ struct ServerPolicyFacts {
   std::vector<bool> camera_rgb;      ///< ... with their RGB
   std::vector<bool> camera_depth;    ///< ... and their depth
   std::vector<bool> camera_mask;     ///< ... and their semantic mask
+  std::vector<int> camera_width;     ///< ... the largest size an expert asks for (0: any)
   bool needs_masks = false;          ///< some camera's mask is read: render masks
 };
+
+/// What the policy asks of the simulator: masks when an expert reads them, and each camera at
+/// least the largest size an expert asks for (a dual-resolution expert's high resolution).
+void AskedFor(const ServerPolicyFacts& facts, EnvConfig* env);
 
 /// One simulator view as a request's CameraView: RGB and/or depth (raw, or PNG and 16-bit PNG
 /// millimetres when `png`), intrinsics and world-from-camera extrinsics.
