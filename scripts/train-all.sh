@@ -52,6 +52,8 @@ py="${OMNID_TRAIN_PYTHON:-/usr/bin/python3}"   # the interpreter that runs omnid
 # stages after it resume that run.
 # lift_mask and stack_mask: the RGB experts with semantic masks as input channels, warm-started
 # from lift_rgb and stack_rgb (their colour filters kept, the mask channels starting at zero).
+# lift_rgb_dit: lift_rgb's encoders on the diffusion transformer backbone, from scratch, 1500
+# steps on one thread (it shared the machine with the mask experts' training).
 # The optional last field is more omnid_train arguments for every stage; {models} is the folder
 # the experts are exported to.
 # name        task   modality    cameras      steps  [arguments]
@@ -64,8 +66,9 @@ experts=(
   "stack_rgb   stack rgb        front,wrist  2000,6000 --max-demos 200"
   "lift_bev    lift  bev        front,side,wrist  3000@1077,+1800,3300"
   "stack_bev   stack bev        front,side,wrist  3000"
-  "lift_mask   lift  rgb        front,wrist  1500   --init-from {models}/lift_rgb --mask-labels 1"
+  "lift_mask   lift  rgb        front,wrist  1000   --init-from {models}/lift_rgb --mask-labels 1"
   "stack_mask  stack rgb        front,wrist  3500   --init-from {models}/stack_rgb --mask-labels 2"
+  "lift_rgb_dit lift rgb        front,wrist  1500   --backbone transformer --threads 1"
 )
 
 demos_only=0

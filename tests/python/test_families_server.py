@@ -37,7 +37,18 @@ def experts(tmp_path_factory):
         for p in mask.parameters():
             p.add_(torch.randn_like(p) * 0.05)
     save_expert(mask.eval(), str(root / "rgb_mask"), {"note": "random test expert"})
+    dual = fixtures.small_expert("rgb", seed=5)
+    dual.cfg.rgb.hires_factor, dual.cfg.rgb.hires_widths = 2, [8, 8]
+    dual.cfg.rgb.crop_height = dual.cfg.rgb.crop_width = 80  # maps 20 (84 -> 80) and 40 (168 -> 160)
+    torch.manual_seed(5)
+    dual = fixtures.DiffusionPolicy(dual.cfg)
+    with torch.no_grad():
+        for p in dual.parameters():
+            p.add_(torch.randn_like(p) * 0.05)
+    save_expert(dual.eval(), str(root / "rgb_dual"), {"note": "random test expert"})
     pol = tmp_path_factory.mktemp("policies")
+    (pol / "dual.yaml").write_text("name: dual\nexperts: [rgb_dual, rgb]\nweights: {rgb_dual: 0.5, rgb: 0.5}\n"
+                                   "sampler: {kind: ddim, steps: 2}\n")
     (pol / "mask.yaml").write_text("name: mask\nexperts: [rgb_mask, rgb]\nweights: {rgb_mask: 0.5, rgb: 0.5}\n"
                                    "sampler: {kind: ddim, steps: 4}\n")
     (pol / "rgb.yaml").write_text("name: rgb\nexperts: [rgb]\nsampler: {kind: ddim, steps: 4}\n")
@@ -192,3 +203,34 @@ def test_a_mask_of_another_size_is_invalid_argument_naming_the_field(client):
         client.predict("mask", obs, seed=1)
     assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
     assert 'observations[1].views["wrist"].mask: expected 84x84 (the size of rgb), got 42x42' in e.value.details()
+
+
+def sim_rollout(server, tmp_path, policy, *args):
+    import json
+    import subprocess
+
+    from omnid_testing import require_binary
+    out = tmp_path / f"{policy}.json"
+    p = subprocess.run([str(require_binary("omnid-sim")), "rollout", "--task", "stack", "--episodes", "1",
+                        "--quiet", "--seed", "4", "--server", server.address, "--policy", policy,
+                        "--json", str(out), *args], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    r = json.loads(out.read_text())
+    assert r["errors"] == 0 and r["requests"] >= 1, r
+    return r
+
+
+def test_omnid_sim_renders_the_masks_a_policy_reads(server, tmp_path):
+    # No --masks: DescribePolicy says rgb_mask reads them, so omnid-sim renders and sends them
+    # and the expert keeps its weight in every chunk.
+    r = sim_rollout(server, tmp_path, "mask", "--sampler", "ddim:2")
+    assert r["mean_applied_weights"] == {"rgb_mask": 0.5, "rgb": 0.5}
+
+
+def test_omnid_sim_renders_a_dual_resolution_experts_camera_at_its_size(server, client, tmp_path):
+    d = client.describe("dual")
+    sizes = {(c["name"], c["width"]) for e in d["experts"] if e["name"] == "rgb_dual" for c in e["cameras"]}
+    assert sizes == {("front", 84), ("front", 168), ("wrist", 84), ("wrist", 168)}
+    assert {c["name"]: c["width"] for c in d["cameras"]} == {"front": 168, "wrist": 168}
+    r = sim_rollout(server, tmp_path, "dual")
+    assert r["mean_applied_weights"] == {"rgb_dual": 0.5, "rgb": 0.5}

@@ -26,6 +26,26 @@ TEST(Pictures, ComposedViewsPutCamerasSideBySideAndDepthBelow) {
   EXPECT_EQ(StackRows({both, rgb_only}).rows, 2 * 84 * 2 + 84);
 }
 
+TEST(Pictures, MasksAddARowAndALargerCameraIsShownAtTheCommonSize) {
+  EnvConfig c;
+  c.task = TaskKind::kStack;
+  c.masks = true;
+  c.camera_sizes["front"] = 168;
+  std::string error;
+  auto env = TabletopEnv::Create(c, &error);
+  ASSERT_NE(env, nullptr) << error;
+  env->Reset(1);
+  const ObservationFrame f = env->Observe(true);
+  const cv::Mat m = ComposeViews(f, 1, true);
+  EXPECT_EQ(m.rows, 3 * 168);  // rgb, depth, masks; every view at the first (front) view's size
+  EXPECT_EQ(m.cols, 3 * 168);
+  // The mask row tints the red cube red (BGR: red channel high) somewhere in the front view.
+  int red = 0;
+  for (int r = 2 * 168; r < 3 * 168; ++r)
+    for (int col = 0; col < 168; ++col) red += m.at<cv::Vec3b>(r, col) == cv::Vec3b(60, 60, 255);
+  EXPECT_GT(red, 20);
+}
+
 TEST(Pictures, VideoRecorderWritesAnMp4ThatOpenCvReadsBack) {
   const ObservationFrame f = RenderedFrame();
   const auto path = std::filesystem::temp_directory_path() / "omnid_sim_video_test.mp4";

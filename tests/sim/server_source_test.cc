@@ -16,6 +16,29 @@ TEST(ServerSource, ParsesWeightsAsNamesAndNumbers) {
   EXPECT_TRUE(w.empty());
 }
 
+TEST(ServerSource, ThePolicyAsksForMasksAndLargerCamerasOnly) {
+  ServerPolicyFacts facts;
+  facts.cameras = {"front", "wrist"};
+  facts.camera_mask = {true, false};
+  facts.camera_width = {168, 64};  // front: a dual-resolution expert's 2x; wrist: smaller
+  facts.needs_masks = true;
+  EnvConfig env;  // 84 x 84
+  AskedFor(facts, &env);
+  EXPECT_TRUE(env.masks);
+  EXPECT_EQ(env.CameraSize("front"), (std::pair<int, int>{168, 168}));
+  EXPECT_EQ(env.CameraSize("wrist"), (std::pair<int, int>{84, 84}));  // never smaller
+  EXPECT_EQ(env.CameraSize("side"), (std::pair<int, int>{84, 84}));
+  EXPECT_EQ(env.camera_sizes.size(), 1u);
+  ServerPolicyFacts plain;
+  plain.cameras = {"front"};
+  plain.camera_mask = {false};
+  plain.camera_width = {84};
+  EnvConfig e2;
+  AskedFor(plain, &e2);
+  EXPECT_FALSE(e2.masks);
+  EXPECT_TRUE(e2.camera_sizes.empty());
+}
+
 TEST(ServerSource, RefusesMalformedWeights) {
   std::map<std::string, double> w;
   std::string error;

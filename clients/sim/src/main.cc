@@ -802,8 +802,10 @@ int Render(const Args& a) {
     Args one = a;
     one.values.erase("variant");
     sim::EnvConfig config = EnvFromArgs(one);
+    const bool masks = config.masks;
     for (sim::Variant v : sim::AllVariants()) {
       config.variant = v;
+      config.masks = masks || v == sim::Variant::kMaskNoise;  // its picture is of the masks
       RenderOne(config, a, dir + "/" + std::string(sim::VariantName(v)) + ".png");
     }
     return 0;

@@ -34,31 +34,55 @@ cv::Mat DepthToBgr(const CameraView& v) {
   return bgr;
 }
 
+// The RGB with each mask label tinted (1 red, 2 blue, others green) and the rest darkened.
+cv::Mat MaskToBgr(const CameraView& v) {
+  cv::Mat out = RgbToBgr(v) * 0.35;
+  static const cv::Vec3b kTint[3] = {{60, 60, 255}, {255, 120, 40}, {60, 220, 60}};
+  for (int r = 0; r < out.rows; ++r)
+    for (int c = 0; c < out.cols; ++c) {
+      const int label = v.mask[static_cast<size_t>(r * out.cols + c)];
+      if (label > 0) out.at<cv::Vec3b>(r, c) = kTint[std::min(label, 3) - 1];
+    }
+  return out;
+}
+
 }  // namespace
 
 cv::Mat ComposeViews(const ObservationFrame& frame, int scale, bool with_depth,
                      const std::string& label) {
-  std::vector<cv::Mat> top, bottom;
+  std::vector<cv::Mat> top, bottom, masks;
+  if (frame.views.empty()) return cv::Mat();
+  // Every view at the first view's size times `scale` (a camera may be rendered larger).
+  const cv::Size size(frame.views[0].intrinsics.width * scale,
+                      frame.views[0].intrinsics.height * scale);
   for (const CameraView& v : frame.views) {
-    cv::Mat rgb, depth;
-    cv::resize(RgbToBgr(v), rgb, cv::Size(), scale, scale, cv::INTER_NEAREST);
+    cv::Mat rgb, depth, mask;
+    cv::resize(RgbToBgr(v), rgb, size, 0, 0, cv::INTER_NEAREST);
     const double font = 0.2 * std::max(1, scale);
     const std::string text = label.empty() ? v.name : label + " " + v.name;
     cv::putText(rgb, text, {3, 6 + static_cast<int>(8 * std::max(1, scale) * font)},
                 cv::FONT_HERSHEY_SIMPLEX, font * 0.9, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
     top.push_back(rgb);
     if (with_depth) {
-      cv::resize(DepthToBgr(v), depth, cv::Size(), scale, scale, cv::INTER_NEAREST);
+      cv::resize(DepthToBgr(v), depth, size, 0, 0, cv::INTER_NEAREST);
       bottom.push_back(depth);
+      if (!v.mask.empty()) {
+        cv::resize(MaskToBgr(v), mask, size, 0, 0, cv::INTER_NEAREST);
+        masks.push_back(mask);
+      }
     }
   }
-  if (top.empty()) return cv::Mat();
   cv::Mat a, b;
   cv::hconcat(top, a);
   if (!with_depth) return a;
   cv::hconcat(bottom, b);
   cv::Mat out;
   cv::vconcat(a, b, out);
+  if (masks.size() == top.size()) {  // a third row: the semantic masks over the images
+    cv::Mat m;
+    cv::hconcat(masks, m);
+    cv::vconcat(out, m, out);
+  }
   return out;
 }
 

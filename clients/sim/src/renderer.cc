@@ -91,6 +91,13 @@ std::array<double, 16> WorldFromCamera(const mjModel* model, const mjData* data,
 
 void OffscreenRenderer::RenderPass(const mjModel* model, mjData* data, int camera_id,
                                    bool segment) {
+  // OSMesa (llvmpipe) crashed inside mjr_render with four environments rendering at once (a
+  // SIGSEGV in libOSMesa, about once per 50-episode stack cell with masks on 2 cores), so its
+  // renders take turns; llvmpipe spreads each render over its own threads anyway. EGL renders
+  // on the GPU in parallel.
+  static std::mutex osmesa;
+  std::unique_lock<std::mutex> turn(osmesa, std::defer_lock);
+  if (ActiveGlBackend() == GlBackend::kOsMesa) turn.lock();
   Gl& gl = *gl_;
   gl.context_gl->MakeCurrent();
   mjvCamera cam;

@@ -13,7 +13,8 @@ namespace omnid::sim {
 
 /// One BGR image: each camera's RGB in a row, and its depth (turbo colour map over 0.2-1.3 m,
 /// missing readings black) below when with_depth. Each pixel is scaled by `scale` (nearest).
-/// Labels name the cameras when `label` is not empty (it is written first).
+/// Labels name the cameras when `label` is not empty (it is written first). With masks rendered
+/// (EnvConfig::masks) and with_depth, a third row shows each view's mask over its image.
 cv::Mat ComposeViews(const ObservationFrame& frame, int scale, bool with_depth,
                      const std::string& label = "");
 
