@@ -10,25 +10,41 @@
 #   scripts/eval-mask.sh stack                 # -> docs/results/stack_mask/seed20000
 #   OMNID_COLUMNS=lift_mask OMNID_VARIANTS="nominal distractors" scripts/eval-mask.sh lift
 #   OMNID_WEIGHTS="0.5 0.75" OMNID_PARTNER=stack_pc scripts/eval-mask.sh sweep stack   # w_mask cells
+#   scripts/eval-mask.sh control lift runs/train/lift_rgb_ft   # another expert folder alone, as a
+#                                  # column named after the folder (OMNID_VARIANTS, default nominal
+#                                  # distractors): the no-mask control of docs/results.md
 #
 # Then: python3 -m omnid_train.results_table docs/results/stack docs/results/stack_mask/seed20000
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 mode="${1:-}"
-[ "$mode" = sweep ] && task="${2:-}" || task="$mode"
-case "$task" in lift|stack) ;; *) echo "usage: scripts/eval-mask.sh lift|stack | sweep lift|stack" >&2; exit 2 ;; esac
+case "$mode" in sweep|control) task="${2:-}" ;; *) task="$mode" ;; esac
+case "$task" in lift|stack) ;; *) echo "usage: scripts/eval-mask.sh lift|stack | sweep lift|stack | control lift|stack DIR" >&2; exit 2 ;; esac
 export OMNID_SEED="${OMNID_SEED:-20000}"
 out="${OMNID_OUT:-docs/results/${task}_mask/seed$OMNID_SEED}"
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
 source scripts/lib/cells.sh
 omnid_link_shipped "$root" "$tmp"
+if [ "$mode" = control ]; then
+  extra="$(cd "${3:?control needs an expert folder}" && pwd)"
+  name="$(basename "$extra")"
+  ln -sfn "$extra" "$tmp/models/$name"
+  printf 'name: control\nexperts: [%s]\nsampler: {kind: ddim, steps: %s}\n' "$name" \
+    "$([ "$task" = lift ] && echo 50 || echo 10)" > "$tmp/policies/control.yaml"
+fi
 omnid_cells_server "$root" "$tmp"
 # Stack episodes run up to 300 steps: four in flight keep both cores busy between requests.
 [ "$task" = stack ] && export OMNID_PARALLEL="${OMNID_PARALLEL:-4}"
 
 variants=${OMNID_VARIANTS:-nominal background lighting camera_shift distractors object_color depth_noise mask_noise}
+if [ "$mode" = control ]; then
+  for v in ${OMNID_VARIANTS:-nominal distractors}; do
+    omnid_cell "$out/$v/$name.json" "$task" "$v" control
+  done
+  exit 0
+fi
 if [ "$mode" = sweep ]; then
   partner="${OMNID_PARTNER:-${task}_pc}"
   for v in ${OMNID_VARIANTS:-nominal}; do
