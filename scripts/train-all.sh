@@ -52,8 +52,10 @@ py="${OMNID_TRAIN_PYTHON:-/usr/bin/python3}"   # the interpreter that runs omnid
 # stages after it resume that run.
 # lift_mask and stack_mask: the RGB experts with semantic masks as input channels, warm-started
 # from lift_rgb and stack_rgb (their colour filters kept, the mask channels starting at zero).
-# lift_rgb_dit: lift_rgb's encoders on the diffusion transformer backbone, from scratch, 1500
-# steps on one thread (it shared the machine with the mask experts' training).
+# lift_rgb_dit: lift_rgb's encoders on the diffusion transformer backbone, from scratch, a 1500-step
+# schedule on one thread (it shared the machine with the mask experts' training). The shipped
+# expert is the export at step 1000, where the session's time ran out (resume with --time-limit-min
+# 0.01 exports a checkpoint); this row trains the whole schedule.
 # The optional last field is more omnid_train arguments for every stage; {models} is the folder
 # the experts are exported to.
 # name        task   modality    cameras      steps  [arguments]
