@@ -47,7 +47,7 @@ def test_render_writes_a_png_per_variant(tmp_path):
     names = sorted(p.name for p in tmp_path.glob("*.png"))
     assert names == sorted(f"{v}.png" for v in ("nominal", "background", "lighting", "camera_shift",
                                                  "distractors", "object_color", "depth_noise",
-                                                 "dead_depth", "dead_rgb"))
+                                                 "dead_depth", "dead_rgb", "mask_noise"))
 
 
 @pytest.mark.parametrize("args, message", [
