@@ -29,23 +29,20 @@ def experts(tmp_path_factory):
         model = fixtures.small_expert(modality, seed=3)
         model.cfg.family.family = family
         save_expert(model, str(root / name), {"note": "random test expert"})
-    mask = fixtures.small_expert("rgb", seed=4)
-    mask.cfg.rgb.mask_labels = 2
-    torch.manual_seed(4)
-    mask = fixtures.DiffusionPolicy(mask.cfg)
-    with torch.no_grad():
-        for p in mask.parameters():
-            p.add_(torch.randn_like(p) * 0.05)
-    save_expert(mask.eval(), str(root / "rgb_mask"), {"note": "random test expert"})
-    dual = fixtures.small_expert("rgb", seed=5)
-    dual.cfg.rgb.hires_factor, dual.cfg.rgb.hires_widths = 2, [8, 8]
-    dual.cfg.rgb.crop_height = dual.cfg.rgb.crop_width = 80  # maps 20 (84 -> 80) and 40 (168 -> 160)
-    torch.manual_seed(5)
-    dual = fixtures.DiffusionPolicy(dual.cfg)
-    with torch.no_grad():
-        for p in dual.parameters():
-            p.add_(torch.randn_like(p) * 0.05)
-    save_expert(dual.eval(), str(root / "rgb_dual"), {"note": "random test expert"})
+    def random_rgb(name, seed, **rgb):  # a small rgb expert with these rgb settings, random weights
+        cfg = fixtures.small_expert("rgb", seed=seed).cfg
+        for k, v in rgb.items():
+            setattr(cfg.rgb, k, v)
+        torch.manual_seed(seed)
+        model = fixtures.DiffusionPolicy(cfg)
+        with torch.no_grad():
+            for p in model.parameters():
+                p.add_(torch.randn_like(p) * 0.05)
+        save_expert(model.eval(), str(root / name), {"note": "random test expert"})
+
+    random_rgb("rgb_mask", 4, mask_labels=2)
+    # maps 20 (84 -> 80 crop) and 40 (168 -> 160)
+    random_rgb("rgb_dual", 5, hires_factor=2, hires_widths=[8, 8], crop_height=80, crop_width=80)
     pol = tmp_path_factory.mktemp("policies")
     (pol / "dual.yaml").write_text("name: dual\nexperts: [rgb_dual, rgb]\nweights: {rgb_dual: 0.5, rgb: 0.5}\n"
                                    "sampler: {kind: ddim, steps: 2}\n")
