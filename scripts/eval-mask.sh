@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # The mask rows of docs/results.md ("Mask experts"): the semantic-mask expert of a task
-# (config/models/<task>_mask) alone, composed with fixed weights (config/policies/<task>_mask.yaml)
-# and gated (config/policies/<task>_mask_gated.yaml, where it exists), 50 episodes a cell on seeds
+# (config/models/M, M = OMNID_MASK_EXPERT, default <task>_mask) alone, composed with fixed weights
+# (config/policies/M.yaml) and gated (config/policies/M_gated.yaml, where it exists), 50 episodes a cell on seeds
 # S..S+49 (OMNID_SEED, default 20000: the seeds of the lift and stack tables, so the rows pair
 # with their columns), on the seven variants and mask_noise, against a server started here on the
 # shipped experts. omnid-sim renders the masks because the policy's DescribePolicy asks for them.
 # Cells already in the output folder are kept (delete one to rerun it).
 #
 #   scripts/eval-mask.sh stack                 # -> docs/results/stack_mask/seed20000
+#   OMNID_MASK_EXPERT=stack_mask_pad scripts/eval-mask.sh stack   # -> docs/results/stack_mask_pad/seed20000
 #   OMNID_COLUMNS=lift_mask OMNID_VARIANTS="nominal distractors" scripts/eval-mask.sh lift
 #   OMNID_WEIGHTS="0.5 0.75" OMNID_PARTNER=stack_pc scripts/eval-mask.sh sweep stack   # w_mask cells
 #   scripts/eval-mask.sh control lift runs/train/lift_rgb_ft   # another expert folder alone, as a
@@ -22,7 +23,8 @@ mode="${1:-}"
 case "$mode" in sweep|control) task="${2:-}" ;; *) task="$mode" ;; esac
 case "$task" in lift|stack) ;; *) echo "usage: scripts/eval-mask.sh lift|stack | sweep lift|stack | control lift|stack DIR" >&2; exit 2 ;; esac
 export OMNID_SEED="${OMNID_SEED:-20000}"
-out="${OMNID_OUT:-docs/results/${task}_mask/seed$OMNID_SEED}"
+mask="${OMNID_MASK_EXPERT:-${task}_mask}"
+out="${OMNID_OUT:-docs/results/$mask/seed$OMNID_SEED}"
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
 source scripts/lib/cells.sh
@@ -50,21 +52,21 @@ if [ "$mode" = sweep ]; then
   for v in ${OMNID_VARIANTS:-nominal}; do
     for w in ${OMNID_WEIGHTS:-0.5 0.75 0.9}; do
       r=$(/usr/bin/python3 -c "import sys; print(round(1 - float(sys.argv[1]), 6))" "$w")
-      omnid_cell "$out/$v/composed_mask_w$w.json" "$task" "$v" "${task}_mask" \
-        --weights "${task}_mask=$w,$partner=$r"
+      omnid_cell "$out/$v/composed_mask_w$w.json" "$task" "$v" "$mask" \
+        --weights "$mask=$w,$partner=$r"
     done
   done
   exit 0
 fi
-columns="${task}_mask composed_mask"
-[ -f "config/policies/${task}_mask_gated.yaml" ] && columns="$columns gated_mask"
+columns="$mask composed_mask"
+[ -f "config/policies/${mask}_gated.yaml" ] && columns="$columns gated_mask"
 for v in $variants; do
   for c in ${OMNID_COLUMNS:-$columns}; do
     case "$c" in
-      "${task}_mask") omnid_cell "$out/$v/$c.json" "$task" "$v" "${task}_mask" --weights "$c=1" ;;
-      composed_mask) omnid_cell "$out/$v/$c.json" "$task" "$v" "${task}_mask" ;;
-      gated_mask) omnid_cell "$out/$v/$c.json" "$task" "$v" "${task}_mask_gated" ;;
-      *) echo "OMNID_COLUMNS: unknown column $c (${task}_mask, composed_mask, gated_mask)" >&2; exit 2 ;;
+      "$mask") omnid_cell "$out/$v/$c.json" "$task" "$v" "$mask" --weights "$c=1" ;;
+      composed_mask) omnid_cell "$out/$v/$c.json" "$task" "$v" "$mask" ;;
+      gated_mask) omnid_cell "$out/$v/$c.json" "$task" "$v" "${mask}_gated" ;;
+      *) echo "OMNID_COLUMNS: unknown column $c ($mask, composed_mask, gated_mask)" >&2; exit 2 ;;
     esac
   done
 done

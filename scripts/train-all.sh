@@ -56,6 +56,10 @@ py="${OMNID_TRAIN_PYTHON:-/usr/bin/python3}"   # the interpreter that runs omnid
 # schedule on one thread (it shared the machine with the mask experts' training). The shipped
 # expert is the export at step 1000, where the session's time ran out (resume with --time-limit-min
 # 0.01 exports a checkpoint); this row trains the whole schedule.
+# stack_mask_pad: stack_mask trained on, with windows to each episode's last frame (--pad-after
+# 15 = horizon - 1). A stack demo ends on the step that releases the cube, so with the default
+# pad the 7 frames before the release were never an observation; stack_mask held the cube on the
+# block and never let go (docs/results.md).
 # The optional last field is more omnid_train arguments for every stage; {models} is the folder
 # the experts are exported to.
 # name        task   modality    cameras      steps  [arguments]
@@ -71,6 +75,7 @@ experts=(
   "lift_mask   lift  rgb        front,wrist  1000   --init-from {models}/lift_rgb --mask-labels 1"
   "stack_mask  stack rgb        front,wrist  3500   --init-from {models}/stack_rgb --mask-labels 2"
   "lift_rgb_dit lift rgb        front,wrist  1500   --backbone transformer --threads 1"
+  "stack_mask_pad stack rgb      front,wrist  2000   --init-from {models}/stack_mask --pad-after 15"
 )
 
 demos_only=0

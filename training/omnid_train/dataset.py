@@ -68,10 +68,20 @@ class SequenceDataset:
     Windows follow Diffusion Policy's SequenceSampler: per episode of length L, starts run from
     -pad_before to L - horizon + pad_after (pad_before = n_obs_steps - 1, pad_after =
     n_action_steps - 1); frames outside the episode repeat its first or last frame.
+
+    `pad_after` overrides that. With Diffusion Policy's n_action_steps - 1, the last horizon -
+    n_action_steps frames of an episode are never an observation: harmless where a demo goes on
+    past its goal, fatal where the goal is the last action (omnid-sim's demos end on the step that
+    succeeds: stack's release). horizon - 1 makes every frame an observation, the last ones followed
+    by the final action repeated (docs/training.md).
     """
 
-    def __init__(self, path: str, cfg: ExpertConfig, max_demos: Optional[int] = None):
+    def __init__(self, path: str, cfg: ExpertConfig, max_demos: Optional[int] = None,
+                 pad_after: Optional[int] = None):
         self.cfg = cfg
+        if pad_after is not None and not 0 <= pad_after < cfg.horizon:
+            raise ValueError(f"pad_after: {pad_after} is not in [0, horizon {cfg.horizon})")
+        self.pad_after = cfg.n_action_steps - 1 if pad_after is None else pad_after
         arrays: Dict[str, list] = {"actions": [], "proprio": []}
         for k in cfg.lowdim.extra_keys:
             arrays[k] = []
@@ -154,7 +164,7 @@ class SequenceDataset:
 
     def _windows(self, lengths: List[int]) -> np.ndarray:
         c = self.cfg
-        pad_before, pad_after = c.n_obs_steps - 1, c.n_action_steps - 1
+        pad_before, pad_after = c.n_obs_steps - 1, self.pad_after
         rows = []
         start = 0
         ar = np.arange(c.horizon)

@@ -11,6 +11,14 @@ cover the approach within one chunk, so the demonstrated chunk ends on the objec
 cube, stack's red cube) and the probe prints that too, as the reference. An expert whose chunk
 lands centimetres away from the object cannot find it from what it sees, whatever its denoising
 loss, and will fail closed loop (docs/results.md uses this to explain the stack table).
+
+    python3 -m omnid_train.probe --release --expert DIR --data demos.hdf5 [--demos 40]
+
+asks the other question a stack expert must answer: does it let go? omnid-sim's demos end on the
+step that succeeds, for stack the one that opens the gripper over the block. For each demo and each
+k = 1 .. horizon frames before that last frame, the expert samples a chunk from the window acting at
+frame L-1-k, and the probe counts the chunks whose executed part (n_action_steps actions) opens the
+gripper (action < 0), beside the demonstrated chunks (which open there iff k < n_action_steps).
 """
 import argparse
 import json
@@ -72,6 +80,36 @@ def probe(expert_dir: str, data: str, demos: int = 40, objects: Optional[list] =
             "demonstrated_chunk": summarize(demonstrated, pos, radius)}
 
 
+def release(expert_dir: str, data: str, demos: int = 40, seed: int = 0) -> dict:
+    """Per k frames before each demo's last frame: how many sampled and demonstrated chunks open
+    the gripper within the executed n_action_steps (docs/training.md, "Does the expert let go?")."""
+    model = load_expert(expert_dir).eval()
+    c = model.cfg
+    ds = SequenceDataset(data, c, max_demos=demos, pad_after=c.horizon - 1)
+    ends = np.cumsum(ds.episode_lengths) - 1
+    acting = ds.windows[:, c.n_obs_steps - 1]
+    ks = list(range(1, c.horizon + 1))
+    ids, rows = [], []
+    for e, end in enumerate(ends):
+        start = end + 1 - ds.episode_lengths[e]
+        for k in ks:
+            if end - k < start:
+                continue
+            ids.append(int(np.flatnonzero(acting == end - k)[0]))
+            rows.append(k)
+    obs, actions = ds.batch(np.array(ids, dtype=np.int64), np.random.default_rng(seed))
+    with torch.no_grad():
+        pred = model.sample(obs, torch.Generator().manual_seed(seed)).numpy()
+    lo, hi = c.n_obs_steps - 1, c.n_obs_steps - 1 + c.n_action_steps
+    sampled = np.any(pred[:, lo:hi, -1] < 0, axis=1)
+    shown = np.any(actions.numpy()[:, lo:hi, -1] < 0, axis=1)
+    rows = np.array(rows)
+    per_k = {int(k): {"chunks": int(np.sum(rows == k)), "expert_opens": int(np.sum(sampled[rows == k])),
+                      "demonstrated_opens": int(np.sum(shown[rows == k]))} for k in ks}
+    return {"expert": expert_dir, "data": data, "demos": len(ends), "n_action_steps": c.n_action_steps,
+            "frames_before_end": per_k}
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(prog="python3 -m omnid_train.probe", description=__doc__.split("\n")[0])
     ap.add_argument("--expert", required=True, help="an exported expert (expert.yaml + weights)")
@@ -82,10 +120,21 @@ def main(argv=None) -> dict:
     ap.add_argument("--radius-cm", type=float, default=2.0, help="'within' counts ends closer than this")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--release", action="store_true",
+                    help="instead: does the chunk open the gripper in the frames before each demo's end")
     a = ap.parse_args(argv)
     if a.demos < 1:
         raise SystemExit("--demos must be >= 1")
     torch.set_num_threads(max(1, a.threads))
+    if a.release:
+        r = release(a.expert, a.data, a.demos, a.seed)
+        for k, s in r["frames_before_end"].items():
+            print(f"{k:2d} frames before the end: expert opens in {s['expert_opens']:3d}/{s['chunks']}, "
+                  f"demonstrated {s['demonstrated_opens']:3d}/{s['chunks']}")
+        if a.json:
+            with open(a.json, "w") as f:
+                json.dump(r, f, indent=2)
+        return r
     r = probe(a.expert, a.data, a.demos, a.objects.split(",") if a.objects else None, a.seed, a.radius_cm / 100)
     for label in ("expert_chunk", "demonstrated_chunk"):
         for k, s in r[label].items():

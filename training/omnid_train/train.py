@@ -84,6 +84,10 @@ def parse_args(argv=None):
                          "fused FPN-style (demos rendered at K x, e.g. omnid-sim demos --camera-size front=168)")
     ap.add_argument("--no-proprio", action="store_true", help="vision only (rgb/depth/pointcloud)")
     ap.add_argument("--max-demos", type=int, default=None)
+    ap.add_argument("--pad-after", type=int, default=None,
+                    help="training windows run this many frames past each episode's end (default "
+                         "n_action_steps - 1, Diffusion Policy's; horizon - 1 makes every frame an "
+                         "observation, which a task whose last action is its goal needs: stack's release)")
     ap.add_argument("--log-every", type=int, default=10)
     ap.add_argument("--ckpt-every", type=int, default=500)
     ap.add_argument("--eval-samples", type=int, default=32, help="windows sampled for eval.json (0: none)")
@@ -270,7 +274,7 @@ def main(argv=None) -> dict:
         total_steps = a.steps if a.steps is not None else saved["total_steps"]
         batch_size, seed = saved["batch_size"], saved["seed"]
         lr, wd, warmup, ema_power = saved["lr"], saved["weight_decay"], saved["warmup"], saved["ema_power"]
-        for k in ("init_from", "distill_from", "freeze_encoder", "bins", "target_ema", "cm_loss"):
+        for k in ("init_from", "distill_from", "freeze_encoder", "bins", "target_ema", "cm_loss", "pad_after"):
             if k in saved:
                 setattr(a, k, saved[k])
         a.objective = cfg.family.family
@@ -306,7 +310,7 @@ def main(argv=None) -> dict:
     np.random.seed(seed)
     torch.manual_seed(seed)
     t0 = time.time()
-    ds = SequenceDataset(a.data, cfg, max_demos=a.max_demos)
+    ds = SequenceDataset(a.data, cfg, max_demos=a.max_demos, pad_after=a.pad_after)
     if cfg.normalization is None:
         cfg.normalization = ds.normalization()
         cfg.action_dim = ds.data["actions"].shape[1]
@@ -347,7 +351,7 @@ def main(argv=None) -> dict:
                 "weight_decay": wd, "warmup": warmup, "ema_power": ema_power,
                 "init_from": a.init_from, "distill_from": a.distill_from,
                 "freeze_encoder": a.freeze_encoder, "bins": a.bins, "target_ema": a.target_ema,
-                "cm_loss": a.cm_loss}
+                "cm_loss": a.cm_loss, "pad_after": a.pad_after}
     n_params = sum(p.numel() for p in model.parameters())
     new_log = not os.path.exists(log_path)
     log_f = open(log_path, "a", newline="")
@@ -417,7 +421,7 @@ def main(argv=None) -> dict:
     training = {"objective": cfg.family.family, "init_from": _base(a.init_from),
                 "distill_from": _base(a.distill_from), "freeze_encoder": bool(a.freeze_encoder), "steps": step, "total_steps": total_steps, "batch_size": batch_size, "seed": seed, "lr": lr, "warmup_steps": warmup,
                 "ema_power": ema_power, "dataset": os.path.basename(a.data), "episodes": len(ds.episode_lengths),
-                "windows": len(ds), "parameters": n_params}
+                "windows": len(ds), "pad_after": ds.pad_after, "parameters": n_params}
     save_expert(ema_model, a.out, training)
     summary = {"steps": step, "total_steps": total_steps, "parameters": n_params, "load_s": round(load_s, 2),
                "train_s_this_run": round(train_s, 2)}
