@@ -75,7 +75,7 @@ experts=(
   "lift_mask   lift  rgb        front,wrist  1000   --init-from {models}/lift_rgb --mask-labels 1"
   "stack_mask  stack rgb        front,wrist  3500   --init-from {models}/stack_rgb --mask-labels 2"
   "lift_rgb_dit lift rgb        front,wrist  1500   --backbone transformer --threads 1"
-  "stack_mask_pad stack rgb      front,wrist  2000   --init-from {models}/stack_mask --pad-after 15"
+  "stack_mask_pad stack rgb      front,wrist  2000,4000 --init-from {models}/stack_mask --pad-after 15"
 )
 
 demos_only=0

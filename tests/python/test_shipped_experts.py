@@ -74,14 +74,16 @@ def test_a_few_closed_loop_episodes_of_the_composed_and_a_single_expert(server, 
     rollout(server, tmp_path, "lift", "lift", "--weights", "%s=1" % names[0])
 
 
-@pytest.mark.parametrize("task, policy, gate", [("lift", "lift_gated", "lift_gate"),
-                                                 ("stack", "stack_gated", "stack_gate"),
-                                                 ("lift", "lift_bev_gated", "lift_bev_gate")])
-def test_the_gated_policy_runs_its_learned_gate_in_closed_loop(server, tmp_path, task, policy, gate):
+@pytest.mark.parametrize("task, policy, gate, health", [
+    ("lift", "lift_gated", "lift_gate", "lift_health"),
+    ("stack", "stack_gated", "stack_gate", "stack_health"),
+    ("lift", "lift_bev_gated", "lift_bev_gate", "lift_health"),
+    ("stack", "stack_mask_pad_gated", "stack_mask_pad_gate", "stack_mask_pad_health")])
+def test_the_gated_policy_runs_its_learned_gate_in_closed_loop(server, tmp_path, task, policy, gate, health):
     if not (CONFIG / "policies" / ("%s.yaml" % policy)).exists():
         pytest.skip("no %s policy shipped (scripts/train-gates.sh makes its gate)" % policy)
     d = server.client().describe(policy)
-    gates = [gate, "%s_health" % task]  # the learned gate, then the sensor-health gate
+    gates = [gate, health]  # the learned gate, then the sensor-health gate
     assert d["gate"] == ",".join(gates)
     calls = lambda g: server.metric("omnid_expert_calls_total", policy=policy, expert=g, call="gate")  # noqa: E731
     before = [calls(g) for g in gates]
