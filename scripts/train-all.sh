@@ -59,7 +59,8 @@ py="${OMNID_TRAIN_PYTHON:-/usr/bin/python3}"   # the interpreter that runs omnid
 # stack_mask_pad: stack_mask trained on, with windows to each episode's last frame (--pad-after
 # 15 = horizon - 1). A stack demo ends on the step that releases the cube, so with the default
 # pad the 7 frames before the release were never an observation; stack_mask held the cube on the
-# block and never let go (docs/results.md).
+# block and never let go (docs/results.md). A 2000-step schedule (27/50 stacked on nominal), then
+# a warm restart on a 4000-step one (36/50).
 # The optional last field is more omnid_train arguments for every stage; {models} is the folder
 # the experts are exported to.
 # name        task   modality    cameras      steps  [arguments]

@@ -56,6 +56,6 @@ normalization:
     min: [-0.10315101593732834, -0.10479416698217392, 0.009954960085451603, 0.04128223657608032]
     max: [0.10526790469884872, 0.10253873467445374, 0.23981468379497528, 0.07999999821186066]
   extra: {}
-training: {objective: ddpm, init_from: stack_mask, distill_from: null, freeze_encoder: false, steps: 2000,
-  total_steps: 2000, batch_size: 64, seed: 0, lr: 0.0001, warmup_steps: 200, ema_power: 0.75, dataset: stack.hdf5,
+training: {objective: ddpm, init_from: stack_mask, distill_from: null, freeze_encoder: false, steps: 4000,
+  total_steps: 4000, batch_size: 64, seed: 0, lr: 0.0001, warmup_steps: 200, ema_power: 0.75, dataset: stack.hdf5,
   episodes: 300, windows: 17660, pad_after: 15, parameters: 1969220}
