@@ -70,7 +70,8 @@ class SequenceDataset:
     n_action_steps - 1); frames outside the episode repeat its first or last frame.
 
     `pad_after` overrides that. With Diffusion Policy's n_action_steps - 1, the last horizon -
-    n_action_steps frames of an episode are never an observation: harmless where a demo goes on
+    n_action_steps - n_obs_steps + 1 frames of an episode (7 at 16 / 8 / 2) are never the frame a
+    window acts from: harmless where a demo goes on
     past its goal, fatal where the goal is the last action (omnid-sim's demos end on the step that
     succeeds: stack's release). horizon - 1 makes every frame an observation, the last ones followed
     by the final action repeated (docs/training.md).

@@ -131,20 +131,17 @@ def main(argv=None) -> dict:
         for k, s in r["frames_before_end"].items():
             print(f"{k:2d} frames before the end: expert opens in {s['expert_opens']:3d}/{s['chunks']}, "
                   f"demonstrated {s['demonstrated_opens']:3d}/{s['chunks']}")
-        if a.json:
-            with open(a.json, "w") as f:
-                json.dump(r, f, indent=2)
-        return r
-    r = probe(a.expert, a.data, a.demos, a.objects.split(",") if a.objects else None, a.seed, a.radius_cm / 100)
-    for label in ("expert_chunk", "demonstrated_chunk"):
-        for k, s in r[label].items():
-            print(f"{label:19s} -> {k:14s} median {s['median_cm']:5.1f} cm, within {a.radius_cm:g} cm "
-                  f"{s['within']}/{r['demos']}, nearest {s['nearest']}/{r['demos']}")
+    else:
+        r = probe(a.expert, a.data, a.demos, a.objects.split(",") if a.objects else None, a.seed,
+                  a.radius_cm / 100)
+        for label in ("expert_chunk", "demonstrated_chunk"):
+            for k, s in r[label].items():
+                print(f"{label:19s} -> {k:14s} median {s['median_cm']:5.1f} cm, within {a.radius_cm:g} cm "
+                      f"{s['within']}/{r['demos']}, nearest {s['nearest']}/{r['demos']}")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(r, f, indent=2)
     return r
-
 
 if __name__ == "__main__":
     main()
