@@ -13,6 +13,18 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// Non-throwing file checks: a name the OS refuses (too long, bad bytes) is
+// "does not exist" for the caller's ConfigError, never a filesystem_error.
+bool Exists(const std::string& path) {
+  std::error_code ec;
+  return fs::exists(path, ec) && !ec;
+}
+
+bool IsDirectory(const std::string& path) {
+  std::error_code ec;
+  return fs::is_directory(path, ec) && !ec;
+}
+
 std::string PluginOf(const std::string& yaml_file, const std::string& what) {
   YamlReader r(yaml_file);
   return r.String(r.root()["plugin"], "plugin");
@@ -40,7 +52,7 @@ std::vector<ExpertRef> ParseExperts(const YamlReader& r, const std::string& mode
     fs::path dir = fs::path(model);
     if (dir.is_relative()) dir = fs::path(model_repository) / dir;
     e.config_path = (dir / "expert.yaml").lexically_normal().string();
-    if (!fs::exists(e.config_path))
+    if (!Exists(e.config_path))
       throw ConfigError(r.file() + ": key '" + key + "': " + e.config_path + " does not exist");
     e.plugin = PluginOf(e.config_path, "expert");
     out.push_back(std::move(e));
@@ -80,7 +92,7 @@ std::vector<GateRef> ParseGates(const YamlReader& r, const std::string& model_re
     fs::path dir(g.name);
     if (dir.is_relative()) dir = fs::path(model_repository) / dir;
     g.config_path = (dir / "gate.yaml").lexically_normal().string();
-    if (!fs::exists(g.config_path))
+    if (!Exists(g.config_path))
       throw ConfigError(r.file() + ": key '" + key + "': " + g.config_path + " does not exist");
     g.plugin = PluginOf(g.config_path, "gate");
     out.push_back(g);
@@ -139,7 +151,8 @@ void ParsePolicy(const std::string& path, const std::string& model_repository, P
 
 std::vector<std::string> YamlFilesIn(const std::string& dir) {
   std::vector<std::string> out;
-  for (const auto& entry : fs::directory_iterator(dir)) {
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(dir, ec)) {
     const auto ext = entry.path().extension();
     if (entry.is_regular_file() && (ext == ".yaml" || ext == ".yml"))
       out.push_back(entry.path().string());
@@ -158,6 +171,8 @@ Status LoadPolicyConfig(const std::string& path, const std::string& model_reposi
     return InvalidArgument(e.message);
   } catch (const YAML::Exception& e) {  // what the typed readers did not foresee
     return InvalidArgument(path + ": malformed: " + e.what());
+  } catch (const fs::filesystem_error& e) {  // a path the OS refused outright
+    return InvalidArgument(path + ": " + e.what());
   }
   return Status::Ok();
 }
@@ -227,7 +242,7 @@ void ParseTls(const YamlReader& r, const YAML::Node& t, TlsConfig* c) {
   if (c->require_client_cert && c->client_ca.empty())
     r.Fail("tls.client_ca", "a CA file (require_client_cert)", t);
   for (const auto* f : {&c->cert, &c->key, &c->client_ca})
-    if (!f->empty() && !fs::exists(*f))
+    if (!f->empty() && !Exists(*f))
       throw ConfigError(r.file() + ": key 'tls': " + *f + " does not exist");
 }
 
@@ -236,7 +251,7 @@ void ParseAuth(const YamlReader& r, const YAML::Node& a, AuthConfig* c) {
   r.OnlyKeys(a, "auth", {"tokens", "open_health"});
   if (a["tokens"]) c->tokens = r.Path(a["tokens"], "auth.tokens");
   if (a["open_health"]) c->open_health = r.Bool(a["open_health"], "auth.open_health");
-  if (!c->tokens.empty() && !fs::exists(c->tokens))
+  if (!c->tokens.empty() && !Exists(c->tokens))
     throw ConfigError(r.file() + ": key 'auth.tokens': " + c->tokens + " does not exist");
 }
 
@@ -259,9 +274,9 @@ std::vector<std::string> FilesOf(const YamlReader& r, const YAML::Node& n, const
   std::vector<std::string> out;
   for (const auto& p : r.Strings(n, key)) {
     const std::string full = r.Resolve(p);
-    if (fs::is_directory(full)) {
+    if (IsDirectory(full)) {
       for (const auto& f : YamlFilesIn(full)) out.push_back(f);
-    } else if (fs::exists(full) || !must_exist) {
+    } else if (Exists(full) || !must_exist) {
       out.push_back(full);
     } else {
       throw ConfigError(r.file() + ": key '" + key + "': " + full + " does not exist");
@@ -287,7 +302,7 @@ void ParseServer(const std::string& path, ServerConfig* c) {
       c->plugin_dirs.push_back(r.Resolve(d));
   c->model_repository = y["model_repository"] ? r.Path(y["model_repository"], "model_repository")
                                               : r.Resolve("models");
-  if (!fs::is_directory(c->model_repository))
+  if (!IsDirectory(c->model_repository))
     throw ConfigError(path + ": key 'model_repository': " + c->model_repository +
                       " is not a folder");
   if (y["outcomes_db"] && y["outcomes"])
@@ -323,6 +338,8 @@ Status LoadServerConfig(const std::string& path, ServerConfig* out) {
     return InvalidArgument(e.message);
   } catch (const YAML::Exception& e) {  // what the typed readers did not foresee
     return InvalidArgument(path + ": malformed: " + e.what());
+  } catch (const fs::filesystem_error& e) {  // a path the OS refused outright
+    return InvalidArgument(path + ": " + e.what());
   }
   return Status::Ok();
 }

@@ -179,7 +179,8 @@ Status OpenPostgres(const OutcomesConfig& config, std::unique_ptr<OutcomeStore>*
     const std::string path =
         (std::filesystem::path(dir) / "libomnid_outcomes_postgres.so").string();
     searched += (searched.empty() ? "" : ", ") + dir;
-    if (!std::filesystem::exists(path)) continue;
+    std::error_code ec;
+    if (!std::filesystem::exists(path, ec)) continue;
     void* h = dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL);  // kept open for the server's life
     if (h == nullptr) return Internal("outcomes database: cannot open " + path + ": " + dlerror());
     using OpenFn = void (*)(const OutcomesConfig*, std::unique_ptr<OutcomeStore>*, Status*);

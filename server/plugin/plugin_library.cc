@@ -58,8 +58,9 @@ Status PluginLibrary::Open(const std::string& path, std::shared_ptr<PluginLibrar
 Status FindPlugin(const std::string& name, const std::vector<std::string>& dirs,
                   std::string* path) {
   namespace fs = std::filesystem;
+  std::error_code ec;  // a name the OS refuses (too long) is "not found", not an exception
   if (name.find('/') != std::string::npos) {
-    if (!fs::exists(name)) return NotFound("plugin file " + name + " does not exist");
+    if (!fs::exists(name, ec)) return NotFound("plugin file " + name + " does not exist");
     *path = name;
     return Status::Ok();
   }
@@ -67,7 +68,7 @@ Status FindPlugin(const std::string& name, const std::vector<std::string>& dirs,
   std::string searched;
   for (const auto& d : dirs) {
     const fs::path p = fs::path(d) / file;
-    if (fs::exists(p)) {
+    if (fs::exists(p, ec)) {
       *path = p.string();
       return Status::Ok();
     }

@@ -116,6 +116,19 @@ TEST(PolicyConfig, WeightForUnknownExpertNamesTheKey) {
       << s.message();
 }
 
+// Found by fuzz_config: a name longer than the OS allows made std::filesystem
+// throw out of the loader instead of failing with the key that named it.
+TEST(PolicyConfig, ExpertNameTooLongForTheFilesystemNamesTheKey) {
+  const std::string name(5000, 'x');
+  const std::string file =
+      WriteTemp("long_name.yaml", "name: p\nexperts: [" + name + "]\ngates: [" + name + "]\n");
+  PolicyConfig c;
+  Status s = LoadPolicyConfig(file, DataDir() + "/models", &c);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.message().find("key 'experts[0]'"), std::string::npos) << s.message();
+  EXPECT_NE(s.message().find("does not exist"), std::string::npos) << s.message();
+}
+
 TEST(PolicyConfig, UnknownSamplerKind) {
   std::shared_ptr<Policy> p;
   Status s = LoadTestPolicy("bad/bad_sampler.yaml", &p);
