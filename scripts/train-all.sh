@@ -56,6 +56,9 @@ py="${OMNID_TRAIN_PYTHON:-/usr/bin/python3}"   # the interpreter that runs omnid
 # schedule on one thread (it shared the machine with the mask experts' training). The shipped
 # expert is the export at step 1000, where the session's time ran out (resume with --time-limit-min
 # 0.01 exports a checkpoint); this row trains the whole schedule.
+# stack_bev: lift_bev's weights trained on stack (--init-from, --refit-normalization: the action and
+# proprio ranges fitted to the stack demos), with stack_mask_pad's windows (--pad-after 15); from
+# scratch it would need lift_bev's 2.5 h of training and more.
 # stack_mask_pad: stack_mask trained on, with windows to each episode's last frame (--pad-after
 # 15 = horizon - 1). A stack demo ends on the step that releases the cube, so with the default
 # pad the 7 frames before the release were never an observation; stack_mask held the cube on the
@@ -72,7 +75,7 @@ experts=(
   "stack_pc    stack pointcloud front,side   3000,6000 --max-demos 200"
   "stack_rgb   stack rgb        front,wrist  2000,6000 --max-demos 200"
   "lift_bev    lift  bev        front,side,wrist  3000@1077,+1800,3300"
-  "stack_bev   stack bev        front,side,wrist  3000"
+  "stack_bev   stack bev        front,side,wrist  1500 --init-from {models}/lift_bev --refit-normalization --pad-after 15"
   "lift_mask   lift  rgb        front,wrist  1000   --init-from {models}/lift_rgb --mask-labels 1"
   "stack_mask  stack rgb        front,wrist  3500   --init-from {models}/stack_rgb --mask-labels 2"
   "lift_rgb_dit lift rgb        front,wrist  1500   --backbone transformer --threads 1"

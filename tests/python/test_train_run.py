@@ -142,3 +142,36 @@ def test_resume_with_more_steps_is_a_warm_restart(demos, tmp_path):
     assert first["step"] == 6 and second["step"] == 12 and second["args"]["total_steps"] == 12
     with open(os.path.join(out, "expert.yaml")) as f:
         assert yaml.safe_load(f)["training"]["steps"] == 12
+
+
+def test_refit_normalization_fits_the_new_data_and_keeps_the_weights(demos, tmp_path):
+    """--init-from another task's expert keeps its normalization unless --refit-normalization, which
+    fits the action and proprio ranges to the new --data (the weights still come from the source)."""
+    src = str(tmp_path / "src")
+    main(["--data", demos, "--modality", "state", "--out", src, "--steps", "2", "--batch-size", "4"] + COMMON)
+    other = str(tmp_path / "other.hdf5")
+    synth.write(other, demos=3, seed=7)
+    kept, refit, scratch = (str(tmp_path / n) for n in ("kept", "refit", "scratch"))
+    base = ["--data", other, "--steps", "1", "--batch-size", "4", "--lr", "0"] + COMMON
+    main(base + ["--init-from", src, "--out", kept])
+    main(base + ["--init-from", src, "--out", refit, "--refit-normalization"])
+    main(base + ["--modality", "state", "--out", scratch])
+
+    def norm(d):
+        with open(os.path.join(d, "expert.yaml")) as f:
+            y = yaml.safe_load(f)
+        return y["normalization"], y["training"]
+
+    (n_src, _), (n_kept, t_kept), (n_refit, t_refit), (n_scratch, _) = map(norm, (src, kept, refit, scratch))
+    assert n_kept == n_src and n_src != n_scratch
+    assert n_refit == n_scratch
+    assert t_refit["refit_normalization"] is True and "refit_normalization" not in t_kept
+    # lr 0: the refit run's network is the source's, only its normalization moved
+    a, b = load_expert(src).state_dict(), load_expert(refit).state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_refit_normalization_needs_init_from(demos, tmp_path):
+    with pytest.raises(SystemExit, match="--refit-normalization"):
+        main(["--data", demos, "--modality", "state", "--out", str(tmp_path / "x"), "--steps", "1",
+              "--refit-normalization"] + COMMON)

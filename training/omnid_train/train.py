@@ -97,6 +97,9 @@ def parse_args(argv=None):
     ap.add_argument("--init-from", default=None,
                     help="warm start from this expert folder: its configuration, normalization and "
                          "weights (encoder and U-Net); --modality and sizes are taken from it")
+    ap.add_argument("--refit-normalization", action="store_true",
+                    help="with --init-from: fit the action and proprio ranges to --data instead of "
+                         "keeping the source expert's (warm-starting from an expert of another task)")
     ap.add_argument("--distill-from", default=None,
                     help="consistency: the edm teacher's expert folder (also the warm start)")
     ap.add_argument("--freeze-encoder", action="store_true",
@@ -274,7 +277,8 @@ def main(argv=None) -> dict:
         total_steps = a.steps if a.steps is not None else saved["total_steps"]
         batch_size, seed = saved["batch_size"], saved["seed"]
         lr, wd, warmup, ema_power = saved["lr"], saved["weight_decay"], saved["warmup"], saved["ema_power"]
-        for k in ("init_from", "distill_from", "freeze_encoder", "bins", "target_ema", "cm_loss", "pad_after"):
+        for k in ("init_from", "distill_from", "freeze_encoder", "bins", "target_ema", "cm_loss", "pad_after",
+                  "refit_normalization"):
             if k in saved:
                 setattr(a, k, saved[k])
         a.objective = cfg.family.family
@@ -287,6 +291,10 @@ def main(argv=None) -> dict:
         if init is None and a.modality is None:
             raise SystemExit("--modality is required (or --init-from an expert folder)")
         cfg = warm_start_config(init, a) if init else build_config(a, a.data)
+        if a.refit_normalization:
+            if not init:
+                raise SystemExit("--refit-normalization: only with --init-from (a new expert always fits its data)")
+            cfg.normalization = None
         if a.mask_labels is not None:
             if cfg.modality != "rgb":
                 raise SystemExit(f"--mask-labels: only rgb experts read masks, not {cfg.modality}")
@@ -351,7 +359,8 @@ def main(argv=None) -> dict:
                 "weight_decay": wd, "warmup": warmup, "ema_power": ema_power,
                 "init_from": a.init_from, "distill_from": a.distill_from,
                 "freeze_encoder": a.freeze_encoder, "bins": a.bins, "target_ema": a.target_ema,
-                "cm_loss": a.cm_loss, "pad_after": a.pad_after}
+                "cm_loss": a.cm_loss, "pad_after": a.pad_after,
+                "refit_normalization": a.refit_normalization}
     n_params = sum(p.numel() for p in model.parameters())
     new_log = not os.path.exists(log_path)
     log_f = open(log_path, "a", newline="")
@@ -422,6 +431,8 @@ def main(argv=None) -> dict:
                 "distill_from": _base(a.distill_from), "freeze_encoder": bool(a.freeze_encoder), "steps": step, "total_steps": total_steps, "batch_size": batch_size, "seed": seed, "lr": lr, "warmup_steps": warmup,
                 "ema_power": ema_power, "dataset": os.path.basename(a.data), "episodes": len(ds.episode_lengths),
                 "windows": len(ds), "pad_after": ds.pad_after, "parameters": n_params}
+    if a.refit_normalization:
+        training["refit_normalization"] = True
     save_expert(ema_model, a.out, training)
     summary = {"steps": step, "total_steps": total_steps, "parameters": n_params, "load_s": round(load_s, 2),
                "train_s_this_run": round(train_s, 2)}
