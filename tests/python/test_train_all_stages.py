@@ -151,3 +151,14 @@ def test_a_rows_own_arguments_reach_every_run(env):
     c = calls(log)
     assert [flag(x, "--max-demos") for x in c] == ["200", "200"]
     assert flag(c[0], "--modality") == "rgb"
+
+
+def test_stack_bev_warm_starts_from_lift_bev_with_its_ranges_refit(env):
+    e, runs, models, log = env
+    run(e, "stack_bev")  # "1500 --init-from {models}/lift_bev --refit-normalization --pad-after 15"
+    c = calls(log)
+    assert len(c) == 1 and flag(c[0], "--steps") == "1500"
+    assert flag(c[0], "--data") == str(runs / "data" / "stack.hdf5")
+    assert flag(c[0], "--init-from") == str(models / "lift_bev") and "--refit-normalization" in c[0]
+    assert flag(c[0], "--pad-after") == "15" and "--modality" not in c[0]
+    assert (models / "stack_bev" / "expert.yaml").read_text() == "from: %s\n" % (runs / "train" / "stack_bev")
