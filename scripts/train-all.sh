@@ -56,9 +56,12 @@ py="${OMNID_TRAIN_PYTHON:-/usr/bin/python3}"   # the interpreter that runs omnid
 # schedule on one thread (it shared the machine with the mask experts' training). The shipped
 # expert is the export at step 1000, where the session's time ran out (resume with --time-limit-min
 # 0.01 exports a checkpoint); this row trains the whole schedule.
-# stack_bev: lift_bev's weights trained on stack (--init-from, --refit-normalization: the action and
-# proprio ranges fitted to the stack demos), with stack_mask_pad's windows (--pad-after 15); from
-# scratch it would need lift_bev's 2.5 h of training and more.
+# stack_bev: lift_bev's weights trained on stack (--init-from, --refit-normalization: the proprio
+# range fitted to the stack demos; --action-normalization-from: stack_mask_pad's action range, so the
+# two compose), with stack_mask_pad's windows (--pad-after 15); from scratch it would need lift_bev's
+# 2.5 h of training and more. What shipped: 1500 steps with the action range fitted to all 300
+# demos, which differs from stack_mask_pad's (fitted to stack_rgb's 200) by 9e-5 m in one bound, so
+# the server refused to compose them; then "+300" steps with stack_mask_pad's action range.
 # stack_mask_pad: stack_mask trained on, with windows to each episode's last frame (--pad-after
 # 15 = horizon - 1). A stack demo ends on the step that releases the cube, so with the default
 # pad the 7 frames before the release were never an observation; stack_mask held the cube on the
@@ -75,7 +78,7 @@ experts=(
   "stack_pc    stack pointcloud front,side   3000,6000 --max-demos 200"
   "stack_rgb   stack rgb        front,wrist  2000,6000 --max-demos 200"
   "lift_bev    lift  bev        front,side,wrist  3000@1077,+1800,3300"
-  "stack_bev   stack bev        front,side,wrist  1500 --init-from {models}/lift_bev --refit-normalization --pad-after 15"
+  "stack_bev   stack bev        front,side,wrist  1500,+300 --init-from {models}/lift_bev --refit-normalization --pad-after 15 --action-normalization-from {models}/stack_mask_pad"
   "lift_mask   lift  rgb        front,wrist  1000   --init-from {models}/lift_rgb --mask-labels 1"
   "stack_mask  stack rgb        front,wrist  3500   --init-from {models}/stack_rgb --mask-labels 2"
   "lift_rgb_dit lift rgb        front,wrist  1500   --backbone transformer --threads 1"
@@ -144,6 +147,14 @@ train_one() {
         args+=(--out "$run" --steps "$target")
         if [ -f "$run/checkpoint.pt" ]; then args+=(--resume); else args+=(--init-from "$from"); fi
         echo "== train $name: warm restart from $from, $target steps (log $run/train_log.csv)"
+        # The row's own --init-from starts the first stage; a warm stage starts from the one before.
+        local kept=() i
+        for ((i = 0; i < ${#extra[@]}; i++)); do
+          if [ "${extra[$i]}" = --init-from ]; then i=$((i + 1)); else kept+=("${extra[$i]}"); fi
+        done
+        PYTHONPATH=training nice "$py" -m omnid_train "${args[@]}" "${kept[@]}"
+        if [ "$(last_step "$run")" -lt "$target" ]; then finished=0; break; fi
+        continue
       else
         stop="${s#*@}"; s="${s%@*}"; [ "$stop" = "$s" ] && stop=""
         target="${stop:-$s}"

@@ -155,10 +155,17 @@ def test_a_rows_own_arguments_reach_every_run(env):
 
 def test_stack_bev_warm_starts_from_lift_bev_with_its_ranges_refit(env):
     e, runs, models, log = env
-    run(e, "stack_bev")  # "1500 --init-from {models}/lift_bev --refit-normalization --pad-after 15"
+    # "1500,+300 --init-from {models}/lift_bev --refit-normalization --pad-after 15
+    #  --action-normalization-from {models}/stack_mask_pad"
+    run(e, "stack_bev")
     c = calls(log)
-    assert len(c) == 1 and flag(c[0], "--steps") == "1500"
-    assert flag(c[0], "--data") == str(runs / "data" / "stack.hdf5")
-    assert flag(c[0], "--init-from") == str(models / "lift_bev") and "--refit-normalization" in c[0]
-    assert flag(c[0], "--pad-after") == "15" and "--modality" not in c[0]
-    assert (models / "stack_bev" / "expert.yaml").read_text() == "from: %s\n" % (runs / "train" / "stack_bev")
+    assert [flag(x, "--steps") for x in c] == ["1500", "300"]
+    assert all(flag(x, "--data") == str(runs / "data" / "stack.hdf5") for x in c)
+    assert flag(c[0], "--init-from") == str(models / "lift_bev") and "--modality" not in c[0]
+    # The warm stage starts from the first stage, not again from the row's --init-from.
+    assert flag(c[1], "--init-from") == str(runs / "train" / "stack_bev")
+    assert c[1].count("--init-from") == 1 and flag(c[1], "--out") == str(runs / "train" / "stack_bev.warm")
+    for x in c:
+        assert "--refit-normalization" in x and flag(x, "--pad-after") == "15"
+        assert flag(x, "--action-normalization-from") == str(models / "stack_mask_pad")
+    assert (models / "stack_bev" / "expert.yaml").read_text() == "from: %s\n" % (runs / "train" / "stack_bev.warm")

@@ -175,3 +175,26 @@ def test_refit_normalization_needs_init_from(demos, tmp_path):
     with pytest.raises(SystemExit, match="--refit-normalization"):
         main(["--data", demos, "--modality", "state", "--out", str(tmp_path / "x"), "--steps", "1",
               "--refit-normalization"] + COMMON)
+
+
+def test_action_normalization_from_takes_the_partners_action_range(demos, tmp_path):
+    """--action-normalization-from: the action range is the named expert's (the server composes only
+    experts that normalize actions alike), the proprio range still the data's."""
+    partner = str(tmp_path / "partner")
+    main(["--data", demos, "--modality", "state", "--out", partner, "--steps", "1", "--batch-size", "4"] + COMMON)
+    other = str(tmp_path / "other.hdf5")
+    synth.write(other, demos=3, seed=7)
+    out, scratch = str(tmp_path / "out"), str(tmp_path / "scratch")
+    base = ["--data", other, "--modality", "state", "--steps", "1", "--batch-size", "4"] + COMMON
+    main(base + ["--out", out, "--action-normalization-from", partner])
+    main(base + ["--out", scratch])
+    y = {}
+    for n, d in (("partner", partner), ("out", out), ("scratch", scratch)):
+        with open(os.path.join(d, "expert.yaml")) as f:
+            y[n] = yaml.safe_load(f)
+    assert y["partner"]["normalization"]["action"] != y["scratch"]["normalization"]["action"]
+    assert y["out"]["normalization"]["action"] == y["partner"]["normalization"]["action"]
+    assert y["out"]["normalization"]["proprio"] == y["scratch"]["normalization"]["proprio"]
+    assert y["out"]["training"]["action_normalization_from"] == "partner"
+    with pytest.raises(SystemExit, match="--action-normalization-from: no .*expert.yaml"):
+        main(base + ["--out", str(tmp_path / "x"), "--action-normalization-from", str(tmp_path / "none")])

@@ -100,6 +100,10 @@ def parse_args(argv=None):
     ap.add_argument("--refit-normalization", action="store_true",
                     help="with --init-from: fit the action and proprio ranges to --data instead of "
                          "keeping the source expert's (warm-starting from an expert of another task)")
+    ap.add_argument("--action-normalization-from", default=None, metavar="DIR",
+                    help="take the action range from this expert folder's expert.yaml instead of the "
+                         "data, so that the new expert composes with it (the server composes only "
+                         "experts that normalize actions alike)")
     ap.add_argument("--distill-from", default=None,
                     help="consistency: the edm teacher's expert folder (also the warm start)")
     ap.add_argument("--freeze-encoder", action="store_true",
@@ -261,6 +265,21 @@ def trim_log(csv_path: str, last_step: int) -> None:
         csv.writer(f).writerows(keep)
 
 
+def action_normalization_of(expert_dir: str, cfg: ExpertConfig) -> dict:
+    """The action min/max of the expert in expert_dir, checked against this expert's action_dim."""
+    import yaml
+    path = os.path.join(expert_dir, "expert.yaml")
+    if not os.path.exists(path):
+        raise SystemExit(f"--action-normalization-from: no {path}")
+    with open(path) as f:
+        norm = (yaml.safe_load(f) or {}).get("normalization") or {}
+    action = norm.get("action")
+    if not action or len(action.get("min", [])) != cfg.action_dim or len(action.get("max", [])) != cfg.action_dim:
+        raise SystemExit(f"--action-normalization-from: {path} has no normalization.action of "
+                         f"{cfg.action_dim} dimensions (this expert's action_dim)")
+    return {"min": [float(x) for x in action["min"]], "max": [float(x) for x in action["max"]]}
+
+
 def main(argv=None) -> dict:
     a = parse_args(argv)
     torch.set_num_threads(max(1, a.threads))
@@ -278,7 +297,7 @@ def main(argv=None) -> dict:
         batch_size, seed = saved["batch_size"], saved["seed"]
         lr, wd, warmup, ema_power = saved["lr"], saved["weight_decay"], saved["warmup"], saved["ema_power"]
         for k in ("init_from", "distill_from", "freeze_encoder", "bins", "target_ema", "cm_loss", "pad_after",
-                  "refit_normalization"):
+                  "refit_normalization", "action_normalization_from"):
             if k in saved:
                 setattr(a, k, saved[k])
         a.objective = cfg.family.family
@@ -324,6 +343,8 @@ def main(argv=None) -> dict:
         cfg.action_dim = ds.data["actions"].shape[1]
         cfg.proprio_dim = ds.data["proprio"].shape[1]
         cfg.extra_dims = {k: int(ds.data[k].shape[1]) for k in cfg.lowdim.extra_keys}
+    if a.action_normalization_from and ckpt is None:
+        cfg.normalization = dict(cfg.normalization, action=action_normalization_of(a.action_normalization_from, cfg))
     load_s = time.time() - t0
 
     model = DiffusionPolicy(cfg)
@@ -360,7 +381,8 @@ def main(argv=None) -> dict:
                 "init_from": a.init_from, "distill_from": a.distill_from,
                 "freeze_encoder": a.freeze_encoder, "bins": a.bins, "target_ema": a.target_ema,
                 "cm_loss": a.cm_loss, "pad_after": a.pad_after,
-                "refit_normalization": a.refit_normalization}
+                "refit_normalization": a.refit_normalization,
+                "action_normalization_from": a.action_normalization_from}
     n_params = sum(p.numel() for p in model.parameters())
     new_log = not os.path.exists(log_path)
     log_f = open(log_path, "a", newline="")
@@ -433,6 +455,8 @@ def main(argv=None) -> dict:
                 "windows": len(ds), "pad_after": ds.pad_after, "parameters": n_params}
     if a.refit_normalization:
         training["refit_normalization"] = True
+    if a.action_normalization_from:
+        training["action_normalization_from"] = _base(a.action_normalization_from)
     save_expert(ema_model, a.out, training)
     summary = {"steps": step, "total_steps": total_steps, "parameters": n_params, "load_s": round(load_s, 2),
                "train_s_this_run": round(train_s, 2)}
