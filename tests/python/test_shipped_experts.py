@@ -78,7 +78,8 @@ def test_a_few_closed_loop_episodes_of_the_composed_and_a_single_expert(server, 
     ("lift", "lift_gated", "lift_gate", "lift_health"),
     ("stack", "stack_gated", "stack_gate", "stack_health"),
     ("lift", "lift_bev_gated", "lift_bev_gate", "lift_health"),
-    ("stack", "stack_mask_pad_gated", "stack_mask_pad_gate", "stack_mask_pad_health")])
+    ("stack", "stack_mask_pad_gated", "stack_mask_pad_gate", "stack_mask_pad_health"),
+    ("stack", "stack_bev_gated", "stack_bev_gate", "stack_bev_health")])
 def test_the_gated_policy_runs_its_learned_gate_in_closed_loop(server, tmp_path, task, policy, gate, health):
     if not (CONFIG / "policies" / ("%s.yaml" % policy)).exists():
         pytest.skip("no %s policy shipped (scripts/train-gates.sh makes its gate)" % policy)
@@ -118,19 +119,21 @@ def test_the_stack_policy_runs_its_trained_experts_in_closed_loop(server, tmp_pa
     rollout(server, tmp_path, "stack", "stack", episodes=1)
 
 
-def test_the_bev_policy_runs_omnid_bev_expert_in_closed_loop(server, tmp_path):
-    """lift_bev: the trained BEV expert reads front, side and wrist with their cameras; under
+@pytest.mark.parametrize("task, partner", [("lift", "lift_rgb"), ("stack", "stack_mask_pad")])
+def test_the_bev_policy_runs_omnid_bev_expert_in_closed_loop(server, tmp_path, task, partner):
+    """<task>_bev: the trained BEV expert reads front, side and wrist with their cameras; under
     camera_shift (poses moved each episode, reported in the bundle) it runs alone and composed."""
-    if not (CONFIG / "policies" / "lift_bev.yaml").exists():
-        pytest.skip("no lift_bev policy shipped (scripts/train-all.sh makes its BEV expert)")
-    d = server.client().describe("lift_bev")
+    policy = "%s_bev" % task
+    if not (CONFIG / "policies" / ("%s.yaml" % policy)).exists():
+        pytest.skip("no %s policy shipped (scripts/train-all.sh makes its BEV expert)" % policy)
+    d = server.client().describe(policy)
     cams = {c["name"] for c in d["cameras"]}
     assert {"front", "side", "wrist"} <= cams, d["cameras"]
-    assert {e["name"] for e in d["experts"]} == {"lift_bev", "lift_rgb"}
-    alone = rollout(server, tmp_path, "lift", "lift_bev", "--weights", "lift_bev=1", episodes=1,
+    assert {e["name"] for e in d["experts"]} == {policy, partner}
+    alone = rollout(server, tmp_path, task, policy, "--weights", "%s=1" % policy, episodes=1,
                     variant="camera_shift")
-    assert alone["mean_applied_weights"]["lift_bev"] == pytest.approx(1.0), alone["mean_applied_weights"]
-    both = rollout(server, tmp_path, "lift", "lift_bev", episodes=1, variant="camera_shift")
+    assert alone["mean_applied_weights"][policy] == pytest.approx(1.0), alone["mean_applied_weights"]
+    both = rollout(server, tmp_path, task, policy, episodes=1, variant="camera_shift")
     assert all(w > 0.1 for w in both["mean_applied_weights"].values()), both["mean_applied_weights"]
 
 

@@ -1,0 +1,19 @@
+# omnid learned gate (plugins/gate_learned); docs/gates.md defines every key.
+format: omnid-gate-learned/1
+plugin: gate_learned
+weights: weights.safetensors
+experts:
+- {name: stack_mask_pad, feature_dim: 384, modality: rgb}
+- {name: stack_bev, feature_dim: 384, modality: bev}
+hidden: [64, 64]
+temperature: 1.0
+training:
+  steps: 200
+  seed: 0
+  batch_size: 32
+  lr: 0.001
+  drop_prob: 0.2
+  data: [stack_gate_nominal_10.hdf5, stack_gate_background_10.hdf5, stack_gate_lighting_10.hdf5, stack_gate_camera_shift_10.hdf5,
+    stack_gate_distractors_10.hdf5, stack_gate_object_color_10.hdf5, stack_gate_depth_noise_10.hdf5, stack_gate_dead_depth_10.hdf5,
+    stack_gate_dead_rgb_10.hdf5, stack_gate_mask_noise_10.hdf5]
+  experts: [stack_mask_pad, stack_bev]
