@@ -240,3 +240,40 @@ def test_the_dataset_downsamples_high_resolution_demos_by_block_means():
     d = downsample(img, 2)
     assert d.shape == (1, 2, 2, 3)
     assert d[0, 0, 0].tolist() == [11, 21, 31] and d[0, 1, 1].tolist() == [255] * 3 and d[0, 0, 1].tolist() == [0] * 3
+
+
+def test_an_rgb_expert_widened_to_dual_resolution_keeps_its_weights_and_its_prediction():
+    """--init-from lift_rgb --hires-factor 2: every source weight is kept, the new high path keeps
+    its initialization with the lateral at zero, so the high view does not matter yet. (The
+    encoding is near the source's, not equal: the spatial softmax runs on the upsampled map, whose
+    keypoint grid is finer.)"""
+    from omnid_train.train import widen_inputs
+    cfg = ExpertConfig(modality="rgb", cameras=["front"], normalization=NORM)
+    cfg.rgb.image_height = cfg.rgb.image_width = 36
+    cfg.rgb.crop_height = cfg.rgb.crop_width = 32
+    torch.manual_seed(1)
+    src = DiffusionPolicy(cfg).eval()
+    dual = hires_model()
+    dual.load_state_dict(widen_inputs(src.state_dict(), dual.state_dict()), strict=True)
+    obs = {"proprio": torch.rand(2, 2, 4), "front_rgb": torch.randint(0, 256, (2, 2, 36, 36, 3), dtype=torch.uint8)}
+    hi = torch.randint(0, 256, (2, 2, 72, 72, 3), dtype=torch.uint8)
+    sd, wide = src.state_dict(), dual.state_dict()
+    assert all(torch.equal(sd[k], wide[k]) for k in sd)
+    new = [k for k in wide if k not in sd]
+    assert new and all(".hires." in k or ".lateral." in k for k in new)
+    base = dual.encode(dict(obs, front_rgb_hi=hi))
+    assert torch.equal(dual.encode(dict(obs, front_rgb_hi=torch.zeros_like(hi))), base)
+
+
+def test_a_dual_resolution_expert_trains_a_step_at_the_served_size():
+    """An 84/168 dual expert's backward pass (torch 1.13 aborted on the channels-last high view)."""
+    cfg = ExpertConfig(modality="rgb", cameras=["front"], normalization=NORM)
+    cfg.rgb.crop_height = cfg.rgb.crop_width = 80
+    cfg.rgb.hires_factor = 2
+    torch.manual_seed(0)
+    m = DiffusionPolicy(cfg).train()
+    obs = {"proprio": torch.rand(2, 2, 4), "front_rgb": torch.randint(0, 256, (2, 2, 84, 84, 3), dtype=torch.uint8),
+           "front_rgb_hi": torch.randint(0, 256, (2, 2, 168, 168, 3), dtype=torch.uint8)}
+    loss = m.loss(obs, torch.rand(2, cfg.horizon, 4) * 2 - 1)
+    loss.backward()
+    assert torch.isfinite(loss) and m.obs_encoder.rgb["front"].lateral.weight.grad.abs().sum() > 0

@@ -180,7 +180,9 @@ class ObsEncoder(nn.Module):
                 if r.hires_factor:
                     img, hi = crop_images(img, r.crop_height, r.crop_width, self.training, generator,
                                           hires=self.hires_image(obs, cam, b, t), factor=r.hires_factor)
-                    hi = hi.permute(0, 3, 1, 2).to(torch.float32) / 255.0
+                    # contiguous: torch 1.13's CPU convolution backward on this channels-last view
+                    # (N, 3, 160, 160) corrupts the heap ("double free or corruption", an abort)
+                    hi = hi.permute(0, 3, 1, 2).contiguous().to(torch.float32) / 255.0
                 else:
                     img = crop_images(img, r.crop_height, r.crop_width, self.training, generator)
                 x = img.permute(0, 3, 1, 2).to(torch.float32)

@@ -122,7 +122,8 @@ def parse_args(argv=None):
 def widen_inputs(src: dict, dst: dict) -> dict:
     """src's weights for dst's shapes: a first convolution with more input channels in dst (mask
     channels added to a warm-started RGB expert) keeps src's colour filters and starts the new
-    channels at zero, so the widened expert first predicts exactly what src does."""
+    channels at zero, so the widened expert first predicts exactly what src does; a high-resolution
+    path in dst that src lacks keeps dst's initialization."""
     out = dict(src)
     for k, w in src.items():
         d = dst.get(k)
@@ -131,6 +132,12 @@ def widen_inputs(src: dict, dst: dict) -> dict:
             wide = torch.zeros_like(d)
             wide[:, :w.shape[1]] = w
             out[k] = wide
+    # A dual-resolution path added to an RGB expert (--hires-factor): its high-resolution backbone
+    # and lateral convolution start as dst initialized them (the lateral at zero), so the expert
+    # first predicts what src does from the low path alone.
+    for k, d in dst.items():
+        if k not in src and (".hires." in k or ".lateral." in k):
+            out[k] = d
     return out
 
 
