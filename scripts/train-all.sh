@@ -67,6 +67,10 @@ py="${OMNID_TRAIN_PYTHON:-/usr/bin/python3}"   # the interpreter that runs omnid
 # pad the 7 frames before the release were never an observation; stack_mask held the cube on the
 # block and never let go (docs/results.md). A 2000-step schedule (27/50 stacked on nominal), then
 # a warm restart on a 4000-step one (36/50).
+# lift_rgb_dual: lift_rgb widened to Imit-Diff's dual resolution (--hires-factor 2: each view also
+# read at 168 x 168 through a light second ResNet, fused FPN-style; an 80 crop so that the maps
+# agree), on the lift demos rendered at 168 (task lift_hires). What shipped: 430 steps of a
+# 500-step schedule, where a session's time ran out.
 # The optional last field is more omnid_train arguments for every stage; {models} is the folder
 # the experts are exported to.
 # name        task   modality    cameras      steps  [arguments]
@@ -83,6 +87,7 @@ experts=(
   "stack_mask  stack rgb        front,wrist  3500   --init-from {models}/stack_rgb --mask-labels 2"
   "lift_rgb_dit lift rgb        front,wrist  1500   --backbone transformer --threads 1"
   "stack_mask_pad stack rgb      front,wrist  2000,4000 --init-from {models}/stack_mask --pad-after 15"
+  "lift_rgb_dual lift_hires rgb front,wrist  500@430 --init-from {models}/lift_rgb --hires-factor 2 --crop 80x80"
 )
 
 demos_only=0
@@ -102,13 +107,18 @@ task_wanted() {  # a task whose demos some wanted expert (or --demos-only) needs
   return 1
 }
 
-for task in lift stack; do
+# lift_hires: the lift demos (same seeds) with front and wrist rendered at 168 x 168, for the
+# dual-resolution expert (docs/training.md, "Dual-resolution experts").
+for task in lift stack lift_hires; do
   task_wanted "$task" || continue
   f="$runs/data/$task.hdf5"
-  n="${task}_demos"; n="${!n}"
+  sim_task="${task%_hires}" sizes=()
+  [ "$sim_task" != "$task" ] && sizes=(--camera-size front=168,wrist=168)
+  n="${sim_task}_demos"; n="${!n}"
   if [ ! -f "$f" ]; then
     echo "== demos: $task ($n successful episodes, seed 1000)"
-    "$build/bin/omnid-sim" demos --task "$task" --episodes "$n" --seed 1000 --parallel "$(nproc)" --masks --out "$f.tmp"
+    "$build/bin/omnid-sim" demos --task "$sim_task" --episodes "$n" --seed 1000 --parallel "$(nproc)" --masks \
+      "${sizes[@]}" --out "$f.tmp"
     mv "$f.tmp" "$f"
   fi
 done
