@@ -69,8 +69,8 @@ py="${OMNID_TRAIN_PYTHON:-/usr/bin/python3}"   # the interpreter that runs omnid
 # a warm restart on a 4000-step one (36/50).
 # lift_rgb_dual: lift_rgb widened to Imit-Diff's dual resolution (--hires-factor 2: each view also
 # read at 168 x 168 through a light second ResNet, fused FPN-style; an 80 crop so that the maps
-# agree), on the lift demos rendered at 168 (task lift_hires). What shipped: 430 steps of a
-# 500-step schedule, where a session's time ran out.
+# agree), on the lift demos rendered at 168 (task lift_hires); 500 steps (11 min here), a short
+# schedule that fit the end of a session.
 # The optional last field is more omnid_train arguments for every stage; {models} is the folder
 # the experts are exported to.
 # name        task   modality    cameras      steps  [arguments]
@@ -87,7 +87,7 @@ experts=(
   "stack_mask  stack rgb        front,wrist  3500   --init-from {models}/stack_rgb --mask-labels 2"
   "lift_rgb_dit lift rgb        front,wrist  1500   --backbone transformer --threads 1"
   "stack_mask_pad stack rgb      front,wrist  2000,4000 --init-from {models}/stack_mask --pad-after 15"
-  "lift_rgb_dual lift_hires rgb front,wrist  500@430 --init-from {models}/lift_rgb --hires-factor 2 --crop 80x80"
+  "lift_rgb_dual lift_hires rgb front,wrist  500 --init-from {models}/lift_rgb --hires-factor 2 --crop 80x80"
 )
 
 demos_only=0
