@@ -162,3 +162,15 @@ def test_the_flow_policies_run_their_rectified_flow_experts_in_closed_loop(serve
     r = rollout(server, tmp_path, "lift", policy, episodes=1)
     # Three Euler steps a chunk: three predict calls per expert and request at most.
     assert 3 <= calls() - before <= 6 * r["requests"]
+
+
+def test_the_dual_resolution_policy_asks_for_168_views_and_runs_in_closed_loop(server, tmp_path):
+    """lift_dual: the dual-resolution expert declares front and wrist at 168 x 168 (the server
+    makes its 84 view by area resize); omnid-sim renders them at that size for it."""
+    if not (CONFIG / "policies" / "lift_dual.yaml").exists():
+        pytest.skip("no lift_dual policy shipped (scripts/train-all.sh lift_rgb_dual)")
+    cams = {c["name"]: c for c in server.client().describe("lift_dual")["cameras"]}
+    for cam in ("front", "wrist"):
+        assert (cams[cam]["width"], cams[cam]["height"]) == (168, 168), cams
+    r = rollout(server, tmp_path, "lift", "lift_dual", episodes=1)
+    assert r["errors"] == 0 and r["mean_applied_weights"] == {"lift_rgb_dual": pytest.approx(1.0)}, r
