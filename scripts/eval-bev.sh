@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The BEV rows of docs/results.md ("BEV expert", "stack_bev"): OmniD's BEV expert
 # (config/models/<task>_bev) alone, composed with fixed weights (config/policies/<task>_bev.yaml) and,
-# where config/policies/<task>_bev_gated.yaml exists, gated, 50 episodes a cell on seeds S..S+49 (OMNID_SEED, default 20000: the seeds of the 50-step lift table, so the
-# rows pair with its lift_pc / lift_rgb / composed / gated columns), against a server started here
+# where config/policies/<task>_bev_gated.yaml exists, gated, 50 episodes a cell on seeds S..S+49
+# (OMNID_SEED, default 20000: the seeds of the lift and stack tables, so the rows pair with their
+# other columns), against a server started here
 # on the shipped experts. Cells already in the output folder are kept (delete one to rerun it).
 #
 #   scripts/eval-bev.sh table      # lift_bev, composed_bev[, gated_bev] (OMNID_COLUMNS) on all seven variants

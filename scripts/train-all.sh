@@ -147,7 +147,7 @@ train_one() {
     [ "${s#+}" != "$s" ] && cur="$dir.warm"
   done
   if [ -f "$dir/DONE" ]; then echo "== $name: done"; else
-    local run="$dir" finished=1
+    local run="$dir" finished=1 stage_extra=() i
     for s in ${steps//,/ }; do
       local args=(--data "$runs/data/$task.hdf5" --seed 0 --threads "$threads" --time-limit-min "$limit")
       if [ "${s#+}" != "$s" ]; then
@@ -158,14 +158,12 @@ train_one() {
         if [ -f "$run/checkpoint.pt" ]; then args+=(--resume); else args+=(--init-from "$from"); fi
         echo "== train $name: warm restart from $from, $target steps (log $run/train_log.csv)"
         # The row's own --init-from starts the first stage; a warm stage starts from the one before.
-        local kept=() i
+        stage_extra=()
         for ((i = 0; i < ${#extra[@]}; i++)); do
-          if [ "${extra[$i]}" = --init-from ]; then i=$((i + 1)); else kept+=("${extra[$i]}"); fi
+          if [ "${extra[$i]}" = --init-from ]; then i=$((i + 1)); else stage_extra+=("${extra[$i]}"); fi
         done
-        PYTHONPATH=training nice "$py" -m omnid_train "${args[@]}" "${kept[@]}"
-        if [ "$(last_step "$run")" -lt "$target" ]; then finished=0; break; fi
-        continue
       else
+        stage_extra=("${extra[@]}")
         stop="${s#*@}"; s="${s%@*}"; [ "$stop" = "$s" ] && stop=""
         target="${stop:-$s}"
         [ "$(last_step "$run")" -ge "$target" ] && continue
@@ -178,7 +176,7 @@ train_one() {
         [ -f "$run/checkpoint.pt" ] && args+=(--resume)
         echo "== train $name: $modality on $task, to step $target of $s (log $run/train_log.csv)"
       fi
-      PYTHONPATH=training nice "$py" -m omnid_train "${args[@]}" "${extra[@]}"
+      PYTHONPATH=training nice "$py" -m omnid_train "${args[@]}" "${stage_extra[@]}"
       # A stage is finished only when its schedule is complete (a time limit checkpoints and
       # stops early; the next run resumes the same stage).
       if [ "$(last_step "$run")" -lt "$target" ]; then finished=0; break; fi

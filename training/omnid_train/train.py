@@ -134,7 +134,7 @@ def widen_inputs(src: dict, dst: dict) -> dict:
             out[k] = wide
     # A dual-resolution path added to an RGB expert (--hires-factor): its high-resolution backbone
     # and lateral convolution start as dst initialized them (the lateral at zero), so the expert
-    # first predicts what src does from the low path alone.
+    # first ignores the high view (docs/training.md, "Dual-resolution experts").
     for k, d in dst.items():
         if k not in src and (".hires." in k or ".lateral." in k):
             out[k] = d
