@@ -198,3 +198,27 @@ def test_action_normalization_from_takes_the_partners_action_range(demos, tmp_pa
     assert y["out"]["training"]["action_normalization_from"] == "partner"
     with pytest.raises(SystemExit, match="--action-normalization-from: no .*expert.yaml"):
         main(base + ["--out", str(tmp_path / "x"), "--action-normalization-from", str(tmp_path / "none")])
+
+
+def test_init_from_with_the_other_backbone_keeps_the_encoder_and_starts_a_fresh_network(demos, tmp_path):
+    """--init-from a U-Net expert with --backbone transformer: the observation encoder and the
+    normalization are the source's, the transformer is new (adaLN-Zero: its head starts at zero);
+    a consistency student cannot swap its teacher's network."""
+    src, out = str(tmp_path / "unet"), str(tmp_path / "dit")
+    main(["--data", demos, "--modality", "rgb", "--out", src, "--steps", "2", "--batch-size", "4"] + COMMON)
+    main(["--data", demos, "--init-from", src, "--backbone", "transformer", "--n-layer", "2", "--freeze-encoder",
+          "--out", out, "--steps", "1", "--batch-size", "4"] + COMMON)
+    with open(os.path.join(out, "expert.yaml")) as f:
+        y = yaml.safe_load(f)
+    with open(os.path.join(src, "expert.yaml")) as f:
+        y_src = yaml.safe_load(f)
+    assert y["backbone"] == "transformer" and y["transformer"]["n_layer"] == 2
+    assert y["normalization"] == y_src["normalization"] and y["training"]["init_from"] == "unet"
+    a, b = load_expert(src).state_dict(), load_expert(out).state_dict()
+    enc = [k for k in a if k.startswith("obs_encoder.")]
+    assert enc and all(torch.equal(a[k], b[k]) for k in enc)  # frozen: still the source's
+    assert not any(k.startswith("noise_pred_net.") and k in a for k in b if "blocks." in k)
+    assert any(k.startswith("noise_pred_net.blocks.1.") for k in b)
+    with pytest.raises(SystemExit, match="keeps its teacher's network"):
+        main(["--data", demos, "--objective", "consistency", "--distill-from", src, "--backbone", "transformer",
+              "--out", str(tmp_path / "cm"), "--steps", "1"] + COMMON)

@@ -55,8 +55,10 @@ def parse_args(argv=None):
     ap.add_argument("--n-obs-steps", type=int, default=2)
     ap.add_argument("--n-action-steps", type=int, default=8)
     ap.add_argument("--dt", type=float, default=0.1)
-    ap.add_argument("--backbone", choices=("unet", "transformer"), default="unet",
-                    help="noise-prediction network: Diffusion Policy's U-Net or an adaLN-Zero diffusion transformer")
+    ap.add_argument("--backbone", choices=("unet", "transformer"), default=None,
+                    help="noise-prediction network: Diffusion Policy's U-Net (default) or an adaLN-Zero diffusion "
+                         "transformer; with --init-from an expert of the other backbone, its observation encoder "
+                         "is kept and the new network starts from its own initialization")
     ap.add_argument("--n-emb", type=int, default=None, help="transformer width (default 128)")
     ap.add_argument("--n-layer", type=int, default=None, help="transformer blocks (default 6)")
     ap.add_argument("--n-head", type=int, default=None, help="transformer attention heads (default 4)")
@@ -141,6 +143,35 @@ def widen_inputs(src: dict, dst: dict) -> dict:
     return out
 
 
+def set_transformer_sizes(cfg: ExpertConfig, a) -> None:
+    for k in ("n_emb", "n_layer", "n_head"):
+        if getattr(a, k):
+            setattr(cfg.transformer, k, getattr(a, k))
+
+
+def swap_backbone(cfg: ExpertConfig, a) -> bool:
+    """--init-from an expert with --backbone naming the other network: the warm-started expert keeps
+    the source's observation encoder (and normalization) and gets a fresh noise-prediction network.
+    True when the denoiser was swapped."""
+    if not a.backbone or a.backbone == cfg.backbone:
+        return False
+    if a.distill_from:
+        raise SystemExit(f"--backbone {a.backbone}: a consistency student keeps its teacher's network "
+                         f"({cfg.backbone}); distill from a {a.backbone} teacher instead")
+    cfg.backbone = a.backbone
+    set_transformer_sizes(cfg, a)
+    return True
+
+
+def encoder_from(src: dict, dst: dict) -> dict:
+    """dst's weights with every observation-encoder tensor taken from src (a backbone swap)."""
+    out = dict(dst)
+    for k, w in src.items():
+        if not k.startswith("noise_pred_net."):
+            out[k] = w
+    return out
+
+
 def build_config(a, data_path: str) -> ExpertConfig:
     cfg = ExpertConfig(modality=a.modality, horizon=a.horizon, n_obs_steps=a.n_obs_steps,
                        n_action_steps=a.n_action_steps, dt=a.dt)
@@ -148,10 +179,8 @@ def build_config(a, data_path: str) -> ExpertConfig:
                    else list(DEFAULT_CAMERAS[a.modality]))
     if a.modality != "state" and not cfg.cameras:
         raise SystemExit(f"--modality {a.modality} needs --cameras")
-    cfg.backbone = a.backbone
-    for k in ("n_emb", "n_layer", "n_head"):
-        if getattr(a, k):
-            setattr(cfg.transformer, k, getattr(a, k))
+    cfg.backbone = a.backbone or "unet"
+    set_transformer_sizes(cfg, a)
     if a.down_dims:
         cfg.unet.down_dims = [int(x) for x in a.down_dims.split(",")]
     if a.kernel_size:
@@ -294,6 +323,7 @@ def main(argv=None) -> dict:
     ckpt_path = os.path.join(a.out, CHECKPOINT)
     log_path = os.path.join(a.out, LOG)
     ckpt = None
+    swapped = False
     if a.resume:
         if not os.path.exists(ckpt_path):
             raise SystemExit(f"--resume: no {ckpt_path}")
@@ -317,6 +347,7 @@ def main(argv=None) -> dict:
         if init is None and a.modality is None:
             raise SystemExit("--modality is required (or --init-from an expert folder)")
         cfg = warm_start_config(init, a) if init else build_config(a, a.data)
+        swapped = bool(init) and swap_backbone(cfg, a)
         if a.refit_normalization:
             if not init:
                 raise SystemExit("--refit-normalization: only with --init-from (a new expert always fits its data)")
@@ -358,7 +389,10 @@ def main(argv=None) -> dict:
     if ckpt is None and (a.init_from or a.distill_from):
         from .export import load_expert
         src = load_expert(a.init_from or a.distill_from)
-        model.load_state_dict(widen_inputs(src.state_dict(), model.state_dict()), strict=True)
+        state = src.state_dict()
+        if swapped:
+            state = encoder_from(state, model.state_dict())
+        model.load_state_dict(widen_inputs(state, model.state_dict()), strict=True)
     if a.freeze_encoder:
         model.obs_encoder.requires_grad_(False)
     objective = make_objective(model, a)
