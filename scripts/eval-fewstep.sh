@@ -7,6 +7,8 @@
 #
 #   scripts/eval-fewstep.sh cm     # the consistency students (lift_cm, lift_cm_gated)
 #   scripts/eval-fewstep.sh flow   # the rectified-flow experts (lift_flow, lift_flow_gated)
+#   scripts/eval-fewstep.sh dit_cm # the transformer consistency student (lift_dit_cm[_gated], and
+#                                  # lift_rgb_dit_cm alone; its partner lift_pc_cm is the cm row's)
 #   OMNID_SEED=30000 scripts/eval-fewstep.sh flow   # -> docs/results/lift_fewstep/seed30000
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -34,7 +36,9 @@ server=$!
 for _ in $(seq 60); do grep -q "serving" "$tmp/server.log" && break; sleep 1; done
 for variant in nominal background lighting camera_shift object_color; do
   mkdir -p "$out/$variant"
-  for cell in "lift_${family}_gated:" "lift_${family}:" "lift_pc_${family}:lift_pc" "lift_rgb_${family}:lift_rgb"; do
+  cells=("lift_${family}_gated:" "lift_${family}:" "lift_pc_${family}:lift_pc" "lift_rgb_${family}:lift_rgb")
+  [ "$family" = dit_cm ] && cells=("lift_dit_cm_gated:" "lift_dit_cm:" "lift_rgb_dit_cm:lift_rgb")
+  for cell in "${cells[@]}"; do
     name="${cell%%:*}" only="${cell#*:}"
     json="$out/$variant/$name.json"
     [ -f "$json" ] && continue

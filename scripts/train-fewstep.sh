@@ -18,7 +18,10 @@ threads="${OMNID_TRAIN_THREADS:-$(nproc)}"
 data="$runs/data/lift.hdf5"
 [ -f "$data" ] || OMNID_DEMOS="${OMNID_DEMOS:-120}" bash scripts/train-all.sh --demos-only
 
-# name          objective    source (init / teacher)   steps
+# name          objective    source (init / teacher)   steps  [extra trainer arguments]
+# The *_dit_* pair puts the family on the diffusion transformer: an EDM teacher with lift_rgb's
+# (frozen) encoder and a fresh transformer (--backbone transformer swaps the network, keeping the
+# encoder), then a consistency student distilled from it.
 experts=(
   "lift_pc_edm    edm          config/models/lift_pc       3000"
   "lift_rgb_edm   edm          config/models/lift_rgb      2000"
@@ -26,13 +29,15 @@ experts=(
   "lift_rgb_cm    consistency  config/models/lift_rgb_edm  2000"
   "lift_pc_flow   flow         config/models/lift_pc       1500"
   "lift_rgb_flow  flow         config/models/lift_rgb      1500"
+  "lift_rgb_dit_edm edm        config/models/lift_rgb      4000  --backbone transformer"
+  "lift_rgb_dit_cm  consistency config/models/lift_rgb_dit_edm 2000"
 )
 
 wanted=("$@")
 want() { [ ${#wanted[@]} -eq 0 ] && return 0; for w in "${wanted[@]}"; do [ "$w" = "$1" ] && return 0; done; return 1; }
 
 for e in "${experts[@]}"; do
-  read -r name objective source steps <<< "$e"
+  read -r name objective source steps extra <<< "$e"
   want "$name" || continue
   dir="$runs/train/$name" dest="config/models/$name"
   mkdir -p "$runs/train"
@@ -40,6 +45,7 @@ for e in "${experts[@]}"; do
     args=(--data "$data" --objective "$objective" --out "$dir" --steps "$steps" --seed 0 --freeze-encoder
           --threads "$threads" --time-limit-min "$limit")
     if [ "$objective" = consistency ]; then args+=(--distill-from "$source"); else args+=(--init-from "$source"); fi
+    [ -n "$extra" ] && read -r -a more <<< "$extra" && args+=("${more[@]}")
     [ -f "$dir/checkpoint.pt" ] && args+=(--resume)
     echo "== train $name: $objective from $source, $steps steps (log $dir/train_log.csv)"
     PYTHONPATH=training nice /usr/bin/python3 -m omnid_train "${args[@]}"

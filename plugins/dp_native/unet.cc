@@ -96,7 +96,7 @@ Vector ConditionalUnet1D::time_film(float t) const {
 void ConditionalUnet1D::film_from_obs(const Matrix& obs, Matrix* film) const {
   Matrix m = obs;
   mish_inplace(&m);
-  film->noalias() = film_wo_ * m;
+  matmul(film_wo_, m, film);  // per column up to 32 rows: a row's FiLM does not depend on its batch
   film->colwise() += film_b_;
 }
 

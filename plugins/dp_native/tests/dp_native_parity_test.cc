@@ -143,8 +143,11 @@ TEST_P(PyTorchParity, ARowGivesTheSameResultAloneAsInsideTheBatch) {
   }
   const std::vector<float> first_cond(cond_all.begin(), cond_all.begin() + spec.cond_dim);
   const std::vector<float> first_eps(eps_all.begin(), eps_all.begin() + long(chunk));
-  EXPECT_LT(MaxAbsDiff(cond_one.data(), first_cond, first_cond.size()), 1e-5);
-  EXPECT_LT(MaxAbsDiff(eps_one.data(), first_eps, chunk), 1e-5);
+  // Bit for bit, not within a tolerance: which requests share a batch depends on timing, and a
+  // closed-loop episode amplifies a last-bit difference into another trajectory, so a rerun with
+  // the same seeds would not repeat.
+  EXPECT_EQ(MaxAbsDiff(cond_one.data(), first_cond, first_cond.size()), 0.0);
+  EXPECT_EQ(MaxAbsDiff(eps_one.data(), first_eps, chunk), 0.0);
 }
 
 // Per-frame encoding: combine_frames of each step's encode_frame is encode of the history.
