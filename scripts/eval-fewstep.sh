@@ -28,8 +28,16 @@ listen: 127.0.0.1:$port
 metrics_listen: ''
 plugin_dirs: [$root/${OMNID_BUILD_DIR:-build}/plugins]
 model_repository: $root/config/models
-policies: [$root/config/policies]
+policies: [$root/config/policies$([ "$family" = dit_cm ] && echo ", $tmp/policies")]
 outcomes_db: $tmp/outcomes.sqlite
+YAML
+# The transformer consistency student's EDM teacher alone, for the dit_cm rows (not shipped: the
+# teachers are not served; 10 Heun steps, 19 network evaluations a chunk).
+mkdir -p "$tmp/policies"
+cat > "$tmp/policies/lift_dit_edm.yaml" <<YAML
+name: lift_dit_edm
+experts: [{name: lift_rgb, model: lift_rgb_dit_edm}]
+sampler: {kind: edm, steps: 10, method: heun}
 YAML
 nice "$bin/omnid-server" --config "$tmp/server.yaml" > "$tmp/server.log" 2>&1 &
 server=$!
@@ -37,7 +45,7 @@ for _ in $(seq 60); do grep -q "serving" "$tmp/server.log" && break; sleep 1; do
 for variant in nominal background lighting camera_shift object_color; do
   mkdir -p "$out/$variant"
   cells=("lift_${family}_gated:" "lift_${family}:" "lift_pc_${family}:lift_pc" "lift_rgb_${family}:lift_rgb")
-  [ "$family" = dit_cm ] && cells=("lift_dit_cm_gated:" "lift_dit_cm:" "lift_rgb_dit_cm:lift_rgb")
+  [ "$family" = dit_cm ] && cells=("lift_dit_cm_gated:" "lift_dit_cm:" "lift_rgb_dit_cm:lift_rgb" "lift_dit_edm:")
   for cell in "${cells[@]}"; do
     name="${cell%%:*}" only="${cell#*:}"
     json="$out/$variant/$name.json"

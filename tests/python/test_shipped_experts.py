@@ -137,7 +137,7 @@ def test_the_bev_policy_runs_omnid_bev_expert_in_closed_loop(server, tmp_path, t
     assert all(w > 0.1 for w in both["mean_applied_weights"].values()), both["mean_applied_weights"]
 
 
-@pytest.mark.parametrize("policy", ["lift_cm", "lift_cm_gated"])
+@pytest.mark.parametrize("policy", ["lift_cm", "lift_cm_gated", "lift_dit_cm", "lift_dit_cm_gated"])
 def test_the_few_step_policies_run_their_consistency_students_in_closed_loop(server, tmp_path, policy):
     if not (CONFIG / "policies" / ("%s.yaml" % policy)).exists():
         pytest.skip("no %s policy shipped (scripts/train-fewstep.sh makes its experts)" % policy)

@@ -10,6 +10,10 @@ lift_rgb_<f>, lift_<f> and lift_<f>_gated; their parents lift_pc, lift_rgb, comp
 the seeds both sides ran are counted, so every comparison is paired; a row gives successes of
 student and parent, the difference in points and the exact two-sided McNemar p on the episodes
 only one of them won.
+
+With --teacher-family F the other side is a second family of students instead (lift_rgb_dit_cm
+against lift_rgb_cm: the transformer consistency student against the U-Net one, both from the
+same encoder), read from the --teachers folders; a pair neither side ran is left out.
 """
 import argparse
 import json
@@ -56,17 +60,22 @@ def main(argv=None):
     ap.add_argument("--family", required=True, help="the students' suffix: cm or flow")
     ap.add_argument("--students", nargs="+", required=True)
     ap.add_argument("--teachers", nargs="+", required=True)
+    ap.add_argument("--teacher-family", help="compare with these students (e.g. cm) instead of the 50-step parents")
     ap.add_argument("--png", help="also draw student and parent per variant as grouped bars")
     a = ap.parse_args(argv)
+    other = (lambda s, t: s.format(f=a.teacher_family)) if a.teacher_family else (lambda s, t: t)  # noqa: E731
+    pairs = [(s, t, label) for s, t, label in PAIRS
+             if any(episodes(a.students, v, s.format(f=a.family)) and episodes(a.teachers, v, other(s, t))
+                    for v in VARIANTS)]
     bars = {}  # (variant, pair label) -> (student rate, parent rate, n)
-    print("| variant | " + " | ".join(f"{label}: {s.format(f=a.family)} vs {t} (points, McNemar p)"
-                                      for s, t, label in PAIRS) + " |")
-    print("|---" * (len(PAIRS) + 1) + "|")
-    totals = {t: [0, 0, 0, 0, 0] for _, t, _ in PAIRS}  # student wins, teacher wins, n, only s, only t
+    print("| variant | " + " | ".join(f"{label}: {s.format(f=a.family)} vs {other(s, t)} (points, McNemar p)"
+                                      for s, t, label in pairs) + " |")
+    print("|---" * (len(pairs) + 1) + "|")
+    totals = {t: [0, 0, 0, 0, 0] for _, t, _ in pairs}  # student wins, teacher wins, n, only s, only t
     for v in VARIANTS:
         row = [v]
-        for s, t, _ in PAIRS:
-            se, te = episodes(a.students, v, s.format(f=a.family)), episodes(a.teachers, v, t)
+        for s, t, _ in pairs:
+            se, te = episodes(a.students, v, s.format(f=a.family)), episodes(a.teachers, v, other(s, t))
             seeds = sorted(set(se) & set(te))
             ks, kt = sum(se[x] for x in seeds), sum(te[x] for x in seeds)
             w = sum(se[x] and not te[x] for x in seeds)
@@ -80,27 +89,29 @@ def main(argv=None):
                        if n else "-")
         print("| " + " | ".join(row) + " |")
     row = ["**pooled**"]
-    for _, t, _ in PAIRS:
+    for _, t, _ in pairs:
         ks, kt, n, w, l = totals[t]
         row.append(f"{cell(ks, n)} vs {cell(kt, n)}: {100 * (ks - kt) / n:+.1f} (p {mcnemar(w, l):.2g})"
                    if n else "-")
     print("| " + " | ".join(row) + " |")
     if a.png:
-        draw(a.png, a.family, bars)
+        draw(a.png, a.family, bars, pairs,
+             other if a.teacher_family else (lambda s, t: f"{t} (50 DDIM)"))
     return 0
 
 
-def draw(path, family, bars):
+def draw(path, family, bars, pairs=PAIRS, other=lambda s, t: f"{t} (50 DDIM)"):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(PAIRS), figsize=(4 * len(PAIRS), 3.6), sharey=True)
-    for ax, (s, t, label) in zip(axes, PAIRS):
+    fig, axes = plt.subplots(1, len(pairs), figsize=(4 * len(pairs), 3.6), sharey=True, squeeze=False)
+    axes = axes[0]
+    for ax, (s, t, label) in zip(axes, pairs):
         xs = range(len(VARIANTS))
         stu = [100 * bars.get((v, t), (0, 0, 0))[0] for v in VARIANTS]
         par = [100 * bars.get((v, t), (0, 0, 0))[1] for v in VARIANTS]
-        ax.bar([x - 0.2 for x in xs], par, 0.4, label=f"{t} (50 DDIM)", color="#999999")
+        ax.bar([x - 0.2 for x in xs], par, 0.4, label=other(s, t), color="#999999")
         ax.bar([x + 0.2 for x in xs], stu, 0.4, label=s.format(f=family), color="#1f77b4")
         ax.set_xticks(list(xs))
         ax.set_xticklabels(VARIANTS, rotation=30, ha="right", fontsize=8)
