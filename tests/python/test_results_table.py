@@ -158,3 +158,13 @@ def test_composed_variants_are_combined_columns_not_single_experts(tmp_path):
     assert lines[0] == ("| variant | lift_pc | lift_rgb | composed | composed_w0.5 | gated | composed - best single |"
                         " composed_w0.5 - best single | gated - best single |")
     assert lines[2].endswith("| +10 | +30 | +20 |")
+
+
+def test_columns_keeps_only_the_named_columns(tmp_path, capsys):
+    cell(tmp_path / "nominal" / "lift_pc.json", 25, 50)
+    cell(tmp_path / "nominal" / "lift_rgb.json", 10, 50)
+    cell(tmp_path / "nominal" / "composed.json", 31, 50)
+    assert results_table.main([str(tmp_path), "--columns", "lift_rgb,composed"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "| variant | lift_rgb | composed | composed - best single |"
+    assert results_table.main([str(tmp_path), "--columns", "nothing"]) == 1

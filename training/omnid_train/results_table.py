@@ -199,12 +199,16 @@ def main(argv=None):
                     help="count episodes that reached the task's first stage (lift grasp, stack pick)")
     ap.add_argument("--paired", action="store_true",
                     help="test each combined policy against the row's best expert, episode by episode")
+    ap.add_argument("--columns", help="only these columns (comma-separated), e.g. lift_rgb_dit_cm,lift_dit_edm")
     args = ap.parse_args(argv)
     try:
         cells = pool(args.dir) if len(args.dir) > 1 else load(args.dir[0])
     except ValueError as e:
         print("results_table: %s" % e, file=sys.stderr)
         return 1
+    if args.columns:
+        keep = set(args.columns.split(","))
+        cells = {k: v for k, v in cells.items() if k[1] in keep}
     if not cells:
         print("no results in %s" % ", ".join(args.dir), file=sys.stderr)
         return 1
