@@ -23,21 +23,25 @@ bin="${OMNID_BUILD_DIR:-build}/bin"
 port="${OMNID_PORT:-50091}"
 tmp="$(mktemp -d)"
 trap 'kill "$server" 2>/dev/null || true; rm -rf "$tmp"' EXIT
+# dit_cm also runs the transformer consistency student's EDM teacher alone (not shipped: the
+# teachers are not served; 10 Heun steps, 19 network evaluations a chunk).
+policy_dirs="$root/config/policies"
+if [ "$family" = dit_cm ]; then
+  mkdir -p "$tmp/policies"
+  cat > "$tmp/policies/lift_dit_edm.yaml" <<YAML
+name: lift_dit_edm
+experts: [{name: lift_rgb, model: lift_rgb_dit_edm}]
+sampler: {kind: edm, steps: 10, method: heun}
+YAML
+  policy_dirs="$policy_dirs, $tmp/policies"
+fi
 cat > "$tmp/server.yaml" <<YAML
 listen: 127.0.0.1:$port
 metrics_listen: ''
 plugin_dirs: [$root/${OMNID_BUILD_DIR:-build}/plugins]
 model_repository: $root/config/models
-policies: [$root/config/policies$([ "$family" = dit_cm ] && echo ", $tmp/policies")]
+policies: [$policy_dirs]
 outcomes_db: $tmp/outcomes.sqlite
-YAML
-# The transformer consistency student's EDM teacher alone, for the dit_cm rows (not shipped: the
-# teachers are not served; 10 Heun steps, 19 network evaluations a chunk).
-mkdir -p "$tmp/policies"
-cat > "$tmp/policies/lift_dit_edm.yaml" <<YAML
-name: lift_dit_edm
-experts: [{name: lift_rgb, model: lift_rgb_dit_edm}]
-sampler: {kind: edm, steps: 10, method: heun}
 YAML
 nice "$bin/omnid-server" --config "$tmp/server.yaml" > "$tmp/server.log" 2>&1 &
 server=$!

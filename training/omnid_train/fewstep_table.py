@@ -64,6 +64,7 @@ def main(argv=None):
     ap.add_argument("--png", help="also draw student and parent per variant as grouped bars")
     a = ap.parse_args(argv)
     other = (lambda s, t: s.format(f=a.teacher_family)) if a.teacher_family else (lambda s, t: t)  # noqa: E731
+    legend = other if a.teacher_family else (lambda s, t: f"{t} (50 DDIM)")  # noqa: E731
     pairs = [(s, t, label) for s, t, label in PAIRS
              if any(episodes(a.students, v, s.format(f=a.family)) and episodes(a.teachers, v, other(s, t))
                     for v in VARIANTS)]
@@ -95,12 +96,12 @@ def main(argv=None):
                    if n else "-")
     print("| " + " | ".join(row) + " |")
     if a.png:
-        draw(a.png, a.family, bars, pairs,
-             other if a.teacher_family else (lambda s, t: f"{t} (50 DDIM)"))
+        draw(a.png, a.family, bars, pairs, legend)
     return 0
 
 
-def draw(path, family, bars, pairs=PAIRS, other=lambda s, t: f"{t} (50 DDIM)"):
+def draw(path, family, bars, pairs, legend):
+    """Grouped bars per pair: legend(student pattern, parent) names the grey bars."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -111,7 +112,7 @@ def draw(path, family, bars, pairs=PAIRS, other=lambda s, t: f"{t} (50 DDIM)"):
         xs = range(len(VARIANTS))
         stu = [100 * bars.get((v, t), (0, 0, 0))[0] for v in VARIANTS]
         par = [100 * bars.get((v, t), (0, 0, 0))[1] for v in VARIANTS]
-        ax.bar([x - 0.2 for x in xs], par, 0.4, label=other(s, t), color="#999999")
+        ax.bar([x - 0.2 for x in xs], par, 0.4, label=legend(s, t), color="#999999")
         ax.bar([x + 0.2 for x in xs], stu, 0.4, label=s.format(f=family), color="#1f77b4")
         ax.set_xticks(list(xs))
         ax.set_xticklabels(VARIANTS, rotation=30, ha="right", fontsize=8)
