@@ -19,3 +19,4 @@ add_dependencies(fuzz_request omnid_plugin_gaussian omnid_plugin_gate_sensor_hea
                  omnid_plugin_gate_learned)
 omnid_fuzzer(fuzz_config)
 omnid_fuzzer(fuzz_safetensors nlohmann_json::nlohmann_json)
+omnid_fuzzer(fuzz_http)

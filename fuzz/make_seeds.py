@@ -72,7 +72,8 @@ def write(out: pathlib.Path) -> None:
     req = out / "request"
     cfg = out / "config"
     st = out / "safetensors"
-    for d in (req, cfg, st):
+    http = out / "http"
+    for d in (req, cfg, st, http):
         d.mkdir(parents=True, exist_ok=True)
     n = 0
     for name, r in requests():
@@ -100,6 +101,12 @@ def write(out: pathlib.Path) -> None:
     (st / "tiny.safetensors").write_bytes(
         len(b'{"a":{"dtype":"F16","shape":[2],"data_offsets":[0,4]},"__metadata__":{"k":"v"}}').to_bytes(8, "little")
         + b'{"a":{"dtype":"F16","shape":[2],"data_offsets":[0,4]},"__metadata__":{"k":"v"}}' + b"\x00<\x00\xc0")
+    # fuzz_http: request heads (without the blank line that ends them) of the metrics port.
+    heads = [b"GET / HTTP/1.1\r\nHost: x", b"GET /metrics HTTP/1.1\r\nHost: x\r\nAccept: */*",
+             b"HEAD /metrics HTTP/1.0", b"GET /status?robot=a%20b&x=1 HTTP/1.1\r\nAuthorization: Bearer t",
+             b"GET /experiments/lift_blend HTTP/1.1\r\nContent-Length: 0", b"POST / HTTP/1.1\r\nContent-Length: 3"]
+    for i, h in enumerate(heads):
+        (http / f"head{i}.txt").write_bytes(h)
     print(f"make_seeds: {n} requests, {m + 1} config files, {s + 1} safetensors files in {out}")
 
 

@@ -23,7 +23,7 @@ while [ $# -gt 0 ]; do
     *) targets+=("$1"); shift ;;
   esac
 done
-[ ${#targets[@]} -gt 0 ] || targets=(fuzz_request fuzz_config fuzz_safetensors)
+[ ${#targets[@]} -gt 0 ] || targets=(fuzz_request fuzz_config fuzz_safetensors fuzz_http)
 command -v clang++ >/dev/null || { echo "fuzz.sh: clang++ not found (scripts/install-deps.sh installs clang)" >&2; exit 1; }
 
 echo "== fuzz: build $build (clang, address,undefined, libFuzzer)"

@@ -1,6 +1,9 @@
 # The server: omnid_server_core (everything but main) so tests link the real engine.
 add_library(omnid_server_core STATIC
+  common/listen_socket.cc
   config/server_config.cc
+  http/http_request.cc
+  http/http_server.cc
   plugin/plugin_library.cc
   plugin/plugin_object.cc
   plugin/expert.cc
@@ -26,13 +29,14 @@ add_library(omnid_server_core STATIC
   service/server_state.cc
   service/auth.cc
   service/session_registry.cc
-  service/health_agent.cc)
+  service/health_agent.cc
+  service/operator_routes.cc)
 target_include_directories(omnid_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
                                                     ${CMAKE_SOURCE_DIR}/plugins/sdk)
 target_link_libraries(omnid_server_core PUBLIC
   omnid_proto gRPC::grpc++ yaml-cpp Eigen3::Eigen
   opencv_core opencv_imgproc opencv_imgcodecs
-  prometheus-cpp::core prometheus-cpp::pull
+  prometheus-cpp::core
   SQLite::SQLite3 OpenSSL::Crypto Threads::Threads ${CMAKE_DL_LIBS})
 omnid_warnings(omnid_server_core)
 

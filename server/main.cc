@@ -18,9 +18,11 @@
 #include "common/memory_trim.h"
 #include "config/server_config.h"
 #include "engine/batcher.h"
+#include "http/http_server.h"
 #include "metrics/metrics.h"
 #include "service/auth.h"
 #include "service/health_agent.h"
+#include "service/operator_routes.h"
 #include "service/policy_service.h"
 #include "service/server_state.h"
 
@@ -191,12 +193,16 @@ int Check(const omnid::ServerConfig& config, const Options& opt) {
 int Serve(const omnid::ServerConfig& config, const Options& opt, const sigset_t& signals) {
   omnid::Metrics metrics;
   int metrics_port = -1, port = 0;
-  try {
-    metrics_port = metrics.Serve(config.metrics_listen);
-  } catch (const std::exception& e) {
-    std::cerr << "omnid-server: cannot serve metrics on " << config.metrics_listen << ": "
-              << e.what() << "\n";
-    return 1;
+  omnid::OperatorRoutes routes(&metrics);
+  omnid::HttpServer http;
+  if (!config.metrics_listen.empty()) {
+    if (omnid::Status s = http.Start(
+            config.metrics_listen, "metrics_listen",
+            [&routes](const omnid::HttpRequest& r) { return routes.Handle(r); }, {}, &metrics_port);
+        !s.ok()) {
+      std::cerr << "omnid-server: " << s.message() << "\n";
+      return 1;
+    }
   }
   std::unique_ptr<omnid::TokenAuth> auth;
   if (omnid::Status s = omnid::TokenAuth::Create(config.auth.tokens, &auth); !s.ok()) {

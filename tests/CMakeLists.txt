@@ -18,7 +18,8 @@ add_executable(omnid_unit_tests
   unit/engine_test.cc
   unit/families_test.cc
   unit/experiment_test.cc
-  unit/sdk_safetensors_test.cc)
+  unit/sdk_safetensors_test.cc
+  unit/http_request_test.cc)
 target_link_libraries(omnid_unit_tests PRIVATE omnid_server_core nlohmann_json::nlohmann_json GTest::gtest_main)
 target_compile_definitions(omnid_unit_tests PRIVATE
   OMNID_PLUGIN_DIR="${OMNID_PLUGIN_OUTPUT_DIR}"

@@ -1,10 +1,12 @@
 #include "metrics/metrics.h"
 
 #include <prometheus/counter.h>
-#include <prometheus/exposer.h>
 #include <prometheus/gauge.h>
 #include <prometheus/histogram.h>
 #include <prometheus/registry.h>
+#include <prometheus/text_serializer.h>
+
+#include <sstream>
 
 namespace omnid {
 
@@ -82,12 +84,10 @@ Metrics::Metrics() : registry_(std::make_shared<pm::Registry>()), f_(new Familie
 
 Metrics::~Metrics() = default;
 
-int Metrics::Serve(const std::string& listen) {
-  if (listen.empty()) return -1;
-  exposer_ = std::make_unique<pm::Exposer>(listen);
-  exposer_->RegisterCollectable(registry_);
-  const auto ports = exposer_->GetListeningPorts();
-  return ports.empty() ? -1 : ports[0];
+std::string Metrics::Text() const {
+  std::ostringstream out;
+  pm::TextSerializer().Serialize(out, registry_->Collect());
+  return out.str();
 }
 
 void Metrics::RequestDone(const std::string& policy, const char* code, const RequestTimings* t) {

@@ -1,4 +1,5 @@
-// Metrics: the server's Prometheus families (names prefixed omnid_) and the /metrics endpoint.
+// Metrics: the server's Prometheus families (names prefixed omnid_) and their text for /metrics
+// (served by server/http).
 // All methods are thread-safe.
 #pragma once
 
@@ -7,7 +8,6 @@
 
 namespace prometheus {
 class Registry;
-class Exposer;
 }  // namespace prometheus
 
 namespace omnid {
@@ -21,8 +21,8 @@ class Metrics {
   Metrics();
   ~Metrics();
 
-  // Serves /metrics on host:port ("" = do not serve). Returns the bound port or -1.
-  int Serve(const std::string& listen);
+  // Every family in Prometheus's text exposition format (version 0.0.4), for GET /metrics.
+  std::string Text() const;
 
   void RequestDone(const std::string& policy, const char* code, const RequestTimings* timings);
   void ExpertCall(const std::string& policy, const std::string& expert, const char* call,
@@ -50,7 +50,6 @@ class Metrics {
   struct Families;
   std::shared_ptr<prometheus::Registry> registry_;
   std::unique_ptr<Families> f_;
-  std::unique_ptr<prometheus::Exposer> exposer_;
 };
 
 }  // namespace omnid

@@ -1,12 +1,12 @@
 #include "service/health_agent.h"
 
-#include <arpa/inet.h>
-#include <netinet/in.h>
 #include <poll.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
 #include <cstring>
+
+#include "common/listen_socket.h"
 
 namespace omnid {
 
@@ -17,25 +17,7 @@ HealthAgent::~HealthAgent() {
 }
 
 Status HealthAgent::Start(const std::string& listen, int* port) {
-  const auto colon = listen.rfind(':');
-  if (colon == std::string::npos)
-    return InvalidArgument("health_agent_listen: expected HOST:PORT, got '" + listen + "'");
-  sockaddr_in addr{};
-  addr.sin_family = AF_INET;
-  const std::string host = listen.substr(0, colon);
-  if (inet_pton(AF_INET, host == "0.0.0.0" || host.empty() ? "0.0.0.0" : host.c_str(),
-                &addr.sin_addr) != 1)
-    return InvalidArgument("health_agent_listen: '" + host + "' is not an IPv4 address");
-  addr.sin_port = htons(uint16_t(std::stoi(listen.substr(colon + 1))));
-  fd_ = socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
-  const int one = 1;
-  setsockopt(fd_, SOL_SOCKET, SO_REUSEADDR, &one, sizeof(one));
-  if (fd_ < 0 || bind(fd_, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) != 0 ||
-      ::listen(fd_, 16) != 0)
-    return Internal("health agent: cannot listen on " + listen + ": " + std::strerror(errno));
-  socklen_t len = sizeof(addr);
-  getsockname(fd_, reinterpret_cast<sockaddr*>(&addr), &len);
-  *port = ntohs(addr.sin_port);
+  if (Status s = OpenListenSocket(listen, "health_agent_listen", 16, &fd_, port); !s.ok()) return s;
   thread_ = std::thread([this] { Loop(); });
   return Status::Ok();
 }
