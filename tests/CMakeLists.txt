@@ -19,7 +19,8 @@ add_executable(omnid_unit_tests
   unit/families_test.cc
   unit/experiment_test.cc
   unit/sdk_safetensors_test.cc
-  unit/http_request_test.cc)
+  unit/http_request_test.cc
+  unit/session_frames_test.cc)
 target_link_libraries(omnid_unit_tests PRIVATE omnid_server_core nlohmann_json::nlohmann_json GTest::gtest_main)
 target_compile_definitions(omnid_unit_tests PRIVATE
   OMNID_PLUGIN_DIR="${OMNID_PLUGIN_OUTPUT_DIR}"

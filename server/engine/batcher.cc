@@ -145,6 +145,8 @@ void Batcher::Preprocess(Job& job) {
     auto plan = std::make_unique<Plan>();
     s = MakePlan(job.input, job.generation, limits_, plan.get());
     if (s.ok()) {
+      const PreparationCounts& c = plan->preparation;
+      metrics_->Preparation(c.decoded, c.resized, c.unprojected, c.reused_frames);
       job.rng = Rng(plan->seed);
       job.plan = std::move(plan);
     }

@@ -7,8 +7,8 @@
 #include <tuple>
 
 #include "engine/batcher.h"
-#include "engine/frame_cache.h"
 #include "engine/input_batch.h"
+#include "engine/session_frames.h"
 
 namespace omnid {
 namespace {
@@ -75,7 +75,7 @@ FramePlan GatherFrames(const std::vector<Job*>& rows, const Expert& ex, size_t T
         continue;
       }
       std::vector<float> cached;
-      const bool hit = j->plan->frames->Get(gen, &ex, id, &cached) && cached.size() == fd;
+      const bool hit = j->plan->frames->GetFeatures(gen, &ex, id, &cached) && cached.size() == fd;
       if (hit)
         std::copy(cached.begin(), cached.end(), f.begin() + long(s * fd));
       else
@@ -105,7 +105,8 @@ void Batcher::EncodeMissingFrames(Policy& policy, size_t e, FramePlan& fp) {
       auto [j, step] = missing[k];
       std::vector<float> f(out.begin() + long((k - b) * fd), out.begin() + long((k - b + 1) * fd));
       std::copy(f.begin(), f.end(), fp.frames[j].begin() + long(size_t(step) * fd));
-      j->plan->frames->Put(j->generation->id, &ex, j->plan->frame_ids[size_t(step)], std::move(f));
+      j->plan->frames->PutFeatures(j->generation->id, &ex, j->plan->frame_ids[size_t(step)],
+                                   std::move(f));
     }
     return Status::Ok();
   };

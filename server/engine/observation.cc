@@ -7,6 +7,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "engine/rng.h"
+#include "engine/session_frames.h"
 
 namespace omnid {
 namespace {
@@ -26,10 +27,12 @@ Status DecodeView(const ViewInput& v, const std::string& field, const LimitsConf
                   PixelBudget* budget, DecodedView* out) {
   if (v.rgb.present) {
     if (Status s = DecodeRgb(v.rgb, field + ".rgb", limits, budget, &out->rgb); !s.ok()) return s;
+    out->rgb_size = out->rgb.size();
   }
   if (v.depth.present) {
     if (Status s = DecodeDepth(v.depth, field + ".depth", limits, budget, &out->depth); !s.ok())
       return s;
+    out->depth_size = out->depth.size();
     if (!out->rgb.empty() && out->rgb.size() != out->depth.size())
       return InvalidArgument(field + ".depth: expected " + Size(out->rgb.cols, out->rgb.rows) +
                              " (the size of rgb), got " + Size(out->depth.cols, out->depth.rows));
@@ -37,6 +40,7 @@ Status DecodeView(const ViewInput& v, const std::string& field, const LimitsConf
   if (v.mask.present) {
     if (Status s = DecodeMask(v.mask, field + ".mask", limits, budget, &out->mask); !s.ok())
       return s;
+    out->mask_size = out->mask.size();
     const cv::Mat& ref = !out->rgb.empty() ? out->rgb : out->depth;
     if (!ref.empty() && ref.size() != out->mask.size())
       return InvalidArgument(field + ".mask: expected " + Size(ref.cols, ref.rows) +
@@ -170,79 +174,145 @@ std::string StepField(int64_t s, const ObservationBundle& b, const std::string& 
 }
 
 // One step of a CAMERA input: fx fy cx cy for the image resized to W x H, then the extrinsics.
-Status PrepareCamera(const DecodedView& v, const cv::Mat& img, int W, int H,
-                     const std::string& field, const std::string& consumer, float* dst) {
+Status PrepareCamera(const DecodedView& v, cv::Size img, int W, int H, const std::string& field,
+                     const std::string& consumer, float* dst) {
   if (!v.has_intrinsics)
     return InvalidArgument(field + ".intrinsics: required by '" + consumer + "'");
   if (Status st = CheckRigid(v.world_from_camera, field + ".extrinsics"); !st.ok()) return st;
-  ScaledIntrinsics(v, img.cols, img.rows, W, H, dst);
+  ScaledIntrinsics(v, img.width, img.height, W, H, dst);
   for (int r = 0; r < 4; ++r)
     for (int c = 0; c < 4; ++c) dst[4 + r * 4 + c] = v.world_from_camera(r, c);
   return Status::Ok();
 }
 
-// RGB, DEPTH, MASK and CAMERA inputs of one camera.
-Status PrepareImage(const InputSpec& spec, const ObservationBundle& bundle,
-                    const std::string& consumer, PreparedInput* p, std::string* missing) {
-  const int64_t T = int64_t(bundle.steps.size());
-  const std::string& cam = spec.cameras[0];
-  const bool rgb = spec.kind == OMNID_INPUT_RGB, depth = spec.kind == OMNID_INPUT_DEPTH;
-  const bool mask = spec.kind == OMNID_INPUT_MASK;
+// The full-size image of one kind of one view (re-decoding a session's frame if its pixels were
+// released).
+Status FullImage(ObservationBundle& b, size_t s, const std::string& cam, int kind,
+                 const cv::Mat** out) {
+  PreparedFrame& f = *b.steps[s];
+  if (!f.pixels) {
+    if (!b.redecode) return Internal("a prepared frame lost its pixels");
+    if (Status st = b.redecode(s); !st.ok()) return st;
+    ++b.counts.decoded;
+  }
+  const DecodedView* v = FindView(f.obs, cam);
+  *out = kind == OMNID_INPUT_RGB ? &v->rgb : kind == OMNID_INPUT_MASK ? &v->mask : &v->depth;
+  return Status::Ok();
+}
+
+// Step s's image of this kind at W x H, resized once per frame and size whoever asks.
+Status ResizedImage(ObservationBundle& b, size_t s, const std::string& cam, int kind, int W, int H,
+                    const cv::Mat** out) {
+  PreparedFrame& f = *b.steps[s];
+  const PreparedFrame::ImageKey key{cam, kind, W, H};
+  auto it = f.images.find(key);
+  if (it == f.images.end()) {
+    const cv::Mat* img = nullptr;
+    if (Status st = FullImage(b, s, cam, kind, &img); !st.ok()) return st;
+    cv::Mat resized;
+    if (img->cols == W && img->rows == H) {
+      resized = *img;
+    } else {  // labels resize nearest (so they stay labels), colours by area, depth nearest
+      cv::resize(*img, resized, cv::Size(W, H), 0, 0,
+                 kind == OMNID_INPUT_RGB ? cv::INTER_AREA : cv::INTER_NEAREST);
+      ++b.counts.resized;
+    }
+    if (!resized.isContinuous()) resized = resized.clone();
+    it = f.images.emplace(key, resized).first;
+  }
+  *out = &it->second;
+  return Status::Ok();
+}
+
+const char* KindName(int kind) {
+  switch (kind) {
+    case OMNID_INPUT_RGB: return "rgb";
+    case OMNID_INPUT_DEPTH: return "depth";
+    case OMNID_INPUT_MASK: return "mask";
+  }
+  return "image";
+}
+
+void ShapeImageInput(const InputSpec& spec, int64_t T, PreparedInput* p) {
   const int H = spec.height, W = spec.width;
+  const bool rgb = spec.kind == OMNID_INPUT_RGB, mask = spec.kind == OMNID_INPUT_MASK;
   if (rgb || mask) {
     p->dtype = OMNID_DTYPE_U8;
     p->shape = rgb ? std::vector<int64_t>{T, H, W, 3} : std::vector<int64_t>{T, H, W};
     p->u8.resize(size_t(T) * size_t(H) * size_t(W) * (rgb ? 3 : 1));
+  } else if (spec.kind == OMNID_INPUT_DEPTH) {
+    p->shape = {T, H, W};
+    p->f32.resize(size_t(T) * size_t(H) * size_t(W));
   } else {
-    p->shape = depth ? std::vector<int64_t>{T, H, W} : std::vector<int64_t>{T, 20};
-    p->f32.resize(size_t(T) * (depth ? size_t(H) * size_t(W) : 20));
+    p->shape = {T, 20};
+    p->f32.resize(size_t(T) * 20);
   }
+}
+
+// RGB, DEPTH, MASK and CAMERA inputs of one camera.
+Status PrepareImage(const InputSpec& spec, ObservationBundle& bundle, const std::string& consumer,
+                    PreparedInput* p, std::string* missing) {
+  const int64_t T = int64_t(bundle.steps.size());
+  const std::string& cam = spec.cameras[0];
+  const int kind = spec.kind, H = spec.height, W = spec.width;
+  ShapeImageInput(spec, T, p);
   for (int64_t s = 0; s < T; ++s) {
-    const DecodedView* v = FindView(bundle.steps[size_t(s)], cam);
-    const cv::Mat* img = v == nullptr ? nullptr : (rgb ? &v->rgb : mask ? &v->mask : &v->depth);
-    if (spec.kind == OMNID_INPUT_CAMERA && v != nullptr)
-      img = !v->rgb.empty() ? &v->rgb : &v->depth;
-    if (img == nullptr || img->empty()) {
-      *missing = "camera '" + cam + "' " +
-                 (rgb     ? "rgb"
-                  : depth ? "depth"
-                  : mask  ? "mask"
-                          : "image") +
-                 " missing";
+    const DecodedView* v = FindView(bundle.steps[size_t(s)]->obs, cam);
+    cv::Size full;
+    if (v != nullptr)
+      full = kind == OMNID_INPUT_RGB     ? v->rgb_size
+             : kind == OMNID_INPUT_MASK  ? v->mask_size
+             : kind == OMNID_INPUT_DEPTH ? v->depth_size
+                                         : (!v->rgb_size.empty() ? v->rgb_size : v->depth_size);
+    if (full.empty()) {
+      *missing = "camera '" + cam + "' " + KindName(kind) + " missing";
       return Status::Ok();
     }
     const std::string field = StepField(s, bundle, cam);
-    if (Status st = CheckAspect(field + (rgb    ? ".rgb"
-                                         : mask ? ".mask"
-                                                : ".depth"),
-                                img->cols, img->rows, W, H);
-        !st.ok())
-      return st;
-    if (spec.kind == OMNID_INPUT_CAMERA) {
-      if (Status st = PrepareCamera(*v, *img, W, H, field, consumer, p->f32.data() + s * 20);
+    const char* suffix = kind == OMNID_INPUT_RGB    ? ".rgb"
+                         : kind == OMNID_INPUT_MASK ? ".mask"
+                                                    : ".depth";
+    if (Status st = CheckAspect(field + suffix, full.width, full.height, W, H); !st.ok()) return st;
+    if (kind == OMNID_INPUT_CAMERA) {
+      if (Status st = PrepareCamera(*v, full, W, H, field, consumer, p->f32.data() + s * 20);
           !st.ok())
         return st;
       continue;
     }
-    cv::Mat resized;
-    if (img->cols == W && img->rows == H) {
-      resized = *img;
+    const cv::Mat* img = nullptr;
+    if (Status st = ResizedImage(bundle, size_t(s), cam, kind, W, H, &img); !st.ok()) return st;
+    const size_t n = size_t(H) * size_t(W);
+    if (kind == OMNID_INPUT_DEPTH) {
+      std::memcpy(p->f32.data() + size_t(s) * n, img->ptr<float>(), n * sizeof(float));
     } else {
-      cv::resize(*img, resized, cv::Size(W, H), 0, 0, rgb ? cv::INTER_AREA : cv::INTER_NEAREST);
-    }
-    if (!resized.isContinuous()) resized = resized.clone();
-    if (rgb || mask) {  // labels resize nearest (above), colours by area
-      const size_t n = size_t(H) * size_t(W) * (rgb ? 3 : 1);
-      std::memcpy(p->u8.data() + size_t(s) * n, resized.data, n);
-    } else {
-      const size_t n = size_t(H) * size_t(W);
-      std::memcpy(p->f32.data() + size_t(s) * n, resized.ptr<float>(), n * sizeof(float));
+      const size_t bytes = n * (kind == OMNID_INPUT_RGB ? 3 : 1);
+      std::memcpy(p->u8.data() + size_t(s) * bytes, img->data, bytes);
     }
   }
   return Status::Ok();
 }
 
-Status PreparePointCloud(const InputSpec& spec, const ObservationBundle& bundle,
+// Step s's world-frame points of one camera inside the workspace, unprojected once per frame.
+Status CameraPoints(ObservationBundle& b, size_t s, const std::string& cam, const InputSpec& spec,
+                    const std::vector<Eigen::Vector3f>** out) {
+  PreparedFrame& f = *b.steps[s];
+  const PreparedFrame::CloudKey key{cam,
+                                    {spec.bounds_min[0], spec.bounds_min[1], spec.bounds_min[2],
+                                     spec.bounds_max[0], spec.bounds_max[1], spec.bounds_max[2]}};
+  auto it = f.clouds.find(key);
+  if (it == f.clouds.end()) {
+    const cv::Mat* depth = nullptr;
+    if (Status st = FullImage(b, s, cam, OMNID_INPUT_DEPTH, &depth); !st.ok()) return st;
+    std::vector<Eigen::Vector3f> pts;
+    UnprojectDepth(*FindView(f.obs, cam), spec.bounds_min, spec.bounds_max, &pts);
+    ++b.counts.unprojected;
+    it = f.clouds.emplace(key, std::move(pts)).first;
+  }
+  *out = &it->second;
+  return Status::Ok();
+}
+
+Status PreparePointCloud(const InputSpec& spec, ObservationBundle& bundle,
                          const std::string& consumer, PreparedInput* p, std::string* missing) {
   const int64_t T = int64_t(bundle.steps.size());
   const int N = spec.num_points;
@@ -251,15 +321,17 @@ Status PreparePointCloud(const InputSpec& spec, const ObservationBundle& bundle,
   for (int64_t s = 0; s < T; ++s) {
     std::vector<Eigen::Vector3f> pts;
     for (const std::string& cam : spec.cameras) {
-      const DecodedView* v = FindView(bundle.steps[size_t(s)], cam);
-      if (v == nullptr || v->depth.empty()) {
+      const DecodedView* v = FindView(bundle.steps[size_t(s)]->obs, cam);
+      if (v == nullptr || v->depth_size.empty()) {
         *missing = "camera '" + cam + "' depth missing";
         return Status::Ok();
       }
       if (!v->has_intrinsics)
         return InvalidArgument(StepField(s, bundle, cam) +
                                ".intrinsics: required for the point cloud of '" + consumer + "'");
-      UnprojectDepth(*v, spec.bounds_min, spec.bounds_max, &pts);
+      const std::vector<Eigen::Vector3f>* cam_pts = nullptr;
+      if (Status st = CameraPoints(bundle, size_t(s), cam, spec, &cam_pts); !st.ok()) return st;
+      pts.insert(pts.end(), cam_pts->begin(), cam_pts->end());
     }
     if (pts.empty()) continue;  // no valid return in the workspace: zeros
     // Sample N points without replacement (or cycle when fewer), seeded per request so the same
@@ -290,7 +362,7 @@ Status PrepareVector(const InputSpec& spec, const ObservationBundle& bundle, Pre
   p->shape = {T, spec.length};
   p->f32.resize(size_t(T) * size_t(spec.length));
   for (int64_t s = 0; s < T; ++s) {
-    const DecodedObservation& o = bundle.steps[size_t(s)];
+    const DecodedObservation& o = bundle.steps[size_t(s)]->obs;
     const std::vector<float>* v = nullptr;
     if (proprio) {
       v = o.proprio.empty() ? nullptr : &o.proprio;
@@ -314,9 +386,18 @@ Status PrepareVector(const InputSpec& spec, const ObservationBundle& bundle, Pre
 
 }  // namespace
 
+void PreparedFrame::ReleasePixels() {
+  for (auto& [name, v] : obs.views) {
+    v.rgb = cv::Mat();
+    v.depth = cv::Mat();
+    v.mask = cv::Mat();
+  }
+  pixels = false;
+}
+
 Status DecodeObservations(const std::vector<ObservationInput>& obs,
                           const ObservationExpectations& expect, const LimitsConfig& limits,
-                          ObservationBundle* out) {
+                          ObservationBundle* out, SessionFrames* session) {
   const int64_t n = int64_t(obs.size());
   if (n == 0)
     return InvalidArgument("observations: empty; expected at least " +
@@ -332,13 +413,37 @@ Status DecodeObservations(const std::vector<ObservationInput>& obs,
   out->first_index = int(n - expect.n_steps);
   PixelBudget budget{0, limits.max_request_pixels};
   for (int64_t i = n - expect.n_steps; i < n; ++i) {
-    DecodedObservation d;
-    if (Status s = DecodeOne(obs[size_t(i)], "observations[" + std::to_string(i) + "]", expect,
-                             limits, &budget, &d);
-        !s.ok())
-      return s;
-    out->steps.push_back(std::move(d));
+    const ObservationInput& o = obs[size_t(i)];
+    std::shared_ptr<PreparedFrame> f =
+        session != nullptr && o.frame_id != 0 ? session->Find(o.frame_id) : nullptr;
+    if (f != nullptr && f->validated) {
+      ++out->counts.reused_frames;
+    } else {
+      f = std::make_shared<PreparedFrame>();
+      if (Status s = DecodeOne(o, "observations[" + std::to_string(i) + "]", expect, limits,
+                               &budget, &f->obs);
+          !s.ok())
+        return s;
+      f->pixels = f->validated = true;
+      for (const auto& [name, v] : f->obs.views)
+        out->counts.decoded += int(!v.rgb.empty()) + int(!v.depth.empty()) + int(!v.mask.empty());
+      if (session != nullptr && o.frame_id != 0) session->Insert(o.frame_id, f);
+    }
+    out->steps.push_back(std::move(f));
   }
+  out->redecode = [&obs, expect, &limits, out](size_t s) {
+    const size_t i = size_t(out->first_index) + s;
+    PixelBudget b{0, limits.max_request_pixels};
+    PreparedFrame& f = *out->steps[s];
+    DecodedObservation d;
+    if (Status st =
+            DecodeOne(obs[i], "observations[" + std::to_string(i) + "]", expect, limits, &b, &d);
+        !st.ok())
+      return st;
+    for (auto& [name, v] : d.views) f.obs.views[name] = std::move(v);
+    f.pixels = true;
+    return Status::Ok();
+  };
   return Status::Ok();
 }
 
@@ -363,7 +468,7 @@ void UnprojectDepth(const DecodedView& view, const std::array<float, 3>& lo,
   }
 }
 
-Status PrepareInputs(const std::vector<InputSpec>& specs, const ObservationBundle& bundle,
+Status PrepareInputs(const std::vector<InputSpec>& specs, ObservationBundle& bundle,
                      const std::string& consumer, std::vector<PreparedInput>* out,
                      std::string* missing) {
   missing->clear();

@@ -10,9 +10,12 @@
 #include <Eigen/Core>
 #include <Eigen/LU>
 #include <array>
+#include <functional>
 #include <map>
+#include <memory>
 #include <opencv2/core.hpp>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "common/status.h"
@@ -24,9 +27,11 @@
 namespace omnid {
 
 struct DecodedView {
-  cv::Mat rgb;    // CV_8UC3 in RGB order, or empty
+  cv::Mat rgb;    // CV_8UC3 in RGB order, or empty (also once the pixels are released)
   cv::Mat depth;  // CV_32FC1 metres (0 = no return), or empty
   cv::Mat mask;   // CV_8UC1 semantic labels (0 = background), or empty
+  // The decoded sizes (empty: not sent); kept when the full-size pixels are released.
+  cv::Size rgb_size, depth_size, mask_size;
   bool has_intrinsics = false;
   float fx = 0, fy = 0, cx = 0, cy = 0;
   Eigen::Matrix4f world_from_camera = Eigen::Matrix4f::Identity();
@@ -39,11 +44,40 @@ struct DecodedObservation {
   uint64_t frame_id = 0;
 };
 
-struct ObservationBundle {
-  std::vector<DecodedObservation> steps;  // oldest first, exactly n_steps
-  uint64_t seed = 0;                      // for the point-cloud subsampling
-  int first_index = 0;                    // index of steps[0] in the request's observations
+// One observation as the preparation reads it: the decoded frame (its views' sizes and cameras,
+// proprio, extras; full-size pixels only while `pixels`), and what was made from it once for every
+// consumer: each image resized to each size asked for, each camera's world-frame points in each
+// workspace. A StreamPredict session keeps these across its calls (engine/session_frames.h), so
+// a frame is decoded, resized and unprojected once however many calls and experts read it.
+struct PreparedFrame {
+  DecodedObservation obs;
+  bool pixels = false;     // obs holds the full-size pixels
+  bool validated = false;  // decoded and validated once (a session's frame is not checked again)
+  using ImageKey = std::tuple<std::string, int, int, int>;  // camera, input kind, width, height
+  using CloudKey = std::tuple<std::string, std::array<float, 6>>;  // camera, workspace lo / hi
+  std::map<ImageKey, cv::Mat> images;
+  std::map<CloudKey, std::vector<Eigen::Vector3f>> clouds;
+  // Drops the full-size pixels (the sizes, cameras and everything prepared stay).
+  void ReleasePixels();
 };
+
+// What preparing one request cost, for metrics and the profile: images decoded, resized and
+// depth images unprojected (each at most once per frame, view and target).
+struct PreparationCounts {
+  int decoded = 0, resized = 0, unprojected = 0, reused_frames = 0;
+};
+
+struct ObservationBundle {
+  std::vector<std::shared_ptr<PreparedFrame>> steps;  // oldest first, exactly n_steps
+  uint64_t seed = 0;                                  // for the point-cloud subsampling
+  int first_index = 0;  // index of steps[0] in the request's observations
+  // Decodes step s's full-size pixels again (a session's frame whose pixels were released, when
+  // a consumer asks for a size not prepared before: after a reload, say).
+  std::function<Status(size_t s)> redecode;
+  PreparationCounts counts;
+};
+
+class SessionFrames;  // engine/session_frames.h
 
 // What the policy expects, for validation.
 struct ObservationExpectations {
@@ -51,10 +85,12 @@ struct ObservationExpectations {
   int proprio_dim = -1;  // -1: no expert reads proprio
 };
 
-// Validates and decodes the last n_steps observations of `obs`.
+// Validates and decodes the last n_steps observations of `obs`. With a session, a frame it
+// already holds (by frame_id) is taken from it undecoded, and a new one is added to it.
+// `obs` and `limits` must outlive the bundle (it may decode again from them).
 Status DecodeObservations(const std::vector<ObservationInput>& obs,
                           const ObservationExpectations& expect, const LimitsConfig& limits,
-                          ObservationBundle* out);
+                          ObservationBundle* out, SessionFrames* session = nullptr);
 
 // One prepared input of one request: [T, ...] values in the spec's layout.
 struct PreparedInput {
@@ -68,7 +104,7 @@ struct PreparedInput {
 // observation, returns Ok with *missing set to the reason (the caller drops the consumer);
 // returns an error when the data is present but unusable (wrong aspect ratio, no intrinsics,
 // extrinsics that are not a rigid transform where a CAMERA input reads them).
-Status PrepareInputs(const std::vector<InputSpec>& specs, const ObservationBundle& bundle,
+Status PrepareInputs(const std::vector<InputSpec>& specs, ObservationBundle& bundle,
                      const std::string& consumer, std::vector<PreparedInput>* out,
                      std::string* missing);
 

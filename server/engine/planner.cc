@@ -3,7 +3,7 @@
 #include <climits>
 #include <random>
 
-#include "engine/frame_cache.h"
+#include "engine/session_frames.h"
 
 namespace omnid {
 namespace {
@@ -99,7 +99,9 @@ Status PrepareAll(const PredictInput& in, const Policy& p, const LimitsConfig& l
   expect.n_steps = p.n_obs_steps();
   expect.proprio_dim = p.proprio_dim();
   ObservationBundle bundle;
-  if (Status s = DecodeObservations(in.observations, expect, limits, &bundle); !s.ok()) return s;
+  if (Status s = DecodeObservations(in.observations, expect, limits, &bundle, in.session.get());
+      !s.ok())
+    return s;
   bundle.seed = plan->seed;
   const size_t E = p.num_experts();
   plan->inputs.resize(E);
@@ -124,7 +126,12 @@ Status PrepareAll(const PredictInput& in, const Policy& p, const LimitsConfig& l
       return s;
     plan->gate_ready[g] = missing.empty();
   }
-  for (const DecodedObservation& o : bundle.steps) plan->frame_ids.push_back(o.frame_id);
+  for (const auto& f : bundle.steps) {
+    plan->frame_ids.push_back(f->obs.frame_id);
+    f->ReleasePixels();  // what every consumer read is prepared; a session keeps only that
+  }
+  if (in.session) in.session->Retain(plan->frame_ids);
+  plan->preparation = bundle.counts;
   return Status::Ok();
 }
 
@@ -137,7 +144,7 @@ bool HasPointCloud(const Expert& e) {
 // Per-frame encoding needs a session cache, frames with ids, and inputs that depend on the frame
 // alone (a point cloud's subsample depends on the request's seed).
 void ChooseFrameMode(const PredictInput& in, const Policy& p, Plan* plan) {
-  plan->frames = in.frames;
+  plan->frames = in.session;
   plan->frame_mode.assign(p.num_experts(), false);
   bool ids = plan->frames != nullptr;
   for (uint64_t id : plan->frame_ids) ids = ids && id != 0;

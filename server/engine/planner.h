@@ -20,7 +20,7 @@
 
 namespace omnid {
 
-class FrameCache;
+class SessionFrames;
 
 struct Plan {
   std::shared_ptr<const Generation> generation;  // keeps the policy's experts loaded
@@ -39,8 +39,9 @@ struct Plan {
   // Per-frame encoding for a session: the frame ids of the history and the session's cache;
   // frame_mode[e] when expert e encodes per frame from deterministic inputs.
   std::vector<uint64_t> frame_ids;
-  std::shared_ptr<FrameCache> frames;
+  std::shared_ptr<SessionFrames> frames;
   std::vector<bool> frame_mode;
+  PreparationCounts preparation;  // images decoded / resized, depth unprojected for this request
 
   size_t chunk_size() const { return size_t(policy->horizon()) * size_t(policy->action_dim()); }
   // Expert e is computed: its inputs are here and it has weight (or the gates may give it some).

@@ -48,7 +48,7 @@ struct ObservationInput {
   int64_t proprio_count = 0;
   std::vector<TensorInput> extra;
   // Set by a StreamPredict session: the frame's id within the session (frames repeat across its
-  // requests), so the engine may reuse the frame's features (0 = none).
+  // requests), so the engine reuses the frame as prepared and its features (0 = none).
   uint64_t frame_id = 0;
 };
 
@@ -63,7 +63,7 @@ struct SamplerRequest {
   std::string method;         // edm, flow: "euler" | "heun"
 };
 
-class FrameCache;  // engine/frame_cache.h
+class SessionFrames;  // engine/session_frames.h
 
 struct PredictInput {
   std::string policy, robot_id, episode_id, profile, experiment;
@@ -73,8 +73,10 @@ struct PredictInput {
   std::optional<uint64_t> seed;
   CompositionRequest composition = CompositionRequest::kPolicy;
   int32_t priority = 0;
-  int64_t size_bytes = 0;              // the wire size of the request
-  std::shared_ptr<FrameCache> frames;  // a session's frame features, or null
+  int64_t size_bytes = 0;  // the wire size of the request
+  // A StreamPredict session's prepared frames and frame features (observations carry frame ids),
+  // or null.
+  std::shared_ptr<SessionFrames> session;
 };
 
 struct PredictResult {

@@ -23,6 +23,7 @@ struct Metrics::Families {
   pm::Family<pm::Counter>* exp_outcomes;
   pm::Family<pm::Counter>* exp_reward;
   pm::Family<pm::Counter>* frame_cache;
+  pm::Family<pm::Counter>* preprocess;
   pm::Family<pm::Counter>* evictions;
   pm::Family<pm::Counter>* reloads;
   pm::Gauge* inflight;
@@ -70,6 +71,10 @@ Metrics::Metrics() : registry_(std::make_shared<pm::Registry>()), f_(new Familie
   f_->frame_cache = counter(
       "omnid_frame_cache_total",
       "Per-frame expert features of StreamPredict sessions: reused (hit) or encoded (miss)");
+  f_->preprocess =
+      counter("omnid_preprocess_total",
+              "Request preparation work: images decoded, resized, depth images unprojected, and "
+              "StreamPredict frames reused as prepared (op)");
   f_->evictions = counter(
       "omnid_state_evictions_total",
       "Per-robot state evicted, by what (stream_session, experiment_episode) and why (lru, ttl)");
@@ -128,6 +133,15 @@ void Metrics::PoliciesLoaded(int n) {
 
 void Metrics::FrameCache(bool hit) {
   f_->frame_cache->Add({{"result", hit ? "hit" : "miss"}}).Increment();
+}
+
+void Metrics::Preparation(int decoded, int resized, int unprojected, int reused_frames) {
+  const std::pair<const char*, int> ops[] = {{"decoded", decoded},
+                                             {"resized", resized},
+                                             {"unprojected", unprojected},
+                                             {"reused_frame", reused_frames}};
+  for (const auto& [op, n] : ops)
+    if (n > 0) f_->preprocess->Add({{"op", op}}).Increment(n);
 }
 
 void Metrics::Evicted(const std::string& what, const std::string& why, int n) {

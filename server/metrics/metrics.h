@@ -35,6 +35,9 @@ class Metrics {
   void PoliciesLoaded(int n);
   // Per-frame encoding of a StreamPredict session: a frame's features reused (hit) or encoded.
   void FrameCache(bool hit);
+  // One request's preparation: images decoded, resized, depth images unprojected, and session
+  // frames reused as prepared (omnid_preprocess_total{op}).
+  void Preparation(int decoded, int resized, int unprojected, int reused_frames);
   // Per-robot state evicted (what: stream_history, sensor_health, experiment_episode; why: lru,
   // ttl).
   void Evicted(const std::string& what, const std::string& why, int n = 1);

@@ -3,7 +3,7 @@
 #include <atomic>
 #include <deque>
 
-#include "engine/frame_cache.h"
+#include "engine/session_frames.h"
 #include "service/mapping.h"
 #include "service/session_registry.h"
 
@@ -63,18 +63,20 @@ class StreamSession final
     if (policy == nullptr) return End(NotFound("policy: no policy named '" + policy_name_ + "'"));
     if (request_.episode_id() != episode_id_ || policy_name_ != history_policy_) {
       history_.clear();  // a new episode starts with a fresh history
+      frames_ = nullptr;
       episode_id_ = request_.episode_id();
       history_policy_ = policy_name_;
     }
     const size_t n = size_t(policy->n_obs_steps());
-    if (frames_ == nullptr || frames_capacity_ < n) {
-      frames_capacity_ = n;
-      frames_ = std::make_shared<FrameCache>(n);
-    }
-    for (const auto& o : request_.observations()) {
-      history_.emplace_back(o, ++next_frame_);
+    if (frames_ == nullptr) frames_ = std::make_shared<SessionFrames>();
+    request_size_ = int64_t(request_.ByteSizeLong());
+    for (v1::Observation& o : *request_.mutable_observations()) {
+      auto kept = std::make_shared<v1::Observation>();
+      kept->Swap(&o);  // the session keeps the frame's bytes; nothing is copied
+      history_.emplace_back(std::move(kept), ++next_frame_);
       if (history_.size() > n) history_.pop_front();
     }
+    request_.clear_observations();
     if (history_.empty())
       return End(InvalidArgument(
           "observations: the first request of a session needs at least one observation"));
@@ -121,24 +123,22 @@ class StreamSession final
     return true;
   }
 
-  // The full history as one request; until the session has n observations, the oldest repeats.
+  // The request over the whole history, each frame mapped from the session's copy with its id
+  // (the engine prepares only frames it has not seen); until the session has n observations,
+  // the oldest repeats.
   void Submit(size_t n) {
-    full_ = request_;
-    full_.set_policy(policy_name_);
-    full_.clear_observations();
-    std::vector<uint64_t> ids;
-    for (size_t i = history_.size(); i < n; ++i) {
-      *full_.add_observations() = history_.front().first;
-      ids.push_back(history_.front().second);
-    }
-    for (const auto& [o, id] : history_) {
-      *full_.add_observations() = o;
-      ids.push_back(id);
-    }
     PredictInput in;
-    ToPredictInput(full_, &in);
-    for (size_t i = 0; i < ids.size(); ++i) in.observations[i].frame_id = ids[i];
-    in.frames = frames_;
+    ToPredictInput(request_, &in);
+    in.policy = policy_name_;
+    in.size_bytes = request_size_;
+    auto add = [&in](const std::pair<std::shared_ptr<v1::Observation>, uint64_t>& h) {
+      in.observations.emplace_back();
+      ToObservationInput(*h.first, &in.observations.back());
+      in.observations.back().frame_id = h.second;
+    };
+    for (size_t i = history_.size(); i < n; ++i) add(history_.front());
+    for (const auto& h : history_) add(h);
+    in.session = frames_;
     response_.Clear();
     batcher_->Submit(
         std::move(in), SteadyDeadline(ctx_), [this] { return cancelled_.load(); },
@@ -154,13 +154,15 @@ class StreamSession final
   Batcher* batcher_;
   const PolicyService* service_;
   const ExperimentHandlers* experiments_;
-  v1::PredictRequest request_, full_;
+  v1::PredictRequest request_;
+  int64_t request_size_ = 0;  // the wire size of the request being served
   v1::PredictResponse response_;
   std::string policy_name_, history_policy_, episode_id_;
-  std::deque<std::pair<v1::Observation, uint64_t>> history_;  // with each frame's id
+  // The history's observations (owned here: the engine's inputs are views into them) with each
+  // frame's id, and the frames as the engine prepared them.
+  std::deque<std::pair<std::shared_ptr<v1::Observation>, uint64_t>> history_;
   uint64_t next_frame_ = 0;
-  std::shared_ptr<FrameCache> frames_;
-  size_t frames_capacity_ = 0;
+  std::shared_ptr<SessionFrames> frames_;
   std::atomic<bool> cancelled_{false};
   SessionRegistry* registry_;
   std::mutex state_mu_;

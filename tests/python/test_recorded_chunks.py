@@ -10,21 +10,26 @@ import numpy as np
 import pytest
 
 from omnid_testing import BUILD, Server
-from recorded_chunks import RECORDED, requests, run
+from recorded_chunks import RECORDED, observation, requests, run
 from test_shipped_experts import shipped_config
 
 TOLERANCE = 1e-5
 
 
 @pytest.fixture(scope="module")
-def client(tmp_path_factory):
+def server(tmp_path_factory):
     if not (BUILD / "plugins" / "libomnid_dp_native.so").exists():
         pytest.skip("dp_native plugin not built")
     s = Server(shipped_config(tmp_path_factory.mktemp("recorded")))
-    c = s.client()
+    yield s
+    assert s.stop() == 0
+
+
+@pytest.fixture(scope="module")
+def client(server):
+    c = server.client()
     yield c
     c.close()
-    assert s.stop() == 0
 
 
 FRAMES = dict(np.load(RECORDED / "frames.npz"))
@@ -39,3 +44,20 @@ def test_the_same_request_gets_the_recorded_chunk(client, req):
     for k, (g, w) in enumerate(zip(got, want)):
         err = float(np.max(np.abs(np.asarray(g) - np.asarray(w))))
         assert err <= TOLERANCE, f"{req['name']} chunk {k}: max |diff| {err:.3g}"
+
+
+def test_a_session_decodes_each_view_of_each_frame_once(server, client):
+    """lift_gated reads front, side and wrist through four consumers (RGB expert, point-cloud
+    expert, learned gate, sensor-health gate); each call of a session decodes only its newest
+    frame's images, once each: 5 frames x 3 views x (rgb, depth), and a unary call its two frames."""
+    obs = [dict(proprio=o["proprio"], views={c: {k: v for k, v in view.items() if k != "mask"}
+                                              for c, view in o["views"].items()})
+           for o in (observation(FRAMES, i) for i in range(5))]
+    before = server.metric("omnid_preprocess_total", op="decoded")
+    with client.session("lift_gated", robot_id="decode-count", episode_id="e") as s:
+        for k, o in enumerate(obs):
+            s.predict(o, seed=k)
+    assert server.metric("omnid_preprocess_total", op="decoded") - before == 5 * 3 * 2
+    before = server.metric("omnid_preprocess_total", op="decoded")
+    client.predict("lift_gated", obs[:2], seed=1)
+    assert server.metric("omnid_preprocess_total", op="decoded") - before == 2 * 3 * 2

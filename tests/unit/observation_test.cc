@@ -68,7 +68,7 @@ TEST(Observation, AcceptsAWellFormedHistory) {
   ASSERT_TRUE(Decode(History(3), &b).ok());
   ASSERT_EQ(b.steps.size(), 2u);  // the last n_steps
   EXPECT_EQ(b.first_index, 1);
-  EXPECT_EQ(b.steps[0].views.at("front").rgb.cols, 84);
+  EXPECT_EQ(b.steps[0]->obs.views.at("front").rgb.cols, 84);
 }
 
 TEST(Observation, RawSizeMismatchNamesTheField) {
@@ -128,7 +128,7 @@ TEST(Observation, PngRgbDecodesToRgbOrder) {
   rgb->set_data(std::string(buf.begin(), buf.end()));
   ObservationBundle b;
   ASSERT_TRUE(Decode(obs, &b).ok());
-  const cv::Vec3b px = b.steps[1].views.at("front").rgb.at<cv::Vec3b>(0, 0);
+  const cv::Vec3b px = b.steps[1]->obs.views.at("front").rgb.at<cv::Vec3b>(0, 0);
   EXPECT_EQ(px[0], 30);
   EXPECT_EQ(px[2], 10);
 }
@@ -266,7 +266,7 @@ TEST(Masks, APngMaskDecodesToTheSameLabels) {
   }
   ObservationBundle b;
   ASSERT_TRUE(Decode(obs, &b).ok());
-  const cv::Mat& got = b.steps[1].views.at("front").mask;
+  const cv::Mat& got = b.steps[1]->obs.views.at("front").mask;
   ASSERT_EQ(got.type(), CV_8UC1);
   EXPECT_EQ(got.at<uint8_t>(22, 12), 2);
   EXPECT_EQ(got.at<uint8_t>(0, 0), 0);
