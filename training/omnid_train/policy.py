@@ -17,6 +17,8 @@ Observation inputs are what the server hands the plugin (omnid_plugin.h input ki
 """
 from typing import Dict, Optional
 
+import math
+
 import torch
 from torch import nn
 
@@ -53,6 +55,39 @@ def crop_images(images: torch.Tensor, crop_h: int, crop_w: int, random: bool,
         return (crop_at(images, top, left, crop_h, crop_w),
                 crop_at(hires, factor * top, factor * left, factor * crop_h, factor * crop_w))
     return crop_at(images, top, left, crop_h, crop_w)
+
+
+def color_jitter(x: torch.Tensor, amounts, generator: Optional[torch.Generator] = None) -> torch.Tensor:
+    """(N, 3, H, W) RGB in [0, 1], each image jittered on its own: brightness and contrast scaled by
+    1 + U(-b, b) and 1 + U(-c, c) (contrast about the image's mean grey), saturation by 1 + U(-s, s)
+    (about each pixel's grey), hue turned by U(-h, h) of a full turn (a rotation about the grey
+    axis in YIQ space); clamped to [0, 1]. amounts = (b, c, s, h)."""
+    b, c, s, h = (float(v) for v in amounts)
+    n = x.shape[0]
+
+    def factor(a):
+        return 1.0 + (torch.rand((n, 1, 1, 1), generator=generator) * 2 - 1) * a
+
+    grey_w = torch.tensor([0.299, 0.587, 0.114]).view(1, 3, 1, 1)
+    if b > 0:
+        x = x * factor(b)
+    if c > 0:
+        mean = (x * grey_w).sum(1, keepdim=True).mean((2, 3), keepdim=True)
+        x = (x - mean) * factor(c) + mean
+    if s > 0:
+        grey = (x * grey_w).sum(1, keepdim=True)
+        x = (x - grey) * factor(s) + grey
+    if h > 0:
+        theta = (torch.rand((n,), generator=generator) * 2 - 1) * h * 2 * math.pi
+        to_yiq = torch.tensor([[0.299, 0.587, 0.114], [0.596, -0.274, -0.322], [0.211, -0.523, 0.312]])
+        from_yiq = torch.linalg.inv(to_yiq)
+        cos, sin = torch.cos(theta), torch.sin(theta)
+        rot = torch.zeros((n, 3, 3))
+        rot[:, 0, 0] = 1
+        rot[:, 1, 1], rot[:, 1, 2], rot[:, 2, 1], rot[:, 2, 2] = cos, -sin, sin, cos
+        m = from_yiq @ rot @ to_yiq  # (N, 3, 3)
+        x = torch.einsum("nij,njhw->nihw", m, x)
+    return x.clamp(0.0, 1.0)
 
 
 def crop_at(images: torch.Tensor, top: torch.Tensor, left: torch.Tensor, crop_h: int, crop_w: int):
@@ -187,6 +222,8 @@ class ObsEncoder(nn.Module):
                     img = crop_images(img, r.crop_height, r.crop_width, self.training, generator)
                 x = img.permute(0, 3, 1, 2).to(torch.float32)
                 x[:, :3] /= 255.0
+                if self.training and any(v > 0 for v in r.color_jitter):
+                    x = torch.cat([color_jitter(x[:, :3], r.color_jitter, generator), x[:, 3:]], dim=1)
                 feats.append(self.rgb[cam](x, hi))
         if c.modality == "bev":
             bv = c.bev

@@ -84,6 +84,9 @@ def parse_args(argv=None):
     ap.add_argument("--hires-factor", type=int, default=None,
                     help="rgb: also read each camera at K times the image size through a lighter backbone, "
                          "fused FPN-style (demos rendered at K x, e.g. omnid-sim demos --camera-size front=168)")
+    ap.add_argument("--color-jitter", default=None, metavar="B,C,S,H",
+                    help="rgb: per-frame colour jitter in training (brightness, contrast, saturation, hue as a "
+                         "fraction of a turn), e.g. 0.3,0.3,0.3,0.05")
     ap.add_argument("--no-proprio", action="store_true", help="vision only (rgb/depth/pointcloud)")
     ap.add_argument("--max-demos", type=int, default=None)
     ap.add_argument("--pad-after", type=int, default=None,
@@ -356,6 +359,13 @@ def main(argv=None) -> dict:
             if cfg.modality != "rgb":
                 raise SystemExit(f"--mask-labels: only rgb experts read masks, not {cfg.modality}")
             cfg.rgb.mask_labels, cfg.rgb.mask_dropout = a.mask_labels, a.mask_dropout
+        if a.color_jitter:
+            if cfg.modality != "rgb":
+                raise SystemExit(f"--color-jitter: only rgb experts jitter their images, not {cfg.modality}")
+            vals = [float(v) for v in a.color_jitter.split(",")]
+            if len(vals) != 4 or any(v < 0 for v in vals):
+                raise SystemExit("--color-jitter: expected four non-negative numbers B,C,S,H")
+            cfg.rgb.color_jitter = vals
         if a.hires_factor:
             if cfg.modality != "rgb":
                 raise SystemExit(f"--hires-factor: only rgb experts read a second resolution, not {cfg.modality}")

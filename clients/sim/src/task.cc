@@ -127,8 +127,8 @@ std::vector<std::string> TaskObjects(TaskKind task) {
   return {"cube"};
 }
 
-std::string BuildMjcf(TaskKind task, Variant variant, int image_size_hint) {
-  const int off = std::max(640, image_size_hint);
+std::string BuildMjcf(TaskKind task, Variant variant, const SceneOptions& scene) {
+  const int off = std::max(640, scene.image_size_hint);
   std::ostringstream x;
   x << "<mujoco model=\"omnid_" << TaskName(task) << "_" << VariantName(variant) << "\">\n";
   x << R"(<compiler angle="radian" autolimits="true"/>
@@ -168,6 +168,26 @@ std::string BuildMjcf(TaskKind task, Variant variant, int image_size_hint) {
   <material name="floor_alt1" texture="floor_tex1" texrepeat="3 3"/>
   <material name="floor_alt2" texture="floor_tex2" texrepeat="1 1"/>
   <material name="floor_alt3" texture="floor_tex3" texrepeat="12 12"/>
+)";
+  }
+  if (scene.appearance_textures) {
+    // Appearance randomization's own textures (none of them is a background-variant texture).
+    x << R"(  <texture name="table_rtex0" type="2d" builtin="checker" rgb1="0.75 0.7 0.55" rgb2="0.5 0.42 0.3" width="256" height="256"/>
+  <texture name="table_rtex1" type="2d" builtin="flat" mark="edge" rgb1="0.55 0.55 0.6" markrgb="0.2 0.2 0.25" width="256" height="256"/>
+  <texture name="table_rtex2" type="2d" builtin="gradient" rgb1="0.7 0.4 0.35" rgb2="0.3 0.25 0.5" width="256" height="256"/>
+  <texture name="table_rtex3" type="2d" builtin="flat" mark="random" random="0.15" rgb1="0.35 0.45 0.35" markrgb="0.9 0.9 0.85" width="256" height="256"/>
+  <texture name="floor_rtex0" type="2d" builtin="checker" rgb1="0.3 0.3 0.5" rgb2="0.6 0.6 0.8" width="256" height="256"/>
+  <texture name="floor_rtex1" type="2d" builtin="flat" mark="cross" rgb1="0.5 0.4 0.3" markrgb="0.2 0.15 0.1" width="256" height="256"/>
+  <texture name="floor_rtex2" type="2d" builtin="gradient" rgb1="0.2 0.4 0.45" rgb2="0.85 0.75 0.7" width="256" height="256"/>
+  <texture name="floor_rtex3" type="2d" builtin="flat" mark="random" random="0.3" rgb1="0.6 0.55 0.5" markrgb="0.25 0.3 0.2" width="256" height="256"/>
+  <material name="table_rand0" texture="table_rtex0" texrepeat="6 6"/>
+  <material name="table_rand1" texture="table_rtex1" texrepeat="3 3"/>
+  <material name="table_rand2" texture="table_rtex2" texrepeat="1 1"/>
+  <material name="table_rand3" texture="table_rtex3" texrepeat="2 2"/>
+  <material name="floor_rand0" texture="floor_rtex0" texrepeat="8 8"/>
+  <material name="floor_rand1" texture="floor_rtex1" texrepeat="4 4"/>
+  <material name="floor_rand2" texture="floor_rtex2" texrepeat="1 1"/>
+  <material name="floor_rand3" texture="floor_rtex3" texrepeat="6 6"/>
 )";
   }
   x << R"(</asset>

@@ -11,7 +11,8 @@ enum class SeedStream : std::uint64_t {
   kVariant = 2,
   kSensorNoise = 3,
   kExpert = 4,
-  kMaskNoise = 5
+  kMaskNoise = 5,
+  kAppearance = 6
 };
 
 /// splitmix64 of (seed, stream): well-mixed, platform independent.

@@ -51,8 +51,16 @@ std::vector<std::string> TaskObjects(TaskKind task);
 /// Number of loose distractor objects in the distractors variant.
 inline constexpr int kNumDistractors = 4;
 
+/// What the scene holds besides the task and variant.
+struct SceneOptions {
+  int image_size_hint = 84;  ///< the largest camera image, for the offscreen buffer
+  /// The table and floor textures of appearance randomization (demos --randomize appearance):
+  /// other textures than the background variant's, so that variant stays unseen in training.
+  bool appearance_textures = false;
+};
+
 /// The complete MJCF document of a task in a variant. The model is self-contained (no files).
-std::string BuildMjcf(TaskKind task, Variant variant, int image_size_hint = 84);
+std::string BuildMjcf(TaskKind task, Variant variant, const SceneOptions& scene = {});
 
 /// Cube half-size in metres; cubes are 5 cm.
 inline constexpr double kCubeHalf = 0.025;
