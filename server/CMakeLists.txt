@@ -20,6 +20,8 @@ add_library(omnid_server_core STATIC
   engine/batcher.cc
   engine/encode_stage.cc
   engine/tick.cc
+  engine/real_time.cc
+  engine/result.cc
   metrics/metrics.cc
   experiment/experiment.cc
   experiment/experiment_config.cc

@@ -454,10 +454,11 @@ std::string Loadavg() {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string config, policy, sampler, mode = "stream", json_path, plot_path, server_bin,
-                                       torch_server, python = "/usr/bin/python3", pythonpath;
+  std::string config, policy, sampler, json_path, plot_path, server_bin, torch_server,
+      python = "/usr/bin/python3", pythonpath;
   std::vector<int> robots = {1, 4, 16, 64};
-  std::vector<std::string> systems = {"omnid", "nobatch", "torch"}, encodings = {"raw", "png"};
+  std::vector<std::string> systems = {"omnid", "nobatch", "torch"}, encodings = {"raw", "png"},
+                           modes = {"stream"};
   double duration = 10, warmup = 1, period = 0, rate_hz = 10;
   int seeds = 4, frames = 8, max_batch = 0, torch_threads = 2;
   bool paced = false;
@@ -475,7 +476,10 @@ int main(int argc, char** argv) {
   app.add_option("--encodings", encodings, "of raw,png (default raw,png)")->delimiter(',');
   app.add_option("--sampler", sampler,
                  "KIND[:STEPS][:euler|heun][:SIGMAS], e.g. ddim:10 (default: the policy's)");
-  app.add_option("--mode", mode, "stream (one StreamPredict session per robot, default) or unary");
+  app.add_option("--mode", modes,
+                 "stream (one StreamPredict session per robot, default), unary, or both "
+                 "(stream,unary: side by side on the same server, with their CPU per chunk)")
+      ->delimiter(',');
   app.add_flag(
       "--paced", paced,
       "paced robots: each requests a chunk every n_action_steps / rate seconds, with that as "
@@ -514,8 +518,9 @@ int main(int argc, char** argv) {
   for (const auto& e : encodings)
     if (e != "raw" && e != "png")
       return std::cerr << "omnid-bench: unknown encoding " << e << "\n", 2;
-  if (mode != "stream" && mode != "unary")
-    return std::cerr << "omnid-bench: --mode stream|unary\n", 2;
+  for (const auto& m : modes)
+    if (m != "stream" && m != "unary")
+      return std::cerr << "omnid-bench: --mode stream|unary (or both, comma-separated)\n", 2;
   if (robots.empty() || *std::min_element(robots.begin(), robots.end()) < 1 || duration <= 0 ||
       warmup < 0 || seeds < 1 || frames < 1)
     return std::cerr << "omnid-bench: robots, duration, seeds and frames must be positive\n", 2;
@@ -535,7 +540,7 @@ int main(int argc, char** argv) {
                     {"loadavg_start", Loadavg()},
                     {"cpu_pressure_start", ReadFile("/proc/pressure/cpu")}};
   out["config"] = config;
-  out["mode"] = mode;
+  out["mode"] = modes.size() == 1 ? json(modes[0]) : json(modes);
   out["period_s"] = period;
   out["paced"] = paced;
   out["rate_hz"] = paced ? rate_hz : 0.0;
@@ -629,91 +634,98 @@ int main(int argc, char** argv) {
     }
     for (const std::string& enc : encodings) {
       for (int r : robots) {
-        RunSpec spec;
-        spec.address = server.address();
-        spec.policy = policy;
-        spec.sampler = sampler;
-        spec.mode = mode;
-        spec.frames = enc == "png" ? &frame_set.png : &frame_set.raw;
-        spec.robots = r;
-        spec.n_obs_steps = int(std::max<uint32_t>(1, desc.n_obs_steps()));
-        spec.warmup_s = warmup;
-        spec.duration_s = duration;
-        spec.period_s = period;
-        spec.connection = conn;
-        if (paced) {  // a chunk every n_action_steps / rate seconds, due before the next one
-          spec.period_s = double(std::max<uint32_t>(1, desc.n_action_steps())) / rate_hz;
-          spec.deadline_s = spec.period_s;
+        for (const std::string& mode : modes) {
+          RunSpec spec;
+          spec.address = server.address();
+          spec.policy = policy;
+          spec.sampler = sampler;
+          spec.mode = mode;
+          spec.frames = enc == "png" ? &frame_set.png : &frame_set.raw;
+          spec.robots = r;
+          spec.n_obs_steps = int(std::max<uint32_t>(1, desc.n_obs_steps()));
+          spec.warmup_s = warmup;
+          spec.duration_s = duration;
+          spec.period_s = period;
+          spec.connection = conn;
+          if (paced) {  // a chunk every n_action_steps / rate seconds, due before the next one
+            spec.period_s = double(std::max<uint32_t>(1, desc.n_action_steps())) / rate_hz;
+            spec.deadline_s = spec.period_s;
+          }
+          // Deltas over the measured window only: sampled when warm-up ends and when it stops.
+          Scrape before, after;
+          double cpu0 = 0, cpu1 = 0, self0 = 0, self1 = 0;
+          Clock::time_point w0, w1;
+          std::atomic<bool> sampled{false};
+          std::thread sampler_thread([&] {
+            std::this_thread::sleep_for(std::chrono::duration<double>(warmup));
+            if (server.metrics_port() > 0)
+              before = ParseMetrics(HttpGetMetrics(server.metrics_port()));
+            cpu0 = server.CpuSeconds();
+            self0 = SelfCpuSeconds();
+            w0 = Clock::now();
+            std::this_thread::sleep_for(std::chrono::duration<double>(duration));
+            cpu1 = server.CpuSeconds();
+            self1 = SelfCpuSeconds();
+            w1 = Clock::now();
+            if (server.metrics_port() > 0)
+              after = ParseMetrics(HttpGetMetrics(server.metrics_port()));
+            sampled = true;
+          });
+          std::cerr << "omnid-bench: " << system << " " << enc << " " << mode << " R=" << r
+                    << std::flush;
+          PointResult pr = RunPoint(spec);
+          sampler_thread.join();
+          const double wall = std::chrono::duration<double>(w1 - w0).count();
+          json res;
+          res["system"] = system;
+          res["mode"] = mode;
+          res["encoding"] = enc;
+          res["robots"] = r;
+          res["chunks"] = pr.chunks;
+          res["errors"] = pr.errors;
+          if (spec.deadline_s > 0) {
+            res["deadline_s"] = spec.deadline_s;
+            res["deadline_misses"] = pr.misses;
+          }
+          if (!pr.first_error.empty()) res["first_error"] = pr.first_error;
+          res["chunks_per_s"] = double(pr.chunks) / duration;
+          res["latency_ms"] = {{"p50", Num(Percentile(pr.latency_ms, 0.50))},
+                               {"p95", Num(Percentile(pr.latency_ms, 0.95))},
+                               {"p99", Num(Percentile(pr.latency_ms, 0.99))},
+                               {"max", Num(Percentile(pr.latency_ms, 1.0))}};
+          res["server_cpu_cores"] = wall > 0 ? Num((cpu1 - cpu0) / wall) : json(nullptr);
+          res["server_cpu_ms_per_chunk"] =
+              pr.chunks > 0 ? Num(1000.0 * (cpu1 - cpu0) * duration / wall / double(pr.chunks))
+                            : json(nullptr);
+          res["client_cpu_cores"] = wall > 0 ? Num((self1 - self0) / wall) : json(nullptr);
+          if (system != "torch") res["server_peak_rss_mib"] = server.PeakRssMib();
+          json batch = json::object(), enc_batch = json::object(), phases = json::object();
+          double bsum = 0, bcount = 0;
+          for (const auto& [key, v] : after.values) {
+            if (key.size() < 6 || key.compare(key.size() - 4, 4, "_sum") != 0) continue;
+            const std::string base = key.substr(0, key.size() - 4);
+            const double ds = v - before.values[key];
+            const double dc = after.values[base + "_count"] - before.values[base + "_count"];
+            const auto bar = base.find('|');
+            const std::string kind = base.substr(0, bar), name = base.substr(bar + 1);
+            const json mean = dc > 0 ? json(ds / dc) : json(nullptr);
+            if (kind == "batch")
+              batch[name] = mean, bsum += ds, bcount += dc;
+            else if (kind == "encbatch")
+              enc_batch[name] = mean;
+            else if (kind == "phase")
+              phases[name] = dc > 0 ? json(1000.0 * ds / dc) : json(nullptr);
+          }
+          res["mean_batch_size"] = system == "torch" ? json(nullptr) : batch;
+          res["mean_batch_size_all"] =
+              system == "torch" || bcount == 0 ? json(nullptr) : json(bsum / bcount);
+          res["mean_encode_batch_size"] = system == "torch" ? json(nullptr) : enc_batch;
+          res["server_phase_ms"] = system == "torch" ? json(nullptr) : phases;
+          std::cerr << ": " << res["chunks_per_s"].get<double>() << " chunks/s, p99 "
+                    << res["latency_ms"]["p99"] << " ms, cpu " << res["server_cpu_cores"]
+                    << std::endl;
+          out["results"].push_back(res);
         }
-        // Deltas over the measured window only: sampled when warm-up ends and when it stops.
-        Scrape before, after;
-        double cpu0 = 0, cpu1 = 0, self0 = 0, self1 = 0;
-        Clock::time_point w0, w1;
-        std::atomic<bool> sampled{false};
-        std::thread sampler_thread([&] {
-          std::this_thread::sleep_for(std::chrono::duration<double>(warmup));
-          if (server.metrics_port() > 0)
-            before = ParseMetrics(HttpGetMetrics(server.metrics_port()));
-          cpu0 = server.CpuSeconds();
-          self0 = SelfCpuSeconds();
-          w0 = Clock::now();
-          std::this_thread::sleep_for(std::chrono::duration<double>(duration));
-          cpu1 = server.CpuSeconds();
-          self1 = SelfCpuSeconds();
-          w1 = Clock::now();
-          if (server.metrics_port() > 0)
-            after = ParseMetrics(HttpGetMetrics(server.metrics_port()));
-          sampled = true;
-        });
-        std::cerr << "omnid-bench: " << system << " " << enc << " R=" << r << std::flush;
-        PointResult pr = RunPoint(spec);
-        sampler_thread.join();
-        const double wall = std::chrono::duration<double>(w1 - w0).count();
-        json res;
-        res["system"] = system;
-        res["encoding"] = enc;
-        res["robots"] = r;
-        res["chunks"] = pr.chunks;
-        res["errors"] = pr.errors;
-        if (spec.deadline_s > 0) {
-          res["deadline_s"] = spec.deadline_s;
-          res["deadline_misses"] = pr.misses;
-        }
-        if (!pr.first_error.empty()) res["first_error"] = pr.first_error;
-        res["chunks_per_s"] = double(pr.chunks) / duration;
-        res["latency_ms"] = {{"p50", Num(Percentile(pr.latency_ms, 0.50))},
-                             {"p95", Num(Percentile(pr.latency_ms, 0.95))},
-                             {"p99", Num(Percentile(pr.latency_ms, 0.99))},
-                             {"max", Num(Percentile(pr.latency_ms, 1.0))}};
-        res["server_cpu_cores"] = wall > 0 ? Num((cpu1 - cpu0) / wall) : json(nullptr);
-        res["client_cpu_cores"] = wall > 0 ? Num((self1 - self0) / wall) : json(nullptr);
-        if (system != "torch") res["server_peak_rss_mib"] = server.PeakRssMib();
-        json batch = json::object(), enc_batch = json::object(), phases = json::object();
-        double bsum = 0, bcount = 0;
-        for (const auto& [key, v] : after.values) {
-          if (key.size() < 6 || key.compare(key.size() - 4, 4, "_sum") != 0) continue;
-          const std::string base = key.substr(0, key.size() - 4);
-          const double ds = v - before.values[key];
-          const double dc = after.values[base + "_count"] - before.values[base + "_count"];
-          const auto bar = base.find('|');
-          const std::string kind = base.substr(0, bar), name = base.substr(bar + 1);
-          const json mean = dc > 0 ? json(ds / dc) : json(nullptr);
-          if (kind == "batch")
-            batch[name] = mean, bsum += ds, bcount += dc;
-          else if (kind == "encbatch")
-            enc_batch[name] = mean;
-          else if (kind == "phase")
-            phases[name] = dc > 0 ? json(1000.0 * ds / dc) : json(nullptr);
-        }
-        res["mean_batch_size"] = system == "torch" ? json(nullptr) : batch;
-        res["mean_batch_size_all"] =
-            system == "torch" || bcount == 0 ? json(nullptr) : json(bsum / bcount);
-        res["mean_encode_batch_size"] = system == "torch" ? json(nullptr) : enc_batch;
-        res["server_phase_ms"] = system == "torch" ? json(nullptr) : phases;
-        std::cerr << ": " << res["chunks_per_s"].get<double>() << " chunks/s, p99 "
-                  << res["latency_ms"]["p99"] << " ms, cpu " << res["server_cpu_cores"]
-                  << std::endl;
-        out["results"].push_back(res);
       }
     }
     stoppers.threads.emplace_back([s = std::move(server_ptr)] { s->Stop(); });
@@ -722,9 +734,12 @@ int main(int argc, char** argv) {
 
   // Ratios per (encoding, R).
   json ratios = json::array();
-  auto find = [&](const std::string& sys, const std::string& enc, int r) -> const json* {
+  auto find = [&](const std::string& sys, const std::string& enc, int r,
+                  const std::string& mode = "") -> const json* {
     for (const auto& x : out["results"])
-      if (x["system"] == sys && x["encoding"] == enc && x["robots"] == r) return &x;
+      if (x["system"] == sys && x["encoding"] == enc && x["robots"] == r &&
+          (mode.empty() ? x["mode"] == modes[0] : x["mode"] == mode))
+        return &x;
     return nullptr;
   };
   for (const auto& enc : encodings)
@@ -738,6 +753,12 @@ int main(int argc, char** argv) {
         const double ob = b ? (*b)["chunks_per_s"].get<double>() : 0;
         row[key] = (b && ob > 0) ? json((*o)["chunks_per_s"].get<double>() / ob) : json(nullptr);
       }
+      const json* st = find("omnid", enc, r, "stream");
+      const json* un = find("omnid", enc, r, "unary");
+      if (st && un && (*st)["server_cpu_ms_per_chunk"].is_number() &&
+          (*un)["server_cpu_ms_per_chunk"].is_number())
+        row["stream_vs_unary_cpu_per_chunk"] = (*st)["server_cpu_ms_per_chunk"].get<double>() /
+                                               (*un)["server_cpu_ms_per_chunk"].get<double>();
       ratios.push_back(row);
     }
   out["ratios"] = ratios;

@@ -22,6 +22,8 @@ add_library(omnid_sim STATIC
   src/env.cc
   src/scripted_expert.cc
   src/rollout.cc
+  src/async.cc
+  src/async_rollout.cc
   src/stats.cc
   src/progress.cc
   src/robomimic_writer.cc

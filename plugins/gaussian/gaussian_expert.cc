@@ -231,7 +231,38 @@ class GaussianExpert final : public omnid::sdk::Expert {
     }
   }
 
+  // Every output is affine in x per element (slope below), so the vector-Jacobian product is the
+  // cotangent times that slope: exact, for the real-time chunking tests.
+  void vjp(int64_t batch, const float* /*x*/, const float* level, const float* /*cond*/,
+           const float* cotangent, float* out_grad) override {
+    const size_t n = mean_.size();
+    for (int64_t b = 0; b < batch; ++b) {
+      const double slope = Slope(level[b]);
+      for (size_t i = 0; i < n; ++i) out_grad[b * n + i] = float(slope * cotangent[b * n + i]);
+    }
+  }
+
  private:
+  // d out / d x at a noise level (DDPM: the timestep).
+  double Slope(double l) const {
+    const double s2 = std_ * std_, smin = info_.noise.sigma_min;
+    switch (info_.family) {
+      case OMNID_FAMILY_EDM: return s2 / (s2 + l * l);
+      case OMNID_FAMILY_CONSISTENCY: return std::sqrt((s2 + smin * smin) / (s2 + l * l));
+      case OMNID_FAMILY_FLOW: return (l - (1 - l) * s2) / ((1 - l) * (1 - l) * s2 + l * l);
+      default: break;
+    }
+    const int64_t t = int64_t(std::lround(l));
+    if (t < 0 || t >= int64_t(alphas_cumprod_.size()))
+      throw InvalidArgument("timestep " + std::to_string(t) + " outside the schedule");
+    const double a = alphas_cumprod_[size_t(t)];
+    const double sa = std::sqrt(a), s1a = std::sqrt(1.0 - a), denom = a * s2 + 1.0 - a;
+    const double deps = s1a / denom, dx0 = sa * s2 / denom;
+    if (info_.schedule.prediction_type == OMNID_PREDICT_SAMPLE) return dx0;
+    if (info_.schedule.prediction_type == OMNID_PREDICT_V) return sa * deps - s1a * dx0;
+    return deps;
+  }
+
   std::string modality_;
   int state_dim_ = 0;
   double std_ = 1.0;

@@ -30,7 +30,7 @@ extern "C" {
 #endif
 
 #define OMNID_ABI_MAJOR 1
-#define OMNID_ABI_MINOR 3
+#define OMNID_ABI_MINOR 4
 
 #define OMNID_ENTRY_SYMBOL "omnid_plugin_entry"
 
@@ -229,6 +229,15 @@ typedef struct omnid_expert_api {
    * encode_frame's outputs equals encode of the same history. */
   omnid_status (*combine_frames)(void* expert, int64_t batch, const float* frames, float* out_cond,
                                  omnid_error* err);
+
+  /* ---- ABI 1.4, optional (NULL: not offered) ---- */
+  /* The vector-Jacobian product of the model output with respect to its noisy input, for guided
+   * real-time chunking (docs/realtime.md): out_grad[b] = cotangent[b]^T d out(x[b]) / d x[b], with
+   * out as predict (DDPM: level[b] is the integer train timestep t as a float) or predict_level
+   * returns it at the same x, level and cond. x, cotangent and out_grad are [batch, horizon,
+   * action_dim]; the condition is held fixed. Rows are independent, as for predict. */
+  omnid_status (*vjp)(void* expert, int64_t batch, const float* x, const float* level,
+                      const float* cond, const float* cotangent, float* out_grad, omnid_error* err);
 } omnid_expert_api;
 
 /* ---- gate ------------------------------------------------------------------------------------ */

@@ -13,6 +13,7 @@
 #include <stdexcept>
 #include <string>
 #include <string_view>
+#include <type_traits>
 
 #include "omnid_plugin.h"
 
@@ -99,6 +100,13 @@ class Expert {
   virtual void combine_frames(int64_t /*batch*/, const float* /*frames*/, float* /*out_cond*/) {
     throw Unsupported("combine_frames: this expert does not encode per frame");
   }
+  // ABI 1.4, optional: the model output's vector-Jacobian product with respect to x (the table's
+  // vjp is offered only when a subclass overrides this). level[b] is the DDPM timestep as a
+  // float, or the family's noise level.
+  virtual void vjp(int64_t /*batch*/, const float* /*x*/, const float* /*level*/,
+                   const float* /*cond*/, const float* /*cotangent*/, float* /*out_grad*/) {
+    throw Unsupported("vjp: this expert offers no vector-Jacobian product");
+  }
 };
 
 class Gate {
@@ -141,8 +149,16 @@ struct ExpertTable {
                                      omnid_error* err) {
     return guarded(err, [&] { static_cast<Expert*>(e)->combine_frames(batch, frames, cond); });
   }
-  static constexpr omnid_expert_api api{&create,  &describe,      &encode,       &predict,
-                                        &destroy, &predict_level, &encode_frame, &combine_frames};
+  static omnid_status vjp(void* e, int64_t batch, const float* x, const float* level,
+                          const float* cond, const float* cotangent, float* out, omnid_error* err) {
+    return guarded(err,
+                   [&] { static_cast<Expert*>(e)->vjp(batch, x, level, cond, cotangent, out); });
+  }
+  // vjp is in the table only when T overrides Expert::vjp.
+  static constexpr bool kHasVjp = !std::is_same_v<decltype(&T::vjp), decltype(&Expert::vjp)>;
+  static constexpr omnid_expert_api api{&create,       &describe,       &encode,
+                                        &predict,      &destroy,        &predict_level,
+                                        &encode_frame, &combine_frames, kHasVjp ? &vjp : nullptr};
 };
 
 template <typename T>

@@ -61,8 +61,9 @@ std::vector<ExpertRef> ParseExperts(const YamlReader& r, const std::string& mode
 }
 
 void ParseSampler(const YamlReader& r, const YAML::Node& s, SamplerConfig* c) {
-  if (!s.IsMap()) r.Fail("sampler", "a mapping {kind, steps, eta, sigmas, method}", s);
-  r.OnlyKeys(s, "sampler", {"kind", "steps", "eta", "sigmas", "method"});
+  if (!s.IsMap()) r.Fail("sampler", "a mapping {kind, steps, eta, sigmas, method, candidates}", s);
+  r.OnlyKeys(s, "sampler", {"kind", "steps", "eta", "sigmas", "method", "candidates"});
+  if (s["candidates"]) c->candidates = int(r.Int(s["candidates"], "sampler.candidates", 1, 64));
   if (s["kind"]) c->kind = r.String(s["kind"], "sampler.kind");
   static const std::set<std::string> kinds = {"ddpm", "ddim", "edm", "consistency", "flow"};
   if (!kinds.count(c->kind))
@@ -81,6 +82,29 @@ void ParseSampler(const YamlReader& r, const YAML::Node& s, SamplerConfig* c) {
     if (c->method != "euler" && c->method != "heun")
       r.Fail("sampler.method", "euler or heun", s["method"]);
   }
+}
+
+void ParseRealTime(const YamlReader& r, const YAML::Node& y, RealTimeConfig* c) {
+  if (!y.IsMap())
+    r.Fail("real_time", "a mapping {method, fallback, beta_max, schedule, bid_weak_steps}", y);
+  r.OnlyKeys(y, "real_time", {"method", "fallback", "beta_max", "schedule", "bid_weak_steps"});
+  auto one_of = [&](const char* key, std::initializer_list<const char*> allowed, std::string* out) {
+    if (!y[key]) return;
+    *out = r.String(y[key], std::string("real_time.") + key);
+    std::string list;
+    for (const char* a : allowed) {
+      if (*out == a) return;
+      list += (list.empty() ? "" : ", ") + std::string(a);
+    }
+    r.Fail(std::string("real_time.") + key, list, y[key]);
+  };
+  one_of("method", {"rtc", "inpaint", "bid"}, &c->method);
+  one_of("fallback", {"none", "inpaint"}, &c->fallback);
+  one_of("schedule", {"exp", "linear", "hard"}, &c->schedule);
+  if (y["beta_max"]) c->beta_max = r.Double(y["beta_max"], "real_time.beta_max");
+  if (!(c->beta_max >= 0)) r.Fail("real_time.beta_max", "a non-negative number", y["beta_max"]);
+  if (y["bid_weak_steps"])
+    c->bid_weak_steps = int(r.Int(y["bid_weak_steps"], "real_time.bid_weak_steps", 0, 100000));
 }
 
 std::vector<GateRef> ParseGates(const YamlReader& r, const std::string& model_repository) {
@@ -112,7 +136,7 @@ void ParsePolicy(const std::string& path, const std::string& model_repository, P
   const YAML::Node& y = r.root();
   r.OnlyKeys(y, "",
              {"name", "experts", "weights", "profiles", "sampler", "composition", "gate", "gates",
-              "n_action_steps", "default_experiment", "description"});
+              "n_action_steps", "default_experiment", "description", "real_time"});
   p->file = path;
   p->name = r.String(y["name"], "name");
   std::set<std::string> seen;
@@ -147,6 +171,7 @@ void ParsePolicy(const std::string& path, const std::string& model_repository, P
     p->n_action_steps = int(r.Int(y["n_action_steps"], "n_action_steps", 1, 100000));
   if (y["default_experiment"])
     p->default_experiment = r.String(y["default_experiment"], "default_experiment");
+  if (y["real_time"]) ParseRealTime(r, y["real_time"], &p->real_time);
 }
 
 std::vector<std::string> YamlFilesIn(const std::string& dir) {

@@ -76,6 +76,16 @@ struct SamplerConfig {
   float eta = 0.0f;
   std::vector<double> sigmas;   // consistency: the chain of noise levels (empty: the default)
   std::string method = "heun";  // edm, flow: euler | heun
+  int candidates = 1;           // bid: candidate chunks sampled per request
+};
+
+// Real-time chunking (docs/realtime.md).
+struct RealTimeConfig {
+  std::string method;             // rtc | inpaint | bid; "" = rtc where every expert has vjp
+  std::string fallback = "none";  // none | inpaint: what rtc becomes without vjp
+  double beta_max = 5.0;          // rtc's guidance ceiling
+  std::string schedule = "exp";   // exp | linear | hard
+  int bid_weak_steps = 0;         // bid: > 0 contrasts against candidates at this many steps
 };
 
 struct ExpertRef {
@@ -103,6 +113,7 @@ struct PolicyConfig {
   std::vector<GateRef> gates;  // `gate: g` or `gates: [g1, g2]`: the weights are their product
   int n_action_steps = 0;      // 0 = the experts'
   std::string default_experiment;
+  RealTimeConfig real_time;
 };
 
 struct ServerConfig {

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 
+#include "engine/result.h"
+
 namespace omnid {
 namespace {
 
@@ -147,7 +149,6 @@ void Batcher::Preprocess(Job& job) {
     if (s.ok()) {
       const PreparationCounts& c = plan->preparation;
       metrics_->Preparation(c.decoded, c.resized, c.unprojected, c.reused_frames);
-      job.rng = Rng(plan->seed);
       job.plan = std::move(plan);
     }
   }
@@ -333,24 +334,7 @@ void Batcher::Finish(JobPtr job, const Status& status) {
   t.queue_s = std::max(0.0, t.total_s - t.preprocess_s - t.encode_s - t.denoise_s);
   PredictResult r;
   if (status.ok()) {
-    const Plan& plan = *job->plan;
-    const Policy& p = *plan.policy;
-    r.policy = p.name();
-    r.robot_id = plan.robot_id;
-    r.episode_id = plan.episode_id;
-    r.actions = plan.sampler->result();
-    p.Unnormalize(r.actions.data());
-    r.horizon = p.horizon();
-    r.action_dim = p.action_dim();
-    r.n_action_steps = p.n_action_steps();
-    r.dt = p.dt();
-    for (size_t e = 0; e < p.num_experts(); ++e)
-      r.applied_weights.emplace_back(p.expert(e).name(), plan.weights.weights[e]);
-    for (const auto& s : plan.skipped) r.skipped_experts.push_back(s.substr(0, s.find(':')));
-    r.experiment = plan.weights.experiment;
-    r.arm = plan.weights.arm;
-    r.weight_source = plan.weights.source;
-    r.seed = plan.seed;
+    AssembleResult(*job->plan, job->rows, &r);
     r.timings = t;
   }
   metrics_->RequestDone(job->policy_label, status.code_name(), status.ok() ? &t : nullptr);

@@ -75,6 +75,13 @@ class Batcher {
   // tick.cc: one denoising step of every active job.
   void Tick(std::vector<JobPtr>& active);
   void PredictGroup(Policy& policy, size_t e, const std::vector<Job*>& rows);
+  // rtc: expert e's vector-Jacobian products for the guided rows of `jobs`.
+  void VjpGroup(Policy& policy, size_t e, const std::vector<Job*>& jobs);
+  // Runs fn(policy, e, jobs) for every expert group of `active` (jobs filtered by `want`) on the
+  // tick workers, in chunks of batching.max_batch.
+  void RunExpertGroups(std::vector<JobPtr>& active,
+                       const std::function<bool(const Job&, size_t)>& want,
+                       void (Batcher::*fn)(Policy&, size_t, const std::vector<Job*>&));
   void Finish(JobPtr job, const Status& status);
   // Finishes and removes the failed jobs of `jobs`.
   void FinishFailed(std::vector<JobPtr>& jobs);

@@ -220,10 +220,36 @@ void Batcher::EncodeJoined(std::vector<JobPtr>& jobs) {
   for (JobPtr& j : jobs) {
     if (j->failed()) continue;
     j->encode_s = encode_s;
-    j->plan->sampler->Start(j->plan->chunk_size(), j->rng);  // x_T from the request's seed
-    j->out.assign(j->plan->policy->num_experts(), {});
+    StartRows(*j);
   }
   FinishFailed(jobs);
+}
+
+void StartRows(Job& j) {
+  Plan& plan = *j.plan;
+  const size_t n = plan.chunk_size(), E = plan.policy->num_experts();
+  auto add = [&](std::unique_ptr<Sampler> sampler, uint64_t seed, bool weak) {
+    SampleRow& r = j.rows.emplace_back();
+    r.sampler = std::move(sampler);
+    r.rng = Rng(seed);
+    r.weak = weak;
+    r.sampler->Start(n, r.rng);  // x_T from the request's seed (a candidate's own stream)
+    r.out.assign(E, {});
+    r.grad.assign(E, {});
+  };
+  j.rows.clear();
+  add(std::move(plan.sampler), plan.seed, false);
+  const RealTimePlan& rt = plan.real_time;
+  // bid: the other candidates, and the weaker sampler's, each on a stream of its own.
+  for (int c = 1; c < rt.candidates + rt.weak_candidates; ++c) {
+    const bool weak = c >= rt.candidates;
+    SamplerSpec spec = plan.sampler_spec;
+    if (weak) spec.steps = rt.weak_steps;
+    std::unique_ptr<Sampler> s;
+    if (!Sampler::Create(plan.policy->family(), spec, 1 << 20, "sampler", &s).ok())
+      Sampler::Create(plan.policy->family(), plan.sampler_spec, 1 << 20, "sampler", &s);
+    add(std::move(s), plan.seed ^ (0x9E3779B97F4A7C15ull * uint64_t(c)), weak);
+  }
 }
 
 }  // namespace omnid

@@ -21,6 +21,17 @@ using Clock = std::chrono::steady_clock;
 using DoneFn = std::function<void(const Status&, PredictResult&&)>;
 using CancelledFn = std::function<bool()>;
 
+// One chunk being sampled. A request has one row; a bid request one per candidate (and per weak
+// candidate), all sampled as rows of the same batches.
+struct SampleRow {
+  std::unique_ptr<Sampler> sampler;
+  Rng rng{0};
+  bool weak = false;                     // bid: a candidate of the weaker sampler
+  std::vector<std::vector<float>> out;   // per expert model output of the current tick
+  std::vector<std::vector<float>> grad;  // rtc: per expert vjp of the current tick
+  std::vector<float> x0, cotangent;      // rtc: the denoised estimate and W (Y - x0)
+};
+
 struct Job {
   PredictInput input;  // until planned
   std::shared_ptr<const Generation> generation;
@@ -33,9 +44,8 @@ struct Job {
   int64_t bytes = 0;  // counted against limits.max_queued_bytes until answered
   std::string policy_label;
 
-  Rng rng{0};
   std::vector<std::vector<float>> cond;  // per expert; empty if not encoded
-  std::vector<std::vector<float>> out;   // per expert model output of the current tick
+  std::vector<SampleRow> rows;           // from the encode stage on (rows[0]: the plain chunk)
   Status failure;  // set when a call fails for this row (under fail_mu: tick tasks run in parallel)
   mutable std::mutex fail_mu;
   double preprocess_s = 0, encode_s = 0, denoise_s = 0;
@@ -53,6 +63,9 @@ struct Job {
 };
 
 using JobPtr = std::unique_ptr<Job>;
+
+// Builds the job's rows from its plan and starts their samplers (encode_stage.cc).
+void StartRows(Job& j);
 
 // Runs `call` on all rows at once; if that fails, on each row alone, so that one bad row fails
 // only its own request (omnid_plugin.h: a plugin may see a row twice).

@@ -53,7 +53,7 @@ Status ResolveMode(CompositionRequest c, const Policy& p, CompositionMode* mode)
 
 // The policy's sampler with the request's overrides.
 Status MakeSampler(const SamplerRequest& r, const Policy& p, const LimitsConfig& limits,
-                   std::unique_ptr<Sampler>* out) {
+                   std::unique_ptr<Sampler>* out, SamplerSpec* spec_out) {
   SamplerSpec spec = p.sampler();
   if (r.present) {
     const SamplerKind policy_kind = spec.kind;
@@ -89,6 +89,7 @@ Status MakeSampler(const SamplerRequest& r, const Policy& p, const LimitsConfig&
       spec.heun = r.method == "heun";
     }
   }
+  *spec_out = spec;
   return Sampler::Create(p.family(), spec, limits.max_sampler_steps, "sampler", out);
 }
 
@@ -113,7 +114,7 @@ Status PrepareAll(const PredictInput& in, const Policy& p, const LimitsConfig& l
         !s.ok())
       return s;
     plan->available[e] = missing.empty();
-    if (!missing.empty()) plan->skipped.push_back(ex.name() + ": " + missing);
+    if (!missing.empty()) plan->skipped.push_back({ex.name(), missing});
   }
   plan->gate_inputs.resize(p.gates().size());
   plan->gate_ready.assign(p.gates().size(), false);
@@ -229,7 +230,8 @@ Status MakePlan(const PredictInput& in, std::shared_ptr<const Generation> genera
   out->priority = in.priority;
   // Cheap checks first: composition, sampler, weights, profile.
   if (Status s = ResolveMode(in.composition, p, &out->mode); !s.ok()) return s;
-  if (Status s = MakeSampler(in.sampler, p, limits, &out->sampler); !s.ok()) return s;
+  if (Status s = MakeSampler(in.sampler, p, limits, &out->sampler, &out->sampler_spec); !s.ok())
+    return s;
   out->seed = in.seed ? *in.seed
                       : uint64_t(std::random_device{}()) * 0x100000001ull + std::random_device{}();
   std::vector<float> request;
@@ -243,13 +245,19 @@ Status MakePlan(const PredictInput& in, std::shared_ptr<const Generation> genera
     return InvalidArgument("profile: policy '" + p.name() + "' has no profile '" + in.profile +
                            "' (profiles: " + (list.empty() ? "none" : list) + ")");
   }
+  if (Status s = CheckRealTimeInput(in.real_time, in.sampler, p); !s.ok()) return s;
   // The observations, then (only for a valid request) the arm and the weights.
   if (Status s = PrepareAll(in, p, limits, out); !s.ok()) return s;
   ChooseFrameMode(in, p, out);
   if (Status s = ResolveWeights(in, p, *generation, std::move(request), out); !s.ok()) return s;
   const WeightPlan& w = out->weights;
-  return w.gated ? CheckNegative(w.fallback, p, out->mode, w.fallback_source)
-                 : CheckNegative(w.weights, p, out->mode, w.source);
+  if (Status s = w.gated ? CheckNegative(w.fallback, p, out->mode, w.fallback_source)
+                         : CheckNegative(w.weights, p, out->mode, w.source);
+      !s.ok())
+    return s;
+  std::vector<bool> runs(p.num_experts());
+  for (size_t e = 0; e < runs.size(); ++e) runs[e] = out->needs(e);
+  return MakeRealTimePlan(in.real_time, in.sampler, p, runs, &out->real_time);
 }
 
 }  // namespace omnid

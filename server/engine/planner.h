@@ -14,6 +14,7 @@
 #include "config/server_config.h"
 #include "engine/generation.h"
 #include "engine/observation.h"
+#include "engine/real_time.h"
 #include "engine/request.h"
 #include "engine/sampler.h"
 #include "engine/weights.h"
@@ -28,13 +29,15 @@ struct Plan {
   std::string robot_id, episode_id;
   int32_t priority = 0;
   CompositionMode mode = CompositionMode::kConvex;
-  std::unique_ptr<Sampler> sampler;
+  std::unique_ptr<Sampler> sampler;  // row 0's; bid candidates get their own from sampler_spec
+  SamplerSpec sampler_spec;
   uint64_t seed = 0;
+  RealTimePlan real_time;
   std::vector<bool> available;                     // per expert: its inputs are in the observation
   std::vector<std::vector<PreparedInput>> inputs;  // per expert
   std::vector<bool> gate_ready;                    // per gate: its inputs are in the observation
   std::vector<std::vector<PreparedInput>> gate_inputs;
-  std::vector<std::string> skipped;  // "expert: reason"
+  std::vector<SkippedExpert> skipped;
   WeightPlan weights;
   // Per-frame encoding for a session: the frame ids of the history and the session's cache;
   // frame_mode[e] when expert e encodes per frame from deterministic inputs.

@@ -66,6 +66,7 @@ Status Policy::Load(const PolicyConfig& config, const std::vector<std::string>& 
   if (Status s = p->CheckFamilies(); !s.ok()) return s;
   if (Status s = p->LoadDefaults(); !s.ok()) return s;
   if (Status s = p->LoadGates(plugin_dirs, state_limits); !s.ok()) return s;
+  if (Status s = p->CheckRealTime(); !s.ok()) return s;
   *out = std::move(p);
   return Status::Ok();
 }
@@ -241,6 +242,45 @@ int Policy::ExpertIndex(const std::string& name) const {
     if (experts_[i]->name() == name) return int(i);
   }
   return -1;
+}
+
+bool Policy::all_vjp() const {
+  for (const auto& e : experts_)
+    if (!e->has_vjp()) return false;
+  return true;
+}
+
+Status Policy::CheckRealTime() {
+  const RealTimeConfig& c = config_.real_time;
+  real_time_method_ = !c.method.empty() ? c.method : all_vjp() ? "rtc" : "inpaint";
+  if (real_time_method_ == "rtc" && !all_vjp() && c.fallback != "inpaint") {
+    for (const auto& e : experts_)
+      if (!e->has_vjp())
+        return InvalidArgument(
+            config_.file + ": key 'real_time.method': rtc needs the vjp of " +
+            "every expert, and expert '" + e->name() + "' (plugin " + e->plugin_name() +
+            ") offers none (set real_time.fallback: " + "inpaint, or method: inpaint)");
+  }
+  return Status::Ok();
+}
+
+std::vector<std::string> Policy::real_time_methods() const {
+  std::vector<std::string> m;
+  if (all_vjp()) m.push_back("rtc");
+  m.push_back("inpaint");
+  m.push_back("bid");
+  return m;
+}
+
+void Policy::Normalize(float* actions, int steps) const {
+  if (action_min_.empty()) return;
+  for (int h = 0; h < steps; ++h) {
+    for (int a = 0; a < action_dim_; ++a) {
+      float& v = actions[h * action_dim_ + a];
+      const float lo = action_min_[size_t(a)], range = action_max_[size_t(a)] - lo;
+      v = range < 1e-4f ? v - lo : 2.0f * (v - lo) / range - 1.0f;  // see omnid_expert_info
+    }
+  }
 }
 
 void Policy::Unnormalize(float* chunk) const {

@@ -53,8 +53,14 @@ class Policy {
   const std::vector<float>& default_weights() const { return default_weights_; }
   const std::map<std::string, std::vector<float>>& profiles() const { return profiles_; }
 
-  // Robot units from the normalized space the experts share (identity without normalization).
+  // Robot units from the normalized space the experts share (identity without normalization),
+  // and back, for `steps` steps of actions.
   void Unnormalize(float* chunk) const;
+  void Normalize(float* actions, int steps) const;
+  // Real-time chunking: the method a request gets when it names none (rtc where every expert
+  // offers vjp, else inpaint, unless real_time.method says), and the methods it can run.
+  const std::string& real_time_method() const { return real_time_method_; }
+  std::vector<std::string> real_time_methods() const;
 
  private:
   Policy() = default;
@@ -63,6 +69,8 @@ class Policy {
   Status CheckFamilies();
   Status LoadDefaults();
   Status LoadGates(const std::vector<std::string>& plugin_dirs, const RobotStateLimits& limits);
+  Status CheckRealTime();
+  bool all_vjp() const;
 
   PolicyConfig config_;
   std::vector<std::unique_ptr<Expert>> experts_;
@@ -75,6 +83,7 @@ class Policy {
   std::vector<float> action_min_, action_max_;
   CompositionMode composition_ = CompositionMode::kConvex;
   SamplerSpec sampler_;
+  std::string real_time_method_;
   std::vector<float> default_weights_;
   std::map<std::string, std::vector<float>> profiles_;
 };

@@ -61,6 +61,18 @@ struct SamplerRequest {
   float eta = 0.0f;
   std::vector<float> sigmas;  // consistency: the chain of noise levels
   std::string method;         // edm, flow: "euler" | "heun"
+  uint32_t candidates = 0;    // bid: candidate chunks (0 = the policy's)
+};
+
+// Real-time chunking (engine/real_time.h): the actions that will run before the chunk takes over.
+struct RealTimeInput {
+  bool present = false;
+  std::vector<float> prefix;  // K x action_dim, robot units (the session may have formed it)
+  uint32_t delay = 0;         // D: prefix steps that surely run
+  uint32_t mask_horizon = 0;  // the soft mask ends here (0 = K)
+  std::string method;         // "rtc" | "inpaint" | "bid" | "" (the policy's)
+  std::string schedule;       // "exp" | "linear" | "hard" | "" (the policy's)
+  float beta_max = 0;         // 0 = the policy's
 };
 
 class SessionFrames;  // engine/session_frames.h
@@ -73,10 +85,16 @@ struct PredictInput {
   std::optional<uint64_t> seed;
   CompositionRequest composition = CompositionRequest::kPolicy;
   int32_t priority = 0;
+  RealTimeInput real_time;
   int64_t size_bytes = 0;  // the wire size of the request
   // A StreamPredict session's prepared frames and frame features (observations carry frame ids),
   // or null.
   std::shared_ptr<SessionFrames> session;
+};
+
+// An expert left out of a request because its inputs were missing, and why.
+struct SkippedExpert {
+  std::string expert, reason;  // e.g. "lift_pc", "camera 'front' depth missing"
 };
 
 struct PredictResult {
@@ -85,10 +103,15 @@ struct PredictResult {
   int horizon = 0, action_dim = 0, n_action_steps = 0;
   float dt = 0;
   std::vector<std::pair<std::string, float>> applied_weights;
-  std::vector<std::string> skipped_experts;
+  std::vector<SkippedExpert> skipped;
   std::string experiment, arm, weight_source;
   uint64_t seed = 0;
   RequestTimings timings;
+  // Real-time chunking: the method applied ("" none), the prefix steps conditioned on, and the
+  // returned chunk's weighted RMS distance to the prefix (normalized units).
+  std::string real_time_method;
+  int real_time_prefix_steps = 0;
+  float real_time_prefix_error = 0;
 };
 
 }  // namespace omnid

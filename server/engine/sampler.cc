@@ -12,6 +12,15 @@ float Clip(const FamilySchedule& f, float v) {
   return f.clip ? std::clamp(v, -f.clip_range, f.clip_range) : v;
 }
 
+// x = w (a y + b z) + (1 - w) x per element, z ~ N(0, 1) (drawn for every element).
+void BlendNoised(const float* y, const float* w, double a, double b, Rng& rng,
+                 std::vector<float>* x) {
+  for (size_t k = 0; k < x->size(); ++k) {
+    const double z = rng.Normal();
+    (*x)[k] = float(w[k] * (a * y[k] + b * z) + (1.0 - w[k]) * (*x)[k]);
+  }
+}
+
 class DdpmSampler final : public Sampler {
  public:
   explicit DdpmSampler(std::unique_ptr<Scheduler> s) : s_(std::move(s)) {
@@ -31,6 +40,15 @@ class DdpmSampler final : public Sampler {
     eval_x_ = x_;
     ++done_;
   }
+  Scale scale() const override {
+    const double ab = s_->alphas_cumprod()[size_t(timestep())];
+    return {std::sqrt(ab), std::sqrt(1.0 - ab)};
+  }
+  void Inpaint(const float* y, const float* w, Rng& rng) override {
+    const Scale sc = scale();
+    BlendNoised(y, w, sc.a, sc.b, rng, &x_);
+    eval_x_ = x_;
+  }
 
  private:
   std::unique_ptr<Scheduler> s_;
@@ -41,6 +59,7 @@ class EdmSampler final : public Sampler {
  public:
   EdmSampler(const FamilySchedule& f, std::vector<double> sigmas, bool heun)
       : f_(f), sig_(std::move(sigmas)), heun_(heun) {
+    output_ = Output::kDenoised;
     sig_.push_back(0.0);
     const int n = int(sig_.size()) - 1;
     num_evals_ = heun ? 2 * n - 1 : n;
@@ -53,6 +72,12 @@ class EdmSampler final : public Sampler {
     d_.assign(n, 0.0f);
   }
   float level() const override { return float(second_ ? sig_[i_ + 1] : sig_[i_]); }
+  Scale scale() const override { return {1.0, level()}; }
+  void Inpaint(const float* y, const float* w, Rng& rng) override {
+    if (second_) return;
+    BlendNoised(y, w, 1.0, sig_[i_], rng, &x_);
+    eval_x_ = x_;
+  }
   void Advance(const float* denoised, Rng&) override {
     const size_t n = x_.size();
     const double s = sig_[i_], s_next = sig_[i_ + 1], h = s_next - s;
@@ -91,7 +116,12 @@ class ConsistencySampler final : public Sampler {
  public:
   ConsistencySampler(const FamilySchedule& f, std::vector<double> chain)
       : f_(f), chain_(std::move(chain)) {
+    output_ = Output::kDenoised;
     num_evals_ = int(chain_.size());
+  }
+  Scale scale() const override { return {1.0, level()}; }
+  void Inpaint(const float* y, const float* w, Rng& rng) override {
+    BlendNoised(y, w, 1.0, level(), rng, &eval_x_);
   }
   void Start(size_t n, Rng& rng) override {
     eval_x_.resize(n);
@@ -120,7 +150,14 @@ class ConsistencySampler final : public Sampler {
 class FlowSampler final : public Sampler {
  public:
   FlowSampler(int steps, bool heun) : steps_(steps), heun_(heun) {
+    output_ = Output::kVelocity;
     num_evals_ = heun ? 2 * steps : steps;
+  }
+  Scale scale() const override { return {1.0 - level(), level()}; }
+  void Inpaint(const float* y, const float* w, Rng& rng) override {
+    if (second_) return;
+    BlendNoised(y, w, 1.0 - T(i_), T(i_), rng, &x_);
+    eval_x_ = x_;
   }
   void Start(size_t n, Rng& rng) override {
     x_.resize(n);
@@ -180,6 +217,43 @@ Status CheckChain(const std::vector<double>& chain, const omnid_noise_levels& no
 }
 
 }  // namespace
+
+void Sampler::ToDenoised(const float* c, float* x0) const {
+  const Scale sc = scale();
+  const std::vector<float>& x = eval_x_;
+  for (size_t k = 0; k < x.size(); ++k) {
+    switch (output_) {
+      case Output::kEpsilon: x0[k] = float((x[k] - sc.b * c[k]) / sc.a); break;
+      case Output::kDenoised: x0[k] = c[k]; break;
+      case Output::kVelocity: x0[k] = float(x[k] - sc.b * c[k]); break;
+    }
+  }
+}
+
+void Sampler::FromDenoised(const float* x0, float* c) const {
+  const Scale sc = scale();
+  const std::vector<float>& x = eval_x_;
+  for (size_t k = 0; k < x.size(); ++k) {
+    switch (output_) {
+      case Output::kEpsilon: c[k] = float((x[k] - sc.a * x0[k]) / sc.b); break;
+      case Output::kDenoised: c[k] = x0[k]; break;
+      case Output::kVelocity: c[k] = float((x[k] - x0[k]) / sc.b); break;
+    }
+  }
+}
+
+void Sampler::DenoisedVjp(const float* e, float* g) const {
+  const Scale sc = scale();
+  for (size_t k = 0; k < eval_x_.size(); ++k) {
+    switch (output_) {
+      case Output::kEpsilon:
+        g[k] = float((e[k] - sc.b * g[k]) / sc.a);
+        break;  // x0 = (x - b eps) / a
+      case Output::kDenoised: break;
+      case Output::kVelocity: g[k] = float(e[k] - sc.b * g[k]); break;  // x0 = x - t v
+    }
+  }
+}
 
 bool ParseSamplerKind(const std::string& s, SamplerKind* out) {
   if (s == "ddpm")

@@ -76,8 +76,26 @@ class Sampler {
   virtual void Advance(const float* composed, Rng& rng) = 0;
   // The sampled chunk in normalized action space, once done().
   const std::vector<float>& result() const { return x_; }
+  std::vector<float>& mutable_result() { return x_; }
+
+  // Real-time chunking (engine/real_time.h). The next evaluation's input as x = a x0 + b n.
+  struct Scale {
+    double a = 1, b = 0;
+  };
+  virtual Scale scale() const = 0;
+  // The composed output is the family's (epsilon, the denoised estimate, or the velocity); these
+  // turn it into the denoised estimate x0 at input() and back.
+  void ToDenoised(const float* composed, float* x0) const;
+  void FromDenoised(const float* x0, float* composed) const;
+  // d x0 / d x from the composed output's vector-Jacobian product g at input() (in place).
+  void DenoisedVjp(const float* cotangent, float* g) const;
+  // Gradient-free inpainting: `target` noised to the next evaluation's level replaces its input
+  // element by element with `weight` (none on Heun's corrector evaluations). Draws n normals.
+  virtual void Inpaint(const float* target, const float* weight, Rng& rng) = 0;
 
  protected:
+  enum class Output { kEpsilon, kDenoised, kVelocity };
+  Output output_ = Output::kEpsilon;
   int num_evals_ = 0, done_ = 0;
   std::vector<float> x_;       // the state
   std::vector<float> eval_x_;  // where the model is evaluated next

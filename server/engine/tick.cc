@@ -1,10 +1,12 @@
 // The batcher's denoising tick: every expert once over all in-flight rows that use it, then each
-// row composes its experts' outputs and advances its sampler.
+// row composes its experts' outputs (guided towards its prefix with rtc) and advances its
+// sampler. A request has one row, a bid request one per candidate (engine/job.h).
 #include <algorithm>
 #include <cmath>
 #include <map>
 
 #include "engine/batcher.h"
+#include "engine/composer.h"
 
 namespace omnid {
 namespace {
@@ -25,32 +27,73 @@ void ToEpsilon(int32_t type, const float* x, double a, size_t n, float* m) {
   }
 }
 
+// The same conversion for a vector-Jacobian product: g (the output's, in place) becomes
+// epsilon's, for the cotangent e.
+void VjpToEpsilon(int32_t type, const float* e, double a, size_t n, float* g) {
+  const double sa = std::sqrt(a), s1 = std::sqrt(1.0 - a);
+  for (size_t i = 0; i < n; ++i) {
+    if (type == OMNID_PREDICT_SAMPLE)
+      g[i] = float((e[i] - sa * g[i]) / s1);
+    else if (type == OMNID_PREDICT_V)
+      g[i] = float(sa * g[i] + s1 * e[i]);
+  }
+}
+
 // Leaves before any work is spent on it: cancelled by the client or past its deadline.
 Status Abandoned(const Job& j, Clock::time_point now) {
   if (j.cancelled && j.cancelled())
     return Status(StatusCode::kCancelled, "cancelled by the client");
+  const Sampler& s = *j.rows[0].sampler;
   if (now > j.deadline)
     return Status(StatusCode::kDeadlineExceeded,
-                  "deadline exceeded after " + std::to_string(j.plan->sampler->evals_done()) +
-                      " of " + std::to_string(j.plan->sampler->num_evals()) + " denoising steps");
+                  "deadline exceeded after " + std::to_string(s.evals_done()) + " of " +
+                      std::to_string(s.num_evals()) + " denoising steps");
   return Status::Ok();
+}
+
+// The rows of `jobs` still sampling (those that `want` selects).
+std::vector<SampleRow*> LiveRows(const std::vector<Job*>& jobs,
+                                 bool (*want)(const Job&, const SampleRow&)) {
+  std::vector<SampleRow*> rows;
+  for (Job* j : jobs)
+    for (SampleRow& r : j->rows)
+      if (!r.sampler->done() && want(*j, r)) rows.push_back(&r);
+  return rows;
+}
+
+bool AnyRow(const Job&, const SampleRow&) {
+  return true;
+}
+bool GuidedRow(const Job& j, const SampleRow&) {
+  return j.plan->real_time.method == RealTimeMethod::kRtc;
+}
+
+float LevelOf(const Sampler& s) {
+  return s.integer_timesteps() ? float(s.timestep()) : s.level();
 }
 
 }  // namespace
 
-void Batcher::PredictGroup(Policy& policy, size_t e, const std::vector<Job*>& rows) {
+void Batcher::PredictGroup(Policy& policy, size_t e, const std::vector<Job*>& jobs) {
   Expert& ex = policy.expert(e);
   const size_t n = size_t(policy.horizon()) * size_t(policy.action_dim());
   const size_t cd = size_t(std::max(ex.spec().cond_dim, 0));
   const bool ddpm = ex.spec().family == OMNID_FAMILY_DDPM;
-  RunIsolated(rows, [&](const std::vector<Job*>& part) {
-    const size_t B = part.size();
+  RunIsolated(jobs, [&](const std::vector<Job*>& part) {
+    std::vector<SampleRow*> rows = LiveRows(part, AnyRow);
+    std::vector<const Job*> owner;
+    for (Job* j : part)
+      for (SampleRow& r : j->rows)
+        if (!r.sampler->done()) owner.push_back(j);
+    const size_t B = rows.size();
+    if (B == 0) return Status::Ok();
     std::vector<float> x(B * n), cond(B * cd), out(B * n), level(B);
     std::vector<int64_t> t(B);
     for (size_t k = 0; k < B; ++k) {
-      const Sampler& s = *part[k]->plan->sampler;
+      const Sampler& s = *rows[k]->sampler;
       std::copy(s.input().begin(), s.input().end(), x.begin() + long(k * n));
-      std::copy(part[k]->cond[e].begin(), part[k]->cond[e].end(), cond.begin() + long(k * cd));
+      const std::vector<float>& c = owner[k]->cond[e];
+      std::copy(c.begin(), c.end(), cond.begin() + long(k * cd));
       t[k] = s.timestep();
       level[k] = s.level();
     }
@@ -65,10 +108,82 @@ void Batcher::PredictGroup(Policy& policy, size_t e, const std::vector<Job*>& ro
       if (policy.converts(e))
         ToEpsilon(ex.spec().schedule.prediction_type, x.data() + k * n,
                   policy.alphas_cumprod()[size_t(t[k])], n, out.data() + k * n);
-      part[k]->out[e].assign(out.begin() + long(k * n), out.begin() + long((k + 1) * n));
+      rows[k]->out[e].assign(out.begin() + long(k * n), out.begin() + long((k + 1) * n));
     }
     return Status::Ok();
   });
+}
+
+void Batcher::VjpGroup(Policy& policy, size_t e, const std::vector<Job*>& jobs) {
+  Expert& ex = policy.expert(e);
+  const size_t n = size_t(policy.horizon()) * size_t(policy.action_dim());
+  const size_t cd = size_t(std::max(ex.spec().cond_dim, 0));
+  RunIsolated(jobs, [&](const std::vector<Job*>& part) {
+    std::vector<SampleRow*> rows = LiveRows(part, GuidedRow);
+    std::vector<const Job*> owner;
+    for (Job* j : part)
+      for (SampleRow& r : j->rows)
+        if (!r.sampler->done() && GuidedRow(*j, r)) owner.push_back(j);
+    const size_t B = rows.size();
+    if (B == 0) return Status::Ok();
+    std::vector<float> x(B * n), cond(B * cd), cot(B * n), out(B * n), level(B);
+    for (size_t k = 0; k < B; ++k) {
+      const Sampler& s = *rows[k]->sampler;
+      std::copy(s.input().begin(), s.input().end(), x.begin() + long(k * n));
+      const std::vector<float>& c = owner[k]->cond[e];
+      std::copy(c.begin(), c.end(), cond.begin() + long(k * cd));
+      std::copy(rows[k]->cotangent.begin(), rows[k]->cotangent.end(), cot.begin() + long(k * n));
+      level[k] = LevelOf(s);
+    }
+    metrics_->ExpertCall(policy.name(), ex.name(), "vjp", int(B));
+    if (Status st = ex.Vjp(int64_t(B), x.data(), level.data(), cond.data(), cot.data(), out.data());
+        !st.ok())
+      return st;
+    for (size_t k = 0; k < B; ++k) {
+      if (policy.converts(e))
+        VjpToEpsilon(ex.spec().schedule.prediction_type, cot.data() + k * n,
+                     policy.alphas_cumprod()[size_t(rows[k]->sampler->timestep())], n,
+                     out.data() + k * n);
+      rows[k]->grad[e].assign(out.begin() + long(k * n), out.begin() + long((k + 1) * n));
+    }
+    return Status::Ok();
+  });
+}
+
+void Batcher::RunExpertGroups(std::vector<JobPtr>& active,
+                              const std::function<bool(const Job&, size_t)>& want,
+                              void (Batcher::*fn)(Policy&, size_t, const std::vector<Job*>&)) {
+  std::map<std::pair<Policy*, size_t>, std::vector<Job*>> groups;
+  for (JobPtr& j : active)
+    for (size_t e = 0; e < j->plan->policy->num_experts(); ++e)
+      if (j->uses(e) && want(*j, e)) groups[{j->plan->policy.get(), e}].push_back(j.get());
+  std::vector<std::function<void()>> tasks;
+  for (auto& [key, rows] : groups)
+    for (auto& chunk : Chunks(rows, size_t(batching_.max_batch)))
+      tasks.emplace_back([this, fn, policy = key.first, e = key.second, chunk = std::move(chunk)] {
+        (this->*fn)(*policy, e, chunk);
+      });
+  RunTickTasks(tasks);
+}
+
+// rtc: pulls each guided row's composed output towards its prefix (engine/real_time.h).
+static void GuideRow(const Job& j, SampleRow& row, std::vector<float>* composed) {
+  const Plan& plan = *j.plan;
+  const size_t n = composed->size();
+  std::vector<float> g(n, 0.0f);
+  for (size_t e = 0; e < plan.policy->num_experts(); ++e) {
+    if (!j.uses(e) || row.grad[e].empty()) continue;
+    const float w = plan.weights.weights[e];
+    for (size_t k = 0; k < n; ++k) g[k] += w * row.grad[e][k];
+  }
+  const Sampler& s = *row.sampler;
+  s.DenoisedVjp(row.cotangent.data(), g.data());
+  const Sampler::Scale sc = s.scale();
+  const double t = sc.b / (sc.a + sc.b);  // flow time of the evaluation (1 = noise)
+  if (t < 1e-4) return;
+  const double step = t * GuidanceWeight(t, plan.real_time.beta_max) * (sc.a + sc.b);
+  for (size_t k = 0; k < n; ++k) row.x0[k] = float(row.x0[k] + step * g[k]);
+  s.FromDenoised(row.x0.data(), composed->data());
 }
 
 void Batcher::Tick(std::vector<JobPtr>& active) {
@@ -78,35 +193,65 @@ void Batcher::Tick(std::vector<JobPtr>& active) {
   FinishFailed(active);
   if (active.empty()) return;
   metrics_->EngineRows(int(active.size()));
-  std::map<std::pair<Policy*, size_t>, std::vector<Job*>> groups;
-  for (JobPtr& j : active)
-    for (size_t e = 0; e < j->plan->policy->num_experts(); ++e)
-      if (j->uses(e)) groups[{j->plan->policy.get(), e}].push_back(j.get());
-  std::vector<std::function<void()>> tasks;
-  for (auto& [key, rows] : groups) {
-    for (auto& chunk : Chunks(rows, size_t(batching_.max_batch))) {
-      tasks.emplace_back([this, policy = key.first, e = key.second, chunk = std::move(chunk)] {
-        PredictGroup(*policy, e, chunk);
-      });
+  for (JobPtr& j : active)  // gradient-free inpainting: the prefix into every evaluation
+    if (j->plan->real_time.method == RealTimeMethod::kInpaint)
+      for (SampleRow& r : j->rows)
+        if (!r.sampler->done())
+          r.sampler->Inpaint(j->plan->real_time.target.data(), j->plan->real_time.weight.data(),
+                             r.rng);
+  RunExpertGroups(
+      active, [](const Job&, size_t) { return true; }, &Batcher::PredictGroup);
+  FinishFailed(active);
+  std::vector<std::vector<std::vector<float>>> composed(active.size());
+  bool guided = false;
+  for (size_t i = 0; i < active.size(); ++i) {
+    const Job& j = *active[i];
+    const Plan& plan = *j.plan;
+    const size_t n = plan.chunk_size();
+    composed[i].resize(j.rows.size());
+    for (size_t r = 0; r < j.rows.size(); ++r) {
+      SampleRow& row = active[i]->rows[r];
+      if (row.sampler->done()) continue;
+      std::vector<const float*> outs(plan.policy->num_experts(), nullptr);
+      for (size_t e = 0; e < outs.size(); ++e)
+        if (j.uses(e)) outs[e] = row.out[e].data();
+      composed[i][r].resize(n);
+      Compose(plan.mode, outs, plan.weights.weights, n, composed[i][r].data());
+      if (plan.real_time.method != RealTimeMethod::kRtc) continue;
+      row.x0.resize(n);
+      row.cotangent.resize(n);
+      row.sampler->ToDenoised(composed[i][r].data(), row.x0.data());
+      for (size_t k = 0; k < n; ++k)
+        row.cotangent[k] = plan.real_time.weight[k] * (plan.real_time.target[k] - row.x0[k]);
+      guided = true;
     }
   }
-  RunTickTasks(tasks);
-  FinishFailed(active);
+  if (guided) {
+    RunExpertGroups(
+        active,
+        [](const Job& j, size_t) { return j.plan->real_time.method == RealTimeMethod::kRtc; },
+        &Batcher::VjpGroup);
+  }
+  std::vector<size_t> live;  // jobs that did not fail, in `active` and `composed` order
+  for (size_t i = 0; i < active.size(); ++i)
+    if (!active[i]->failed()) live.push_back(i);
   const double tick_s = Seconds(Clock::now() - start);
   metrics_->EngineStage("denoise", tick_s);
-  for (JobPtr& j : active) {
-    const Plan& plan = *j->plan;
-    const size_t n = plan.chunk_size();
-    std::vector<const float*> outs(plan.policy->num_experts(), nullptr);
-    for (size_t e = 0; e < outs.size(); ++e)
-      if (j->uses(e)) outs[e] = j->out[e].data();
-    std::vector<float> composed(n);
-    Compose(plan.mode, outs, plan.weights.weights, n, composed.data());
-    plan.sampler->Advance(composed.data(), j->rng);
-    j->denoise_s += tick_s;
-    if (plan.sampler->done()) Finish(std::move(j), Status::Ok());
+  for (size_t i : live) {
+    Job& j = *active[i];
+    bool done = true;
+    for (size_t r = 0; r < j.rows.size(); ++r) {
+      SampleRow& row = j.rows[r];
+      if (row.sampler->done()) continue;
+      if (j.plan->real_time.method == RealTimeMethod::kRtc) GuideRow(j, row, &composed[i][r]);
+      row.sampler->Advance(composed[i][r].data(), row.rng);
+      done = done && row.sampler->done();
+    }
+    j.denoise_s += tick_s;
+    if (done) Finish(std::move(active[i]), Status::Ok());
   }
   active.erase(std::remove(active.begin(), active.end(), nullptr), active.end());
+  FinishFailed(active);
 }
 
 }  // namespace omnid

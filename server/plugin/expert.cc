@@ -1,5 +1,6 @@
 #include "plugin/expert.h"
 
+#include <cmath>
 #include <filesystem>
 #include <sstream>
 
@@ -109,6 +110,8 @@ Status Expert::Create(const std::string& name, std::shared_ptr<PluginLibrary> li
   auto e = std::unique_ptr<Expert>(new Expert(name, library, t.expert->destroy));
   e->api_ = t.expert;
   e->has_minor1_ = t.abi_minor >= 1;
+  // ABI 1.4 appended vjp: the table of an older plugin is shorter, so it is read only from 1.4 on.
+  e->has_vjp_ = t.abi_minor >= 4 && t.expert->vjp != nullptr;
   const std::string model_dir = std::filesystem::path(config_path).parent_path().string();
   omnid_create_args args{};
   args.config_path = config_path.c_str();
@@ -171,6 +174,21 @@ Status Expert::PredictLevel(int64_t batch, const float* x, const float* level, c
   return Call("predict_level", [&](void* i, omnid_error* err) {
     return api_->predict_level(i, batch, x, level, cond, out, err);
   });
+}
+
+Status Expert::Vjp(int64_t batch, const float* x, const float* level, const float* cond,
+                   const float* cotangent, float* out_grad) {
+  if (!has_vjp_) return Internal("expert '" + name() + "' offers no vjp");
+  Status s = Call("vjp", [&](void* i, omnid_error* err) {
+    return api_->vjp(i, batch, x, level, cond, cotangent, out_grad, err);
+  });
+  if (!s.ok()) return s;
+  const size_t n = size_t(batch) * size_t(spec_.horizon) * size_t(spec_.action_dim);
+  for (size_t k = 0; k < n; ++k)
+    if (!std::isfinite(out_grad[k]))
+      return Internal("expert '" + name() + "' (plugin " + plugin_name() +
+                      "): vjp returned a non-finite value");
+  return Status::Ok();
 }
 
 Status Expert::EncodeFrame(const omnid_observation_batch& obs, float* out_frames) {

@@ -57,12 +57,18 @@ class Expert final : public PluginObject {
                       float* out);
   Status EncodeFrame(const omnid_observation_batch& obs, float* out_frames);
   Status CombineFrames(int64_t batch, const float* frames, float* out_cond);
+  // ABI 1.4: the output's vector-Jacobian product w.r.t. x (level: the DDPM timestep as a float,
+  // or the noise level); only when has_vjp().
+  bool has_vjp() const { return has_vjp_; }
+  Status Vjp(int64_t batch, const float* x, const float* level, const float* cond,
+             const float* cotangent, float* out_grad);
 
  private:
   using PluginObject::PluginObject;
   std::string kind_name() const override { return "expert"; }
   const omnid_expert_api* api_ = nullptr;
   bool has_minor1_ = false;  // the table has the ABI 1.1 calls
+  bool has_vjp_ = false;     // ABI 1.4 and the plugin offers vjp
   ExpertSpec spec_;
 };
 

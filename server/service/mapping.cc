@@ -35,6 +35,7 @@ void DescribeExpert(const Expert& e, v1::ExpertDescription* ed,
   ed->set_modality(e.spec().modality);
   ed->set_condition_dim(uint32_t(e.spec().cond_dim));
   ed->set_family(FamilyName(e.spec().family));
+  ed->set_vjp(e.has_vjp());
   for (const InputSpec& in : e.spec().inputs) {
     if (in.kind == OMNID_INPUT_PROPRIO) ed->set_proprio_dim(uint32_t(in.length));
     if (in.kind == OMNID_INPUT_EXTRA) ed->add_extra_inputs(in.name);
@@ -119,6 +120,18 @@ void ToPredictInput(const v1::PredictRequest& r, PredictInput* out) {
     out->sampler.eta = s.eta();
     out->sampler.sigmas.assign(s.sigmas().begin(), s.sigmas().end());
     out->sampler.method = s.method();
+    out->sampler.candidates = s.candidates();
+  }
+  if (r.has_real_time()) {
+    const v1::RealTime& t = r.real_time();
+    RealTimeInput& rt = out->real_time;
+    rt.present = true;
+    rt.prefix.assign(t.prefix().begin(), t.prefix().end());
+    rt.delay = t.delay();
+    rt.mask_horizon = t.mask_horizon();
+    rt.method = t.method();
+    rt.schedule = t.schedule();
+    rt.beta_max = t.beta_max();
   }
   if (r.has_seed()) out->seed = r.seed();
   out->composition = ToComposition(r.composition());
@@ -133,7 +146,15 @@ void ToPredictResponse(const PredictResult& r, v1::PredictResponse* out) {
   out->set_n_action_steps(uint32_t(r.n_action_steps));
   out->set_dt(r.dt);
   for (const auto& [name, w] : r.applied_weights) (*out->mutable_applied_weights())[name] = w;
-  for (const auto& s : r.skipped_experts) out->add_skipped_experts(s);
+  for (const SkippedExpert& s : r.skipped) {
+    out->add_skipped_experts(s.expert);
+    v1::SkippedExpert* k = out->add_skipped();
+    k->set_name(s.expert);
+    k->set_reason(s.reason);
+  }
+  out->set_real_time_method(r.real_time_method);
+  out->set_real_time_prefix_steps(uint32_t(r.real_time_prefix_steps));
+  out->set_real_time_prefix_error(r.real_time_prefix_error);
   out->set_experiment(r.experiment);
   out->set_arm(r.arm);
   out->set_seed(r.seed);
@@ -191,6 +212,9 @@ v1::PolicyDescription Describe(const Policy& p) {
   for (const auto& g : p.gates()) gates += (gates.empty() ? "" : ",") + g->name();
   d.set_gate(gates);
   d.set_default_experiment(p.config().default_experiment);
+  for (const std::string& m : p.real_time_methods()) d.add_real_time_methods(m);
+  d.set_real_time_method(p.real_time_method());
+  d.mutable_sampler()->set_candidates(uint32_t(sc.candidates));
   return d;
 }
 

@@ -64,6 +64,7 @@ class StreamSession final
     if (request_.episode_id() != episode_id_ || policy_name_ != history_policy_) {
       history_.clear();  // a new episode starts with a fresh history
       frames_ = nullptr;
+      last_chunk_.clear();
       episode_id_ = request_.episode_id();
       history_policy_ = policy_name_;
     }
@@ -139,15 +140,32 @@ class StreamSession final
     for (size_t i = history_.size(); i < n; ++i) add(history_.front());
     for (const auto& h : history_) add(h);
     in.session = frames_;
+    if (Status s = SessionPrefix(&in.real_time); !s.ok()) return End(s);
     response_.Clear();
     batcher_->Submit(
         std::move(in), SteadyDeadline(ctx_), [this] { return cancelled_.load(); },
         [this](const Status& s, PredictResult&& r) {
           if (!s.ok()) return Finish(ToGrpc(s));
           RecordArmLatency(*experiments_, r);
+          last_chunk_ = r.actions;
+          last_action_dim_ = r.action_dim;
           ToPredictResponse(r, &response_);
           StartWrite(&response_);
         });
+  }
+
+  // The session form of real-time chunking: a request that names the delay and the steps
+  // executed but no prefix gets the rest of the chunk this session sent last.
+  Status SessionPrefix(RealTimeInput* rt) const {
+    if (!rt->present || !rt->prefix.empty() || last_chunk_.empty()) return Status::Ok();
+    const uint32_t executed = request_.real_time().executed();
+    const size_t steps = last_chunk_.size() / size_t(std::max(1, last_action_dim_));
+    if (executed >= steps)
+      return InvalidArgument("real_time.executed: " + std::to_string(executed) +
+                             " steps executed, but the last chunk had " + std::to_string(steps));
+    rt->prefix.assign(last_chunk_.begin() + long(size_t(executed) * size_t(last_action_dim_)),
+                      last_chunk_.end());
+    return Status::Ok();
   }
 
   grpc::CallbackServerContext* ctx_;
@@ -163,6 +181,8 @@ class StreamSession final
   std::deque<std::pair<std::shared_ptr<v1::Observation>, uint64_t>> history_;
   uint64_t next_frame_ = 0;
   std::shared_ptr<SessionFrames> frames_;
+  std::vector<float> last_chunk_;  // the chunk this session sent last (robot units), this episode
+  int last_action_dim_ = 0;
   std::atomic<bool> cancelled_{false};
   SessionRegistry* registry_;
   std::mutex state_mu_;

@@ -130,6 +130,8 @@ class PredictResult:
     timings: Dict[str, int]  # microseconds: queue, preprocess, encode, denoise, total
     seed: int
     weight_source: str
+    skipped: Dict[str, str] = dataclasses.field(default_factory=dict)  # expert -> why it was dropped
+    real_time: Dict[str, Any] = dataclasses.field(default_factory=dict)  # method, prefix_steps, prefix_error
     raw: Any = dataclasses.field(repr=False, default=None)
 
     @staticmethod
@@ -142,12 +144,16 @@ class PredictResult:
             experiment=r.experiment, arm=r.arm,
             timings=dict(queue=t.queue_us, preprocess=t.preprocess_us, encode=t.encode_us,
                          denoise=t.denoise_us, total=t.total_us),
-            seed=r.seed, weight_source=r.weight_source, raw=r)
+            seed=r.seed, weight_source=r.weight_source,
+            skipped={k.name: k.reason for k in r.skipped},
+            real_time=dict(method=r.real_time_method, prefix_steps=r.real_time_prefix_steps,
+                           prefix_error=r.real_time_prefix_error) if r.real_time_method else {},
+            raw=r)
 
 
 def _request(policy: str, observations: Iterable[Any], weights=None, profile=None, sampler=None,
              seed=None, robot_id="", episode_id="", composition=None, experiment="", priority=0,
-             image_encoding=None) -> pb.PredictRequest:
+             image_encoding=None, real_time=None) -> pb.PredictRequest:
     req = pb.PredictRequest(policy=policy, robot_id=robot_id or "", episode_id=episode_id or "",
                             profile=profile or "", experiment=experiment or "", priority=int(priority))
     if isinstance(observations, (dict, pb.Observation)):
@@ -160,13 +166,31 @@ def _request(policy: str, observations: Iterable[Any], weights=None, profile=Non
         req.sampler.CopyFrom(pb.Sampler(kind=sampler.get("kind", ""), steps=int(sampler.get("steps", 0)),
                                         eta=float(sampler.get("eta", 0.0)),
                                         sigmas=[float(v) for v in sampler.get("sigmas", [])],
-                                        method=sampler.get("method", "")))
+                                        method=sampler.get("method", ""),
+                                        candidates=int(sampler.get("candidates", 0))))
+    if real_time is not None:
+        req.real_time.CopyFrom(_real_time(real_time))
     if seed is not None:
         req.seed = int(seed)
     if composition not in _COMPOSITION:
         raise ValueError("composition must be convex, linear or l2, got %r" % (composition,))
     req.composition = _COMPOSITION[composition]
     return req
+
+
+def _real_time(rt: Mapping[str, Any]) -> pb.RealTime:
+    """real_time=dict(prefix=(K, action_dim) array in robot units, delay=D, method="rtc"|"inpaint"|
+    "bid", schedule="exp"|"linear"|"hard", mask_horizon=E, beta_max=b); in a session the prefix
+    may be left out and executed=steps given instead (the server keeps the chunk it sent last)."""
+    unknown = set(rt) - {"prefix", "delay", "executed", "method", "schedule", "mask_horizon", "beta_max"}
+    if unknown:
+        raise ValueError("real_time: unknown keys %s" % sorted(unknown))
+    out = pb.RealTime(delay=int(rt.get("delay", 0)), executed=int(rt.get("executed", 0)),
+                      method=rt.get("method", ""), schedule=rt.get("schedule", ""),
+                      mask_horizon=int(rt.get("mask_horizon", 0)), beta_max=float(rt.get("beta_max", 0.0)))
+    if rt.get("prefix") is not None:
+        out.prefix.extend(float(v) for v in np.asarray(rt["prefix"], dtype=np.float32).ravel())
+    return out
 
 
 class Session:
@@ -301,10 +325,12 @@ class PolicyClient:
                 profile: Optional[str] = None, sampler: Optional[Mapping[str, Any]] = None,
                 seed: Optional[int] = None, robot_id: str = "", episode_id: str = "",
                 composition: Optional[str] = None, experiment: str = "", priority: int = 0,
-                image_encoding: Optional[str] = None, timeout: Optional[float] = None) -> PredictResult:
+                image_encoding: Optional[str] = None, timeout: Optional[float] = None,
+                real_time: Optional[Mapping[str, Any]] = None) -> PredictResult:
         req = _request(policy, observations, weights=weights, profile=profile, sampler=sampler, seed=seed,
                        robot_id=robot_id, episode_id=episode_id, composition=composition,
-                       experiment=experiment, priority=priority, image_encoding=image_encoding)
+                       experiment=experiment, priority=priority, image_encoding=image_encoding,
+                       real_time=real_time)
         return self.predict_request(req, timeout)
 
     def predict_request(self, req: pb.PredictRequest, timeout: Optional[float] = None) -> PredictResult:

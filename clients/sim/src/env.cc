@@ -105,12 +105,19 @@ static void InstallMujocoHandlers() {
   });
 }
 
+SceneOptions SceneFor(const EnvConfig& config) {
+  SceneOptions scene;
+  scene.image_size_hint = std::max(config.image_width, config.image_height);
+  for (const auto& [camera, side] : config.camera_sizes)
+    scene.image_size_hint = std::max(scene.image_size_hint, side);
+  scene.appearance_textures = config.randomize_appearance;
+  return scene;
+}
+
 std::unique_ptr<TabletopEnv> TabletopEnv::Create(const EnvConfig& config, std::string* error) {
   InstallMujocoHandlers();
   std::unique_ptr<TabletopEnv> env(new TabletopEnv(config));
-  int largest = std::max(config.image_width, config.image_height);
-  for (const auto& [camera, side] : config.camera_sizes) largest = std::max(largest, side);
-  const std::string xml = BuildMjcf(config.task, config.variant, largest);
+  const std::string xml = BuildMjcf(config.task, config.variant, SceneFor(config));
   {
     std::lock_guard<std::mutex> lock(CompileMutex());
     mjVFS vfs;
@@ -181,6 +188,10 @@ void TabletopEnv::Reset(std::uint64_t seed) {
   for (size_t c = 0; c < mask_rng_.size(); ++c)
     mask_rng_[c].seed(SeedFor(seed, SeedStream::kMaskNoise) + 0x9E3779B97F4A7C15ull * c);
   PlaceObjects(layout);
+  if (config_.randomize_appearance) {
+    std::mt19937_64 appearance(SeedFor(seed, SeedStream::kAppearance));
+    RandomizeAppearance(appearance);
+  }
   ApplyVariant(look);
   mj_forward(model_, data_);
 }
@@ -346,6 +357,47 @@ void TabletopEnv::ApplyVariant(std::mt19937_64& rng) {
       break;
     }
   }
+}
+
+void TabletopEnv::RandomizeAppearance(std::mt19937_64& rng) {
+  mjModel* m = model_;
+  // Table and floor: the nominal material or one of randomization's own, in a random colour.
+  for (const char* name : {"table", "floor"}) {
+    const int geom = mj_name2id(m, mjOBJ_GEOM, name);
+    const int k = std::uniform_int_distribution<int>(-1, 3)(rng);
+    const int mat = k < 0 ? m->geom_matid[geom]
+                          : mj_name2id(m, mjOBJ_MATERIAL,
+                                       (std::string(name) + "_rand" + std::to_string(k)).c_str());
+    m->geom_matid[geom] = mat;
+    if (mat >= 0)
+      for (int c = 0; c < 3; ++c)
+        m->mat_rgba[4 * mat + c] = static_cast<float>(Uniform(rng, 0.35, 1.0));
+  }
+  // Lights: the key light's direction and strength, the fill and the headlight.
+  const int key = mj_name2id(m, mjOBJ_LIGHT, "key");
+  const int fill = mj_name2id(m, mjOBJ_LIGHT, "fill");
+  const double azimuth = Uniform(rng, -M_PI, M_PI), elevation = Uniform(rng, 0.7, 1.5);
+  const double dir[3] = {-std::cos(elevation) * std::cos(azimuth),
+                         -std::cos(elevation) * std::sin(azimuth), -std::sin(elevation)};
+  for (int c = 0; c < 3; ++c) {
+    m->light_dir[3 * key + c] = m->light_dir0[3 * key + c] = dir[c];
+    m->light_pos[3 * key + c] = m->light_pos0[3 * key + c] = -1.7 * dir[c];
+  }
+  const double intensity = Uniform(rng, 0.3, 1.0);
+  for (int c = 0; c < 3; ++c) {
+    m->light_diffuse[3 * key + c] = static_cast<float>(intensity * Uniform(rng, 0.75, 1.15));
+    m->light_diffuse[3 * fill + c] = static_cast<float>(Uniform(rng, 0.0, 0.4));
+  }
+  const float ambient = static_cast<float>(Uniform(rng, 0.1, 0.45));
+  const float diffuse = static_cast<float>(Uniform(rng, 0.15, 0.5));
+  for (int c = 0; c < 3; ++c) {
+    m->vis.headlight.ambient[c] = ambient;
+    m->vis.headlight.diffuse[c] = diffuse;
+  }
+  // Task objects: a hue turn of up to 80 degrees either way, saturation and value scaled.
+  for (int b : object_bodies_)
+    ShiftColour(m->geom_rgba + 4 * m->body_geomadr[b], Uniform(rng, -80, 80),
+                Uniform(rng, 0.55, 1.1), Uniform(rng, 0.55, 1.2));
 }
 
 void TabletopEnv::Step(const Action& action) {

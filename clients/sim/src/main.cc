@@ -116,6 +116,9 @@ const std::vector<OptionDef> kEnvOptions = {
      "render semantic masks of the task objects (demos write <camera>_mask; rollouts send them "
      "to a policy whose experts read masks even without this flag)",
      true},
+    {"randomize",
+     "appearance: domain randomization of every episode (table and floor textures and colours, "
+     "lights, object colours), drawn from its own seed stream"},
     {"quiet", "no progress bar", true}};
 const std::vector<OptionDef> kConnectionOptions = {
     {"ca", "TLS: the CA certificate to trust (PEM)"},
@@ -132,6 +135,20 @@ const std::vector<OptionDef> kServerOptions = {
     {"n-action-steps", "actions executed per chunk (default: the chunk's)"},
     {"parallel", "environments at once"},
     {"episodes", "episodes (per point / variant)"}};
+
+const std::vector<OptionDef> kAsyncOptions = {
+    {"latency",
+     "asynchronous execution: fixed:D (D control steps pass between a request's observation and "
+     "its chunk; deterministic), measured[:SCALE] (each request's wall-clock latency x SCALE), "
+     "none (default: the world waits for the server)"},
+    {"async",
+     "the switch to a new chunk: naive (default), latest_only, average, weighted_average, "
+     "conservative (LeRobot's), ensemble (temporal ensembling), or server-side inpaint, rtc, bid"},
+    {"chunk-size-threshold",
+     "LeRobot's: ask when the actions left / chunk size <= this (default: after n_action_steps)"},
+    {"rtc-schedule", "server-side strategies: the soft mask, exp (default), linear or hard"},
+    {"beta-max", "rtc: the guidance weight's ceiling (default: the server's, 5)"},
+    {"candidates", "bid: candidate chunks per request (default: the policy's)"}};
 
 struct CommandDef {
   const char* name;
@@ -153,6 +170,7 @@ const std::vector<CommandDef>& Commands() {
        "Closed-loop evaluation through the oracle or omnid-server",
        {kEnvOptions,
         kServerOptions,
+        kAsyncOptions,
         {{"json", "write the report here"},
          {"oracle", "the scripted expert drives", true},
          {"weights", "a=w,b=w for every request"},
@@ -173,6 +191,7 @@ const std::vector<CommandDef>& Commands() {
        "Every weight point on the same seeds through the server",
        {kEnvOptions,
         kServerOptions,
+        kAsyncOptions,
         {{"experts", "A,B[,C]"},
          {"grid", "weight step (default 0.1)"},
          {"csv", "FILE.csv"},
@@ -181,6 +200,7 @@ const std::vector<CommandDef>& Commands() {
        "Many robots run episodes under an experiment and report each outcome",
        {kEnvOptions,
         kConnectionOptions,
+        kAsyncOptions,
         {{"server", "HOST:PORT of omnid-server"},
          {"experiment", "the experiment"},
          {"robots", "robots at once (default 16)"},
@@ -202,6 +222,30 @@ omnid::client::ConnectionOptions ConnectionFromArgs(const Args& a) {
   const char* env = std::getenv("OMNID_TOKEN");
   c.token = a.Has("token") ? a.Get("token") : env ? env : "";
   return c;
+}
+
+// The asynchronous-execution options (kAsyncOptions) into `opt`.
+void AsyncFromArgs(const Args& a, sim::RolloutOptions* opt) {
+  std::string error;
+  if (a.Has("latency") && !sim::ParseLatency(a.Get("latency"), &opt->latency, &error))
+    throw std::invalid_argument(error);
+  if (a.Has("async") && !sim::ParseAsyncStrategy(a.Get("async"), &opt->async))
+    throw std::invalid_argument("--async: unknown strategy '" + a.Get("async") +
+                                "' (naive, latest_only, average, weighted_average, conservative, "
+                                "ensemble, inpaint, rtc, bid)");
+  if (a.Has("async") && !opt->latency.asynchronous())
+    throw std::invalid_argument("--async: needs --latency fixed:D or measured[:SCALE]");
+  opt->chunk_size_threshold = a.Double("chunk-size-threshold", 0);
+  if (opt->chunk_size_threshold < 0 || opt->chunk_size_threshold > 1)
+    throw std::invalid_argument("--chunk-size-threshold: expected 0..1");
+  const std::string schedule = a.Get("rtc-schedule");
+  if (!schedule.empty() && schedule != "exp" && schedule != "linear" && schedule != "hard")
+    throw std::invalid_argument("--rtc-schedule: expected exp, linear or hard");
+  opt->real_time.schedule = schedule;
+  opt->real_time.beta_max = a.Double("beta-max", 0);
+  opt->real_time.candidates = static_cast<int>(a.Int("candidates", 0));
+  if (opt->real_time.beta_max < 0 || opt->real_time.candidates < 0)
+    throw std::invalid_argument("--beta-max and --candidates must be >= 0");
 }
 
 // Parses the command line; returns -1 to go on, else the exit status (help, or a bad line: 2).
@@ -278,6 +322,12 @@ sim::EnvConfig EnvFromArgs(const Args& a) {
     }
   }
   c.masks = a.Has("masks");
+  if (a.Has("randomize")) {
+    if (a.Get("randomize") != "appearance")
+      throw std::invalid_argument("--randomize: expected 'appearance', got '" + a.Get("randomize") +
+                                  "'");
+    c.randomize_appearance = true;
+  }
   if (c.variant == sim::Variant::kMaskNoise && !c.masks && a.command == "demos")
     throw std::invalid_argument("--variant mask_noise: needs --masks");
   return c;
@@ -300,6 +350,7 @@ json EnvArgs(const sim::EnvConfig& c, std::uint64_t seed) {
   if (c.variant == sim::Variant::kDeadDepth || c.variant == sim::Variant::kDeadRgb)
     kwargs["dead_cameras"] = c.dead_cameras;
   if (c.masks) kwargs["masks"] = sim::TaskObjects(c.task);  // label i + 1 is object i
+  if (c.randomize_appearance) kwargs["randomize"] = "appearance";
   // type 0: not one of robomimic's simulators; rollouts of this data happen in omnid-sim.
   return {{"env_name", "omnid-sim/" + std::string(sim::TaskName(c.task))},
           {"type", 0},
@@ -375,7 +426,7 @@ int Demos(const Args& a) {
       {"depth_units", "metres along the optical axis; 0 = no reading"},
       {"extrinsics_convention", "world_from_camera, OpenCV axes (x right, y down, z forward)"},
       {"gl_backend", sim::RenderingBackend()},
-      {"model_mjcf", sim::BuildMjcf(env.task, env.variant, env.image_width)}};
+      {"model_mjcf", sim::BuildMjcf(env.task, env.variant, sim::SceneFor(env))}};
   std::string error;
   auto writer = sim::RobomimicWriter::Create(out, EnvArgs(env, seed), settings, &error);
   if (!writer) throw std::runtime_error(error);
@@ -452,6 +503,7 @@ int Rollout(const Args& a) {
   opt.temporal_ensemble_k = a.Double("temporal-ensemble", -1);
   opt.early_request = static_cast<int>(a.Int("early-request", 0));
   opt.progress = !a.Has("quiet");
+  AsyncFromArgs(a, &opt);
   if (opt.episodes < 1 || opt.parallel < 1 || opt.n_obs_steps < 1 || opt.n_action_steps < 0 ||
       opt.early_request < 0)
     throw std::invalid_argument(
@@ -508,6 +560,13 @@ int Rollout(const Args& a) {
               {"subgoal", e.subgoal},
               {"length", e.length}};
     if (!e.error.empty()) j["error"] = e.error;
+    if (opt.latency.asynchronous()) {
+      j["latency_steps"] = e.latency_steps;
+      j["boundary_jerk_m"] = e.boundary_jerk;
+      j["within_jerk_m"] = e.within_jerk;
+      j["switches"] = e.switches;
+      j["starved_steps"] = e.starved_steps;
+    }
     if (!e.weight_sum.empty()) {
       json w = json::object();
       for (const auto& [name, sum] : e.weight_sum)
@@ -541,6 +600,12 @@ int Rollout(const Args& a) {
       {"n_action_steps", opt.n_action_steps},
       {"temporal_ensemble_k", opt.temporal_ensemble_k},
       {"early_request", opt.early_request},
+      {"latency", sim::LatencyName(opt.latency)},
+      {"async", sim::AsyncStrategyName(opt.async)},
+      {"mean_latency_steps", s.mean_latency_steps},
+      {"mean_boundary_jerk_m", s.mean_boundary_jerk},
+      {"mean_within_jerk_m", s.mean_within_jerk},
+      {"mean_starved_steps", s.mean_starved_steps},
       {"parallel", opt.parallel},
       {"gl_backend", record || source_needs_images ? sim::RenderingBackend() : "none"},
       {"per_episode", episodes}};
@@ -595,6 +660,7 @@ int Sweep(const Args& a) {
   opt.n_obs_steps = static_cast<int>(a.Int("n-obs-steps", facts.n_obs_steps));
   opt.n_action_steps = static_cast<int>(a.Int("n-action-steps", 0));
   opt.progress = false;
+  AsyncFromArgs(a, &opt);
   if (opt.episodes < 1 || opt.parallel < 1)
     throw std::invalid_argument("--episodes and --parallel must be >= 1");
 
@@ -728,6 +794,7 @@ int Ab(const Args& a) {
   opt.seed = a.Seed();
   opt.n_obs_steps = facts.n_obs_steps;
   opt.progress = !a.Has("quiet");
+  AsyncFromArgs(a, &opt);
   OutcomeReporter reporter(&c, server.experiment, server.arm_log);
   const sim::RolloutSummary s = sim::RunRollouts(env, factory, opt, &reporter);
   ReportFirstError(s);

@@ -47,6 +47,8 @@ int ExecutableSteps(const RolloutOptions& options, const ActionChunk& chunk) {
 
 EpisodeResult RunEpisode(TabletopEnv& env, ActionSource& source, const RolloutOptions& options,
                          int index, std::uint64_t seed, EpisodeObserver* observer) {
+  if (options.latency.asynchronous())
+    return RunAsyncEpisode(env, source, options, index, seed, observer);
   EpisodeResult result;
   result.index = index;
   result.seed = seed;
@@ -221,6 +223,14 @@ RolloutSummary RunRollouts(const EnvConfig& env_config, const ActionSourceFactor
   s.mean_length = n ? length_sum / n : 0.0;
   s.requests = static_cast<int>(latencies.size());
   for (auto& [name, w] : s.mean_weights) w /= std::max(1, s.requests);
+  std::vector<double> steps;
+  for (const EpisodeResult& r : s.episodes) {
+    s.mean_boundary_jerk += r.boundary_jerk / std::max(1, n);
+    s.mean_within_jerk += r.within_jerk / std::max(1, n);
+    s.mean_starved_steps += double(r.starved_steps) / std::max(1, n);
+    steps.insert(steps.end(), r.latency_steps.begin(), r.latency_steps.end());
+  }
+  for (double d : steps) s.mean_latency_steps += d / double(steps.size());
   s.latency_p50_ms = Percentile(latencies, 50);
   s.latency_p95_ms = Percentile(latencies, 95);
   s.latency_p99_ms = Percentile(latencies, 99);

@@ -170,9 +170,18 @@ class ServerSource final : public ActionSource {
     episode_ = episode;
     episode_id_ = ServerEpisodeId(episode);
     last_sent_step_ = -1;
+    answered_ = false;
   }
 
   ActionChunk next(std::span<const ObservationFrame> history) override {
+    return next_real_time(history, RealTimeRequest{});
+  }
+
+  // With a server-side method the request carries the real-time fields: in the session form
+  // (the server keeps the chunk it sent last) only the delay and the steps executed since its
+  // observation; the prefix itself when this session has not been answered yet (a reconnect).
+  ActionChunk next_real_time(std::span<const ObservationFrame> history,
+                             const RealTimeRequest& rt) override {
     if (!session_) throw ActionSourceError("server source: next() before reset()");
     // A session that fails (its replica gone: UNAVAILABLE) is reopened, through the load
     // balancer to another replica, and the whole history re-sent, until reconnect_s has passed.
@@ -181,7 +190,7 @@ class ServerSource final : public ActionSource {
     for (;;) {
       v1::PredictResponse resp;
       int newest = -1;
-      const grpc::Status s = Send(history, &resp, &newest);
+      const grpc::Status s = Send(history, rt, &resp, &newest);
       if (s.ok()) return Chunk(resp, newest);
       const bool transient = s.error_code() == grpc::StatusCode::UNAVAILABLE ||
                              s.error_code() == grpc::StatusCode::CANCELLED;
@@ -192,14 +201,31 @@ class ServerSource final : public ActionSource {
       std::this_thread::sleep_for(std::chrono::milliseconds(50));
       session_ = client_.OpenSession(robot_id_);
       last_sent_step_ = -1;  // the new session has no history: send it all
+      answered_ = false;     // ... and no last chunk: send the prefix itself
     }
   }
 
   int reconnects() const { return reconnects_; }
 
  private:
-  grpc::Status Send(std::span<const ObservationFrame> history, v1::PredictResponse* resp,
-                    int* newest_out) {
+  void AddRealTime(const RealTimeRequest& rt, v1::PredictRequest* req) const {
+    if (rt.method.empty() || (rt.prefix.empty() && !answered_)) return;  // nothing runs before it
+    v1::RealTime* r = req->mutable_real_time();
+    r->set_method(rt.method);
+    r->set_delay(uint32_t(rt.delay));
+    r->set_schedule(rt.schedule);
+    r->set_beta_max(float(rt.beta_max));
+    if (rt.candidates > 0) req->mutable_sampler()->set_candidates(uint32_t(rt.candidates));
+    if (answered_) {
+      r->set_executed(uint32_t(rt.executed));
+    } else {
+      for (const Action& a : rt.prefix)
+        for (float x : a) r->add_prefix(x);
+    }
+  }
+
+  grpc::Status Send(std::span<const ObservationFrame> history, const RealTimeRequest& rt,
+                    v1::PredictResponse* resp, int* newest_out) {
     v1::PredictRequest req;
     req.set_policy(options_.policy);
     req.set_robot_id(robot_id_);
@@ -233,12 +259,14 @@ class ServerSource final : public ActionSource {
       throw ActionSourceError("server source: no new observation to send");
     // Seeded from the episode and step, so a rollout is reproducible.
     req.set_seed(episode_.seed * 1000003ull + uint64_t(newest));
+    AddRealTime(rt, &req);
     *newest_out = newest;
     return session_->Predict(req, resp);
   }
 
   ActionChunk Chunk(const v1::PredictResponse& resp, int newest) {
     last_sent_step_ = newest;
+    answered_ = true;
     if (options_.arm_log)
       options_.arm_log->Record(episode_.seed,
                                {robot_id_, episode_id_, resp.experiment(), resp.arm()});
@@ -266,6 +294,7 @@ class ServerSource final : public ActionSource {
   EpisodeInfo episode_;
   std::unique_ptr<client::PolicySession> session_;
   int last_sent_step_ = -1;
+  bool answered_ = false;  // this session has sent a chunk (the server holds it)
   int reconnects_ = 0;
 };
 

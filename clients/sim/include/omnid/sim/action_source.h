@@ -49,6 +49,18 @@ struct SourceNeeds {
   std::vector<std::string> cameras;  ///< with images: only these cameras (empty: every camera)
 };
 
+/// What an asynchronous rollout adds to a request (docs/realtime.md): the actions that will
+/// execute before the new chunk can take over, so a server-side strategy can condition on them.
+struct RealTimeRequest {
+  std::string method;          ///< "inpaint", "rtc", "bid"; empty: a plain chunk
+  int delay = 0;               ///< D: steps that surely run before the new chunk drives
+  int executed = 0;            ///< steps since the observation of the chunk executing now
+  std::vector<Action> prefix;  ///< the actions planned for the new chunk's steps 0.. (robot units)
+  std::string schedule;        ///< soft mask: "exp", "linear", "hard" (empty: the server's)
+  double beta_max = 0;         ///< rtc guidance ceiling (0: the server's)
+  int candidates = 0;          ///< bid: candidate chunks (0: the policy's)
+};
+
 /// Contract: one instance serves one environment at a time and is called from one thread at a
 /// time (the rollout loop creates one per worker with ActionSourceFactory). next() may block (a
 /// network round trip); it may be called from a helper thread when the loop requests early, but
@@ -63,6 +75,13 @@ class ActionSource {
   /// history: the last n_obs_steps frames, oldest first, newest last (padded at the start of an
   /// episode by repeating the first frame). Returns at least one action.
   virtual ActionChunk next(std::span<const ObservationFrame> history) = 0;
+  /// The same, for an asynchronous rollout: sources that can condition on the prefix (the
+  /// server) do; the others ignore it.
+  virtual ActionChunk next_real_time(std::span<const ObservationFrame> history,
+                                     const RealTimeRequest& real_time) {
+    (void)real_time;
+    return next(history);
+  }
 };
 
 struct ActionSourceError : std::runtime_error {

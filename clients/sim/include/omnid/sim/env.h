@@ -33,6 +33,11 @@ struct EnvConfig {
   /// Cameras rendered at another (square) size than image_width x image_height: a policy with a
   /// dual-resolution expert asks for its camera at twice the size, the others keep theirs.
   std::map<std::string, int> camera_sizes;
+  /// Domain randomization for demonstrations (demos --randomize appearance): every episode draws
+  /// the table and floor material and colour, the lights and each task object's colour from
+  /// their own seed stream, on top of the variant. The layout and every other stream are those of
+  /// the same seed without it.
+  bool randomize_appearance = false;
   /// Camera `name`'s image size, width then height.
   std::pair<int, int> CameraSize(const std::string& name) const {
     const auto it = camera_sizes.find(name);
@@ -40,6 +45,9 @@ struct EnvConfig {
                                     : std::pair<int, int>{it->second, it->second};
   }
 };
+
+/// The scene options of a configuration (its largest image, the randomization's textures).
+SceneOptions SceneFor(const EnvConfig& config);
 
 /// Thread contract: an environment is used from one thread; its renderer is created lazily on
 /// the first Observe(true) and is bound to that thread.
@@ -95,6 +103,7 @@ class TabletopEnv {
   explicit TabletopEnv(const EnvConfig& config) : config_(config) {}
   void CaptureNominal();
   void ApplyVariant(std::mt19937_64& rng);
+  void RandomizeAppearance(std::mt19937_64& rng);
   void PlaceObjects(std::mt19937_64& rng);
   void ApplyDepthNoise(CameraView* view, std::mt19937_64& rng);
   /// The mask_noise variant: per object, drop its pixels, shift them, or erode them. Draws the
