@@ -43,6 +43,50 @@ void silu_inplace(Matrix* x) {
   x->array() = x->array() / (1.0f + (-x->array()).exp());
 }
 
+// The input gradient of layer_norm: g = inv (g - mean(g) - y mean(g y)) per column, y the
+// normalized x.
+void layer_norm_backward(const Matrix& x, Matrix* g) {
+  Matrix y;
+  layer_norm(x, &y);
+  const float n = float(x.rows());
+  for (Eigen::Index j = 0; j < x.cols(); ++j) {
+    auto col = x.col(j).array();
+    const float mean = col.sum() / n;
+    const float inv = 1.0f / std::sqrt((col - mean).square().sum() / n + kLnEps);
+    auto gj = g->col(j).array();
+    const float m1 = gj.sum() / n, m2 = (gj * y.col(j).array()).sum() / n;
+    gj = inv * (gj - m1 - y.col(j).array() * m2);
+  }
+}
+
+// g *= (1 + scale_r) on row r's columns: modulate's gradient (the shift carries none).
+void modulate_backward(Matrix* g, const Matrix& mod, Eigen::Index scale_row, Eigen::Index emb,
+                       int64_t len) {
+  for (Eigen::Index r = 0; r < mod.cols(); ++r)
+    g->middleCols(r * len, len).array().colwise() *=
+        (1.0f + mod.col(r).segment(scale_row, emb).array()).eval();
+}
+
+// gate_r * g on row r's columns: add_gated's gradient for the added branch.
+Matrix gated(const Matrix& g, const Matrix& mod, Eigen::Index gate_row, Eigen::Index emb,
+             int64_t len) {
+  Matrix out = g;
+  for (Eigen::Index r = 0; r < mod.cols(); ++r)
+    out.middleCols(r * len, len).array().colwise() *= mod.col(r).segment(gate_row, emb).array();
+  return out;
+}
+
+// g *= GELU'(x) = Phi(x) + x phi(x), exact GELU.
+void gelu_backward(const Matrix& x, Matrix* g) {
+  const float inv_sqrt2 = float(1.0 / std::sqrt(2.0)),
+              inv_sqrt2pi = float(1.0 / std::sqrt(2 * M_PI));
+  const float* v = x.data();
+  float* d = g->data();
+  for (Eigen::Index i = 0; i < x.size(); ++i)
+    d[i] *= 0.5f * (1.0f + std::erf(v[i] * inv_sqrt2)) +
+            v[i] * inv_sqrt2pi * std::exp(-0.5f * v[i] * v[i]);
+}
+
 void gelu_inplace(Matrix* x) {  // exact (erf) GELU, torch's default
   const float inv_sqrt2 = float(1.0 / std::sqrt(2.0));
   float* v = x->data();
@@ -94,7 +138,8 @@ void DiT1D::film_from_obs(const Matrix& obs, Matrix* film) const {
   cond_emb_.apply(obs, film);
 }
 
-void DiT1D::attention(const Block& b, const Matrix& h, int64_t n, Matrix* y) const {
+void DiT1D::attention(const Block& b, const Matrix& h, int64_t n, Matrix* y,
+                      BlockTape* tape) const {
   Matrix qkv;
   b.qkv.apply(h, &qkv);
   const int d = emb_ / heads_;
@@ -112,12 +157,43 @@ void DiT1D::attention(const Block& b, const Matrix& h, int64_t n, Matrix* y) con
         col /= col.sum();
       }
       att.block(k * d, r * horizon_, d, horizon_).noalias() = v * s;
+      if (tape) tape->probs.push_back(s);
     }
   b.proj.apply(att, y);
+  if (tape) {
+    tape->qkv = std::move(qkv);
+    tape->att = std::move(att);
+  }
 }
 
-void DiT1D::forward(int64_t n, const float* x_t, const float* t, const float* cond,
-                    int64_t cond_stride, float* out) const {
+void DiT1D::attention_backward(const Block& b, const BlockTape& tape, int64_t n, const Matrix& gy,
+                               Matrix* gh) const {
+  Matrix gatt;
+  b.proj.backward(gy, &gatt);
+  const int d = emb_ / heads_;
+  const float inv = 1.0f / std::sqrt(float(d));
+  Matrix gqkv(3 * emb_, gy.cols());
+  for (int64_t r = 0; r < n; ++r)
+    for (int k = 0; k < heads_; ++k) {
+      const Matrix& p = tape.probs[size_t(r * heads_ + k)];  // [keys, queries]
+      const auto q = tape.qkv.block(k * d, r * horizon_, d, horizon_);
+      const auto key = tape.qkv.block(emb_ + k * d, r * horizon_, d, horizon_);
+      const auto v = tape.qkv.block(2 * emb_ + k * d, r * horizon_, d, horizon_);
+      const auto go = gatt.block(k * d, r * horizon_, d, horizon_);
+      gqkv.block(2 * emb_ + k * d, r * horizon_, d, horizon_).noalias() = go * p.transpose();
+      Matrix gp = v.transpose() * go;                 // [keys, queries]
+      for (Eigen::Index j = 0; j < gp.cols(); ++j) {  // softmax over each query's keys
+        const float dot = p.col(j).dot(gp.col(j));
+        gp.col(j) = (p.col(j).array() * (gp.col(j).array() - dot)).matrix();
+      }
+      gqkv.block(k * d, r * horizon_, d, horizon_).noalias() = (key * gp) * inv;
+      gqkv.block(emb_ + k * d, r * horizon_, d, horizon_).noalias() = (q * gp.transpose()) * inv;
+    }
+  b.qkv.backward(gqkv, gh);
+}
+
+Matrix DiT1D::silu_condition(int64_t n, const float* t, const float* cond,
+                             int64_t cond_stride) const {
   Matrix c(emb_, n);
   const Eigen::Index steps = time_table_.cols();
   for (int64_t r = 0; r < n; ++r) {
@@ -128,31 +204,80 @@ void DiT1D::forward(int64_t n, const float* x_t, const float* t, const float* co
         obs + (tabulated ? Vector(time_table_.col(Eigen::Index(t[r]))) : time_embedding(t[r]));
   }
   silu_inplace(&c);  // every modulation reads SiLU(c)
-  // [n, horizon, action_dim] row-major is [action_dim, n * horizon] column-major.
-  const Matrix xin = Eigen::Map<const Matrix>(x_t, action_dim_, n * horizon_);
+  return c;
+}
+
+void DiT1D::run(int64_t n, const Matrix& c, const Matrix& xin, Matrix* y,
+                std::vector<BlockTape>* tapes, Matrix* x_final) const {
   Matrix x, h, a, m, mod;
   input_emb_.apply(xin, &x);
   for (int64_t r = 0; r < n; ++r) x.middleCols(r * horizon_, horizon_) += pos_emb_;
   const Eigen::Index e = emb_;
   for (const Block& b : blocks_) {
+    BlockTape* tape = tapes ? &tapes->emplace_back() : nullptr;
     b.ada.apply(c, &mod);  // shift1, scale1, gate1, shift2, scale2, gate2
+    if (tape) tape->x = x;
     layer_norm(x, &h);
     modulate(&h, mod, 0, e, e, horizon_);
-    attention(b, h, n, &a);
+    attention(b, h, n, &a, tape);
     add_gated(&x, a, mod, 2 * e, e, horizon_);
+    if (tape) tape->x_mid = x;
     layer_norm(x, &h);
     modulate(&h, mod, 3 * e, 4 * e, e, horizon_);
     b.fc1.apply(h, &m);
+    if (tape) tape->m_pre = m;
     gelu_inplace(&m);
     b.fc2.apply(m, &a);
     add_gated(&x, a, mod, 5 * e, e, horizon_);
+    if (tape) tape->mod = mod;
   }
   final_ada_.apply(c, &mod);  // shift, scale
+  if (x_final) *x_final = x;
   layer_norm(x, &h);
   modulate(&h, mod, 0, e, e, horizon_);
+  head_.apply(h, y);
+}
+
+void DiT1D::forward(int64_t n, const float* x_t, const float* t, const float* cond,
+                    int64_t cond_stride, float* out) const {
+  // [n, horizon, action_dim] row-major is [action_dim, n * horizon] column-major.
   Matrix y;
-  head_.apply(h, &y);
+  run(n, silu_condition(n, t, cond, cond_stride),
+      Eigen::Map<const Matrix>(x_t, action_dim_, n * horizon_), &y, nullptr, nullptr);
   Eigen::Map<Matrix>(out, action_dim_, n * horizon_) = y;
+}
+
+void DiT1D::vjp(int64_t n, const float* x_t, const float* t, const float* cond, int64_t cond_stride,
+                const float* cotangent, float* grad) const {
+  const Matrix c = silu_condition(n, t, cond, cond_stride);
+  std::vector<BlockTape> tapes;
+  Matrix y, x_final, mod, g, gh, gm;
+  run(n, c, Eigen::Map<const Matrix>(x_t, action_dim_, n * horizon_), &y, &tapes, &x_final);
+  const Eigen::Index e = emb_;
+  final_ada_.apply(c, &mod);
+  head_.backward(Eigen::Map<const Matrix>(cotangent, action_dim_, n * horizon_), &gh);
+  modulate_backward(&gh, mod, e, e, horizon_);
+  layer_norm_backward(x_final, &gh);
+  g = gh;  // the residual stream's gradient
+  for (size_t i = blocks_.size(); i-- > 0;) {
+    const Block& b = blocks_[i];
+    const BlockTape& tp = tapes[i];
+    // x_out = x_mid + gate2 fc2(GELU(fc1(mod2(LN(x_mid))))).
+    b.fc2.backward(gated(g, tp.mod, 5 * e, e, horizon_), &gm);
+    gelu_backward(tp.m_pre, &gm);
+    b.fc1.backward(gm, &gh);
+    modulate_backward(&gh, tp.mod, 4 * e, e, horizon_);
+    layer_norm_backward(tp.x_mid, &gh);
+    g += gh;
+    // x_mid = x + gate1 attention(mod1(LN(x))).
+    attention_backward(b, tp, n, gated(g, tp.mod, 2 * e, e, horizon_), &gh);
+    modulate_backward(&gh, tp.mod, e, e, horizon_);
+    layer_norm_backward(tp.x, &gh);
+    g += gh;
+  }
+  Matrix gx;
+  input_emb_.backward(g, &gx);
+  Eigen::Map<Matrix>(grad, action_dim_, n * horizon_) = gx;
 }
 
 }  // namespace omnid::dp_native

@@ -207,6 +207,49 @@ class DpNativeExpert final : public omnid::sdk::Expert {
         out[b * n + i] = skip[size_t(b)] * x[b * n + i] + cout[size_t(b)] * out[b * n + i];
   }
 
+  // The vector-Jacobian product of predict / predict_level with respect to x (ABI 1.4): the
+  // network's backward pass (unet.cc, dit.cc) through the family's scalings.
+  void vjp(int64_t batch, const float* x, const float* level, const float* cond,
+           const float* cotangent, float* out_grad) override {
+    if (batch <= 0) return;
+    const auto& f = cfg_.family;
+    const int64_t n = int64_t(cfg_.horizon) * cfg_.action_dim;
+    const size_t rows = static_cast<size_t>(batch);
+    std::vector<float> c_noise(level, level + batch), c_in(rows, 1.0f), skip(rows, 0.0f),
+        cout(rows, 1.0f);
+    std::vector<float> xin(x, x + batch * n), cot(cotangent, cotangent + batch * n);
+    for (int64_t b = 0; b < batch; ++b) {
+      const float s = level[b];
+      if (!std::isfinite(s) ||
+          (f.family != OMNID_FAMILY_FLOW && f.family != OMNID_FAMILY_DDPM && !(s > 0)))
+        throw InvalidArgument("vjp: noise level " + std::to_string(s) + " of row " +
+                              std::to_string(b) + " is outside the family's domain");
+      if (f.family == OMNID_FAMILY_FLOW) c_noise[size_t(b)] = f.time_scale * s;
+      if (f.family != OMNID_FAMILY_EDM && f.family != OMNID_FAMILY_CONSISTENCY) continue;
+      const float sd = f.sigma_data, d = f.family == OMNID_FAMILY_CONSISTENCY ? s - f.sigma_min : s;
+      c_in[size_t(b)] = 1.0f / std::sqrt(s * s + sd * sd);
+      c_noise[size_t(b)] = f.noise_scale * std::log(s) + f.noise_offset;
+      skip[size_t(b)] = sd * sd / (d * d + sd * sd);
+      cout[size_t(b)] = d * sd / std::sqrt(s * s + sd * sd);
+      for (int64_t i = 0; i < n; ++i) {
+        xin[size_t(b * n + i)] *= c_in[size_t(b)];
+        cot[size_t(b * n + i)] *= cout[size_t(b)];
+      }
+    }
+    const int64_t chunks = std::min<int64_t>(pool_.size(), batch);
+    const int64_t per = (batch + chunks - 1) / chunks;
+    pool_.run(int(chunks), [&](int c) {
+      const int64_t begin = c * per, m = std::min(batch, begin + per) - begin;
+      if (m <= 0) return;
+      unet_->vjp(m, xin.data() + begin * n, c_noise.data() + begin, cond + begin * cond_dim_,
+                 cond_dim_, cot.data() + begin * n, out_grad + begin * n);
+    });
+    for (int64_t b = 0; b < batch; ++b)  // D = skip x + cout F(c_in x): skip + c_in cout J^T
+      for (int64_t i = 0; i < n; ++i)
+        out_grad[b * n + i] =
+            skip[size_t(b)] * cotangent[b * n + i] + c_in[size_t(b)] * out_grad[b * n + i];
+  }
+
  private:
   std::string family_name() const {
     switch (cfg_.family.family) {

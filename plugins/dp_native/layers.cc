@@ -28,6 +28,15 @@ void matmul(const Matrix& w, const Matrix& x, Matrix* y) {
   for (Eigen::Index j = 0; j < x.cols(); ++j) y->col(j).noalias() = w * x.col(j);
 }
 
+void matmul_t(const Matrix& w, const Matrix& x, Matrix* y) {
+  if (x.cols() > kGemvCols) {
+    y->noalias() = w.transpose() * x;
+    return;
+  }
+  y->resize(w.cols(), x.cols());
+  for (Eigen::Index j = 0; j < x.cols(); ++j) y->col(j).noalias() = w.transpose() * x.col(j);
+}
+
 void Linear::load(const WeightLoader& wl, const std::string& name, int in, int out, bool bias) {
   const auto w_ = wl.get(name + ".weight", {out, in});
   // Row-major [out, in] is column-major [in, out]; transpose once at load.
@@ -38,6 +47,10 @@ void Linear::load(const WeightLoader& wl, const std::string& name, int in, int o
 void Linear::apply(const Matrix& x, Matrix* y) const {
   matmul(w, x, y);
   if (b.size()) y->colwise() += b;
+}
+
+void Linear::backward(const Matrix& gy, Matrix* gx) const {
+  matmul_t(w, gy, gx);
 }
 
 void GroupNorm::load(const WeightLoader& wl, const std::string& name, int channels, int n_groups) {
@@ -65,6 +78,23 @@ void GroupNorm::apply(Matrix* x, int len) const {
           beta.segment(g * cs, cs).array() - mean * scale.segment(g * cs, cs);
     }
     seg.array() = (seg.array().colwise() * scale).colwise() + shift;
+  }
+}
+
+void GroupNorm::backward(const Matrix& x, int len, Matrix* g) const {
+  const Eigen::Index c = x.rows(), cs = c / groups, segments = x.cols() / len;
+  for (Eigen::Index s = 0; s < segments; ++s) {
+    for (int gi = 0; gi < groups; ++gi) {
+      const auto sub = x.block(gi * cs, s * len, cs, len).array();
+      auto gs = g->block(gi * cs, s * len, cs, len).array();
+      const float n = float(cs * len);
+      const float mean = sub.sum() / n;
+      const float inv = 1.0f / std::sqrt((sub - mean).square().sum() / n + kNormEps);
+      const Eigen::ArrayXXf xhat = (sub - mean) * inv;
+      const Eigen::ArrayXXf dxhat = gs.colwise() * gamma.segment(gi * cs, cs).array();
+      const float m1 = dxhat.sum() / n, m2 = (dxhat * xhat).sum() / n;
+      gs = inv * (dxhat - m1 - xhat * m2);
+    }
   }
 }
 
@@ -119,6 +149,24 @@ void Conv1d::apply(const Matrix& x, int len, Matrix* y, Matrix* cols) const {
   y->colwise() += b;
 }
 
+void Conv1d::backward(const Matrix& gy, int len, Matrix* gx, Matrix* cols) const {
+  const int lo = out_len(len);
+  const Eigen::Index nb = gy.cols() / lo;
+  if (k == 1 && stride == 1 && pad == 0) {
+    matmul_t(w, gy, gx);
+    return;
+  }
+  matmul_t(w, gy, cols);  // [k * in, nb * lo]
+  gx->setZero(in, nb * len);
+  for (Eigen::Index r = 0; r < nb; ++r)
+    for (int o = 0; o < lo; ++o)
+      for (int j = 0; j < k; ++j) {
+        const int li = o * stride + j - pad;
+        if (li < 0 || li >= len) continue;
+        gx->col(r * len + li) += cols->col(r * lo + o).segment(Eigen::Index(j) * in, in);
+      }
+}
+
 void ConvTranspose1d::load(const WeightLoader& wl, const std::string& name, int in_ch, int out_ch,
                            int kernel, int stride_, int padding) {
   in = in_ch, out = out_ch, k = kernel, stride = stride_, pad = padding;
@@ -143,6 +191,20 @@ void ConvTranspose1d::apply(const Matrix& x, int len, Matrix* y, Matrix* z) cons
         if (o < 0 || o >= lo) continue;
         y->col(r * lo + o) += z->col(r * len + i).segment(Eigen::Index(j) * out, out);
       }
+}
+
+void ConvTranspose1d::backward(const Matrix& gy, int len, Matrix* gx, Matrix* z) const {
+  const int lo = out_len(len);
+  const Eigen::Index nb = gy.cols() / lo;
+  z->setZero(Eigen::Index(k) * out, nb * len);
+  for (Eigen::Index r = 0; r < nb; ++r)
+    for (int i = 0; i < len; ++i)
+      for (int j = 0; j < k; ++j) {
+        const int o = i * stride + j - pad;
+        if (o < 0 || o >= lo) continue;
+        z->col(r * len + i).segment(Eigen::Index(j) * out, out) = gy.col(r * lo + o);
+      }
+  matmul_t(w, *z, gx);
 }
 
 void Conv2d::load(const WeightLoader& wl, const std::string& name, int in_ch, int out_ch,
@@ -195,6 +257,14 @@ void mish_inplace(float* x, Eigen::Index n) {
   const Eigen::ArrayXf e = a.min(20.0f).exp();
   const Eigen::ArrayXf m = e * (e + 2.0f);  // tanh(log1p(e)) = m / (m + 2)
   a = (a > 20.0f).select(a, a * m / (m + 2.0f));
+}
+
+void mish_backward(const Matrix& x, Matrix* g) {
+  const auto a = x.array();
+  const Eigen::ArrayXXf sp = (a > 20.0f).select(a, a.min(20.0f).exp().log1p());
+  const Eigen::ArrayXXf tsp = sp.tanh();
+  const Eigen::ArrayXXf sig = 1.0f / (1.0f + (-a).exp());
+  g->array() *= tsp + a * sig * (1.0f - tsp * tsp);
 }
 
 void relu_inplace(Matrix* x) {

@@ -17,6 +17,8 @@ using Vector = Eigen::VectorXf;
 // y = w x. Few columns (a batch of one at the U-Net's deepest level) go column by column as
 // matrix-vector products, which skip the GEMM's packing of w.
 void matmul(const Matrix& w, const Matrix& x, Matrix* y);
+// y = w^T x, the same way (the backward passes' products).
+void matmul_t(const Matrix& w, const Matrix& x, Matrix* y);
 
 // y = x W^T + b on columns: Y = W X + b.
 struct Linear {
@@ -24,6 +26,8 @@ struct Linear {
   Vector b;  // [out]; empty: no bias
   void load(const WeightLoader& wl, const std::string& name, int in, int out, bool bias = true);
   void apply(const Matrix& x, Matrix* y) const;
+  // The input gradient for the output gradient gy (the backward pass of vjp): W^T gy.
+  void backward(const Matrix& gy, Matrix* gx) const;
 };
 
 // GroupNorm (eps 1e-5, affine) over the channels of a group and `len` consecutive columns, for
@@ -33,6 +37,9 @@ struct GroupNorm {
   int groups = 1;
   void load(const WeightLoader& wl, const std::string& name, int channels, int n_groups);
   void apply(Matrix* x, int len) const;
+  // The input gradient, given the input x the forward normalized and the output gradient g
+  // (in place: g becomes the input gradient).
+  void backward(const Matrix& x, int len, Matrix* g) const;
 };
 
 // LayerNorm over the channels of each column (eps 1e-5, affine).
@@ -52,6 +59,8 @@ struct Conv1d {
   int out_len(int len) const { return (len + 2 * pad - k) / stride + 1; }
   void apply(const Matrix& x, int len, Matrix* y, Matrix* cols) const;
   double flops(int len) const { return 2.0 * out * in * k * out_len(len); }
+  // The input gradient [in, nb * len] from the output gradient [out, nb * out_len(len)].
+  void backward(const Matrix& gy, int len, Matrix* gx, Matrix* cols) const;
 };
 
 // ConvTranspose1d (weight [in, out, k]) as one GEMM to k partial outputs and a scatter-add.
@@ -63,6 +72,8 @@ struct ConvTranspose1d {
             int stride_, int padding);
   int out_len(int len) const { return (len - 1) * stride - 2 * pad + k; }
   void apply(const Matrix& x, int len, Matrix* y, Matrix* z) const;
+  // The input gradient [in, nb * len] from the output gradient [out, nb * out_len(len)].
+  void backward(const Matrix& gy, int len, Matrix* gx, Matrix* z) const;
 };
 
 // Conv2d without bias on one image [in, height * width] (pixels row-major), zero padding.
@@ -85,5 +96,8 @@ inline void mish_inplace(Matrix* x) {
   mish_inplace(x->data(), x->size());
 }
 void relu_inplace(Matrix* x);
+// g *= Mish'(x) elementwise: tanh(sp) + x sigmoid(x) (1 - tanh(sp)^2), sp = softplus(x), as
+// PyTorch's mish backward.
+void mish_backward(const Matrix& x, Matrix* g);
 
 }  // namespace omnid::dp_native

@@ -22,6 +22,11 @@ class NoiseNet {
   // reads; cond row r at cond + r * cond_stride holds [obs (obs_dim), film (film_dim)].
   virtual void forward(int64_t n, const float* x_t, const float* t, const float* cond,
                        int64_t cond_stride, float* out) const = 0;
+  // The vector-Jacobian product of forward's output with respect to x_t, the condition held
+  // fixed: grad [n, horizon, action_dim] = cotangent^T d out / d x_t (a forward pass that keeps
+  // what the backward pass reads, then the backward pass).
+  virtual void vjp(int64_t n, const float* x_t, const float* t, const float* cond,
+                   int64_t cond_stride, const float* cotangent, float* grad) const = 0;
 };
 
 }  // namespace omnid::dp_native

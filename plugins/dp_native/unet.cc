@@ -101,9 +101,12 @@ void ConditionalUnet1D::film_from_obs(const Matrix& obs, Matrix* film) const {
 }
 
 void ConditionalUnet1D::block_forward(const ResBlock& blk, const Matrix& x, int len,
-                                      const Matrix& film, Matrix* y, Scratch* s) const {
+                                      const Matrix& film, Matrix* y, Scratch* s,
+                                      BlockTape* tape) const {
   blk.conv0.apply(x, len, &s->h, &s->cols);
+  if (tape) tape->c0 = s->h;
   blk.norm0.apply(&s->h, len);
+  if (tape) tape->n0 = s->h;
   mish_inplace(&s->h);
   for (Eigen::Index r = 0; r < film.cols(); ++r) {
     auto seg = s->h.middleCols(r * len, len).array();
@@ -116,7 +119,9 @@ void ConditionalUnet1D::block_forward(const ResBlock& blk, const Matrix& x, int 
     }
   }
   blk.conv1.apply(s->h, len, &s->h2, &s->cols);
+  if (tape) tape->c1 = s->h2;
   blk.norm1.apply(&s->h2, len);
+  if (tape) tape->n1 = s->h2;
   mish_inplace(&s->h2);
   if (blk.has_residual) {
     blk.residual.apply(x, len, &s->r, &s->cols);
@@ -126,8 +131,8 @@ void ConditionalUnet1D::block_forward(const ResBlock& blk, const Matrix& x, int 
   }
 }
 
-void ConditionalUnet1D::forward(int64_t n, const float* x_t, const float* t, const float* cond,
-                                int64_t cond_stride, float* out) const {
+Matrix ConditionalUnet1D::film_of(int64_t n, const float* t, const float* cond,
+                                  int64_t cond_stride) const {
   Matrix film(film_dim_, n);
   const Eigen::Index steps = time_table_.cols();
   for (int64_t r = 0; r < n; ++r) {
@@ -139,15 +144,24 @@ void ConditionalUnet1D::forward(int64_t n, const float* x_t, const float* t, con
     else
       film.col(r) = obs_film + time_film(t[r]);
   }
-  // [n, horizon, action_dim] row-major is [action_dim, n * horizon] column-major.
-  Matrix x = Eigen::Map<const Matrix>(x_t, action_dim_, n * horizon_);
+  return film;
+}
+
+void ConditionalUnet1D::run(const Matrix& film, Matrix x, Matrix* out, Tape* tape) const {
   Matrix y;
   Scratch s;
   std::vector<Matrix> skips;
   int len = horizon_;
+  auto block = [&](const ResBlock& blk, const Matrix& in, Matrix* o) {
+    if (!tape) return block_forward(blk, in, len, film, o, &s, nullptr);
+    BlockTape& bt = tape->blocks.emplace_back();
+    bt.x = in;
+    tape->lens.push_back(len);
+    block_forward(blk, in, len, film, o, &s, &bt);
+  };
   for (int i = 0; i < levels_; ++i) {
-    block_forward(down0_[size_t(i)], x, len, film, &y, &s);
-    block_forward(down1_[size_t(i)], y, len, film, &x, &s);
+    block(down0_[size_t(i)], x, &y);
+    block(down1_[size_t(i)], y, &x);
     skips.push_back(x);
     if (i < levels_ - 1) {
       downsample_[size_t(i)].apply(x, len, &y, &s.cols);
@@ -155,26 +169,110 @@ void ConditionalUnet1D::forward(int64_t n, const float* x_t, const float* t, con
       std::swap(x, y);
     }
   }
-  block_forward(mid_[0], x, len, film, &y, &s);
-  block_forward(mid_[1], y, len, film, &x, &s);
+  block(mid_[0], x, &y);
+  block(mid_[1], y, &x);
   Matrix cat;
   for (int j = 0; j < levels_ - 1; ++j) {
     const Matrix& skip = skips[size_t(levels_ - 1 - j)];
     cat.resize(x.rows() + skip.rows(), x.cols());
     cat.topRows(x.rows()) = x;
     cat.bottomRows(skip.rows()) = skip;
-    block_forward(up0_[size_t(j)], cat, len, film, &y, &s);
-    block_forward(up1_[size_t(j)], y, len, film, &x, &s);
+    block(up0_[size_t(j)], cat, &y);
+    block(up1_[size_t(j)], y, &x);
     upsample_[size_t(j)].apply(x, len, &y, &s.cols);
     len = upsample_[size_t(j)].out_len(len);
     std::swap(x, y);
   }
+  if (tape) {
+    tape->final_in = x;
+    tape->final_len = len;
+  }
   final0_.apply(x, len, &y, &s.cols);
+  if (tape) tape->final_c = y;
   final_norm_.apply(&y, len);
+  if (tape) tape->final_n = y;
   mish_inplace(&y);
-  Eigen::Map<Matrix> result(out, action_dim_, n * horizon_);
-  result.noalias() = final1_.w * y;
-  result.colwise() += final1_.b;
+  out->noalias() = final1_.w * y;
+  out->colwise() += final1_.b;
+}
+
+void ConditionalUnet1D::forward(int64_t n, const float* x_t, const float* t, const float* cond,
+                                int64_t cond_stride, float* out) const {
+  // [n, horizon, action_dim] row-major is [action_dim, n * horizon] column-major.
+  Matrix y;
+  run(film_of(n, t, cond, cond_stride), Eigen::Map<const Matrix>(x_t, action_dim_, n * horizon_),
+      &y, nullptr);
+  Eigen::Map<Matrix>(out, action_dim_, n * horizon_) = y;
+}
+
+void ConditionalUnet1D::block_backward(const ResBlock& blk, const BlockTape& tape, int len,
+                                       const Matrix& film, const Matrix& gy, Matrix* gx,
+                                       Scratch* s) const {
+  Matrix g = gy;  // y = Mish(GN1(conv1(h))) + residual(x)
+  mish_backward(tape.n1, &g);
+  blk.norm1.backward(tape.c1, len, &g);
+  Matrix gh;
+  blk.conv1.backward(g, len, &gh, &s->cols);
+  if (predict_scale_)  // h = scale * Mish(GN0(conv0(x))) + bias: the scale carries the gradient
+    for (Eigen::Index r = 0; r < film.cols(); ++r)
+      gh.middleCols(r * len, len).array().colwise() *=
+          film.col(r).segment(blk.film_offset, blk.out).array();
+  mish_backward(tape.n0, &gh);
+  blk.norm0.backward(tape.c0, len, &gh);
+  blk.conv0.backward(gh, len, gx, &s->cols);
+  if (blk.has_residual) {
+    Matrix gr;
+    blk.residual.backward(gy, len, &gr, &s->cols);
+    *gx += gr;
+  } else {
+    *gx += gy;
+  }
+}
+
+void ConditionalUnet1D::vjp(int64_t n, const float* x_t, const float* t, const float* cond,
+                            int64_t cond_stride, const float* cotangent, float* grad) const {
+  const Matrix film = film_of(n, t, cond, cond_stride);
+  Tape tape;
+  Matrix y;
+  run(film, Eigen::Map<const Matrix>(x_t, action_dim_, n * horizon_), &y, &tape);
+  Scratch s;
+  // Backward through the final block: out = W1 Mish(GN(conv0(x))) + b.
+  Matrix g, gx;
+  matmul_t(final1_.w, Eigen::Map<const Matrix>(cotangent, action_dim_, n * horizon_), &g);
+  mish_backward(tape.final_n, &g);
+  final_norm_.backward(tape.final_c, tape.final_len, &g);
+  final0_.backward(g, tape.final_len, &gx, &s.cols);
+  size_t b = tape.blocks.size();
+  auto back = [&](const ResBlock& blk) {
+    --b;
+    block_backward(blk, tape.blocks[b], tape.lens[b], film, gx, &g, &s);
+    std::swap(gx, g);
+  };
+  std::vector<Matrix> skip_grads(static_cast<size_t>(levels_));
+  for (int j = levels_ - 2; j >= 0; --j) {
+    const int len = tape.lens[b - 1];  // the up block's length, before the upsampling
+    upsample_[size_t(j)].backward(gx, len, &g, &s.cols);
+    std::swap(gx, g);
+    back(up1_[size_t(j)]);
+    back(up0_[size_t(j)]);
+    const Eigen::Index x_rows = gx.rows() / 2;  // cat = [x; skip], equal widths
+    skip_grads[size_t(levels_ - 1 - j)] = gx.bottomRows(gx.rows() - x_rows);
+    Matrix top_part = gx.topRows(x_rows);
+    gx = std::move(top_part);
+  }
+  back(mid_[1]);
+  back(mid_[0]);
+  for (int i = levels_ - 1; i >= 0; --i) {
+    if (i < levels_ - 1) {
+      const int len = tape.lens[b - 1];  // the down block's length, before the downsampling
+      downsample_[size_t(i)].backward(gx, len, &g, &s.cols);
+      std::swap(gx, g);
+    }
+    if (skip_grads[size_t(i)].size()) gx += skip_grads[size_t(i)];
+    back(down1_[size_t(i)]);
+    back(down0_[size_t(i)]);
+  }
+  Eigen::Map<Matrix>(grad, action_dim_, n * horizon_) = gx;
 }
 
 }  // namespace omnid::dp_native

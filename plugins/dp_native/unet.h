@@ -26,6 +26,8 @@ class ConditionalUnet1D final : public NoiseNet {
   void film_from_obs(const Matrix& obs, Matrix* film) const override;
   void forward(int64_t n, const float* x_t, const float* t, const float* cond, int64_t cond_stride,
                float* out) const override;
+  void vjp(int64_t n, const float* x_t, const float* t, const float* cond, int64_t cond_stride,
+           const float* cotangent, float* grad) const override;
 
  private:
   struct ResBlock {
@@ -38,12 +40,32 @@ class ConditionalUnet1D final : public NoiseNet {
   struct Scratch {
     Matrix cols, h, h2, r;
   };
+  // What a residual block's backward pass reads: its input, both convolutions' outputs (the
+  // norms' inputs) and both norms' outputs (the Mish inputs).
+  struct BlockTape {
+    Matrix x, c0, n0, c1, n1;
+  };
+  // The forward pass of vjp, keeping every block's tape, the down/up convolutions' inputs and
+  // the final block's.
+  struct Tape {
+    Matrix film;
+    std::vector<BlockTape> blocks;  // in forward order
+    std::vector<int> lens;          // each block's length
+    Matrix final_in, final_c, final_n;
+    int final_len = 0;
+  };
 
   void load_block(const WeightLoader& wl, const std::string& name, int in, int out,
                   std::vector<Matrix>* wt, std::vector<Matrix>* wo, std::vector<Vector>* b,
                   ResBlock* blk);
+  // One residual block; with `tape`, what its backward pass reads is kept there.
   void block_forward(const ResBlock& blk, const Matrix& x, int len, const Matrix& film, Matrix* y,
-                     Scratch* s) const;
+                     Scratch* s, BlockTape* tape) const;
+  void block_backward(const ResBlock& blk, const BlockTape& tape, int len, const Matrix& film,
+                      const Matrix& gy, Matrix* gx, Scratch* s) const;
+  Matrix film_of(int64_t n, const float* t, const float* cond, int64_t cond_stride) const;
+  // The forward pass over [action_dim, n * horizon] x, with `tape` (null: none kept).
+  void run(const Matrix& film, Matrix x, Matrix* y, Tape* tape) const;
   // The timestep half of every block's FiLM projection, W_t Mish(temb(t)).
   Vector time_film(float t) const;
 

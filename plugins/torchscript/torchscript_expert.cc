@@ -20,6 +20,7 @@
 // `python3 -m omnid_train.export_torchscript` writes such a folder from an omnid_train expert and
 // `python3 -m omnid_train.import_lerobot` from a LeRobot DiffusionPolicy checkpoint.
 #include <ATen/Parallel.h>
+#include <torch/csrc/autograd/autograd.h>
 #include <torch/cuda.h>
 #include <torch/script.h>
 
@@ -195,6 +196,30 @@ class TorchScriptExpert final : public sdk::Expert {
       throw sdk::Unsupported("predict_level: this expert is of the ddpm family (predict)");
     c10::InferenceMode guard;
     denoise(batch, x, from(level, {batch}, torch::kFloat32), cond, out);
+  }
+
+  // ABI 1.4: the vector-Jacobian product of predict with respect to x, by autograd through the
+  // module (a traced module records its graph when its input requires grad).
+  void vjp(int64_t batch, const float* x, const float* level, const float* cond,
+           const float* cotangent, float* out_grad) override {
+    const int64_t h = info_.horizon, a = info_.action_dim;
+    torch::AutoGradMode grad_on(true);
+    at::Tensor xin = from(x, {batch, h, a}, torch::kFloat32).requires_grad_(true);
+    const at::Tensor levels = info_.family == OMNID_FAMILY_DDPM
+                                  ? from(level, {batch}, torch::kFloat32).round().to(torch::kInt64)
+                                  : from(level, {batch}, torch::kFloat32);
+    const c10::IValue v = torch_call("predict", [&] {
+      return module_.get_method("predict")(std::vector<c10::IValue>{
+          xin, levels, from(cond, {batch, int64_t(info_.cond_dim)}, torch::kFloat32)});
+    });
+    if (!v.isTensor()) throw std::runtime_error("predict: the module returned no tensor");
+    const at::Tensor y = v.toTensor();
+    if (y.sizes() != at::IntArrayRef({batch, h, a}) || !y.requires_grad())
+      throw std::runtime_error("vjp: predict's output does not depend on x through autograd");
+    const at::Tensor cot = from(cotangent, {batch, h, a}, torch::kFloat32);
+    const auto grads = torch_call("vjp", [&] { return torch::autograd::grad({y}, {xin}, {cot}); });
+    const at::Tensor g = grads[0].to(torch::kCPU).contiguous();
+    std::memcpy(out_grad, g.data_ptr<float>(), size_t(g.numel()) * sizeof(float));
   }
 
  private:

@@ -12,6 +12,8 @@ Without --expert, DIR receives a small seeded, randomly initialised expert of th
     level              F32 [B]              noise levels (sigma; flow: t)
     eps                F32 [B, horizon, action_dim] = predict(x_t, t, cond) for ddpm experts,
                        predict_level(x_t, level, cond) for the other families
+    cotangent          F32 [B, horizon, action_dim] random
+    vjp                F32 [B, horizon, action_dim] = cotangent^T d eps / d x_t (autograd, cond fixed)
 
 computed by load_expert(DIR) in float32 on the CPU.
 """
@@ -122,13 +124,16 @@ def write_parity(expert_dir: str, out_dir: str, batch: int = 2, seed: int = 0) -
         level = torch.exp(lo + (hi - lo) * torch.rand(batch, generator=g))
     with torch.no_grad():
         cond = model.encode(obs)
-        if fam.family == "ddpm":
-            eps = model.predict(x_t, t, cond)
-        else:
-            x_t = x_t * torch.sqrt(level[:, None, None] ** 2 + 1.0) if fam.family != "flow" else x_t
-            eps = model.predict_level(x_t, level, cond)
+    if fam.family != "ddpm" and fam.family != "flow":
+        x_t = x_t * torch.sqrt(level[:, None, None] ** 2 + 1.0)
+    x = x_t.clone().requires_grad_(True)
+    eps = model.predict(x, t, cond) if fam.family == "ddpm" else model.predict_level(x, level, cond)
+    cotangent = torch.randn(eps.shape, generator=g)
+    (vjp,) = torch.autograd.grad((eps * cotangent).sum(), x)
+    eps = eps.detach()
     tensors = {f"obs.{k}": v for k, v in obs.items()}
-    tensors.update({"cond": cond, "x_t": x_t, "t": t.to(torch.int64), "eps": eps, "level": level})
+    tensors.update({"cond": cond, "x_t": x_t, "t": t.to(torch.int64), "eps": eps, "level": level,
+                    "cotangent": cotangent, "vjp": vjp})
     os.makedirs(out_dir, exist_ok=True)
     path = os.path.join(out_dir, "parity.safetensors")
     save_file(tensors, path, metadata={"format": "omnid-dp-native-parity/1", "modality": model.cfg.modality})

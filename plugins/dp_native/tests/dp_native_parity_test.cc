@@ -150,6 +150,49 @@ TEST_P(PyTorchParity, ARowGivesTheSameResultAloneAsInsideTheBatch) {
   EXPECT_EQ(MaxAbsDiff(eps_one.data(), first_eps, chunk), 0.0);
 }
 
+// vjp (ABI 1.4, rtc's guidance): the backward pass of every layer the expert's network has
+// (U-Net: conv1d, transposed conv1d, GroupNorm, Mish, FiLM, linear; transformer: attention,
+// adaLN modulation, LayerNorm, GELU, linear) matches PyTorch autograd through the whole network
+// and the family's scalings.
+TEST_P(PyTorchParity, VjpMatchesAutograd) {
+  const auto& [name, variant] = GetParam();
+  if (!HaveFixture(name)) GTEST_SKIP() << "no fixture " << FixtureDir(name);
+  if (!HaveVariant(variant)) GTEST_SKIP() << "no " << variant << " build or CPU";
+  auto lib = OpenPlugin(variant);
+  ASSERT_TRUE(lib);
+  std::unique_ptr<Expert> expert;
+  ASSERT_TRUE(Expert::Create(name, lib, (FixtureDir(name) / "expert.yaml").string(), &expert).ok());
+  ASSERT_TRUE(expert->has_vjp());
+  const ExpertSpec& spec = expert->spec();
+  const SafetensorsFile ref =
+      SafetensorsFile::Read((FixtureDir(name) / "parity.safetensors").string());
+  if (!ref.tensors().count("vjp")) GTEST_SKIP() << "fixture without vjp (regenerate it)";
+  const int64_t rows = ref.entry("cond").shape[0];
+  const auto x_t = ref.floats("x_t"), cot = ref.floats("cotangent"), want = ref.floats("vjp");
+  Inputs in;
+  MakeInputs(ref, spec, rows, &in);
+  std::vector<float> cond(size_t(rows * spec.cond_dim));
+  ASSERT_TRUE(expert->Encode(in.batch, cond.data()).ok());
+  std::vector<float> level(static_cast<size_t>(rows));
+  if (spec.family == OMNID_FAMILY_DDPM) {
+    const auto t = ref.ints("t");
+    for (int64_t b = 0; b < rows; ++b) level[size_t(b)] = float(t[size_t(b)]);
+  } else {
+    level = ref.floats("level");
+  }
+  std::vector<float> got(x_t.size());
+  const Status st =
+      expert->Vjp(rows, x_t.data(), level.data(), cond.data(), cot.data(), got.data());
+  ASSERT_TRUE(st.ok()) << st.message();
+  const double err = MaxAbsDiff(got.data(), want, got.size());
+  double scale = 0;
+  for (float v : want) scale = std::max(scale, double(std::fabs(v)));
+  std::cout << "[parity] " << name << " vjp max abs err " << err << " (|vjp| max " << scale
+            << ")\n";
+  EXPECT_LT(err, 1e-4 * std::max(1.0, scale));
+  EXPECT_GT(scale, 1e-3) << "degenerate fixture";
+}
+
 // Per-frame encoding: combine_frames of each step's encode_frame is encode of the history.
 TEST_P(PyTorchParity, FramesEncodedOneByOneCombineToTheCondition) {
   const auto& [name, variant] = GetParam();

@@ -124,6 +124,37 @@ TEST_P(TorchScriptParity, FramesEncodedOneByOneCombineToTheCondition) {
   ExpectFramesCombineToCondition(*expert, in, rows, 1e-5);
 }
 
+// ABI 1.4: vjp through the module by libtorch's autograd equals PyTorch's on the eager model.
+TEST_P(TorchScriptParity, VjpMatchesAutograd) {
+  const std::string name = GetParam();
+  if (!HaveFixture(name)) GTEST_SKIP() << "no fixture " << kFixtures / name;
+  std::unique_ptr<Expert> expert;
+  ASSERT_TRUE(Create(name, "expert.yaml", &expert).ok());
+  ASSERT_TRUE(expert->has_vjp());
+  const ExpertSpec& spec = expert->spec();
+  const SafetensorsFile ref =
+      SafetensorsFile::Read((kFixtures / name / "parity.safetensors").string());
+  if (!ref.tensors().count("vjp")) GTEST_SKIP() << "fixture without vjp";
+  const int64_t rows = ref.entry("cond").shape[0];
+  const auto x_t = ref.floats("x_t"), cot = ref.floats("cotangent"), want = ref.floats("vjp");
+  Inputs in;
+  MakeInputs(ref, spec, rows, &in);
+  std::vector<float> cond(static_cast<size_t>(rows * spec.cond_dim));
+  ASSERT_TRUE(expert->Encode(in.batch, cond.data()).ok());
+  std::vector<float> level = ref.floats("level");
+  if (spec.family == OMNID_FAMILY_DDPM) {
+    const auto t = ref.ints("t");
+    for (int64_t b = 0; b < rows; ++b) level[size_t(b)] = float(t[size_t(b)]);
+  }
+  std::vector<float> got(x_t.size());
+  const Status st =
+      expert->Vjp(rows, x_t.data(), level.data(), cond.data(), cot.data(), got.data());
+  ASSERT_TRUE(st.ok()) << st.message();
+  const double err = MaxAbsDiff(got.data(), want, got.size());
+  std::cout << "[parity] " << name << " vjp max abs err " << err << "\n";
+  EXPECT_LT(err, kTolerance);
+}
+
 INSTANTIATE_TEST_SUITE_P(Cases, TorchScriptParity,
                          ::testing::Values("state", "rgb", "pointcloud", "bev", "pointcloud_edm",
                                            "rgb_consistency", "state_flow", "lerobot_legacy",
