@@ -75,7 +75,8 @@ void ServeUntilSignal(omnid::ServerState& state, const sigset_t& signals) {
     }
     const omnid::Status s = state.Reload();
     if (s.ok())
-      std::cout << "omnid-server: reloaded, generation " << state.generation_id() << std::endl;
+      std::cout << "omnid-server: reloaded (asked by SIGHUP), generation " << state.generation_id()
+                << std::endl;
     else
       std::cerr << "omnid-server: reload failed, generation " << state.generation_id()
                 << " keeps serving: " << s.message() << std::endl;
@@ -220,7 +221,8 @@ int Serve(const omnid::ServerConfig& config, const Options& opt, const sigset_t&
   omnid::PolicyService service(&batcher, config.limits, &metrics);
   service.SetExperimentHandlers(state.Handlers());
   service.SetAuth(config.auth.tokens.empty() ? nullptr : auth.get());
-  service.SetReload([&state](auto done) { state.ReloadAsync(std::move(done)); });
+  service.SetReload(
+      [&state](const std::string& who, auto done) { state.ReloadAsync(who, std::move(done)); });
   std::unique_ptr<grpc::Server> server = StartGrpc(config, &service, &port);
   if (server == nullptr) return batcher.Stop(), 1;
   omnid::HealthAgent agent;

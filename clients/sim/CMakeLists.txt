@@ -20,6 +20,7 @@ add_library(omnid_sim STATIC
   src/renderer.cc
   src/gl_context.cc
   src/env.cc
+  src/arm.cc
   src/scripted_expert.cc
   src/rollout.cc
   src/async.cc
@@ -42,7 +43,7 @@ else()
 endif()
 target_link_libraries(omnid_sim
   PUBLIC mujoco::mujoco Threads::Threads ${OpenCV_LIBS} nlohmann_json::nlohmann_json omnid_client
-  PRIVATE ${CMAKE_DL_LIBS} ${HDF5_C_LIBRARIES})
+  PRIVATE ${CMAKE_DL_LIBS} ${HDF5_C_LIBRARIES} Eigen3::Eigen)
 target_compile_definitions(omnid_sim PRIVATE ${HDF5_C_DEFINITIONS})
 omnid_warnings(omnid_sim)
 
@@ -56,6 +57,7 @@ if(OMNID_BUILD_TESTS)
   add_executable(omnid_sim_tests
     ${_sim_tests}/renderer_test.cc
     ${_sim_tests}/env_test.cc
+    ${_sim_tests}/arm_test.cc
     ${_sim_tests}/rollout_test.cc
     ${_sim_tests}/stats_test.cc
     ${_sim_tests}/pictures_test.cc

@@ -66,6 +66,7 @@ Status DecodeView(const ViewInput& v, const std::string& field, const LimitsConf
       return InvalidArgument(field + ".extrinsics: non-finite value");
     for (int r = 0; r < 4; ++r)
       for (int c = 0; c < 4; ++c) out->world_from_camera(r, c) = v.extrinsics[size_t(r * 4 + c)];
+    out->has_extrinsics = true;
   }
   return Status::Ok();
 }
@@ -178,6 +179,9 @@ Status PrepareCamera(const DecodedView& v, cv::Size img, int W, int H, const std
                      const std::string& consumer, float* dst) {
   if (!v.has_intrinsics)
     return InvalidArgument(field + ".intrinsics: required by '" + consumer + "'");
+  if (!v.has_extrinsics)
+    return InvalidArgument(field + ".extrinsics: required by '" + consumer +
+                           "', which projects into the world frame");
   if (Status st = CheckRigid(v.world_from_camera, field + ".extrinsics"); !st.ok()) return st;
   ScaledIntrinsics(v, img.width, img.height, W, H, dst);
   for (int r = 0; r < 4; ++r)
@@ -329,6 +333,10 @@ Status PreparePointCloud(const InputSpec& spec, ObservationBundle& bundle,
       if (!v->has_intrinsics)
         return InvalidArgument(StepField(s, bundle, cam) +
                                ".intrinsics: required for the point cloud of '" + consumer + "'");
+      if (!v->has_extrinsics)
+        return InvalidArgument(StepField(s, bundle, cam) +
+                               ".extrinsics: required for the point cloud of '" + consumer +
+                               "' (its points are in the world frame)");
       const std::vector<Eigen::Vector3f>* cam_pts = nullptr;
       if (Status st = CameraPoints(bundle, size_t(s), cam, spec, &cam_pts); !st.ok()) return st;
       pts.insert(pts.end(), cam_pts->begin(), cam_pts->end());

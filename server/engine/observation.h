@@ -32,7 +32,7 @@ struct DecodedView {
   cv::Mat mask;   // CV_8UC1 semantic labels (0 = background), or empty
   // The decoded sizes (empty: not sent); kept when the full-size pixels are released.
   cv::Size rgb_size, depth_size, mask_size;
-  bool has_intrinsics = false;
+  bool has_intrinsics = false, has_extrinsics = false;
   float fx = 0, fy = 0, cx = 0, cy = 0;
   Eigen::Matrix4f world_from_camera = Eigen::Matrix4f::Identity();
 };

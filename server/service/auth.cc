@@ -118,7 +118,7 @@ void TokenAuth::ReloadIfChanged() {
 }
 
 Status TokenAuth::Check(const std::string& authorization, Scope scope,
-                        const std::string& robot_id) {
+                        const std::optional<std::string>& robot_id) {
   if (path_.empty()) return Status::Ok();
   static const std::string kBearer = "Bearer ";
   if (authorization.rfind(kBearer, 0) != 0 || authorization.size() == kBearer.size())
@@ -135,10 +135,11 @@ Status TokenAuth::Check(const std::string& authorization, Scope scope,
       std::find(e.scopes.begin(), e.scopes.end(), Scope::kAdmin) == e.scopes.end())
     return Status(StatusCode::kPermissionDenied,
                   "token '" + e.name + "' lacks the '" + ScopeName(scope) + "' scope");
-  if (!e.robot_prefix.empty() && robot_id.rfind(e.robot_prefix, 0) != 0)
-    return Status(StatusCode::kPermissionDenied, "token '" + e.name +
-                                                     "' may act only for robots '" +
-                                                     e.robot_prefix + "*', not '" + robot_id + "'");
+  if (robot_id && !e.robot_prefix.empty() && robot_id->rfind(e.robot_prefix, 0) != 0)
+    return Status(StatusCode::kPermissionDenied,
+                  "token '" + e.name + "' may act only for robots '" + e.robot_prefix +
+                      "*', not '" + *robot_id + "'" +
+                      (robot_id->empty() ? " (the call names no robot_id)" : ""));
   return Status::Ok();
 }
 

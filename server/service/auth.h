@@ -16,6 +16,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -43,9 +44,12 @@ class TokenAuth {
   // An empty path: every call passes.
   static Status Create(const std::string& path, std::unique_ptr<TokenAuth>* out);
 
-  // `authorization` is the call's metadata value ("" when absent); `robot_id` "" when the call
-  // names no robot.
-  Status Check(const std::string& authorization, Scope scope, const std::string& robot_id);
+  // `authorization` is the call's metadata value ("" when absent); `robot_id` the robot the call
+  // acts for ("" when it names none, which a token with a robot prefix may not do), or nullopt for
+  // calls that act for no robot (listing, describing, reading an experiment, reloading): a robot
+  // prefix does not restrict those.
+  Status Check(const std::string& authorization, Scope scope,
+               const std::optional<std::string>& robot_id);
 
  private:
   void ReloadIfChanged();

@@ -1,5 +1,7 @@
 #include "service/mapping.h"
 
+#include <filesystem>
+
 #include "omnid_schedule.hpp"
 
 namespace omnid {
@@ -28,6 +30,56 @@ v1::CompositionMode FromComposition(CompositionMode m) {
   return v1::COMPOSITION_MODE_CONVEX;
 }
 
+// The fields a camera must carry for an input that reads it.
+void MarkFields(const InputSpec& in, v1::CameraSpec* c) {
+  const bool cloud = in.kind == OMNID_INPUT_POINTCLOUD, camera = in.kind == OMNID_INPUT_CAMERA;
+  c->set_rgb(c->rgb() || in.kind == OMNID_INPUT_RGB);
+  c->set_depth(c->depth() || in.kind == OMNID_INPUT_DEPTH || cloud);
+  c->set_mask(c->mask() || in.kind == OMNID_INPUT_MASK);
+  c->set_intrinsics(c->intrinsics() || cloud || camera);
+  c->set_extrinsics(c->extrinsics() || cloud || camera);
+}
+
+void ListFields(v1::CameraSpec* c) {
+  c->clear_fields();
+  const std::pair<bool, const char*> fields[] = {{c->rgb(), "rgb"},
+                                                 {c->depth(), "depth"},
+                                                 {c->mask(), "mask"},
+                                                 {c->intrinsics(), "intrinsics"},
+                                                 {c->extrinsics(), "extrinsics"}};
+  for (const auto& [on, name] : fields)
+    if (on) c->add_fields(name);
+}
+
+// The camera `cam` as input `in` reads it: its size (0 x 0 with any_size for a point cloud, which
+// reads any) and fields.
+v1::CameraSpec CameraOf(const InputSpec& in, const std::string& cam) {
+  v1::CameraSpec c;
+  c.set_name(cam);
+  c.set_width(uint32_t(in.width));
+  c.set_height(uint32_t(in.height));
+  c.set_any_size(in.kind == OMNID_INPUT_POINTCLOUD);
+  MarkFields(in, &c);
+  ListFields(&c);
+  return c;
+}
+
+// Merges one input's view of a camera into the union over the policy's experts.
+void MergeCamera(const v1::CameraSpec& c, v1::CameraSpec* u) {
+  u->set_name(c.name());
+  if (c.width() > u->width()) {
+    u->set_width(c.width());
+    u->set_height(c.height());
+  }
+  u->set_any_size((u->width() == 0) && (u->any_size() || c.any_size()));
+  u->set_rgb(u->rgb() || c.rgb());
+  u->set_depth(u->depth() || c.depth());
+  u->set_intrinsics(u->intrinsics() || c.intrinsics());
+  u->set_extrinsics(u->extrinsics() || c.extrinsics());
+  u->set_mask(u->mask() || c.mask());
+  ListFields(u);
+}
+
 void DescribeExpert(const Expert& e, v1::ExpertDescription* ed,
                     std::map<std::string, v1::CameraSpec>* cams) {
   ed->set_name(e.name());
@@ -40,25 +92,9 @@ void DescribeExpert(const Expert& e, v1::ExpertDescription* ed,
     if (in.kind == OMNID_INPUT_PROPRIO) ed->set_proprio_dim(uint32_t(in.length));
     if (in.kind == OMNID_INPUT_EXTRA) ed->add_extra_inputs(in.name);
     for (const std::string& cam : in.cameras) {
-      v1::CameraSpec c;
-      c.set_name(cam);
-      c.set_width(uint32_t(in.width));
-      c.set_height(uint32_t(in.height));
-      c.set_rgb(in.kind == OMNID_INPUT_RGB);
-      c.set_depth(in.kind == OMNID_INPUT_DEPTH || in.kind == OMNID_INPUT_POINTCLOUD);
-      c.set_intrinsics(in.kind == OMNID_INPUT_CAMERA);
-      c.set_mask(in.kind == OMNID_INPUT_MASK);
+      const v1::CameraSpec c = CameraOf(in, cam);
       *ed->add_cameras() = c;
-      auto& u = (*cams)[cam];
-      u.set_name(cam);
-      if (c.width() > u.width()) {
-        u.set_width(c.width());
-        u.set_height(c.height());
-      }
-      u.set_rgb(u.rgb() || c.rgb());
-      u.set_depth(u.depth() || c.depth());
-      u.set_intrinsics(u.intrinsics() || c.intrinsics());
-      u.set_mask(u.mask() || c.mask());
+      MergeCamera(c, &(*cams)[cam]);
     }
   }
 }
@@ -176,7 +212,13 @@ v1::PolicyDescription Describe(const Policy& p) {
   d.set_name(p.name());
   std::map<std::string, v1::CameraSpec> cams;
   for (size_t i = 0; i < p.num_experts(); ++i) {
-    DescribeExpert(p.expert(i), d.add_experts(), &cams);
+    v1::ExpertDescription* ed = d.add_experts();
+    DescribeExpert(p.expert(i), ed, &cams);
+    if (i < p.config().experts.size())  // the model folder of config/models/<model>/expert.yaml
+      ed->set_model(std::filesystem::path(p.config().experts[i].config_path)
+                        .parent_path()
+                        .filename()
+                        .string());
     (*d.mutable_default_weights())[p.expert(i).name()] = p.default_weights()[i];
   }
   for (auto& [name, c] : cams) *d.add_cameras() = c;

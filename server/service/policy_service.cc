@@ -227,7 +227,8 @@ namespace {
 
 // Finishes the reactor with the authorization failure, if any; true when the call may go on.
 bool Admit(const PolicyService& service, grpc::CallbackServerContext* ctx,
-           grpc::ServerUnaryReactor* reactor, Scope scope, const std::string& robot_id = "") {
+           grpc::ServerUnaryReactor* reactor, Scope scope,
+           const std::optional<std::string>& robot_id = std::nullopt) {
   const Status a = service.Authorize(ctx, scope, robot_id);
   if (!a.ok()) reactor->Finish(ToGrpc(a));
   return a.ok();
@@ -236,7 +237,7 @@ bool Admit(const PolicyService& service, grpc::CallbackServerContext* ctx,
 }  // namespace
 
 Status PolicyService::Authorize(const grpc::CallbackServerContext* ctx, Scope scope,
-                                const std::string& robot_id) const {
+                                const std::optional<std::string>& robot_id) const {
   if (auth_ == nullptr) return Status::Ok();
   const auto& md = ctx->client_metadata();
   auto it = md.find("authorization");
@@ -307,10 +308,11 @@ grpc::ServerUnaryReactor* PolicyService::Reload(grpc::CallbackServerContext* ctx
     reactor->Finish(grpc::Status(grpc::StatusCode::UNIMPLEMENTED, "reload is not configured"));
     return reactor;
   }
-  reload_([reactor, response](const Status& s, uint64_t generation) {
-    response->set_generation(generation);
-    reactor->Finish(ToGrpc(s));
-  });
+  reload_("the Reload RPC from " + ctx->peer(),
+          [reactor, response](const Status& s, uint64_t generation) {
+            response->set_generation(generation);
+            reactor->Finish(ToGrpc(s));
+          });
   return reactor;
 }
 

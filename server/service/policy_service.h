@@ -29,7 +29,9 @@ struct ExperimentHandlers {
 };
 
 // Reloads the configuration off the gRPC threads; done(status, generation now serving).
-using ReloadFn = std::function<void(std::function<void(const Status&, uint64_t)> done)>;
+// Reloads the configuration for `who` (logged), then calls done with the result and generation.
+using ReloadFn =
+    std::function<void(const std::string& who, std::function<void(const Status&, uint64_t)> done)>;
 
 class PolicyService final : public v1::PolicyService::CallbackService {
  public:
@@ -61,9 +63,10 @@ class PolicyService final : public v1::PolicyService::CallbackService {
                                    const v1::ReloadRequest* request,
                                    v1::ReloadResponse* response) override;
 
-  // The call's bearer-token check for `scope` (and robot_id, when it names one).
+  // The call's bearer-token check for `scope`, and the token's robot prefix against the robot the
+  // call acts for (nullopt: a call that acts for no robot).
   Status Authorize(const grpc::CallbackServerContext* ctx, Scope scope,
-                   const std::string& robot_id) const;
+                   const std::optional<std::string>& robot_id) const;
 
  private:
   Batcher* batcher_;

@@ -130,9 +130,16 @@ Status ServerState::Reload() {
   return Status::Ok();
 }
 
-void ServerState::ReloadAsync(std::function<void(const Status&, uint64_t)> done) {
-  control_.Post([this, done = std::move(done)] {
+void ServerState::ReloadAsync(const std::string& who,
+                              std::function<void(const Status&, uint64_t)> done) {
+  control_.Post([this, who, done = std::move(done)] {
     const Status s = Reload();
+    if (s.ok())
+      std::cout << "omnid-server: reloaded (asked by " << who << "), generation " << generation_id()
+                << std::endl;
+    else
+      std::cerr << "omnid-server: reload asked by " << who << " failed, generation "
+                << generation_id() << " keeps serving: " << s.message() << std::endl;
     done(s, generation_id());
   });
 }

@@ -47,7 +47,7 @@ class ServerState {
   // current generation keeps serving and the status says why.
   Status Reload();
   // Reload on the state's own thread (never a gRPC callback thread); done(status, generation).
-  void ReloadAsync(std::function<void(const Status&, uint64_t)> done);
+  void ReloadAsync(const std::string& who, std::function<void(const Status&, uint64_t)> done);
   uint64_t generation_id() const;
   // The experiment handlers for PolicyService, bound to whatever generation is current.
   ExperimentHandlers Handlers();

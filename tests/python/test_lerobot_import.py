@@ -192,7 +192,7 @@ def observation(rng):
     for cam in ("front", "wrist", "side"):
         views[cam] = {"rgb": rng.integers(0, 256, (84, 84, 3), dtype=np.uint8),
                       "depth": rng.uniform(0.2, 0.5, (84, 84)).astype(np.float32),
-                      "intrinsics": [80.0, 80.0, 41.5, 41.5]}
+                      "intrinsics": [80.0, 80.0, 41.5, 41.5], "extrinsics": np.eye(4)}
     return {"proprio": rng.uniform(-0.1, 0.1, 4), "views": views}
 
 

@@ -217,6 +217,8 @@ def test_reload_under_load_swaps_sets_with_zero_failed_calls(tmp_path):
     assert calls[0] > 100
     assert server.metric("omnid_config_generation") == 5
     assert server.metric("omnid_config_reloads_total", result="failed") == 1
-    assert "reloaded, generation 3" in server.output()
+    # Each reload is logged with who asked and the generation serving after it.
+    assert "reloaded (asked by the Reload RPC from ipv4:127.0.0.1:" in server.output()
+    assert "), generation 3" in server.output()
     admin.close()
     assert server.stop() == 0

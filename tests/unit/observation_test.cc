@@ -46,6 +46,7 @@ Obs History(int n, int proprio = 4) {
     v.mutable_intrinsics()->set_fy(100);
     v.mutable_intrinsics()->set_cx(41.5f);
     v.mutable_intrinsics()->set_cy(41.5f);
+    for (int k = 0; k < 16; ++k) v.add_extrinsics(k % 5 == 0 ? 1.0f : 0.0f);  // identity
   }
   return obs;
 }
@@ -162,6 +163,7 @@ TEST(Observation, HistoryLength) {
 
 TEST(Observation, ExtrinsicsNeedSixteenValues) {
   Obs obs = History(2);
+  (*obs[1].mutable_views())["front"].clear_extrinsics();
   (*obs[1].mutable_views())["front"].add_extrinsics(1.0f);
   EXPECT_EQ(
       Decode(obs).message(),
@@ -325,6 +327,29 @@ TEST(PointCloud, UnprojectsAPlaneThroughTheExtrinsics) {
   std::vector<Eigen::Vector3f> cropped;
   UnprojectDepth(v, {0, -10, -10}, {2.5f, 10, 10}, &cropped);
   EXPECT_EQ(cropped.size(), 15u);  // columns u = 0 (world x = -1) and u = 4 (x = 3) fall outside
+}
+
+TEST(PointCloud, MissingExtrinsicsAreRefusedNamingTheField) {
+  Obs obs = History(2);
+  for (auto& o : obs) (*o.mutable_views())["front"].clear_extrinsics();
+  ObservationBundle b;
+  ASSERT_TRUE(Decode(obs, &b).ok());
+  InputSpec spec;
+  spec.kind = OMNID_INPUT_POINTCLOUD;
+  spec.name = "pc";
+  spec.cameras = {"front"};
+  spec.num_points = 64;
+  spec.bounds_min = {-5, -5, -5};
+  spec.bounds_max = {5, 5, 5};
+  std::vector<PreparedInput> out;
+  std::string missing;
+  const Status s = PrepareInputs({spec}, b, "lift_pc", &out, &missing);
+  EXPECT_EQ(s.code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(s.message().rfind("observations[0].views[\"front\"].extrinsics: required for the "
+                              "point cloud of 'lift_pc'",
+                              0),
+            0u)
+      << s.message();
 }
 
 TEST(PointCloud, SubsamplesToAFixedCountDeterministically) {

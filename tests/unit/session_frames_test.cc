@@ -37,6 +37,7 @@ v1::Observation Frame(uint8_t shade, float metres) {
     v.mutable_intrinsics()->set_fy(80);
     v.mutable_intrinsics()->set_cx(41.5f);
     v.mutable_intrinsics()->set_cy(41.5f);
+    for (int k = 0; k < 16; ++k) v.add_extrinsics(k % 5 == 0 ? 1.0f : 0.0f);  // identity
   }
   return o;
 }

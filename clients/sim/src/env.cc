@@ -111,6 +111,7 @@ SceneOptions SceneFor(const EnvConfig& config) {
   for (const auto& [camera, side] : config.camera_sizes)
     scene.image_size_hint = std::max(scene.image_size_hint, side);
   scene.appearance_textures = config.randomize_appearance;
+  scene.robot = config.robot;
   return scene;
 }
 
@@ -142,10 +143,15 @@ std::unique_ptr<TabletopEnv> TabletopEnv::Create(const EnvConfig& config, std::s
     if (i < 0) *error = "model lacks " + name;
     return i;
   };
-  env->jnt_gx_ = id(mjOBJ_JOINT, "gx");
+  if (config.robot == Robot::kArm) {
+    env->arm_ = ArmController::Create(m, error);
+    if (!env->arm_) return nullptr;
+  } else {
+    env->jnt_gx_ = id(mjOBJ_JOINT, "gx");
+    env->act_x_ = id(mjOBJ_ACTUATOR, "ax");
+  }
   env->jnt_fl_ = id(mjOBJ_JOINT, "fl");
   env->jnt_fr_ = id(mjOBJ_JOINT, "fr");
-  env->act_x_ = id(mjOBJ_ACTUATOR, "ax");
   env->act_fl_ = id(mjOBJ_ACTUATOR, "afl");
   env->act_fr_ = id(mjOBJ_ACTUATOR, "afr");
   env->site_grip_ = id(mjOBJ_SITE, "grip");
@@ -405,12 +411,30 @@ void TabletopEnv::Step(const Action& action) {
   const double y = std::clamp<double>(action[1], -0.25, 0.25);
   const double z = std::clamp<double>(action[2], 0.0, 0.4);
   const double g = std::isfinite(action[3]) ? std::clamp<double>(action[3], -1, 1) : -1.0;
-  data_->ctrl[act_x_ + 0] = std::isfinite(x) ? x : data_->ctrl[act_x_ + 0];
-  data_->ctrl[act_x_ + 1] = std::isfinite(y) ? y : data_->ctrl[act_x_ + 1];
-  data_->ctrl[act_x_ + 2] = std::isfinite(z) ? z : data_->ctrl[act_x_ + 2];
   const double finger = kFingerTravel * (1.0 - g) / 2.0;
   data_->ctrl[act_fl_] = finger;
   data_->ctrl[act_fr_] = finger;
+  if (arm_) {  // the Cartesian controller: IK of the grip point, rate-limited joint targets
+    if (std::isfinite(x) && std::isfinite(y) && std::isfinite(z)) arm_target_ = {x, y, z};
+    // The joint targets ramp from where the joints are to the step's goal over the substeps, so
+    // that the servos follow a trajectory instead of a jump (a jump saturates their torques).
+    const std::array<double, 7> start = arm_->Joints(data_);
+    std::array<double, 7> goal, q;
+    arm_->Command(data_, arm_target_, kControlDt, &goal);
+    for (int i = 0; i < kSubsteps; ++i) {
+      const double s = double(i + 1) / kSubsteps;
+      for (int j = 0; j < 7; ++j)
+        q[size_t(j)] = start[size_t(j)] + s * (goal[size_t(j)] - start[size_t(j)]);
+      arm_->Drive(data_, q);
+      arm_->Compensate(data_);
+      mj_step(model_, data_);
+    }
+    ++step_;
+    return;
+  }
+  data_->ctrl[act_x_ + 0] = std::isfinite(x) ? x : data_->ctrl[act_x_ + 0];
+  data_->ctrl[act_x_ + 1] = std::isfinite(y) ? y : data_->ctrl[act_x_ + 1];
+  data_->ctrl[act_x_ + 2] = std::isfinite(z) ? z : data_->ctrl[act_x_ + 2];
   for (int i = 0; i < kSubsteps; ++i) mj_step(model_, data_);
   ++step_;
 }
@@ -423,6 +447,15 @@ ObservationFrame TabletopEnv::Observe(bool with_images, const std::vector<std::s
     f.eef_pos[c] = static_cast<float>(data_->site_xpos[3 * site_grip_ + c]);
   f.gripper = static_cast<float>(data_->qpos[model_->jnt_qposadr[jnt_fl_]] +
                                  data_->qpos[model_->jnt_qposadr[jnt_fr_]]);
+  if (arm_) {
+    for (double q : arm_->Joints(data_)) f.joint_pos.push_back(static_cast<float>(q));
+    for (double v : arm_->Velocities(data_)) f.joint_vel.push_back(static_cast<float>(v));
+    mjtNum quat[4];
+    mju_mat2Quat(quat, data_->site_xmat + 9 * site_grip_);
+    for (int c = 0; c < 4; ++c) f.eef_quat[size_t(c)] = static_cast<float>(quat[c]);
+    f.finger_qpos = {static_cast<float>(data_->qpos[model_->jnt_qposadr[jnt_fl_]]),
+                     static_cast<float>(data_->qpos[model_->jnt_qposadr[jnt_fr_]])};
+  }
   const auto names = TaskObjects(config_.task);
   for (size_t i = 0; i < names.size(); ++i) {
     ObjectPose p;
@@ -626,8 +659,20 @@ void TabletopEnv::SetObjectPose(const std::string& object, const std::array<doub
 }
 
 void TabletopEnv::SetGripper(const std::array<double, 3>& pos, double opening) {
-  const int adr = model_->jnt_qposadr[jnt_gx_];  // gx, gy, gz, fl, fr are consecutive
   const double finger = std::clamp(opening / 2, 0.0, kFingerTravel);
+  if (arm_) {
+    std::array<double, 7> q = kArmRest;
+    arm_->Solve(pos, &q);
+    arm_->Place(data_, q);
+    arm_target_ = pos;
+    data_->qpos[model_->jnt_qposadr[jnt_fl_]] = finger;
+    data_->qpos[model_->jnt_qposadr[jnt_fr_]] = finger;
+    data_->ctrl[act_fl_] = finger;
+    data_->ctrl[act_fr_] = finger;
+    mj_forward(model_, data_);
+    return;
+  }
+  const int adr = model_->jnt_qposadr[jnt_gx_];  // gx, gy, gz, fl, fr are consecutive
   for (int c = 0; c < 3; ++c) {
     data_->qpos[adr + c] = pos[c];
     data_->ctrl[act_x_ + c] = pos[c];
@@ -645,7 +690,10 @@ void TabletopEnv::Forward() {
 
 void TabletopEnv::Settle(double seconds) {
   const int n = static_cast<int>(seconds / model_->opt.timestep);
-  for (int i = 0; i < n; ++i) mj_step(model_, data_);
+  for (int i = 0; i < n; ++i) {
+    if (arm_) arm_->Compensate(data_);
+    mj_step(model_, data_);
+  }
 }
 
 }  // namespace omnid::sim

@@ -116,6 +116,9 @@ const std::vector<OptionDef> kEnvOptions = {
      "render semantic masks of the task objects (demos write <camera>_mask; rollouts send them "
      "to a policy whose experts read masks even without this flag)",
      true},
+    {"robot",
+     "gripper (the floating Cartesian gripper, default) or arm (a 7-joint Panda-kinematics arm "
+     "with the same hand and action)"},
     {"randomize",
      "appearance: domain randomization of every episode (table and floor textures and colours, "
      "lights, object colours), drawn from its own seed stream"},
@@ -322,6 +325,12 @@ sim::EnvConfig EnvFromArgs(const Args& a) {
     }
   }
   c.masks = a.Has("masks");
+  if (a.Has("robot")) {
+    const auto r = sim::ParseRobot(a.Get("robot"));
+    if (!r)
+      throw std::invalid_argument("--robot: expected gripper or arm, got '" + a.Get("robot") + "'");
+    c.robot = *r;
+  }
   if (a.Has("randomize")) {
     if (a.Get("randomize") != "appearance")
       throw std::invalid_argument("--randomize: expected 'appearance', got '" + a.Get("randomize") +
@@ -351,6 +360,7 @@ json EnvArgs(const sim::EnvConfig& c, std::uint64_t seed) {
     kwargs["dead_cameras"] = c.dead_cameras;
   if (c.masks) kwargs["masks"] = sim::TaskObjects(c.task);  // label i + 1 is object i
   if (c.randomize_appearance) kwargs["randomize"] = "appearance";
+  kwargs["robot"] = sim::RobotName(c.robot);
   // type 0: not one of robomimic's simulators; rollouts of this data happen in omnid-sim.
   return {{"env_name", "omnid-sim/" + std::string(sim::TaskName(c.task))},
           {"type", 0},

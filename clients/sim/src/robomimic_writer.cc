@@ -168,6 +168,22 @@ bool RobomimicWriter::Write(const Demonstration& demo, std::string* error) {
   }
   ok = ok && WriteDataset(obs, "eef_pos", H5T_NATIVE_FLOAT, {T, 3}, eef.data(), error);
   ok = ok && WriteDataset(obs, "gripper", H5T_NATIVE_FLOAT, {T, 1}, grip.data(), error);
+  if (!first.joint_pos.empty()) {  // the arm, under robosuite's names
+    std::vector<float> jp, jv, quat, fingers;
+    for (const auto& f : demo.frames) {
+      jp.insert(jp.end(), f.joint_pos.begin(), f.joint_pos.end());
+      jv.insert(jv.end(), f.joint_vel.begin(), f.joint_vel.end());
+      quat.insert(quat.end(), f.eef_quat.begin(), f.eef_quat.end());
+      fingers.insert(fingers.end(), f.finger_qpos.begin(), f.finger_qpos.end());
+    }
+    const hsize_t nj = first.joint_pos.size();
+    ok = ok && WriteDataset(obs, "robot0_joint_pos", H5T_NATIVE_FLOAT, {T, nj}, jp.data(), error);
+    ok = ok && WriteDataset(obs, "robot0_joint_vel", H5T_NATIVE_FLOAT, {T, nj}, jv.data(), error);
+    ok = ok && WriteDataset(obs, "robot0_eef_pos", H5T_NATIVE_FLOAT, {T, 3}, eef.data(), error);
+    ok = ok && WriteDataset(obs, "robot0_eef_quat", H5T_NATIVE_FLOAT, {T, 4}, quat.data(), error);
+    ok = ok &&
+         WriteDataset(obs, "robot0_gripper_qpos", H5T_NATIVE_FLOAT, {T, 2}, fingers.data(), error);
+  }
   const hsize_t nobj = first.objects.size();
   if (nobj > 0) {
     ok = ok && WriteDataset(obs, "object", H5T_NATIVE_FLOAT, {T, 7 * nobj}, object.data(), error);

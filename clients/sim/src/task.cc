@@ -6,6 +6,8 @@
 #include <cstdio>
 #include <sstream>
 
+#include "omnid/sim/arm.h"
+
 namespace omnid::sim {
 namespace {
 
@@ -72,7 +74,44 @@ std::string Cube(const std::string& name, const char* rgba, double half = kCubeH
   return s.str();
 }
 
+// The floating Cartesian gripper: three slides, the hand and its fingers.
+std::string GripperMjcf(const std::string& wrist_camera) {
+  std::ostringstream x;
+  x << R"(  <body name="gripper" pos="0 0 0">
+    <joint name="gx" type="slide" axis="1 0 0" range="-0.3 0.3" damping="60"/>
+    <joint name="gy" type="slide" axis="0 1 0" range="-0.3 0.3" damping="60"/>
+    <joint name="gz" type="slide" axis="0 0 1" range="0 0.45" damping="60"/>
+    <site name="grip" pos="0 0 0" size="0.004" rgba="1 0 0 0"/>
+    <geom name="palm" type="box" pos="0 0 0.055" size="0.02 0.055 0.01" mass="0.3" material="metal"/>
+    <geom name="mast" type="cylinder" pos="0 0 0.4" size="0.012 0.34" mass="0.01" contype="0" conaffinity="0" material="metal"/>
+    )"
+    << wrist_camera << R"(
+    <body name="finger_left">
+      <joint name="fl" type="slide" axis="0 1 0" range="0 )"
+    << kFingerTravel << R"(" damping="8"/>
+      <geom name="finger_left" class="finger" pos="0 0.005 0.02"/>
+    </body>
+    <body name="finger_right">
+      <joint name="fr" type="slide" axis="0 -1 0" range="0 )"
+    << kFingerTravel << R"(" damping="8"/>
+      <geom name="finger_right" class="finger" pos="0 -0.005 0.02"/>
+    </body>
+  </body>
+)";
+  return x.str();
+}
+
 }  // namespace
+
+std::optional<Robot> ParseRobot(std::string_view name) {
+  if (name == "gripper") return Robot::kGripper;
+  if (name == "arm") return Robot::kArm;
+  return std::nullopt;
+}
+
+std::string_view RobotName(Robot robot) {
+  return robot == Robot::kArm ? "arm" : "gripper";
+}
 
 std::optional<TaskKind> ParseTask(std::string_view name) {
   for (const auto& [kind, n] : kTasks)
@@ -197,6 +236,10 @@ std::string BuildMjcf(TaskKind task, Variant variant, const SceneOptions& scene)
     << kCubeHalf << " " << kCubeHalf << " " << kCubeHalf
     << R"(" mass="0.08" friction="1.2 0.005 0.0001" condim="4"/>
   </default>
+  <default class="arm">
+    <joint axis="0 0 1" armature="0.1" damping="1" limited="true"/>
+    <geom contype="2" conaffinity="1" rgba="0.9 0.9 0.88 1" friction="1 0.005 0.0001"/>
+  </default>
   <default class="finger">
     <geom type="box" size="0.012 0.005 0.025" pos="0 0 0.02" mass="0.05" friction="2 0.005 0.0001" condim="4" material="finger"/>
   </default>
@@ -212,27 +255,9 @@ std::string BuildMjcf(TaskKind task, Variant variant, const SceneOptions& scene)
   </body>
   )" << Camera("front", {0.72, 0.0, 0.52}, {0.0, 0.0, 0.06}, 45)
     << "\n  " << Camera("side", {0.05, -0.72, 0.52}, {0.0, 0.0, 0.06}, 45) << R"(
-  <body name="gripper" pos="0 0 0">
-    <joint name="gx" type="slide" axis="1 0 0" range="-0.3 0.3" damping="60"/>
-    <joint name="gy" type="slide" axis="0 1 0" range="-0.3 0.3" damping="60"/>
-    <joint name="gz" type="slide" axis="0 0 1" range="0 0.45" damping="60"/>
-    <site name="grip" pos="0 0 0" size="0.004" rgba="1 0 0 0"/>
-    <geom name="palm" type="box" pos="0 0 0.055" size="0.02 0.055 0.01" mass="0.3" material="metal"/>
-    <geom name="mast" type="cylinder" pos="0 0 0.4" size="0.012 0.34" mass="0.01" contype="0" conaffinity="0" material="metal"/>
-    )"
-    << Camera("wrist", {0.05, 0.0, 0.085}, {-0.005, 0.0, -0.03}, 65) << R"(
-    <body name="finger_left">
-      <joint name="fl" type="slide" axis="0 1 0" range="0 )"
-    << kFingerTravel << R"(" damping="8"/>
-      <geom name="finger_left" class="finger" pos="0 0.005 0.02"/>
-    </body>
-    <body name="finger_right">
-      <joint name="fr" type="slide" axis="0 -1 0" range="0 )"
-    << kFingerTravel << R"(" damping="8"/>
-      <geom name="finger_right" class="finger" pos="0 -0.005 0.02"/>
-    </body>
-  </body>
 )";
+  const std::string wrist = Camera("wrist", {0.05, 0.0, 0.085}, {-0.005, 0.0, -0.03}, 65);
+  x << (scene.robot == Robot::kArm ? ArmBodiesMjcf(wrist) : GripperMjcf(wrist));
   if (task == TaskKind::kStack) {
     x << Cube("cube_red", "0.85 0.12 0.12 1") << Cube("cube_blue", "0.12 0.28 0.88 1", kBaseHalf);
   } else {
@@ -257,11 +282,17 @@ std::string BuildMjcf(TaskKind task, Variant variant, const SceneOptions& scene)
   <exclude body1="finger_left" body2="finger_right"/>
 </contact>
 <actuator>
-  <position name="ax" joint="gx" kp="2000" ctrlrange="-0.3 0.3" forcerange="-80 80"/>
+)";
+  if (scene.robot == Robot::kArm) {
+    x << ArmActuatorsMjcf();
+  } else {
+    x << R"(  <position name="ax" joint="gx" kp="2000" ctrlrange="-0.3 0.3" forcerange="-80 80"/>
   <position name="ay" joint="gy" kp="2000" ctrlrange="-0.3 0.3" forcerange="-80 80"/>
   <position name="az" joint="gz" kp="2000" ctrlrange="0 0.45" forcerange="-80 80"/>
-  <position name="afl" joint="fl" kp="300" ctrlrange="0 )"
-    << kFingerTravel << R"(" forcerange="-12 12"/>
+)";
+  }
+  x << R"(  <position name="afl" joint="fl" kp="300" ctrlrange="0 )" << kFingerTravel
+    << R"(" forcerange="-12 12"/>
   <position name="afr" joint="fr" kp="300" ctrlrange="0 )"
     << kFingerTravel << R"(" forcerange="-12 12"/>
 </actuator>

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "omnid/sim/action_source.h"
+#include "omnid/sim/arm.h"
 #include "omnid/sim/observation.h"
 #include "omnid/sim/renderer.h"
 #include "omnid/sim/task.h"
@@ -38,6 +39,8 @@ struct EnvConfig {
   /// their own seed stream, on top of the variant. The layout and every other stream are those of
   /// the same seed without it.
   bool randomize_appearance = false;
+  /// The robot (both take the same action; the arm's frames carry its joint state too).
+  Robot robot = Robot::kGripper;
   /// Camera `name`'s image size, width then height.
   std::pair<int, int> CameraSize(const std::string& name) const {
     const auto it = camera_sizes.find(name);
@@ -95,6 +98,8 @@ class TabletopEnv {
   void Settle(double seconds);
 
   const mjModel* model() const { return model_; }
+  /// The arm's controller (null for the floating gripper).
+  const ArmController* arm() const { return arm_.get(); }
   mjData* data() { return data_; }
   /// Push task: the target region's centre (x, y) in this episode.
   std::array<double, 2> push_target() const { return push_target_; }
@@ -127,6 +132,9 @@ class TabletopEnv {
   std::vector<std::mt19937_64> mask_rng_;   // per configured camera (mask_noise)
   std::vector<std::uint8_t> body_labels_;   // per body: 0, or 1 + its index in TaskObjects
   std::array<double, 2> push_target_{};
+
+  std::unique_ptr<ArmController> arm_;  // --robot arm
+  std::array<double, 3> arm_target_{};  // the grip point the arm's controller tracks
 
   // ids resolved once
   int jnt_gx_ = -1, jnt_fl_ = -1, jnt_fr_ = -1;

@@ -44,6 +44,11 @@ struct ObservationFrame {
   std::array<float, 3> eef_pos{};   ///< grip point (between the fingertips), world metres.
   float gripper = 0;                ///< finger opening, metres (0 closed .. 0.08 open).
   std::vector<ObjectPose> objects;  ///< privileged state; never sent to a policy server.
+  /// The arm's state (empty for the floating gripper), under robosuite's names in the demos:
+  /// robot0_joint_pos, robot0_joint_vel, robot0_eef_quat (w, x, y, z), robot0_gripper_qpos.
+  std::vector<float> joint_pos, joint_vel;
+  std::array<float, 4> eef_quat{1, 0, 0, 0};
+  std::array<float, 2> finger_qpos{};
 
   /// The proprio vector a policy sees: eef_pos (3) then gripper (1).
   std::array<float, 4> Proprio() const { return {eef_pos[0], eef_pos[1], eef_pos[2], gripper}; }

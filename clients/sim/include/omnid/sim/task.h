@@ -10,6 +10,12 @@ namespace omnid::sim {
 
 enum class TaskKind { kLift, kStack, kPush };
 
+/// The robot: the floating Cartesian gripper (three slides and two fingers) or the 7-joint arm
+/// with the same hand (omnid/sim/arm.h). Both take the same 4-float absolute action.
+enum class Robot { kGripper, kArm };
+std::optional<Robot> ParseRobot(std::string_view name);
+std::string_view RobotName(Robot robot);
+
 /// Appearance and sensor shifts. Each one draws its parameters per episode from the reset seed;
 /// the object layout for a given seed is the same in every variant.
 enum class Variant {
@@ -57,6 +63,7 @@ struct SceneOptions {
   /// The table and floor textures of appearance randomization (demos --randomize appearance):
   /// other textures than the background variant's, so that variant stays unseen in training.
   bool appearance_textures = false;
+  Robot robot = Robot::kGripper;
 };
 
 /// The complete MJCF document of a task in a variant. The model is self-contained (no files).
