@@ -316,49 +316,80 @@ Status CameraPoints(ObservationBundle& b, size_t s, const std::string& cam, cons
   return Status::Ok();
 }
 
+// N of `pts` drawn without replacement (or cycled when fewer) with `rng`, into dst [N, 3].
+void Subsample(const std::vector<Eigen::Vector3f>& pts, int N, Rng rng, float* dst) {
+  std::vector<uint32_t> idx(pts.size());
+  for (size_t i = 0; i < idx.size(); ++i) idx[i] = uint32_t(i);
+  const size_t take = std::min(idx.size(), size_t(N));
+  for (size_t i = 0; i < take; ++i) {
+    const size_t j = i + size_t(rng.Next() % (idx.size() - i));
+    std::swap(idx[i], idx[j]);
+  }
+  for (int i = 0; i < N; ++i) {
+    const Eigen::Vector3f& q = pts[idx[size_t(i) % take]];
+    dst[i * 3 + 0] = q.x();
+    dst[i * 3 + 1] = q.y();
+    dst[i * 3 + 2] = q.z();
+  }
+}
+
+// Step s's cloud of `spec`'s cameras; Ok with *missing set when a camera's depth is absent.
+Status StepCloud(const InputSpec& spec, ObservationBundle& bundle, int64_t s,
+                 const std::string& consumer, std::vector<Eigen::Vector3f>* pts,
+                 std::string* missing) {
+  for (const std::string& cam : spec.cameras) {
+    const DecodedView* v = FindView(bundle.steps[size_t(s)]->obs, cam);
+    if (v == nullptr || v->depth_size.empty()) {
+      *missing = "camera '" + cam + "' depth missing";
+      return Status::Ok();
+    }
+    if (!v->has_intrinsics)
+      return InvalidArgument(StepField(s, bundle, cam) +
+                             ".intrinsics: required for the point cloud of '" + consumer + "'");
+    if (!v->has_extrinsics)
+      return InvalidArgument(StepField(s, bundle, cam) +
+                             ".extrinsics: required for the point cloud of '" + consumer +
+                             "' (its points are in the world frame)");
+    const std::vector<Eigen::Vector3f>* cam_pts = nullptr;
+    if (Status st = CameraPoints(bundle, size_t(s), cam, spec, &cam_pts); !st.ok()) return st;
+    pts->insert(pts->end(), cam_pts->begin(), cam_pts->end());
+  }
+  return Status::Ok();
+}
+
 Status PreparePointCloud(const InputSpec& spec, ObservationBundle& bundle,
                          const std::string& consumer, PreparedInput* p, std::string* missing) {
   const int64_t T = int64_t(bundle.steps.size());
   const int N = spec.num_points;
   p->shape = {T, N, 3};
   p->f32.assign(size_t(T) * size_t(N) * 3, 0.0f);
+  std::string cams;
+  for (const std::string& c : spec.cameras) cams += c + ",";
+  const PreparedFrame::SampleKey key{cams,
+                                     {spec.bounds_min[0], spec.bounds_min[1], spec.bounds_min[2],
+                                      spec.bounds_max[0], spec.bounds_max[1], spec.bounds_max[2]},
+                                     N};
   for (int64_t s = 0; s < T; ++s) {
-    std::vector<Eigen::Vector3f> pts;
-    for (const std::string& cam : spec.cameras) {
-      const DecodedView* v = FindView(bundle.steps[size_t(s)]->obs, cam);
-      if (v == nullptr || v->depth_size.empty()) {
-        *missing = "camera '" + cam + "' depth missing";
-        return Status::Ok();
-      }
-      if (!v->has_intrinsics)
-        return InvalidArgument(StepField(s, bundle, cam) +
-                               ".intrinsics: required for the point cloud of '" + consumer + "'");
-      if (!v->has_extrinsics)
-        return InvalidArgument(StepField(s, bundle, cam) +
-                               ".extrinsics: required for the point cloud of '" + consumer +
-                               "' (its points are in the world frame)");
-      const std::vector<Eigen::Vector3f>* cam_pts = nullptr;
-      if (Status st = CameraPoints(bundle, size_t(s), cam, spec, &cam_pts); !st.ok()) return st;
-      pts.insert(pts.end(), cam_pts->begin(), cam_pts->end());
-    }
-    if (pts.empty()) continue;  // no valid return in the workspace: zeros
-    // Sample N points without replacement (or cycle when fewer), seeded per request so the same
-    // request always sees the same cloud.
-    Rng rng(bundle.seed * 0x9E3779B97F4A7C15ull + uint64_t(s) + 1);
-    std::vector<uint32_t> idx(pts.size());
-    for (size_t i = 0; i < idx.size(); ++i) idx[i] = uint32_t(i);
-    const size_t take = std::min(idx.size(), size_t(N));
-    for (size_t i = 0; i < take; ++i) {
-      const size_t j = i + size_t(rng.Next() % (idx.size() - i));
-      std::swap(idx[i], idx[j]);
-    }
+    PreparedFrame& f = *bundle.steps[size_t(s)];
     float* dst = p->f32.data() + size_t(s) * size_t(N) * 3;
-    for (int i = 0; i < N; ++i) {
-      const Eigen::Vector3f& q = pts[idx[size_t(i) % take]];
-      dst[i * 3 + 0] = q.x();
-      dst[i * 3 + 1] = q.y();
-      dst[i * 3 + 2] = q.z();
+    if (auto it = f.samples.find(key); f.session_frame && it != f.samples.end()) {
+      std::copy(it->second.begin(), it->second.end(), dst);
+      continue;
     }
+    std::vector<Eigen::Vector3f> pts;
+    if (Status st = StepCloud(spec, bundle, s, consumer, &pts, missing);
+        !st.ok() || !missing->empty())
+      return st;
+    // Seeded per request and step so the same request always sees the same cloud; a session
+    // frame once, from the request that first prepared it.
+    if (f.session_frame && !f.has_cloud_seed) {
+      f.cloud_seed = bundle.seed;
+      f.has_cloud_seed = true;
+    }
+    const uint64_t seed = f.session_frame ? f.cloud_seed : bundle.seed;
+    const uint64_t step = f.session_frame ? 0 : uint64_t(s);
+    if (!pts.empty()) Subsample(pts, N, Rng(seed * 0x9E3779B97F4A7C15ull + step + 1), dst);
+    if (f.session_frame) f.samples[key].assign(dst, dst + size_t(N) * 3);
   }
   return Status::Ok();
 }
@@ -433,6 +464,7 @@ Status DecodeObservations(const std::vector<ObservationInput>& obs,
           !s.ok())
         return s;
       f->pixels = f->validated = true;
+      f->session_frame = session != nullptr && o.frame_id != 0;
       for (const auto& [name, v] : f->obs.views)
         out->counts.decoded += int(!v.rgb.empty()) + int(!v.depth.empty()) + int(!v.mask.empty());
       if (session != nullptr && o.frame_id != 0) session->Insert(o.frame_id, f);

@@ -57,6 +57,15 @@ struct PreparedFrame {
   using CloudKey = std::tuple<std::string, std::array<float, 6>>;  // camera, workspace lo / hi
   std::map<ImageKey, cv::Mat> images;
   std::map<CloudKey, std::vector<Eigen::Vector3f>> clouds;
+  // A StreamPredict session's frame: its point clouds are subsampled once, with the seed of the
+  // request that first prepared it (cloud_seed), as step 0, and kept by (cameras, workspace, N),
+  // so the frame's cloud (and its encoding) is the same whichever call reads it. A unary
+  // request's frames are subsampled with its own seed at their step.
+  bool session_frame = false;
+  bool has_cloud_seed = false;
+  uint64_t cloud_seed = 0;
+  using SampleKey = std::tuple<std::string, std::array<float, 6>, int>;
+  std::map<SampleKey, std::vector<float>> samples;
   // Drops the full-size pixels (the sizes, cameras and everything prepared stay).
   void ReleasePixels();
 };

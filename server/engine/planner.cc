@@ -136,22 +136,16 @@ Status PrepareAll(const PredictInput& in, const Policy& p, const LimitsConfig& l
   return Status::Ok();
 }
 
-bool HasPointCloud(const Expert& e) {
-  for (const InputSpec& in : e.spec().inputs)
-    if (in.kind == OMNID_INPUT_POINTCLOUD) return true;  // subsampled with the request's seed
-  return false;
-}
-
-// Per-frame encoding needs a session cache, frames with ids, and inputs that depend on the frame
-// alone (a point cloud's subsample depends on the request's seed).
+// Per-frame encoding needs a session cache and frames with ids; every input of a session frame
+// depends on the frame alone (a session frame's point cloud is subsampled once, with the seed of
+// the request that first prepared it).
 void ChooseFrameMode(const PredictInput& in, const Policy& p, Plan* plan) {
   plan->frames = in.session;
   plan->frame_mode.assign(p.num_experts(), false);
   bool ids = plan->frames != nullptr;
   for (uint64_t id : plan->frame_ids) ids = ids && id != 0;
   if (!ids) return;
-  for (size_t e = 0; e < p.num_experts(); ++e)
-    plan->frame_mode[e] = p.expert(e).encodes_frames() && !HasPointCloud(p.expert(e));
+  for (size_t e = 0; e < p.num_experts(); ++e) plan->frame_mode[e] = p.expert(e).encodes_frames();
 }
 
 // request weights > experiment arm > gates > profile > default; the gates fall back to the

@@ -1,7 +1,11 @@
 """The request path keeps its answers: the shipped policies, given the real omnid-sim frames in
 tests/data/recorded/frames.npz, return the chunks recorded before the session-frames and
 shared-preparation change (tests/python/recorded_chunks.py made them), unary and over
-StreamPredict, raw and PNG images, to 1e-5 in robot units."""
+StreamPredict, raw and PNG images, to 1e-5 in robot units. One change was intended and the
+StreamPredict entries of the five policies with a point-cloud expert were recorded again after it:
+a session frame's point cloud is now subsampled once, with the seed of the call that first
+prepared it, so its encoding can be reused (docs/design.md, "Sessions keep prepared frames"); the
+unary entries, and the session entries of the policies without a point cloud, are the originals."""
 from __future__ import annotations
 
 import json

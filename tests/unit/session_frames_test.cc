@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstring>
 
 #include "engine/observation.h"
@@ -109,7 +110,7 @@ TEST(SessionFramesTest, ACallDecodesOnlyItsNewestFrame) {
   const std::vector<InputSpec> specs{Rgb("front", 42), Rgb("side", 84), Cloud()};
   Request first({Frame(10, 1.0f), Frame(20, 1.1f)}, {1, 2});
   ASSERT_TRUE(first.Decode(&session).ok());
-  first.Prepare(specs);
+  const auto before = first.Prepare(specs);
   for (auto& f : first.bundle.steps) f->ReleasePixels();
   session.Retain({1, 2});
   EXPECT_EQ(first.bundle.counts.decoded, 8);
@@ -126,11 +127,15 @@ TEST(SessionFramesTest, ACallDecodesOnlyItsNewestFrame) {
   ASSERT_TRUE(fresh.Decode().ok());
   const auto want = fresh.Prepare(specs);
   ASSERT_EQ(got.size(), want.size());
-  for (size_t i = 0; i < got.size(); ++i) {
+  for (size_t i = 0; i + 1 < got.size(); ++i) {  // the images: as a fresh decode
     EXPECT_EQ(got[i].shape, want[i].shape);
     EXPECT_EQ(got[i].u8, want[i].u8);
-    EXPECT_EQ(got[i].f32, want[i].f32);
   }
+  // A session frame's cloud is subsampled once: frame 2 at step 0 now is frame 2 at step 1 of the
+  // call that first prepared it, whatever this call's seed.
+  const size_t n = 128 * 3;
+  const std::vector<float>&now = got.back().f32, &then = before.back().f32;
+  EXPECT_TRUE(std::equal(now.begin(), now.begin() + long(n), then.begin() + long(n)));
 }
 
 TEST(SessionFramesTest, AFrameWhosePixelsWereReleasedIsDecodedAgainForANewSize) {
