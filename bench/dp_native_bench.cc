@@ -391,9 +391,14 @@ int main(int argc, char** argv) {
           }
         },
         min_time);
+    // The family's call: predict at integer timesteps (ddpm), predict_level at a noise level.
+    const std::vector<float> level(size_t(b), spec.family == OMNID_FAMILY_FLOW ? 0.5f : 1.0f);
     const Timing step = measure(
         [&] {
-          const omnid::Status st = expert->Predict(b, x.data(), t.data(), cond.data(), eps.data());
+          const omnid::Status st =
+              spec.family == OMNID_FAMILY_DDPM
+                  ? expert->Predict(b, x.data(), t.data(), cond.data(), eps.data())
+                  : expert->PredictLevel(b, x.data(), level.data(), cond.data(), eps.data());
           if (!st.ok()) {
             std::cerr << "predict: " << st.message() << "\n";
             std::exit(1);

@@ -21,6 +21,8 @@ packages=(
   postgresql haproxy prometheus
   # fuzzing and sanitizers (scripts/fuzz.sh: libFuzzer, ASan, UBSan)
   clang libclang-rt-dev
+  # the status pages' browser test (tests/python/test_status_pages.py: headless Chromium)
+  chromium
   # tools the scripts use
   curl procps
 )

@@ -194,17 +194,6 @@ int Check(const omnid::ServerConfig& config, const Options& opt) {
 int Serve(const omnid::ServerConfig& config, const Options& opt, const sigset_t& signals) {
   omnid::Metrics metrics;
   int metrics_port = -1, port = 0;
-  omnid::OperatorRoutes routes(&metrics);
-  omnid::HttpServer http;
-  if (!config.metrics_listen.empty()) {
-    if (omnid::Status s = http.Start(
-            config.metrics_listen, "metrics_listen",
-            [&routes](const omnid::HttpRequest& r) { return routes.Handle(r); }, {}, &metrics_port);
-        !s.ok()) {
-      std::cerr << "omnid-server: " << s.message() << "\n";
-      return 1;
-    }
-  }
   std::unique_ptr<omnid::TokenAuth> auth;
   if (omnid::Status s = omnid::TokenAuth::Create(config.auth.tokens, &auth); !s.ok()) {
     std::cerr << "omnid-server: bad tokens file: " << s.message() << "\n";
@@ -223,6 +212,24 @@ int Serve(const omnid::ServerConfig& config, const Options& opt, const sigset_t&
   service.SetAuth(config.auth.tokens.empty() ? nullptr : auth.get());
   service.SetReload(
       [&state](const std::string& who, auto done) { state.ReloadAsync(who, std::move(done)); });
+  omnid::OperatorSources sources;
+  sources.metrics = &metrics;
+  sources.batcher = &batcher;
+  sources.sessions = [&service] { return service.open_sessions(); };
+  sources.experiments = [&state] { return state.experiments(); };
+  sources.auth = config.auth.tokens.empty() ? nullptr : auth.get();
+  sources.pages = config.status_pages;
+  omnid::OperatorRoutes routes(sources);
+  omnid::HttpServer http;
+  if (!config.metrics_listen.empty()) {
+    if (omnid::Status s = http.Start(
+            config.metrics_listen, "metrics_listen",
+            [&routes](const omnid::HttpRequest& r) { return routes.Handle(r); }, {}, &metrics_port);
+        !s.ok()) {
+      std::cerr << "omnid-server: " << s.message() << "\n";
+      return batcher.Stop(), 1;
+    }
+  }
   std::unique_ptr<grpc::Server> server = StartGrpc(config, &service, &port);
   if (server == nullptr) return batcher.Stop(), 1;
   omnid::HealthAgent agent;

@@ -76,7 +76,8 @@ struct SamplerConfig {
   float eta = 0.0f;
   std::vector<double> sigmas;   // consistency: the chain of noise levels (empty: the default)
   std::string method = "heun";  // edm, flow: euler | heun
-  int candidates = 1;           // bid: candidate chunks sampled per request
+  int candidates =
+      8;  // bid: candidate chunks per request (only the bid method samples more than 1)
 };
 
 // Real-time chunking (docs/realtime.md).
@@ -121,6 +122,7 @@ struct ServerConfig {
   std::string listen = "0.0.0.0:50051";
   std::string metrics_listen = "0.0.0.0:9464";
   std::string health_agent_listen;  // HAProxy agent-check port ("" = none)
+  bool status_pages = true;         // /status and /experiments/<name> on the metrics port
   std::vector<std::string> plugin_dirs;
   std::string model_repository;
   std::vector<PolicyConfig> policies;

@@ -67,31 +67,31 @@ void Batcher::Submit(PredictInput input, Clock::time_point deadline, CancelledFn
   std::shared_ptr<const Generation> gen = generation();
   if (gen == nullptr)
     return done(Status(StatusCode::kUnavailable, "policies are still loading"), {});
+  metrics_->RobotSeen(input.robot_id, input.policy, input.session != nullptr);
+  auto refuse = [&](const std::string& label, const Status& s) {
+    metrics_->RequestDone(label, s.code_name(), nullptr);
+    metrics_->RequestError(label, s.code_name(), s.message());
+    done(s, {});
+  };
   const std::string label = gen->Find(input.policy) ? input.policy
                             : input.policy.empty()  ? "(none)"
                                                     : "(unknown)";
-  if (label != input.policy) {
-    metrics_->RequestDone(label, "NOT_FOUND", nullptr);
-    return done(NotFound("policy: no policy named '" + input.policy + "'"), {});
-  }
+  if (label != input.policy)
+    return refuse(label, NotFound("policy: no policy named '" + input.policy + "'"));
   const int64_t bytes = input.size_bytes;
   if (inflight_.fetch_add(1) >= limits_.max_inflight) {
     inflight_.fetch_sub(1);
-    metrics_->RequestDone(label, "RESOURCE_EXHAUSTED", nullptr);
-    return done(Status(StatusCode::kResourceExhausted,
-                       "server busy: " + std::to_string(limits_.max_inflight) +
-                           " requests in flight (limits.max_inflight)"),
-                {});
+    return refuse(label, Status(StatusCode::kResourceExhausted,
+                                "server busy: " + std::to_string(limits_.max_inflight) +
+                                    " requests in flight (limits.max_inflight)"));
   }
   if (queued_bytes_.fetch_add(bytes) + bytes > limits_.max_queued_bytes) {
     queued_bytes_.fetch_sub(bytes);
     inflight_.fetch_sub(1);
-    metrics_->RequestDone(label, "RESOURCE_EXHAUSTED", nullptr);
-    return done(Status(StatusCode::kResourceExhausted,
-                       "server busy: queued requests hold more than "
-                       "limits.max_queued_bytes (" +
-                           std::to_string(limits_.max_queued_bytes) + ")"),
-                {});
+    return refuse(label, Status(StatusCode::kResourceExhausted,
+                                "server busy: queued requests hold more than "
+                                "limits.max_queued_bytes (" +
+                                    std::to_string(limits_.max_queued_bytes) + ")"));
   }
   metrics_->InflightAdd(1);
   auto job = std::make_unique<Job>();
@@ -149,6 +149,11 @@ void Batcher::Preprocess(Job& job) {
     if (s.ok()) {
       const PreparationCounts& c = plan->preparation;
       metrics_->Preparation(c.decoded, c.resized, c.unprojected, c.reused_frames);
+      const std::string& name = plan->policy->name();
+      metrics_->StageTime(name, "decode", c.decode_s);
+      metrics_->StageTime(name, "prepare", c.prepare_s);
+      metrics_->StageTime(name, "plan",
+                          std::max(0.0, Seconds(Clock::now() - start) - c.decode_s - c.prepare_s));
       job.plan = std::move(plan);
     }
   }
@@ -334,10 +339,13 @@ void Batcher::Finish(JobPtr job, const Status& status) {
   t.queue_s = std::max(0.0, t.total_s - t.preprocess_s - t.encode_s - t.denoise_s);
   PredictResult r;
   if (status.ok()) {
+    const auto t0 = Clock::now();
     AssembleResult(*job->plan, job->rows, &r);
     r.timings = t;
+    metrics_->StageTime(r.policy, "result", Seconds(Clock::now() - t0));
   }
   metrics_->RequestDone(job->policy_label, status.code_name(), status.ok() ? &t : nullptr);
+  if (!status.ok()) metrics_->RequestError(job->policy_label, status.code_name(), status.message());
   metrics_->InflightAdd(-1);
   inflight_.fetch_sub(1);
   queued_bytes_.fetch_sub(job->bytes);

@@ -40,6 +40,7 @@ void Batcher::EncodeExpert(Policy& policy, size_t e, const std::vector<Job*>& ro
       InputBatch batch(ex.spec().inputs, in, policy.n_obs_steps());
       std::vector<float> cond(part.size() * cd);
       metrics_->ExpertCall(policy.name(), ex.name(), "encode", int(part.size()));
+      StageTimer timer(metrics_, policy.name(), "encode/" + ex.name());
       if (Status s = ex.Encode(batch.get(), cond.data()); !s.ok()) return s;
       Scatter(part, cond, cd, e);
       return Status::Ok();
@@ -100,6 +101,7 @@ void Batcher::EncodeMissingFrames(Policy& policy, size_t e, FramePlan& fp) {
     InputBatch batch(ex.spec().inputs, in, 1);
     std::vector<float> out(in.size() * fd);
     metrics_->ExpertCall(policy.name(), ex.name(), "encode_frame", int(in.size()));
+    StageTimer timer(metrics_, policy.name(), "encode/" + ex.name());
     if (Status s = ex.EncodeFrame(batch.get(), out.data()); !s.ok()) return s;
     for (size_t k = b; k < end; ++k) {
       auto [j, step] = missing[k];
@@ -134,6 +136,7 @@ void Batcher::EncodeFrames(Policy& policy, size_t e, const std::vector<Job*>& ro
       std::vector<float> in, cond(part.size() * cd);
       for (Job* j : part) in.insert(in.end(), fp.frames[j].begin(), fp.frames[j].end());
       metrics_->ExpertCall(policy.name(), ex.name(), "combine_frames", int(part.size()));
+      StageTimer timer(metrics_, policy.name(), "encode/" + ex.name());
       if (Status s = ex.CombineFrames(int64_t(part.size()), in.data(), cond.data()); !s.ok())
         return s;
       Scatter(part, cond, cd, e);
@@ -171,6 +174,7 @@ void Batcher::RunGates(Policy& policy, const std::vector<Job*>& rows) {
         }
         std::vector<float> w(part.size() * E, 0.0f);
         metrics_->ExpertCall(policy.name(), gate.name(), "gate", int(part.size()));
+        StageTimer timer(metrics_, policy.name(), "gate/" + gate.name());
         if (Status s = gate.Weights(batch.get(), ptrs.data(), w.data()); !s.ok()) return s;
         for (float v : w)
           if (!std::isfinite(v) || v < 0)

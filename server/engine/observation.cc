@@ -1,6 +1,7 @@
 #include "engine/observation.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <opencv2/imgcodecs.hpp>
@@ -450,6 +451,7 @@ Status DecodeObservations(const std::vector<ObservationInput>& obs,
                            " (n_obs_steps), got " + std::to_string(n));
   out->steps.clear();
   out->first_index = int(n - expect.n_steps);
+  const auto start = std::chrono::steady_clock::now();
   PixelBudget budget{0, limits.max_request_pixels};
   for (int64_t i = n - expect.n_steps; i < n; ++i) {
     const ObservationInput& o = obs[size_t(i)];
@@ -471,6 +473,8 @@ Status DecodeObservations(const std::vector<ObservationInput>& obs,
     }
     out->steps.push_back(std::move(f));
   }
+  out->counts.decode_s +=
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   out->redecode = [&obs, expect, &limits, out](size_t s) {
     const size_t i = size_t(out->first_index) + s;
     PixelBudget b{0, limits.max_request_pixels};
@@ -511,6 +515,14 @@ void UnprojectDepth(const DecodedView& view, const std::array<float, 3>& lo,
 Status PrepareInputs(const std::vector<InputSpec>& specs, ObservationBundle& bundle,
                      const std::string& consumer, std::vector<PreparedInput>* out,
                      std::string* missing) {
+  const auto start = std::chrono::steady_clock::now();
+  struct Timer {  // counted however this returns
+    std::chrono::steady_clock::time_point t0;
+    double* into;
+    ~Timer() {
+      *into += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    }
+  } timer{start, &bundle.counts.prepare_s};
   missing->clear();
   out->clear();
   for (const InputSpec& spec : specs) {

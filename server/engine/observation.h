@@ -74,6 +74,7 @@ struct PreparedFrame {
 // depth images unprojected (each at most once per frame, view and target).
 struct PreparationCounts {
   int decoded = 0, resized = 0, unprojected = 0, reused_frames = 0;
+  double decode_s = 0, prepare_s = 0;  // wall time decoding, and preparing every consumer's inputs
 };
 
 struct ObservationBundle {

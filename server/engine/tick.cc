@@ -98,6 +98,7 @@ void Batcher::PredictGroup(Policy& policy, size_t e, const std::vector<Job*>& jo
       level[k] = s.level();
     }
     metrics_->ExpertCall(policy.name(), ex.name(), "predict", int(B));
+    StageTimer timer(metrics_, policy.name(), "denoise/" + ex.name());
     Status st = ddpm ? ex.Predict(int64_t(B), x.data(), t.data(), cond.data(), out.data())
                      : ex.PredictLevel(int64_t(B), x.data(), level.data(), cond.data(), out.data());
     if (!st.ok()) return st;
@@ -136,6 +137,7 @@ void Batcher::VjpGroup(Policy& policy, size_t e, const std::vector<Job*>& jobs) 
       level[k] = LevelOf(s);
     }
     metrics_->ExpertCall(policy.name(), ex.name(), "vjp", int(B));
+    StageTimer timer(metrics_, policy.name(), "vjp/" + ex.name());
     if (Status st = ex.Vjp(int64_t(B), x.data(), level.data(), cond.data(), cot.data(), out.data());
         !st.ok())
       return st;
@@ -181,7 +183,15 @@ static void GuideRow(const Job& j, SampleRow& row, std::vector<float>* composed)
   const Sampler::Scale sc = s.scale();
   const double t = sc.b / (sc.a + sc.b);  // flow time of the evaluation (1 = noise)
   if (t < 1e-4) return;
-  const double step = t * GuidanceWeight(t, plan.real_time.beta_max) * (sc.a + sc.b);
+  double step = t * GuidanceWeight(t, plan.real_time.beta_max) * (sc.a + sc.b);
+  // Never past the prefix: RTC's step, capped where the weighted distance to the prefix along g
+  // is least (with few denoising steps the full step can overshoot it).
+  double num = 0, den = 0;
+  for (size_t k = 0; k < n; ++k) {
+    num += row.cotangent[k] * g[k];  // W (Y - x0) . g
+    den += plan.real_time.weight[k] * g[k] * g[k];
+  }
+  if (den > 0) step = std::min(step, std::max(0.0, num / den));
   for (size_t k = 0; k < n; ++k) row.x0[k] = float(row.x0[k] + step * g[k]);
   s.FromDenoised(row.x0.data(), composed->data());
 }
@@ -208,6 +218,7 @@ void Batcher::Tick(std::vector<JobPtr>& active) {
     const Job& j = *active[i];
     const Plan& plan = *j.plan;
     const size_t n = plan.chunk_size();
+    StageTimer timer(metrics_, plan.policy->name(), "sampler");
     composed[i].resize(j.rows.size());
     for (size_t r = 0; r < j.rows.size(); ++r) {
       SampleRow& row = active[i]->rows[r];
@@ -239,6 +250,7 @@ void Batcher::Tick(std::vector<JobPtr>& active) {
   metrics_->EngineStage("denoise", tick_s);
   for (size_t i : live) {
     Job& j = *active[i];
+    StageTimer timer(metrics_, j.plan->policy->name(), "sampler");
     bool done = true;
     for (size_t r = 0; r < j.rows.size(); ++r) {
       SampleRow& row = j.rows[r];

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <numeric>
 
+#include "common/escape.h"
 #include "config/yaml_reader.h"
 
 namespace omnid {
@@ -205,29 +206,51 @@ Status Experiment::Assign(const std::string& robot_id, const std::string& episod
                           OutcomeStore* store, int* arm) {
   if (robot_id.empty())
     return InvalidArgument("robot_id: required to join experiment '" + config_.name + "'");
-  std::lock_guard<std::mutex> lock(mu_);
   const Key key{robot_id, episode_id};
-  if (CachedArm(key, arm)) return Status::Ok();
+  bool stale = false;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (CachedArm(key, arm)) return Status::Ok();
+    // Bandits choose from every replica's outcomes, at most refresh_s old.
+    stale = config_.mode != BanditMode::kFixed && store->shared() &&
+            std::chrono::steady_clock::now() - refreshed_ >
+                std::chrono::duration<double>(limits_.refresh_s);
+  }
   std::string stored;
   if (Status s = store->Lookup(config_.name, robot_id, episode_id, &stored); !s.ok()) return s;
   if (stored.empty()) {
-    // Bandits choose from every replica's outcomes, at most refresh_s old.
-    if (config_.mode != BanditMode::kFixed && store->shared() &&
-        std::chrono::steady_clock::now() - refreshed_ >
-            std::chrono::duration<double>(limits_.refresh_s))
-      if (Status s = RefreshLocked(store); !s.ok()) return s;
-    const int chosen = ChooseNew(robot_id, episode_id);
+    if (stale)
+      if (Status s = Refresh(store); !s.ok()) return s;
+    int chosen = 0;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      chosen = ChooseNew(robot_id, episode_id);
+    }
     if (Status s = store->Assign(
             {config_.name, robot_id, episode_id, config_.arms[size_t(chosen)].name}, &stored);
         !s.ok())
       return s;
-    if (stored == config_.arms[size_t(chosen)].name) stats_[size_t(chosen)].assigned += 1;
+    std::lock_guard<std::mutex> lock(mu_);
+    if (stored == config_.arms[size_t(chosen)].name) {
+      stats_[size_t(chosen)].assigned += 1;
+      const double now =
+          std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch())
+              .count();
+      history_.emplace_back(now, chosen);
+      if (history_.size() > kHistory) history_.pop_front();
+    }
   }
+  std::lock_guard<std::mutex> lock(mu_);
   int a = ArmIndex(stored);
   if (a < 0) a = ChooseNew(robot_id, episode_id);  // an arm removed from the config since
   Remember(key, a);
   *arm = a;
   return Status::Ok();
+}
+
+std::vector<std::pair<double, int>> Experiment::AssignmentHistory() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return {history_.begin(), history_.end()};
 }
 
 size_t Experiment::cached_episodes() const {
@@ -271,7 +294,7 @@ Status Experiment::Report(const v1::ReportOutcomeRequest& r, OutcomeStore* store
   std::string metrics = "{";
   for (const auto& [k, v] : r.metrics()) {
     if (metrics.size() > 1) metrics += ',';
-    metrics.append(1, '"').append(k).append("\":").append(std::to_string(v));
+    metrics.append(JsonString(k)).append(":").append(std::to_string(v));
   }
   metrics += "}";
   bool duplicate = false;
@@ -293,20 +316,21 @@ Status Experiment::Report(const v1::ReportOutcomeRequest& r, OutcomeStore* store
   return Status::Ok();
 }
 
-Status Experiment::RefreshLocked(OutcomeStore* store) {
-  std::map<std::string, ArmTotals> totals;
-  if (Status s = store->Totals(config_.name, &totals); !s.ok()) return s;
+void Experiment::ApplyTotals(const std::map<std::string, ArmTotals>& totals) {
   for (size_t i = 0; i < config_.arms.size(); ++i) {
-    const ArmTotals& t = totals[config_.arms[i].name];  // arms removed since are left out
+    auto it = totals.find(config_.arms[i].name);  // arms removed since are left out
+    const ArmTotals t = it == totals.end() ? ArmTotals{} : it->second;
     stats_[i] = ArmStats{t.episodes, t.successes, t.reward_sum, t.assigned};
   }
   refreshed_ = std::chrono::steady_clock::now();
-  return Status::Ok();
 }
 
 Status Experiment::Refresh(OutcomeStore* store) {
+  std::map<std::string, ArmTotals> totals;  // read without the lock (a store round trip)
+  if (Status s = store->Totals(config_.name, &totals); !s.ok()) return s;
   std::lock_guard<std::mutex> lock(mu_);
-  return RefreshLocked(store);
+  ApplyTotals(totals);
+  return Status::Ok();
 }
 
 v1::ExperimentReport Experiment::Summary() const {
@@ -422,6 +446,22 @@ Status ExperimentRegistry::ReportOutcome(const v1::ReportOutcomeRequest& r,
   if (!out->duplicate())
     metrics_->ExperimentOutcome(r.experiment(), out->arm(), r.success(), r.reward());
   return Status::Ok();
+}
+
+std::vector<std::string> ExperimentRegistry::Names() const {
+  std::vector<std::string> out;
+  for (const auto& [name, e] : experiments_) out.push_back(name);
+  return out;
+}
+
+bool ExperimentRegistry::History(const std::string& name, std::vector<std::string>* arms,
+                                 std::vector<std::pair<double, int>>* history) const {
+  auto it = experiments_.find(name);
+  if (it == experiments_.end()) return false;
+  arms->clear();
+  for (const auto& a : it->second->config().arms) arms->push_back(a.name);
+  *history = it->second->AssignmentHistory();
+  return true;
 }
 
 Status ExperimentRegistry::GetExperiment(const v1::GetExperimentRequest& r,

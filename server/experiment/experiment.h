@@ -12,6 +12,7 @@
 #pragma once
 
 #include <chrono>
+#include <deque>
 #include <list>
 #include <map>
 #include <memory>
@@ -88,6 +89,8 @@ class Experiment {
 
   // The arm of this request's episode: the cached one, else the store's, else a new assignment
   // (fixed split: a stable hash; bandits: drawn from the store's totals), stored first-writer-wins.
+  // The store is read and written outside the experiment's lock, so a slow store delays only the
+  // robots whose episodes it is assigning, not the others' cached arms.
   Status Assign(const std::string& robot_id, const std::string& episode_id, OutcomeStore* store,
                 int* arm);
   // Weights (expert order) for an arm; empty for a gate arm.
@@ -100,6 +103,10 @@ class Experiment {
   v1::ExperimentReport Summary() const;
   int ArmIndex(const std::string& name) const;
   size_t cached_episodes() const;
+  // This replica's new assignments since it started (time since the epoch in seconds, arm
+  // index), the latest kHistory of them: the status page's traffic share over time.
+  std::vector<std::pair<double, int>> AssignmentHistory() const;
+  static constexpr size_t kHistory = 20000;
 
  private:
   using Key = std::pair<std::string, std::string>;  // (robot, episode)
@@ -112,7 +119,7 @@ class Experiment {
   void Remember(const Key& key, int arm);
   void EvictIdle(std::chrono::steady_clock::time_point now);
   int ChooseNew(const std::string& robot_id, const std::string& episode_id);
-  Status RefreshLocked(OutcomeStore* store);
+  void ApplyTotals(const std::map<std::string, ArmTotals>& totals);
 
   ExperimentConfig config_;
   std::shared_ptr<Policy> policy_;
@@ -127,6 +134,7 @@ class Experiment {
   std::map<Key, std::list<Cached>::iterator> index_;
   std::vector<std::vector<double>> latency_ms_;  // recent per-arm latencies (this replica's)
   std::vector<size_t> latency_next_;
+  std::deque<std::pair<double, int>> history_;
   std::mt19937_64 rng_;
 };
 
@@ -145,6 +153,11 @@ class ExperimentRegistry {
   void RecordLatency(const std::string& experiment, const std::string& arm, double ms);
   Status ReportOutcome(const v1::ReportOutcomeRequest& r, v1::ReportOutcomeResponse* out);
   Status GetExperiment(const v1::GetExperimentRequest& r, v1::ExperimentReport* out);
+  std::vector<std::string> Names() const;
+  // An experiment's assignment history on this replica (Experiment::AssignmentHistory), with its
+  // arms' names in index order; false when there is no such experiment.
+  bool History(const std::string& name, std::vector<std::string>* arms,
+               std::vector<std::pair<double, int>>* history) const;
 
  private:
   std::map<std::string, std::unique_ptr<Experiment>> experiments_;

@@ -6,6 +6,7 @@
 #include <prometheus/registry.h>
 #include <prometheus/text_serializer.h>
 
+#include <cmath>
 #include <sstream>
 
 namespace omnid {
@@ -24,6 +25,7 @@ struct Metrics::Families {
   pm::Family<pm::Counter>* exp_reward;
   pm::Family<pm::Counter>* frame_cache;
   pm::Family<pm::Counter>* preprocess;
+  pm::Family<pm::Counter>* stage_seconds;
   pm::Family<pm::Counter>* evictions;
   pm::Family<pm::Counter>* reloads;
   pm::Gauge* inflight;
@@ -71,6 +73,11 @@ Metrics::Metrics() : registry_(std::make_shared<pm::Registry>()), f_(new Familie
   f_->frame_cache = counter(
       "omnid_frame_cache_total",
       "Per-frame expert features of StreamPredict sessions: reused (hit) or encoded (miss)");
+  f_->stage_seconds = counter(
+      "omnid_stage_seconds_total",
+      "Wall seconds spent per stage of the request path, by policy and stage (decode, prepare, "
+      "plan, encode/<expert>, gate/<gate>, denoise/<expert>, vjp/<expert>, sampler, result, "
+      "map, respond)");
   f_->preprocess =
       counter("omnid_preprocess_total",
               "Request preparation work: images decoded, resized, depth images unprojected, and "
@@ -93,6 +100,92 @@ std::string Metrics::Text() const {
   std::ostringstream out;
   pm::TextSerializer().Serialize(out, registry_->Collect());
   return out.str();
+}
+
+namespace {
+
+double Now() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+// The q-quantile of a histogram, linear within the bucket it falls in (Prometheus's
+// histogram_quantile).
+double Quantile(const pm::ClientMetric::Histogram& h, double q) {
+  if (h.sample_count == 0) return 0;
+  const double rank = q * double(h.sample_count);
+  double lower = 0, below = 0;
+  for (const auto& b : h.bucket) {
+    if (double(b.cumulative_count) >= rank) {
+      if (std::isinf(b.upper_bound)) return lower;
+      const double in = double(b.cumulative_count) - below;
+      return in > 0 ? lower + (b.upper_bound - lower) * (rank - below) / in : b.upper_bound;
+    }
+    lower = b.upper_bound;
+    below = double(b.cumulative_count);
+  }
+  return lower;
+}
+
+std::map<std::string, std::string> LabelMap(const pm::ClientMetric& m) {
+  std::map<std::string, std::string> out;
+  for (const auto& l : m.label) out[l.name] = l.value;
+  return out;
+}
+
+}  // namespace
+
+std::vector<LatencySummary> Metrics::Latencies() const {
+  std::vector<LatencySummary> out;
+  for (const auto& fam : registry_->Collect()) {
+    if (fam.name != "omnid_request_latency_seconds") continue;
+    for (const auto& m : fam.metric) {
+      auto labels = LabelMap(m);
+      const auto& h = m.histogram;
+      out.push_back({labels["policy"], labels["phase"], h.sample_count, 1000 * Quantile(h, 0.5),
+                     1000 * Quantile(h, 0.95), 1000 * Quantile(h, 0.99),
+                     h.sample_count ? 1000 * h.sample_sum / double(h.sample_count) : 0.0});
+    }
+  }
+  return out;
+}
+
+std::vector<CounterSample> Metrics::Counters(const std::string& family) const {
+  std::vector<CounterSample> out;
+  for (const auto& fam : registry_->Collect())
+    if (fam.name == family)
+      for (const auto& m : fam.metric) out.push_back({LabelMap(m), m.counter.value});
+  return out;
+}
+
+void Metrics::RequestError(const std::string& policy, const char* code,
+                           const std::string& message) {
+  std::lock_guard<std::mutex> lock(activity_mu_);
+  errors_.push_back({Now(), policy, code, message.substr(0, 300)});
+  while (errors_.size() > kErrors) errors_.pop_front();
+}
+
+void Metrics::RobotSeen(const std::string& robot_id, const std::string& policy, bool stream) {
+  if (robot_id.empty()) return;
+  std::lock_guard<std::mutex> lock(activity_mu_);
+  RobotActivity& a = robots_[robot_id.substr(0, 256)];
+  a = {robot_id.substr(0, 256), policy.substr(0, 256), Now(), stream};
+  if (robots_.size() <= kRobots) return;
+  auto oldest = robots_.begin();
+  for (auto it = robots_.begin(); it != robots_.end(); ++it)
+    if (it->second.unix_time < oldest->second.unix_time) oldest = it;
+  robots_.erase(oldest);
+}
+
+std::vector<ErrorRecord> Metrics::RecentErrors() const {
+  std::lock_guard<std::mutex> lock(activity_mu_);
+  return {errors_.begin(), errors_.end()};
+}
+
+std::vector<RobotActivity> Metrics::Robots() const {
+  std::lock_guard<std::mutex> lock(activity_mu_);
+  std::vector<RobotActivity> out;
+  for (const auto& [id, a] : robots_) out.push_back(a);
+  return out;
 }
 
 void Metrics::RequestDone(const std::string& policy, const char* code, const RequestTimings* t) {
@@ -142,6 +235,10 @@ void Metrics::Preparation(int decoded, int resized, int unprojected, int reused_
                                              {"reused_frame", reused_frames}};
   for (const auto& [op, n] : ops)
     if (n > 0) f_->preprocess->Add({{"op", op}}).Increment(n);
+}
+
+void Metrics::StageTime(const std::string& policy, const std::string& stage, double seconds) {
+  f_->stage_seconds->Add({{"policy", policy}, {"stage", stage}}).Increment(seconds);
 }
 
 void Metrics::Evicted(const std::string& what, const std::string& why, int n) {

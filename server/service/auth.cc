@@ -143,4 +143,13 @@ Status TokenAuth::Check(const std::string& authorization, Scope scope,
   return Status::Ok();
 }
 
+std::string TokenAuth::RobotPrefix(const std::string& authorization) {
+  static const std::string kBearer = "Bearer ";
+  if (path_.empty() || authorization.rfind(kBearer, 0) != 0) return "";
+  const std::string hash = Sha256Hex(authorization.substr(kBearer.size()));
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = by_hash_.find(hash);
+  return it == by_hash_.end() ? "" : it->second.robot_prefix;
+}
+
 }  // namespace omnid

@@ -50,6 +50,9 @@ class TokenAuth {
   // prefix does not restrict those.
   Status Check(const std::string& authorization, Scope scope,
                const std::optional<std::string>& robot_id);
+  // The robot prefix of the token in `authorization` ("" for any robot or an unknown token): what
+  // the status pages may show it.
+  std::string RobotPrefix(const std::string& authorization);
 
  private:
   void ReloadIfChanged();

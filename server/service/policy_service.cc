@@ -129,6 +129,7 @@ class StreamSession final
   // the oldest repeats.
   void Submit(size_t n) {
     PredictInput in;
+    StageTimer map_timer(service_->metrics(), policy_name_, "map");
     ToPredictInput(request_, &in);
     in.policy = policy_name_;
     in.size_bytes = request_size_;
@@ -149,6 +150,7 @@ class StreamSession final
           RecordArmLatency(*experiments_, r);
           last_chunk_ = r.actions;
           last_action_dim_ = r.action_dim;
+          StageTimer timer(service_->metrics(), r.policy, "respond");
           ToPredictResponse(r, &response_);
           StartWrite(&response_);
         });
@@ -205,12 +207,16 @@ grpc::ServerUnaryReactor* PolicyService::Predict(grpc::CallbackServerContext* ct
     return reactor;
   }
   PredictInput in;
-  ToPredictInput(*request, &in);
+  {
+    StageTimer timer(metrics_, request->policy(), "map");
+    ToPredictInput(*request, &in);
+  }
   batcher_->Submit(
       std::move(in), SteadyDeadline(ctx), [ctx] { return ctx->IsCancelled(); },
       [this, reactor, response](const Status& s, PredictResult&& r) {
         if (s.ok()) {
           RecordArmLatency(experiments_, r);
+          StageTimer timer(metrics_, r.policy, "respond");
           ToPredictResponse(r, response);
         }
         reactor->Finish(ToGrpc(s));

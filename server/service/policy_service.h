@@ -36,7 +36,11 @@ using ReloadFn =
 class PolicyService final : public v1::PolicyService::CallbackService {
  public:
   PolicyService(Batcher* batcher, const LimitsConfig& limits = {}, Metrics* metrics = nullptr)
-      : batcher_(batcher), sessions_(size_t(limits.max_sessions), limits.session_idle_s, metrics) {}
+      : batcher_(batcher),
+        metrics_(metrics),
+        sessions_(size_t(limits.max_sessions), limits.session_idle_s, metrics) {}
+  Metrics* metrics() const { return metrics_; }
+  size_t open_sessions() const { return sessions_.size(); }
   void SetExperimentHandlers(ExperimentHandlers h) { experiments_ = std::move(h); }
   // Bearer tokens (null: every call passes) and the admin reload.
   void SetAuth(TokenAuth* auth) { auth_ = auth; }
@@ -70,6 +74,7 @@ class PolicyService final : public v1::PolicyService::CallbackService {
 
  private:
   Batcher* batcher_;
+  Metrics* metrics_;
   ExperimentHandlers experiments_;
   TokenAuth* auth_ = nullptr;
   ReloadFn reload_;

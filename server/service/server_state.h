@@ -52,6 +52,7 @@ class ServerState {
   // The experiment handlers for PolicyService, bound to whatever generation is current.
   ExperimentHandlers Handlers();
   const ServerConfig& config() const { return config_; }
+  std::shared_ptr<ExperimentRegistry> experiments() const;
 
  private:
   struct Loaded {
@@ -59,7 +60,6 @@ class ServerState {
     std::shared_ptr<ExperimentRegistry> experiments;
   };
   Status Load(const ServerConfig& config, uint64_t id, Loaded* out);
-  std::shared_ptr<ExperimentRegistry> experiments() const;
 
   ServerConfig config_;
   const std::string config_path_;

@@ -57,8 +57,9 @@ def get(path: str, method: str = "GET", headers: str = "") -> bytes:
 
 
 def test_root_and_unknown_paths_are_answered_and_the_server_lives(server):
-    assert status(exchange(server.metrics_port, get("/"))) == 200
-    for path in ["/nope", "/metrics/x", "/%2e%2e/etc/passwd", "/" + "a" * 3000, "/?q=%zz"]:
+    assert status(exchange(server.metrics_port, get("/"))) == 302  # to /status
+    for path in ["/nope", "/metrics/x", "/%2e%2e/etc/passwd", "/" + "a" * 3000, "/?q=%zz",
+                 "/experiments/%3Cscript%3E", "/experiments/"]:
         answer = exchange(server.metrics_port, get(path))
         assert status(answer) in (400, 404), (path, answer[:200])
     assert b"omnid_policies_loaded 1" in exchange(server.metrics_port, get("/metrics"))
