@@ -33,7 +33,8 @@ add_library(omnid_server_core STATIC
   service/session_registry.cc
   service/health_agent.cc
   service/operator_routes.cc
-  service/status_pages.cc)
+  service/status_pages.cc
+  service/warmup.cc)
 target_include_directories(omnid_server_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
                                                     ${CMAKE_SOURCE_DIR}/plugins/sdk)
 target_link_libraries(omnid_server_core PUBLIC

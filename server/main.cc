@@ -121,11 +121,11 @@ std::unique_ptr<grpc::Server> StartGrpc(const omnid::ServerConfig& config,
     std::cerr << "omnid-server: cannot listen on " << config.listen << "\n";
     return nullptr;
   }
-  // Policies are loaded before the port opens, so the server is SERVING from its first call.
+  // Policies are loaded before the port opens; readiness waits for their warm-up (ServeUntil).
   auto* health = server->GetHealthCheckService();
-  health->SetServingStatus(omnid::v1::PolicyService::service_full_name(), true);
+  health->SetServingStatus(omnid::v1::PolicyService::service_full_name(), false);
   health->SetServingStatus(kLiveness, true);
-  health->SetServingStatus(true);
+  health->SetServingStatus(false);
   return server;
 }
 
@@ -137,7 +137,6 @@ void PrintBanner(const omnid::ServerConfig& config, int port, int metrics_port) 
               << config.metrics_listen.substr(0, config.metrics_listen.rfind(':')) << ":"
               << metrics_port;
   std::cout << (config.tls.enabled() ? " (TLS)" : "") << std::endl;
-  std::cout << "omnid-server: serving" << std::endl;
 }
 
 // The configuration with the command line's overrides.
@@ -239,12 +238,20 @@ int Serve(const omnid::ServerConfig& config, const Options& opt, const sigset_t&
       std::cerr << "omnid-server: " << s.message() << "\n";
       return batcher.Stop(), 1;
     }
-    agent.SetServing(true);
+    agent.SetServing(false);  // ready after the warm-up
     std::cout << "omnid-server: health agent on " << agent_port << std::endl;
   }
   for (const auto& name : batcher.generation()->Names())
     std::cout << "omnid-server: loaded policy '" << name << "'\n";
   PrintBanner(config, port, metrics_port);
+  auto* health = server->GetHealthCheckService();
+  state.SetReadiness([health, &agent, &config](bool ready) {
+    health->SetServingStatus(omnid::v1::PolicyService::service_full_name(), ready);
+    health->SetServingStatus(ready);
+    if (!config.health_agent_listen.empty()) agent.SetServing(ready);
+  });
+  state.WarmUpCurrent();
+  std::cout << "omnid-server: serving" << std::endl;  // ready: warmed up
   ServeUntilSignal(state, signals);
   Drain(config.limits, server.get(), &agent);
   batcher.Stop();

@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "cli.h"
@@ -22,9 +23,38 @@ namespace {
 using omnid::client::PolicyClient;
 namespace v1 = omnid::v1;
 
+const char* CodeName(grpc::StatusCode c) {
+  static const char* kNames[] = {"OK",
+                                 "CANCELLED",
+                                 "UNKNOWN",
+                                 "INVALID_ARGUMENT",
+                                 "DEADLINE_EXCEEDED",
+                                 "NOT_FOUND",
+                                 "ALREADY_EXISTS",
+                                 "PERMISSION_DENIED",
+                                 "RESOURCE_EXHAUSTED",
+                                 "FAILED_PRECONDITION",
+                                 "ABORTED",
+                                 "OUT_OF_RANGE",
+                                 "UNIMPLEMENTED",
+                                 "INTERNAL",
+                                 "UNAVAILABLE",
+                                 "DATA_LOSS",
+                                 "UNAUTHENTICATED"};
+  const int i = int(c);
+  return i >= 0 && i < int(sizeof(kNames) / sizeof(kNames[0])) ? kNames[i] : "UNKNOWN";
+}
+
+// Whether the call went out without TLS (for the hint a plaintext client at a TLS port needs).
+bool g_plaintext = true;
+
 int Fail(const std::string& what, const grpc::Status& s) {
-  std::cerr << "omnid-cli: " << what << " failed: " << s.error_code() << " " << s.error_message()
-            << "\n";
+  std::cerr << "omnid-cli: " << what << " failed: " << CodeName(s.error_code()) << ": "
+            << s.error_message() << "\n";
+  if (s.error_code() == grpc::StatusCode::UNAVAILABLE && g_plaintext)
+    std::cerr << "omnid-cli: (a server with TLS closes a plaintext connection like this: if it "
+                 "uses TLS, pass --ca CA.pem, and --server-name if its certificate names another "
+                 "host; docs/hardening.md)\n";
   return 1;
 }
 
@@ -253,6 +283,12 @@ int main(int argc, char** argv) {
       ->envname("OMNID_TOKEN");
   app.require_subcommand(1);
   CLI::App* health = app.add_subcommand("health", "the server's health status");
+  double wait_s = -1;
+  health
+      ->add_option("--wait", wait_s,
+                   "wait up to this many seconds for SERVING (after warm-up; default: ask once)")
+      ->expected(0, 1)
+      ->default_str("60");
   CLI::App* list = app.add_subcommand("list", "the policies it serves");
   CLI::App* describe =
       app.add_subcommand("describe", "experts, inputs, defaults and sampler of a policy");
@@ -270,9 +306,19 @@ int main(int argc, char** argv) {
     return omnid::cli::Exit(app, e, "omnid-cli");
   }
   PolicyClient client(server, timeout, conn);
+  g_plaintext = conn.ca_file.empty();
   if (health->parsed()) {
+    if (health->count("--wait") && wait_s < 0) wait_s = 60;
+    const auto give_up = std::chrono::steady_clock::now() +
+                         std::chrono::milliseconds(int64_t(std::max(0.0, wait_s) * 1000));
     std::string status;
-    if (auto s = client.Health(&status); !s.ok()) return Fail("health", s);
+    grpc::Status s;
+    while (true) {
+      s = client.Health(&status);
+      if ((s.ok() && status == "SERVING") || std::chrono::steady_clock::now() >= give_up) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    if (!s.ok()) return Fail("health", s);
     std::cout << status << "\n";
     return status == "SERVING" ? 0 : 1;
   }

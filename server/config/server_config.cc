@@ -316,13 +316,14 @@ void ParseServer(const std::string& path, ServerConfig* c) {
   r.OnlyKeys(y, "",
              {"listen", "metrics_listen", "health_agent_listen", "plugin_dirs", "model_repository",
               "policies", "experiments", "outcomes_db", "outcomes", "batching", "threads", "limits",
-              "tls", "auth", "status_pages"});
+              "tls", "auth", "status_pages", "warmup"});
   c->file = path;
   if (y["listen"]) c->listen = r.String(y["listen"], "listen");
   if (y["metrics_listen"]) c->metrics_listen = r.String(y["metrics_listen"], "metrics_listen");
   if (y["health_agent_listen"])
     c->health_agent_listen = r.String(y["health_agent_listen"], "health_agent_listen");
   if (y["status_pages"]) c->status_pages = r.Bool(y["status_pages"], "status_pages");
+  if (y["warmup"]) c->warmup = r.Bool(y["warmup"], "warmup");
   if (y["plugin_dirs"])
     for (const auto& d : r.Strings(y["plugin_dirs"], "plugin_dirs"))
       c->plugin_dirs.push_back(r.Resolve(d));

@@ -123,6 +123,7 @@ struct ServerConfig {
   std::string metrics_listen = "0.0.0.0:9464";
   std::string health_agent_listen;  // HAProxy agent-check port ("" = none)
   bool status_pages = true;         // /status and /experiments/<name> on the metrics port
+  bool warmup = true;               // NOT_SERVING until every policy ran its warm-up chunks
   std::vector<std::string> plugin_dirs;
   std::string model_repository;
   std::vector<PolicyConfig> policies;

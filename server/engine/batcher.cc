@@ -64,7 +64,11 @@ std::shared_ptr<const Generation> Batcher::generation() const {
 
 void Batcher::Submit(PredictInput input, Clock::time_point deadline, CancelledFn cancelled,
                      DoneFn done) {
-  std::shared_ptr<const Generation> gen = generation();
+  SubmitOn(generation(), std::move(input), deadline, std::move(cancelled), std::move(done));
+}
+
+void Batcher::SubmitOn(std::shared_ptr<const Generation> gen, PredictInput input,
+                       Clock::time_point deadline, CancelledFn cancelled, DoneFn done) {
   if (gen == nullptr)
     return done(Status(StatusCode::kUnavailable, "policies are still loading"), {});
   metrics_->RobotSeen(input.robot_id, input.policy, input.session != nullptr);

@@ -50,6 +50,9 @@ class Batcher {
   // Runs the request; `done` is called exactly once, with the result when the status is OK.
   // `deadline` is the client's (steady clock), `cancelled` is polled.
   void Submit(PredictInput input, Clock::time_point deadline, CancelledFn cancelled, DoneFn done);
+  // The same on a given generation (warming a new one up before it serves).
+  void SubmitOn(std::shared_ptr<const Generation> generation, PredictInput input,
+                Clock::time_point deadline, CancelledFn cancelled, DoneFn done);
 
   // Stops taking work, fails queued work with UNAVAILABLE and joins the threads. Call after the
   // RPC server has drained.

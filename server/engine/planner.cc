@@ -160,7 +160,7 @@ Status ResolveWeights(const PredictInput& in, const Policy& p, const Generation&
   if (!request.empty()) {
     w.weights = std::move(request);
     w.source = "request";
-  } else if (!in.experiment.empty() || !p.config().default_experiment.empty()) {
+  } else if (!in.warmup && (!in.experiment.empty() || !p.config().default_experiment.empty())) {
     if (!gen.arms) {
       if (!in.experiment.empty())
         return NotFound("experiment: no experiment named '" + in.experiment + "'");

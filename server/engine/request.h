@@ -86,6 +86,7 @@ struct PredictInput {
   CompositionRequest composition = CompositionRequest::kPolicy;
   int32_t priority = 0;
   RealTimeInput real_time;
+  bool warmup = false;     // a warm-up request (service/warmup.h): joins no experiment
   int64_t size_bytes = 0;  // the wire size of the request
   // A StreamPredict session's prepared frames and frame features (observations carry frame ids),
   // or null.

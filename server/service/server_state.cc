@@ -2,6 +2,8 @@
 
 #include <iostream>
 
+#include "service/warmup.h"
+
 namespace omnid {
 
 OutcomeWriter::OutcomeWriter() : thread_([this] { Loop(); }) {}
@@ -118,6 +120,7 @@ Status ServerState::Reload() {
   if (s.ok()) s = Load(next, generation_id() + 1, &loaded);
   metrics_->ReloadDone(s.ok());
   if (!s.ok()) return s;
+  WarmUp(loaded.generation);  // the current generation serves meanwhile
   {
     std::lock_guard<std::mutex> lock(mu_);
     current_ = loaded;
@@ -125,8 +128,32 @@ Status ServerState::Reload() {
     config_.experiment_files = next.experiment_files;
   }
   batcher_->SetGeneration(loaded.generation);
+  if (ready_) ready_(true);
   metrics_->PoliciesLoaded(int(loaded.generation->policies.size()));
   metrics_->ConfigGeneration(loaded.generation->id);
+  return Status::Ok();
+}
+
+void ServerState::WarmUp(std::shared_ptr<const Generation> generation) {
+  if (!config_.warmup) return;
+  if (ready_) ready_(false);
+  double seconds = 0;
+  const Status s = omnid::WarmUp(*batcher_, generation, config_.batching.max_batch, &seconds);
+  if (s.ok())
+    std::cout << "omnid-server: generation " << generation->id << " warmed up in "
+              << int(seconds * 1000) << " ms" << std::endl;
+  else
+    std::cerr << "omnid-server: " << s.message() << std::endl;
+}
+
+Status ServerState::WarmUpCurrent() {
+  std::shared_ptr<Generation> gen;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    gen = current_.generation;
+  }
+  WarmUp(gen);
+  if (ready_) ready_(true);
   return Status::Ok();
 }
 

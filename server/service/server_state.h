@@ -52,6 +52,11 @@ class ServerState {
   // The experiment handlers for PolicyService, bound to whatever generation is current.
   ExperimentHandlers Handlers();
   const ServerConfig& config() const { return config_; }
+  // Called with false while a new generation warms up (service/warmup.h) and true when it
+  // serves: the server's readiness.
+  void SetReadiness(std::function<void(bool)> ready) { ready_ = std::move(ready); }
+  // Warms up the generation serving now (at start), then declares the server ready.
+  Status WarmUpCurrent();
   std::shared_ptr<ExperimentRegistry> experiments() const;
 
  private:
@@ -61,8 +66,10 @@ class ServerState {
   };
   Status Load(const ServerConfig& config, uint64_t id, Loaded* out);
 
+  void WarmUp(std::shared_ptr<const Generation> generation);
   ServerConfig config_;
   const std::string config_path_;
+  std::function<void(bool)> ready_;
   Metrics* metrics_;
   Batcher* batcher_;
   std::shared_ptr<OutcomeStore> store_;

@@ -34,12 +34,15 @@ class AsyncEpisode {
       : env_(env), source_(source), o_(o), result_(result) {}
 
   // Called at step t before its action: takes in an arrived chunk, sends a request if due.
-  // Returns whether the action of step t comes from a chunk that arrived now.
-  bool Update(int t, const std::deque<ObservationFrame>& history) {
+  // Returns whether the action of step t comes from a chunk that arrived now and replaced another
+  // (the first chunk of an episode replaces the held start, which is not a chunk switch).
+  enum class Change { kNone, kFirst, kSwitch };
+  Change Update(int t, const std::deque<ObservationFrame>& history) {
+    const bool had_chunk = started_;
     bool switched = false;
     if (flight_ && t >= flight_->arrival) switched = Arrive(t);
     if (!flight_ && Due(t)) switched = Send(t, history) || switched;
-    return switched;
+    return !switched ? Change::kNone : had_chunk ? Change::kSwitch : Change::kFirst;
   }
 
   // The action for step t, or nullopt when no chunk covers it.
@@ -183,12 +186,15 @@ EpisodeResult RunAsyncEpisode(TabletopEnv& env, ActionSource& source, const Roll
     bool success = false, subgoal = false;
     while (env.step_count() < env.max_steps() && !success) {
       const int t = env.step_count();
-      const bool switched = episode.Update(t, history);
+      const AsyncEpisode::Change change = episode.Update(t, history);
       const std::optional<Action> planned = episode.ActionAt(t);
       const Action action = planned ? *planned : last;
       if (!planned) ++result.starved_steps;
-      if (t > 0) {
-        double& jerk = switched ? result.boundary_jerk : result.within_jerk;
+      // The first chunk takes over from the held start (no chunk before it): its jump is neither a
+      // switch between chunks nor a step within one.
+      if (t > 0 && change != AsyncEpisode::Change::kFirst) {
+        double& jerk =
+            change == AsyncEpisode::Change::kSwitch ? result.boundary_jerk : result.within_jerk;
         jerk = std::max(jerk, GripPointStep(action, last));
       }
       last = action;
