@@ -5,8 +5,10 @@
 #include <prometheus/histogram.h>
 #include <prometheus/registry.h>
 #include <prometheus/text_serializer.h>
+#include <unistd.h>
 
 #include <cmath>
+#include <cstdio>
 #include <sstream>
 
 namespace omnid {
@@ -29,6 +31,7 @@ struct Metrics::Families {
   pm::Family<pm::Counter>* evictions;
   pm::Family<pm::Counter>* reloads;
   pm::Gauge* inflight;
+  pm::Gauge* rss;
   pm::Gauge* policies;
   pm::Gauge* generation;
 };
@@ -91,12 +94,20 @@ Metrics::Metrics() : registry_(std::make_shared<pm::Registry>()), f_(new Familie
       gauge("omnid_config_generation",
             "Generation of the loaded policies, models and experiments (+1 per reload)");
   f_->inflight = gauge("omnid_inflight_requests", "Requests accepted and not yet answered");
+  f_->rss = gauge("omnid_process_resident_memory_bytes",
+                  "Resident memory of the server process (read at each scrape)");
   f_->policies = gauge("omnid_policies_loaded", "Policies loaded and serving");
 }
 
 Metrics::~Metrics() = default;
 
 std::string Metrics::Text() const {
+  long pages = 0, resident = 0;  // /proc/self/statm: size, resident (pages)
+  if (FILE* f = std::fopen("/proc/self/statm", "r")) {
+    if (std::fscanf(f, "%ld %ld", &pages, &resident) == 2)
+      f_->rss->Set(double(resident) * double(sysconf(_SC_PAGESIZE)));
+    std::fclose(f);
+  }
   std::ostringstream out;
   pm::TextSerializer().Serialize(out, registry_->Collect());
   return out.str();
