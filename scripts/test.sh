@@ -10,6 +10,8 @@ echo "== install dependencies"
 bash scripts/install-deps.sh
 echo "== format (clang-format --check)"
 bash scripts/format.sh --check
+echo "== code shape (functions <= 60 lines, files <= 600 in server/ plugins/ clients/)"
+/usr/bin/python3 scripts/code-shape.py
 echo "== build ($OMNID_BUILD_DIR)"
 bash scripts/build.sh
 echo "== ctest"

@@ -190,6 +190,34 @@ int Check(const omnid::ServerConfig& config, const Options& opt) {
   return s.ok() ? 0 : 1;
 }
 
+// What the metrics port's pages read.
+omnid::OperatorSources OperatorSourcesFor(const omnid::ServerConfig& config,
+                                          omnid::Metrics* metrics, omnid::Batcher* batcher,
+                                          omnid::PolicyService* service, omnid::ServerState* state,
+                                          omnid::TokenAuth* auth) {
+  omnid::OperatorSources sources;
+  sources.metrics = metrics;
+  sources.batcher = batcher;
+  sources.sessions = [service] { return service->open_sessions(); };
+  sources.experiments = [state] { return state->experiments(); };
+  sources.auth = config.auth.tokens.empty() ? nullptr : auth;
+  sources.pages = config.status_pages;
+  return sources;
+}
+
+// The HAProxy agent, when configured; it answers "down" until the warm-up is done.
+bool StartAgent(const omnid::ServerConfig& config, omnid::HealthAgent* agent) {
+  if (config.health_agent_listen.empty()) return true;
+  int agent_port = -1;
+  if (omnid::Status s = agent->Start(config.health_agent_listen, &agent_port); !s.ok()) {
+    std::cerr << "omnid-server: " << s.message() << "\n";
+    return false;
+  }
+  agent->SetServing(false);  // ready after the warm-up
+  std::cout << "omnid-server: health agent on " << agent_port << std::endl;
+  return true;
+}
+
 int Serve(const omnid::ServerConfig& config, const Options& opt, const sigset_t& signals) {
   omnid::Metrics metrics;
   int metrics_port = -1, port = 0;
@@ -211,14 +239,8 @@ int Serve(const omnid::ServerConfig& config, const Options& opt, const sigset_t&
   service.SetAuth(config.auth.tokens.empty() ? nullptr : auth.get());
   service.SetReload(
       [&state](const std::string& who, auto done) { state.ReloadAsync(who, std::move(done)); });
-  omnid::OperatorSources sources;
-  sources.metrics = &metrics;
-  sources.batcher = &batcher;
-  sources.sessions = [&service] { return service.open_sessions(); };
-  sources.experiments = [&state] { return state.experiments(); };
-  sources.auth = config.auth.tokens.empty() ? nullptr : auth.get();
-  sources.pages = config.status_pages;
-  omnid::OperatorRoutes routes(sources);
+  omnid::OperatorRoutes routes(
+      OperatorSourcesFor(config, &metrics, &batcher, &service, &state, auth.get()));
   omnid::HttpServer http;
   if (!config.metrics_listen.empty()) {
     if (omnid::Status s = http.Start(
@@ -232,15 +254,7 @@ int Serve(const omnid::ServerConfig& config, const Options& opt, const sigset_t&
   std::unique_ptr<grpc::Server> server = StartGrpc(config, &service, &port);
   if (server == nullptr) return batcher.Stop(), 1;
   omnid::HealthAgent agent;
-  if (!config.health_agent_listen.empty()) {
-    int agent_port = -1;
-    if (omnid::Status s = agent.Start(config.health_agent_listen, &agent_port); !s.ok()) {
-      std::cerr << "omnid-server: " << s.message() << "\n";
-      return batcher.Stop(), 1;
-    }
-    agent.SetServing(false);  // ready after the warm-up
-    std::cout << "omnid-server: health agent on " << agent_port << std::endl;
-  }
+  if (!StartAgent(config, &agent)) return batcher.Stop(), 1;
   for (const auto& name : batcher.generation()->Names())
     std::cout << "omnid-server: loaded policy '" << name << "'\n";
   PrintBanner(config, port, metrics_port);

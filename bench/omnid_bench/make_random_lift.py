@@ -2,7 +2,7 @@
 
     PYTHONPATH=training /usr/bin/python3 bench/omnid_bench/make_random_lift.py --out DIR
 
-writes DIR/models/{lift_state,lift_pc,lift_rgb} (the modalities and cameras of scripts/train-all.sh:
+writes DIR/models/{lift_state,lift_pc,lift_rgb} (the modalities and cameras of python3 -m omnid_train.pipeline:
 state; pointcloud from front,side; rgb from front,wrist) and DIR/server.yaml serving the policies
 of bench/omnid_bench/configs/lift/policies (lift1, lift2, lift3). The network sizes -- and so the
 cost -- are those of the trained experts; only the weights are random. Use it while the trained

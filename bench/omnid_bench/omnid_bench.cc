@@ -327,12 +327,32 @@ struct PointResult {
 
 struct RunSpec {
   std::string address, policy, sampler, mode;
+  // "none", or METHOD[:D] (rtc, inpaint, bid; D default 4): after a robot's first chunk every
+  // request carries real_time, as a robot executing its chunk while the next is inferred does
+  // (StreamPredict: the session form; unary: the last chunk's rest as the prefix).
+  std::string real_time = "none";
+  int n_action_steps = 8, action_dim = 4;
   const std::vector<v1::Observation>* frames = nullptr;
   int robots = 1, n_obs_steps = 2;
   double warmup_s = 1, duration_s = 10, period_s = 0;
   double deadline_s = 0;  // paced: a chunk must arrive within this (0: no deadline)
   client::ConnectionOptions connection;
 };
+
+// The real_time of a request sent n_action_steps after the last chunk's observation.
+void AddRealTime(const RunSpec& spec, const std::vector<float>& last, v1::PredictRequest* req) {
+  const size_t colon = spec.real_time.find(':');
+  v1::RealTime* rt = req->mutable_real_time();
+  rt->set_method(spec.real_time.substr(0, colon));
+  rt->set_delay(
+      colon == std::string::npos ? 4u : uint32_t(std::stoul(spec.real_time.substr(colon + 1))));
+  if (spec.mode == "stream") {
+    rt->set_executed(uint32_t(spec.n_action_steps));
+    return;
+  }
+  const size_t from = size_t(spec.n_action_steps) * size_t(spec.action_dim);
+  for (size_t i = from; i < last.size(); ++i) rt->add_prefix(last[i]);
+}
 
 PointResult RunPoint(const RunSpec& spec) {
   const auto t_start = Clock::now();
@@ -351,7 +371,8 @@ PointResult RunPoint(const RunSpec& spec) {
       PointResult mine;
       size_t idx = size_t(r) * 7 % frames.size();
       uint64_t n = 0;
-      bool fresh = true;  // a new session needs the whole history
+      bool fresh = true;        // a new session needs the whole history
+      std::vector<float> last;  // the last chunk (unary real time: its rest is the prefix)
       // Paced robots start evenly staggered over one period: real control loops are not in phase.
       if (spec.period_s > 0)
         std::this_thread::sleep_for(
@@ -366,6 +387,7 @@ PointResult RunPoint(const RunSpec& spec) {
         if (!spec.sampler.empty())
           sim::ParseSampler(spec.sampler, req.mutable_sampler(), &sampler_error);
         const bool stream = spec.mode == "stream";
+        if (!fresh && spec.real_time != "none") AddRealTime(spec, last, &req);
         const int send = (!stream || fresh) ? spec.n_obs_steps : 1;
         for (int k = send - 1; k >= 0; --k)
           *req.add_observations() = frames[(idx + frames.size() - size_t(k)) % frames.size()];
@@ -389,6 +411,7 @@ PointResult RunPoint(const RunSpec& spec) {
           ++mine.misses;
         if (s.ok()) {
           fresh = false;
+          last.assign(resp.actions().begin(), resp.actions().end());
           if (measured) {
             ++mine.chunks;
             mine.latency_ms.push_back(ms);
@@ -458,7 +481,7 @@ int main(int argc, char** argv) {
       python = "/usr/bin/python3", pythonpath;
   std::vector<int> robots = {1, 4, 16, 64};
   std::vector<std::string> systems = {"omnid", "nobatch", "torch"}, encodings = {"raw", "png"},
-                           modes = {"stream"};
+                           modes = {"stream"}, real_time = {"none"};
   double duration = 10, warmup = 1, period = 0, rate_hz = 10;
   int seeds = 4, frames = 8, max_batch = 0, torch_threads = 2;
   bool paced = false;
@@ -479,6 +502,11 @@ int main(int argc, char** argv) {
   app.add_option("--mode", modes,
                  "stream (one StreamPredict session per robot, default), unary, or both "
                  "(stream,unary: side by side on the same server, with their CPU per chunk)")
+      ->delimiter(',');
+  app.add_option("--real-time", real_time,
+                 "none (default), or METHOD[:D] of rtc, inpaint, bid (D default 4), several "
+                 "comma-separated side by side: after its first chunk each robot's requests carry "
+                 "the prefix; reports each method's CPU per chunk against none")
       ->delimiter(',');
   app.add_flag(
       "--paced", paced,
@@ -635,96 +663,102 @@ int main(int argc, char** argv) {
     for (const std::string& enc : encodings) {
       for (int r : robots) {
         for (const std::string& mode : modes) {
-          RunSpec spec;
-          spec.address = server.address();
-          spec.policy = policy;
-          spec.sampler = sampler;
-          spec.mode = mode;
-          spec.frames = enc == "png" ? &frame_set.png : &frame_set.raw;
-          spec.robots = r;
-          spec.n_obs_steps = int(std::max<uint32_t>(1, desc.n_obs_steps()));
-          spec.warmup_s = warmup;
-          spec.duration_s = duration;
-          spec.period_s = period;
-          spec.connection = conn;
-          if (paced) {  // a chunk every n_action_steps / rate seconds, due before the next one
-            spec.period_s = double(std::max<uint32_t>(1, desc.n_action_steps())) / rate_hz;
-            spec.deadline_s = spec.period_s;
+          for (const std::string& rt : real_time) {
+            RunSpec spec;
+            spec.real_time = rt;
+            spec.n_action_steps = int(std::max<uint32_t>(1, desc.n_action_steps()));
+            spec.action_dim = int(desc.action_dim());
+            spec.address = server.address();
+            spec.policy = policy;
+            spec.sampler = sampler;
+            spec.mode = mode;
+            spec.frames = enc == "png" ? &frame_set.png : &frame_set.raw;
+            spec.robots = r;
+            spec.n_obs_steps = int(std::max<uint32_t>(1, desc.n_obs_steps()));
+            spec.warmup_s = warmup;
+            spec.duration_s = duration;
+            spec.period_s = period;
+            spec.connection = conn;
+            if (paced) {  // a chunk every n_action_steps / rate seconds, due before the next one
+              spec.period_s = double(std::max<uint32_t>(1, desc.n_action_steps())) / rate_hz;
+              spec.deadline_s = spec.period_s;
+            }
+            // Deltas over the measured window only: sampled when warm-up ends and when it stops.
+            Scrape before, after;
+            double cpu0 = 0, cpu1 = 0, self0 = 0, self1 = 0;
+            Clock::time_point w0, w1;
+            std::atomic<bool> sampled{false};
+            std::thread sampler_thread([&] {
+              std::this_thread::sleep_for(std::chrono::duration<double>(warmup));
+              if (server.metrics_port() > 0)
+                before = ParseMetrics(HttpGetMetrics(server.metrics_port()));
+              cpu0 = server.CpuSeconds();
+              self0 = SelfCpuSeconds();
+              w0 = Clock::now();
+              std::this_thread::sleep_for(std::chrono::duration<double>(duration));
+              cpu1 = server.CpuSeconds();
+              self1 = SelfCpuSeconds();
+              w1 = Clock::now();
+              if (server.metrics_port() > 0)
+                after = ParseMetrics(HttpGetMetrics(server.metrics_port()));
+              sampled = true;
+            });
+            std::cerr << "omnid-bench: " << system << " " << enc << " " << mode
+                      << (rt == "none" ? "" : " real_time " + rt) << " R=" << r << std::flush;
+            PointResult pr = RunPoint(spec);
+            sampler_thread.join();
+            const double wall = std::chrono::duration<double>(w1 - w0).count();
+            json res;
+            res["system"] = system;
+            res["mode"] = mode;
+            res["real_time"] = rt;
+            res["encoding"] = enc;
+            res["robots"] = r;
+            res["chunks"] = pr.chunks;
+            res["errors"] = pr.errors;
+            if (spec.deadline_s > 0) {
+              res["deadline_s"] = spec.deadline_s;
+              res["deadline_misses"] = pr.misses;
+            }
+            if (!pr.first_error.empty()) res["first_error"] = pr.first_error;
+            res["chunks_per_s"] = double(pr.chunks) / duration;
+            res["latency_ms"] = {{"p50", Num(Percentile(pr.latency_ms, 0.50))},
+                                 {"p95", Num(Percentile(pr.latency_ms, 0.95))},
+                                 {"p99", Num(Percentile(pr.latency_ms, 0.99))},
+                                 {"max", Num(Percentile(pr.latency_ms, 1.0))}};
+            res["server_cpu_cores"] = wall > 0 ? Num((cpu1 - cpu0) / wall) : json(nullptr);
+            res["server_cpu_ms_per_chunk"] =
+                pr.chunks > 0 ? Num(1000.0 * (cpu1 - cpu0) * duration / wall / double(pr.chunks))
+                              : json(nullptr);
+            res["client_cpu_cores"] = wall > 0 ? Num((self1 - self0) / wall) : json(nullptr);
+            if (system != "torch") res["server_peak_rss_mib"] = server.PeakRssMib();
+            json batch = json::object(), enc_batch = json::object(), phases = json::object();
+            double bsum = 0, bcount = 0;
+            for (const auto& [key, v] : after.values) {
+              if (key.size() < 6 || key.compare(key.size() - 4, 4, "_sum") != 0) continue;
+              const std::string base = key.substr(0, key.size() - 4);
+              const double ds = v - before.values[key];
+              const double dc = after.values[base + "_count"] - before.values[base + "_count"];
+              const auto bar = base.find('|');
+              const std::string kind = base.substr(0, bar), name = base.substr(bar + 1);
+              const json mean = dc > 0 ? json(ds / dc) : json(nullptr);
+              if (kind == "batch")
+                batch[name] = mean, bsum += ds, bcount += dc;
+              else if (kind == "encbatch")
+                enc_batch[name] = mean;
+              else if (kind == "phase")
+                phases[name] = dc > 0 ? json(1000.0 * ds / dc) : json(nullptr);
+            }
+            res["mean_batch_size"] = system == "torch" ? json(nullptr) : batch;
+            res["mean_batch_size_all"] =
+                system == "torch" || bcount == 0 ? json(nullptr) : json(bsum / bcount);
+            res["mean_encode_batch_size"] = system == "torch" ? json(nullptr) : enc_batch;
+            res["server_phase_ms"] = system == "torch" ? json(nullptr) : phases;
+            std::cerr << ": " << res["chunks_per_s"].get<double>() << " chunks/s, p99 "
+                      << res["latency_ms"]["p99"] << " ms, cpu " << res["server_cpu_cores"]
+                      << std::endl;
+            out["results"].push_back(res);
           }
-          // Deltas over the measured window only: sampled when warm-up ends and when it stops.
-          Scrape before, after;
-          double cpu0 = 0, cpu1 = 0, self0 = 0, self1 = 0;
-          Clock::time_point w0, w1;
-          std::atomic<bool> sampled{false};
-          std::thread sampler_thread([&] {
-            std::this_thread::sleep_for(std::chrono::duration<double>(warmup));
-            if (server.metrics_port() > 0)
-              before = ParseMetrics(HttpGetMetrics(server.metrics_port()));
-            cpu0 = server.CpuSeconds();
-            self0 = SelfCpuSeconds();
-            w0 = Clock::now();
-            std::this_thread::sleep_for(std::chrono::duration<double>(duration));
-            cpu1 = server.CpuSeconds();
-            self1 = SelfCpuSeconds();
-            w1 = Clock::now();
-            if (server.metrics_port() > 0)
-              after = ParseMetrics(HttpGetMetrics(server.metrics_port()));
-            sampled = true;
-          });
-          std::cerr << "omnid-bench: " << system << " " << enc << " " << mode << " R=" << r
-                    << std::flush;
-          PointResult pr = RunPoint(spec);
-          sampler_thread.join();
-          const double wall = std::chrono::duration<double>(w1 - w0).count();
-          json res;
-          res["system"] = system;
-          res["mode"] = mode;
-          res["encoding"] = enc;
-          res["robots"] = r;
-          res["chunks"] = pr.chunks;
-          res["errors"] = pr.errors;
-          if (spec.deadline_s > 0) {
-            res["deadline_s"] = spec.deadline_s;
-            res["deadline_misses"] = pr.misses;
-          }
-          if (!pr.first_error.empty()) res["first_error"] = pr.first_error;
-          res["chunks_per_s"] = double(pr.chunks) / duration;
-          res["latency_ms"] = {{"p50", Num(Percentile(pr.latency_ms, 0.50))},
-                               {"p95", Num(Percentile(pr.latency_ms, 0.95))},
-                               {"p99", Num(Percentile(pr.latency_ms, 0.99))},
-                               {"max", Num(Percentile(pr.latency_ms, 1.0))}};
-          res["server_cpu_cores"] = wall > 0 ? Num((cpu1 - cpu0) / wall) : json(nullptr);
-          res["server_cpu_ms_per_chunk"] =
-              pr.chunks > 0 ? Num(1000.0 * (cpu1 - cpu0) * duration / wall / double(pr.chunks))
-                            : json(nullptr);
-          res["client_cpu_cores"] = wall > 0 ? Num((self1 - self0) / wall) : json(nullptr);
-          if (system != "torch") res["server_peak_rss_mib"] = server.PeakRssMib();
-          json batch = json::object(), enc_batch = json::object(), phases = json::object();
-          double bsum = 0, bcount = 0;
-          for (const auto& [key, v] : after.values) {
-            if (key.size() < 6 || key.compare(key.size() - 4, 4, "_sum") != 0) continue;
-            const std::string base = key.substr(0, key.size() - 4);
-            const double ds = v - before.values[key];
-            const double dc = after.values[base + "_count"] - before.values[base + "_count"];
-            const auto bar = base.find('|');
-            const std::string kind = base.substr(0, bar), name = base.substr(bar + 1);
-            const json mean = dc > 0 ? json(ds / dc) : json(nullptr);
-            if (kind == "batch")
-              batch[name] = mean, bsum += ds, bcount += dc;
-            else if (kind == "encbatch")
-              enc_batch[name] = mean;
-            else if (kind == "phase")
-              phases[name] = dc > 0 ? json(1000.0 * ds / dc) : json(nullptr);
-          }
-          res["mean_batch_size"] = system == "torch" ? json(nullptr) : batch;
-          res["mean_batch_size_all"] =
-              system == "torch" || bcount == 0 ? json(nullptr) : json(bsum / bcount);
-          res["mean_encode_batch_size"] = system == "torch" ? json(nullptr) : enc_batch;
-          res["server_phase_ms"] = system == "torch" ? json(nullptr) : phases;
-          std::cerr << ": " << res["chunks_per_s"].get<double>() << " chunks/s, p99 "
-                    << res["latency_ms"]["p99"] << " ms, cpu " << res["server_cpu_cores"]
-                    << std::endl;
-          out["results"].push_back(res);
         }
       }
     }
@@ -735,10 +769,11 @@ int main(int argc, char** argv) {
   // Ratios per (encoding, R).
   json ratios = json::array();
   auto find = [&](const std::string& sys, const std::string& enc, int r,
-                  const std::string& mode = "") -> const json* {
+                  const std::string& mode = "", const std::string& rt = "") -> const json* {
     for (const auto& x : out["results"])
       if (x["system"] == sys && x["encoding"] == enc && x["robots"] == r &&
-          (mode.empty() ? x["mode"] == modes[0] : x["mode"] == mode))
+          (mode.empty() ? x["mode"] == modes[0] : x["mode"] == mode) &&
+          x["real_time"] == (rt.empty() ? real_time[0] : rt))
         return &x;
     return nullptr;
   };
@@ -759,6 +794,17 @@ int main(int argc, char** argv) {
           (*un)["server_cpu_ms_per_chunk"].is_number())
         row["stream_vs_unary_cpu_per_chunk"] = (*st)["server_cpu_ms_per_chunk"].get<double>() /
                                                (*un)["server_cpu_ms_per_chunk"].get<double>();
+      const json* none = find("omnid", enc, r, "", "none");
+      for (const std::string& rt : real_time) {
+        const json* x = find("omnid", enc, r, "", rt);
+        if (rt == "none" || !none || !x || !(*none)["server_cpu_ms_per_chunk"].is_number() ||
+            !(*x)["server_cpu_ms_per_chunk"].is_number())
+          continue;
+        row["cpu_per_chunk_" + rt + "_vs_none"] = (*x)["server_cpu_ms_per_chunk"].get<double>() /
+                                                  (*none)["server_cpu_ms_per_chunk"].get<double>();
+        row["chunks_per_s_" + rt + "_vs_none"] =
+            (*x)["chunks_per_s"].get<double>() / (*none)["chunks_per_s"].get<double>();
+      }
       ratios.push_back(row);
     }
   out["ratios"] = ratios;

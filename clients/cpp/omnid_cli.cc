@@ -101,10 +101,10 @@ struct PredictArgs {
   int repeat = 1;
 };
 
-// Builds the request from the options; returns an exit status on a bad option (2), or -1.
-int BuildRequest(const PredictArgs& a, v1::PredictRequest* req, v1::Observation* single,
-                 bool* have_single) {
-  req->set_policy(a.policy);
+// The observations of the options: --obs's JSON into `req`, the single-observation options
+// into `single`. Returns an exit status on a bad option (2), or -1.
+int ReadObservations(const PredictArgs& a, v1::PredictRequest* req, v1::Observation* single,
+                     bool* have_single) {
   if (!a.obs.empty()) {
     std::ifstream f(a.obs);
     if (!f) {
@@ -149,12 +149,11 @@ int BuildRequest(const PredictArgs& a, v1::PredictRequest* req, v1::Observation*
     in->set_cx(std::stof(k[2]));
     in->set_cy(std::stof(k[3]));
   }
-  if (!a.weights.empty())
-    for (const auto& kv : Split(a.weights, ',')) {
-      auto [name, w] = KeyValue(kv, "--weights");
-      (*req->mutable_weights())[name] = std::stof(w);
-    }
-  req->set_profile(a.profile);
+  return -1;
+}
+
+// --sampler and --composition into `req`; returns 2 on a bad value, or -1.
+int ReadSampler(const PredictArgs& a, v1::PredictRequest* req) {
   if (!a.sampler.empty()) {
     const auto parts = Split(a.sampler, ':');
     req->mutable_sampler()->set_kind(parts[0]);
@@ -180,6 +179,21 @@ int BuildRequest(const PredictArgs& a, v1::PredictRequest* req, v1::Observation*
                               &mode);
     req->set_composition(mode);
   }
+  return -1;
+}
+
+// Builds the request from the options; returns an exit status on a bad option (2), or -1.
+int BuildRequest(const PredictArgs& a, v1::PredictRequest* req, v1::Observation* single,
+                 bool* have_single) {
+  req->set_policy(a.policy);
+  if (const int rc = ReadObservations(a, req, single, have_single); rc >= 0) return rc;
+  if (!a.weights.empty())
+    for (const auto& kv : Split(a.weights, ',')) {
+      auto [name, w] = KeyValue(kv, "--weights");
+      (*req->mutable_weights())[name] = std::stof(w);
+    }
+  req->set_profile(a.profile);
+  if (const int rc = ReadSampler(a, req); rc >= 0) return rc;
   if (a.has_seed) req->set_seed(a.seed);
   req->set_experiment(a.experiment);
   req->set_robot_id(a.robot);
@@ -243,6 +257,35 @@ int Predict(PolicyClient& client, const PredictArgs& args) {
   return 0;
 }
 
+// Asks for the health status, waiting up to wait_s seconds for SERVING (< 0: ask once).
+int Health(PolicyClient& client, double wait_s) {
+  const auto give_up = std::chrono::steady_clock::now() +
+                       std::chrono::milliseconds(int64_t(std::max(0.0, wait_s) * 1000));
+  std::string status;
+  grpc::Status s;
+  while (true) {
+    s = client.Health(&status);
+    if ((s.ok() && status == "SERVING") || std::chrono::steady_clock::now() >= give_up) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  if (!s.ok()) return Fail("health", s);
+  std::cout << status << "\n";
+  return status == "SERVING" ? 0 : 1;
+}
+
+void AddConnectionOptions(CLI::App* app, std::string* server, double* timeout,
+                          omnid::client::ConnectionOptions* conn) {
+  app->add_option("--server", *server, "HOST:PORT of omnid-server (default 127.0.0.1:50051)");
+  app->add_option("--timeout", *timeout, "seconds per call (default 30)");
+  app->add_option("--ca", conn->ca_file, "TLS: the CA certificate to trust (PEM)");
+  app->add_option("--cert", conn->cert_file, "mTLS: this client's certificate (PEM)");
+  app->add_option("--key", conn->key_file, "mTLS: this client's private key (PEM)");
+  app->add_option("--server-name", conn->server_name,
+                  "TLS: the name to check the server's certificate against (default: the host)");
+  app->add_option("--token", conn->token, "bearer token (or the OMNID_TOKEN environment variable)")
+      ->envname("OMNID_TOKEN");
+}
+
 void AddPredictOptions(CLI::App* p, PredictArgs* a) {
   p->add_option("policy", a->policy, "the policy")->required();
   p->add_option("--obs", a->obs, "observations as JSON (clients/cpp/observation_json.h)");
@@ -272,15 +315,7 @@ int main(int argc, char** argv) {
   std::string server = "127.0.0.1:50051", name;
   double timeout = 30;
   omnid::client::ConnectionOptions conn;
-  app.add_option("--server", server, "HOST:PORT of omnid-server (default 127.0.0.1:50051)");
-  app.add_option("--timeout", timeout, "seconds per call (default 30)");
-  app.add_option("--ca", conn.ca_file, "TLS: the CA certificate to trust (PEM)");
-  app.add_option("--cert", conn.cert_file, "mTLS: this client's certificate (PEM)");
-  app.add_option("--key", conn.key_file, "mTLS: this client's private key (PEM)");
-  app.add_option("--server-name", conn.server_name,
-                 "TLS: the name to check the server's certificate against");
-  app.add_option("--token", conn.token, "bearer token (or the OMNID_TOKEN environment variable)")
-      ->envname("OMNID_TOKEN");
+  AddConnectionOptions(&app, &server, &timeout, &conn);
   app.require_subcommand(1);
   CLI::App* health = app.add_subcommand("health", "the server's health status");
   double wait_s = -1;
@@ -307,21 +342,7 @@ int main(int argc, char** argv) {
   }
   PolicyClient client(server, timeout, conn);
   g_plaintext = conn.ca_file.empty();
-  if (health->parsed()) {
-    if (health->count("--wait") && wait_s < 0) wait_s = 60;
-    const auto give_up = std::chrono::steady_clock::now() +
-                         std::chrono::milliseconds(int64_t(std::max(0.0, wait_s) * 1000));
-    std::string status;
-    grpc::Status s;
-    while (true) {
-      s = client.Health(&status);
-      if ((s.ok() && status == "SERVING") || std::chrono::steady_clock::now() >= give_up) break;
-      std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    }
-    if (!s.ok()) return Fail("health", s);
-    std::cout << status << "\n";
-    return status == "SERVING" ? 0 : 1;
-  }
+  if (health->parsed()) return Health(client, health->count("--wait") && wait_s < 0 ? 60 : wait_s);
   if (list->parsed()) {
     std::vector<std::string> policies;
     if (auto s = client.ListPolicies(&policies); !s.ok()) return Fail("list", s);

@@ -20,6 +20,7 @@ add_library(omnid_sim STATIC
   src/renderer.cc
   src/gl_context.cc
   src/env.cc
+  src/env_variants.cc
   src/arm.cc
   src/scripted_expert.cc
   src/rollout.cc
@@ -47,7 +48,15 @@ target_link_libraries(omnid_sim
 target_compile_definitions(omnid_sim PRIVATE ${HDF5_C_DEFINITIONS})
 omnid_warnings(omnid_sim)
 
-add_executable(omnid-sim src/main.cc)
+add_executable(omnid-sim
+  cli/main.cc
+  cli/options.cc
+  cli/demos_command.cc
+  cli/rollout_command.cc
+  cli/render_command.cc
+  cli/sweep_command.cc
+  cli/ab_command.cc
+)
 target_link_libraries(omnid-sim PRIVATE omnid_sim CLI11::CLI11)
 omnid_warnings(omnid-sim)
 install(TARGETS omnid-sim RUNTIME DESTINATION bin)

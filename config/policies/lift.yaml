@@ -1,4 +1,4 @@
-# lift: three experts trained by scripts/train-all.sh on the same 120 scripted demonstrations.
+# lift: three experts trained by python3 -m omnid_train.pipeline on the same 120 scripted demonstrations.
 # Default weights from the sweep lift_pc vs lift_rgb (lift_state 0) at 50 DDIM steps in
 # docs/results.md: lift_pc 0.4 / lift_rgb 0.6 had the best mean success over the five variants whose
 # depth is clean (grid 0.1, 50 episodes a point, seeds 20000-20049). Under distractors and depth
@@ -12,6 +12,6 @@ profiles:
   pc_only: {lift_pc: 1.0}
   state_only: {lift_state: 1.0}
 # 50 DDIM steps: the step count with the best success of the experts alone and composed on nominal
-# (5 to 100 steps, seeds 20000-20049, scripts/sampler-steps.sh; docs/results.md).
+# (5 to 100 steps, seeds 20000-20049, python3 -m omnid_train.cells sampler-steps; docs/results.md).
 sampler: {kind: ddim, steps: 50}
 composition: convex

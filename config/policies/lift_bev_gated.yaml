@@ -1,7 +1,6 @@
 # lift_bev_gated: the BEV, RGB and point-cloud experts weighted per request by a learned gate over
 # all three (config/models/lift_bev_gate, plugin gate_learned, trained like lift_gate on demos
-# under every omnid-sim variant, 200 steps: OMNID_GATE_STEPS=200 OMNID_GATE_NAME=lift_bev_gate
-# OMNID_GATE_EXPERTS="lift_pc lift_rgb lift_bev" scripts/train-gates.sh lift),
+# under every omnid-sim variant, 200 steps: python3 -m omnid_train.pipeline lift_bev_gate),
 # then the sensor-health gate (config/models/lift_health; a BEV expert reads every camera's RGB).
 name: lift_bev_gated
 experts: [lift_bev, lift_rgb, lift_pc]

@@ -1,5 +1,5 @@
 # lift_cm: the consistency students of the lift experts (config/models/lift_pc_cm, lift_rgb_cm,
-# distilled from the EDM teachers lift_pc_edm / lift_rgb_edm, scripts/train-fewstep.sh), composed
+# distilled from the EDM teachers lift_pc_edm / lift_rgb_edm, python3 -m omnid_train.pipeline), composed
 # with lift's weights in their shared denoised estimate; 2 consistency steps (docs/results.md,
 # "Few-step experts"). The students keep their parents' encoders, so their names are the parents'.
 name: lift_cm

@@ -1,5 +1,5 @@
 # lift_flow: the rectified-flow experts warm-started from the lift experts (config/models/lift_pc_flow,
-# lift_rgb_flow, scripts/train-fewstep.sh; frozen parent encoders, so the names are the parents'),
+# lift_rgb_flow, python3 -m omnid_train.pipeline; frozen parent encoders, so the names are the parents'),
 # composed with lift's weights in their shared velocity; 3 Euler steps from t = 1 to 0
 # (docs/results.md, "Few-step experts").
 name: lift_flow

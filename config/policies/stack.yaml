@@ -1,4 +1,4 @@
-# stack: three experts trained by scripts/train-all.sh on the same 200 scripted demonstrations.
+# stack: three experts trained by python3 -m omnid_train.pipeline on the same 200 scripted demonstrations.
 # Default weights from the sweep stack_pc vs stack_rgb (stack_state 0) in docs/results.md: 50
 # nominal episodes a point, seeds 9100-9149. The only success was stack_pc alone (1/50); among the
 # mixtures, w_pc 0.8 picked the red cube most often (4/50; 1-3 elsewhere), so the default is the

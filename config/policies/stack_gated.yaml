@@ -1,5 +1,5 @@
 # stack_gated: the stack policy's two camera experts, weighted per request by the learned gate
-# config/models/stack_gate (plugin gate_learned, trained by scripts/train-gates.sh stack on demos
+# config/models/stack_gate (plugin gate_learned, trained by python3 -m omnid_train.pipeline stack_gate on demos
 # under every omnid-sim variant). The response's applied_weights are the gate's; weight_source "gate".
 # A request's own weights, an experiment arm or (when the gate cannot run) these defaults win.
 name: stack_gated

@@ -1,7 +1,5 @@
 # stack_mask_pad_gated: stack_mask_pad's two experts weighted per request by the learned gate
-# config/models/stack_mask_pad_gate (plugin gate_learned; OMNID_GATE_NAME=stack_mask_pad_gate
-# OMNID_GATE_EXPERTS="stack_pc stack_mask_pad" OMNID_GATE_POLICY=config/policies/stack_mask_pad.yaml
-# scripts/train-gates.sh stack, on demos under every omnid-sim variant and mask_noise). The
+# config/models/stack_mask_pad_gate (plugin gate_learned; python3 -m omnid_train.pipeline stack_mask_pad_gate, on demos under every omnid-sim variant and mask_noise). The
 # response's applied_weights are the gate's; weight_source "gate".
 name: stack_mask_pad_gated
 experts: [stack_mask_pad, stack_pc]

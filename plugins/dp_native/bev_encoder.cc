@@ -62,6 +62,21 @@ void BilinearAccumulate(const Matrix& map, int h, int w, int c0, int n, float u,
   }
 }
 
+// Anchor a of query q = j * nx + i at (x_i, y_j, z_a), cell centres, in float32 as the reference.
+static std::vector<std::array<float, 3>> Anchors(const ExpertConfig::Bev& b) {
+  std::vector<std::array<float, 3>> anchors;
+  auto at = [](float lo, float hi, int k, int count) {
+    return lo + (float(k) + 0.5f) * (hi - lo) / float(count);
+  };
+  for (int j = 0; j < b.ny; ++j)
+    for (int i = 0; i < b.nx; ++i)
+      for (int a = 0; a < b.anchors; ++a)
+        anchors.push_back({at(b.bounds_min[0], b.bounds_max[0], i, b.nx),
+                           at(b.bounds_min[1], b.bounds_max[1], j, b.ny),
+                           at(b.bounds_min[2], b.bounds_max[2], a, b.anchors)});
+  return anchors;
+}
+
 BevEncoder::BevEncoder(const ExpertConfig& cfg, const WeightLoader& wl, const std::string& name)
     : cfg_(cfg.bev),
       views_(int(cfg.cameras.size())),
@@ -112,17 +127,7 @@ BevEncoder::BevEncoder(const ExpertConfig& cfg, const WeightLoader& wl, const st
   }
   reduce_h_ = hh, reduce_w_ = ww;
   fc_.load(wl, name + ".fc", cin * hh * ww, feature_dim_);
-  // Anchor a of query q = j * nx + i at (x_i, y_j, z_a), cell centres, in float32 as the reference.
-  for (int j = 0; j < b.ny; ++j)
-    for (int i = 0; i < b.nx; ++i)
-      for (int a = 0; a < b.anchors; ++a) {
-        auto at = [](float lo, float hi, int k, int count) {
-          return lo + (float(k) + 0.5f) * (hi - lo) / float(count);
-        };
-        anchors_.push_back({at(b.bounds_min[0], b.bounds_max[0], i, b.nx),
-                            at(b.bounds_min[1], b.bounds_max[1], j, b.ny),
-                            at(b.bounds_min[2], b.bounds_max[2], a, b.anchors)});
-      }
+  anchors_ = Anchors(b);
 }
 
 void BevEncoder::cross_attention(const Block& blk, const Matrix& qp,

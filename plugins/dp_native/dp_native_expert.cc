@@ -71,27 +71,8 @@ class DpNativeExpert final : public omnid::sdk::Expert {
     const auto weights_path = (std::filesystem::path(cfg_.dir) / cfg_.weights).string();
     const SafetensorsFile file = SafetensorsFile::Read(weights_path);
     const WeightLoader enc(file, cfg_.encoder_prefix), unet(file, cfg_.unet_prefix);
-    int step_dim = 0;
-    if (cfg_.has_rgb()) {
-      for (const auto& cam : cfg_.cameras) {
-        rgb_.emplace_back(cfg_, enc, "rgb." + cam);
-        step_dim += rgb_.back().out_dim();
-      }
-    }
-    if (cfg_.has_bev()) {
-      bev_ = std::make_unique<BevEncoder>(cfg_, enc, "bev");
-      step_dim += bev_->out_dim();
-    }
-    if (cfg_.has_points()) {
-      points_ = std::make_unique<PointNetEncoder>(cfg_, enc, "points");
-      step_dim += points_->out_dim();
-    }
-    if (cfg_.lowdim_dim() > 0) {
-      lowdim_ = std::make_unique<LowDimEncoder>(cfg_, enc, "lowdim");
-      step_dim += lowdim_->out_dim();
-    }
-    step_dim_ = step_dim;
-    const int obs_dim = step_dim * cfg_.n_obs_steps;
+    step_dim_ = build_encoders(enc);
+    const int obs_dim = step_dim_ * cfg_.n_obs_steps;
     if (cfg_.cond_dim >= 0 && cfg_.cond_dim != obs_dim)
       throw std::runtime_error(cfg_.file + ": key 'cond_dim' is " + std::to_string(cfg_.cond_dim) +
                                " but the encoders give " + std::to_string(obs_dim));
@@ -112,6 +93,34 @@ class DpNativeExpert final : public omnid::sdk::Expert {
     for (const auto& m : cfg_.extra_norm) scale_offset(m, &low_scale_, &low_offset_);
     declare_inputs();
 
+    fill_info();
+  }
+
+  // The observation encoders the config names; returns the features per observation step.
+  int build_encoders(const WeightLoader& enc) {
+    int step_dim = 0;
+    if (cfg_.has_rgb()) {
+      for (const auto& cam : cfg_.cameras) {
+        rgb_.emplace_back(cfg_, enc, "rgb." + cam);
+        step_dim += rgb_.back().out_dim();
+      }
+    }
+    if (cfg_.has_bev()) {
+      bev_ = std::make_unique<BevEncoder>(cfg_, enc, "bev");
+      step_dim += bev_->out_dim();
+    }
+    if (cfg_.has_points()) {
+      points_ = std::make_unique<PointNetEncoder>(cfg_, enc, "points");
+      step_dim += points_->out_dim();
+    }
+    if (cfg_.lowdim_dim() > 0) {
+      lowdim_ = std::make_unique<LowDimEncoder>(cfg_, enc, "lowdim");
+      step_dim += lowdim_->out_dim();
+    }
+    return step_dim;
+  }
+
+  void fill_info() {
     info_.modality = cfg_.modality.c_str();
     info_.action_dim = cfg_.action_dim;
     info_.horizon = cfg_.horizon;
@@ -285,6 +294,70 @@ class DpNativeExpert final : public omnid::sdk::Expert {
     });
   }
 
+  // The tensors `features` reads, checked against the config's shapes.
+  struct FeatureInputs {
+    std::vector<const uint8_t*> images, masks, hires;  // per rgb camera
+    const float* cloud = nullptr;
+    std::vector<const uint8_t*> bev_images;  // per bev camera: the image ...
+    std::vector<const float*> bev_cameras;   // ... and intrinsics + extrinsics (20 floats)
+  };
+
+  FeatureInputs gather_inputs(const omnid_observation_batch& obs, int steps) const {
+    const int64_t batch = obs.batch;
+    FeatureInputs in;
+    const int hk = cfg_.rgb.hires_factor;
+    const int h = cfg_.rgb.image_height, w = cfg_.rgb.image_width;
+    for (size_t c = 0; c < rgb_.size(); ++c) {
+      const omnid_tensor& t = omnid::sdk::input(obs, cfg_.cameras[c] + "_rgb");
+      expect(t, OMNID_DTYPE_U8, {batch, steps, h, w, 3});
+      in.images.push_back(static_cast<const uint8_t*>(t.data));
+      if (hk > 0) {
+        const omnid_tensor& t2 = omnid::sdk::input(obs, cfg_.cameras[c] + "_rgb_hi");
+        expect(t2, OMNID_DTYPE_U8, {batch, steps, hk * h, hk * w, 3});
+        in.hires.push_back(static_cast<const uint8_t*>(t2.data));
+      }
+      if (cfg_.rgb.mask_labels > 0) {
+        const omnid_tensor& m = omnid::sdk::input(obs, cfg_.cameras[c] + "_mask");
+        expect(m, OMNID_DTYPE_U8, {batch, steps, h, w});
+        in.masks.push_back(static_cast<const uint8_t*>(m.data));
+      }
+    }
+    if (points_) {
+      const omnid_tensor& t = omnid::sdk::input(obs, "pointcloud");
+      expect(t, OMNID_DTYPE_F32, {batch, steps, int64_t(cfg_.pointcloud.num_points), 3});
+      in.cloud = static_cast<const float*>(t.data);
+    }
+    // A BEV expert reads every view's image and camera (intrinsics + extrinsics) per frame.
+    const int bh = cfg_.bev.image_height, bw = cfg_.bev.image_width;
+    for (size_t c = 0; bev_ && c < cfg_.cameras.size(); ++c) {
+      const omnid_tensor& t = omnid::sdk::input(obs, cfg_.cameras[c] + "_rgb");
+      expect(t, OMNID_DTYPE_U8, {batch, steps, bh, bw, 3});
+      in.bev_images.push_back(static_cast<const uint8_t*>(t.data));
+      const omnid_tensor& k = omnid::sdk::input(obs, cfg_.cameras[c] + "_camera");
+      expect(k, OMNID_DTYPE_F32, {batch, steps, 20});
+      in.bev_cameras.push_back(static_cast<const float*>(k.data));
+    }
+    return in;
+  }
+
+  const uint8_t* bev_image(const FeatureInputs& in, size_t view, int64_t frame) const {
+    return in.bev_images[view] +
+           size_t(frame) * size_t(cfg_.bev.image_height) * size_t(cfg_.bev.image_width) * 3;
+  }
+
+  // One BEV frame's features into dst; `values` holds its views' value maps when they were
+  // computed ahead (else they are computed here).
+  void bev_frame(const FeatureInputs& in, int64_t frame, std::vector<BevEncoder::ViewValue> values,
+                 float* dst) const {
+    std::vector<const float*> cam;
+    for (size_t c = 0; c < in.bev_cameras.size(); ++c)
+      cam.push_back(in.bev_cameras[c] + frame * 20);
+    if (values.empty())
+      for (size_t c = 0; c < in.bev_images.size(); ++c)
+        values.push_back(bev_->view_value(bev_image(in, c, frame)));
+    bev_->forward(values, cam, dst);
+  }
+
   // Step features of `steps` observation steps per row: [step_dim * steps, batch].
   Matrix features(const omnid_observation_batch& obs, int steps) const {
     const int64_t batch = obs.batch;
@@ -296,61 +369,23 @@ class DpNativeExpert final : public omnid::sdk::Expert {
       int64_t row;
       int step;
     };
-    std::vector<Task> tasks;
-    std::vector<const uint8_t*> images, masks, hires;
+    const FeatureInputs in = gather_inputs(obs, steps);
     const int hk = cfg_.rgb.hires_factor;
-    const int h = cfg_.rgb.image_height, w = cfg_.rgb.image_width;
-    for (size_t c = 0; c < rgb_.size(); ++c) {
-      const omnid_tensor& t = omnid::sdk::input(obs, cfg_.cameras[c] + "_rgb");
-      expect(t, OMNID_DTYPE_U8, {batch, steps, h, w, 3});
-      images.push_back(static_cast<const uint8_t*>(t.data));
-      if (hk > 0) {
-        const omnid_tensor& t2 = omnid::sdk::input(obs, cfg_.cameras[c] + "_rgb_hi");
-        expect(t2, OMNID_DTYPE_U8, {batch, steps, hk * h, hk * w, 3});
-        hires.push_back(static_cast<const uint8_t*>(t2.data));
-      }
-      if (cfg_.rgb.mask_labels > 0) {
-        const omnid_tensor& m = omnid::sdk::input(obs, cfg_.cameras[c] + "_mask");
-        expect(m, OMNID_DTYPE_U8, {batch, steps, h, w});
-        masks.push_back(static_cast<const uint8_t*>(m.data));
-      }
-    }
-    const float* cloud = nullptr;
     const int64_t np = cfg_.pointcloud.num_points;
-    if (points_) {
-      const omnid_tensor& t = omnid::sdk::input(obs, "pointcloud");
-      expect(t, OMNID_DTYPE_F32, {batch, steps, np, 3});
-      cloud = static_cast<const float*>(t.data);
-    }
-    // A BEV expert reads every view's image and camera (intrinsics + extrinsics) per frame.
-    std::vector<const uint8_t*> bev_images;
-    std::vector<const float*> bev_cameras;
-    const int bh = cfg_.bev.image_height, bw = cfg_.bev.image_width;
-    for (size_t c = 0; bev_ && c < cfg_.cameras.size(); ++c) {
-      const omnid_tensor& t = omnid::sdk::input(obs, cfg_.cameras[c] + "_rgb");
-      expect(t, OMNID_DTYPE_U8, {batch, steps, bh, bw, 3});
-      bev_images.push_back(static_cast<const uint8_t*>(t.data));
-      const omnid_tensor& k = omnid::sdk::input(obs, cfg_.cameras[c] + "_camera");
-      expect(k, OMNID_DTYPE_F32, {batch, steps, 20});
-      bev_cameras.push_back(static_cast<const float*>(k.data));
-    }
     // With fewer BEV frames than threads (a session's one new frame), a frame is two phases:
     // every view's backbone as its own task, so the frame's views spread over the threads, then
     // the frame's attention. With more frames, one task per frame keeps each view's value map in
     // cache between the two (storing them all first was slower at batch 16).
     const bool split_views = bev_ && batch * steps < pool_.size();
-    const auto bev_image = [&](size_t view, int64_t frame) {
-      return bev_images[view] + size_t(frame) * size_t(bh) * size_t(bw) * 3;
-    };
     const int bev_views = split_views ? bev_->views() : 0;
     std::vector<BevEncoder::ViewValue> bev_values(size_t(batch * steps * bev_views));
     if (split_views) {
       pool_.run(int(bev_values.size()), [&](int i) {
-        const int64_t frame = i / bev_views;
-        const int view = i % bev_views;
-        bev_values[size_t(i)] = bev_->view_value(bev_image(size_t(view), frame));
+        bev_values[size_t(i)] =
+            bev_->view_value(bev_image(in, size_t(i % bev_views), i / bev_views));
       });
     }
+    std::vector<Task> tasks;
     for (int64_t b = 0; b < batch; ++b)
       for (int s = 0; s < steps; ++s) {
         for (size_t c = 0; c < rgb_.size(); ++c) tasks.push_back({0, int(c), b, s});
@@ -359,102 +394,84 @@ class DpNativeExpert final : public omnid::sdk::Expert {
       }
     const int rgb_dim = int(rgb_.size()) * cfg_.rgb.feature_dim,
               bev_dim = bev_ ? bev_->out_dim() : 0;
+    const size_t pixels = size_t(cfg_.rgb.image_height) * size_t(cfg_.rgb.image_width);
     pool_.run(int(tasks.size()), [&](int i) {
       const Task& k = tasks[size_t(i)];
       float* dst = feats.col(k.row).data() + k.step * step_dim_;
       const int64_t frame = k.row * steps + k.step;
       if (k.kind == 0) {
-        const size_t pixels = size_t(h) * size_t(w), c = size_t(k.index);
+        const size_t c = size_t(k.index);
         rgb_[c].forward(
-            images[c] + size_t(frame) * pixels * 3,
-            masks.empty() ? nullptr : masks[c] + size_t(frame) * pixels,
-            hires.empty() ? nullptr : hires[c] + size_t(frame) * pixels * 3 * size_t(hk * hk),
+            in.images[c] + size_t(frame) * pixels * 3,
+            in.masks.empty() ? nullptr : in.masks[c] + size_t(frame) * pixels,
+            in.hires.empty() ? nullptr : in.hires[c] + size_t(frame) * pixels * 3 * size_t(hk * hk),
             dst + k.index * cfg_.rgb.feature_dim);
       } else if (k.kind == 2) {
-        std::vector<const float*> cam;
-        for (size_t c = 0; c < bev_cameras.size(); ++c) cam.push_back(bev_cameras[c] + frame * 20);
         std::vector<BevEncoder::ViewValue> values;
-        if (split_views) {
+        if (split_views)
           values.assign(std::make_move_iterator(bev_values.begin() + frame * bev_views),
                         std::make_move_iterator(bev_values.begin() + (frame + 1) * bev_views));
-        } else {
-          for (size_t c = 0; c < bev_images.size(); ++c)
-            values.push_back(bev_->view_value(bev_image(c, frame)));
-        }
-        bev_->forward(values, cam, dst + rgb_dim);
+        bev_frame(in, frame, std::move(values), dst + rgb_dim);
       } else {
-        points_->forward(cloud + frame * np * 3, np, dst + rgb_dim + bev_dim);
+        points_->forward(in.cloud + frame * np * 3, np, dst + rgb_dim + bev_dim);
       }
     });
     if (lowdim_) encode_lowdim(obs, steps, &feats);
     return feats;
   }
 
-  void declare_inputs() {
-    auto spec = [](int32_t kind) {
-      omnid_input_spec s{};
-      s.kind = kind;
-      return s;
-    };
+  void add_input(const std::string& name, const std::string& camera, omnid_input_spec s) {
+    input_names_.push_back(name);
+    input_cameras_.push_back(camera);
+    specs_.push_back(s);
+  }
+
+  static omnid_input_spec spec(int32_t kind, int height = 0, int width = 0) {
+    omnid_input_spec s{};
+    s.kind = kind;
+    s.height = height;
+    s.width = width;
+    return s;
+  }
+
+  void declare_image_inputs() {
     for (const auto& cam : cfg_.cameras) {
       if (!cfg_.has_rgb()) break;
-      input_names_.push_back(cam + "_rgb");
-      input_cameras_.push_back(cam);
-      omnid_input_spec s = spec(OMNID_INPUT_RGB);
-      s.height = cfg_.rgb.image_height;
-      s.width = cfg_.rgb.image_width;
-      specs_.push_back(s);
-      if (cfg_.rgb.hires_factor > 0) {
-        input_names_.push_back(cam + "_rgb_hi");
-        input_cameras_.push_back(cam);
-        omnid_input_spec hi = s;
-        hi.height = cfg_.rgb.hires_factor * s.height;
-        hi.width = cfg_.rgb.hires_factor * s.width;
-        specs_.push_back(hi);
-      }
-      if (cfg_.rgb.mask_labels == 0) continue;
-      input_names_.push_back(cam + "_mask");
-      input_cameras_.push_back(cam);
-      s.kind = OMNID_INPUT_MASK;
-      specs_.push_back(s);
+      const int h = cfg_.rgb.image_height, w = cfg_.rgb.image_width, k = cfg_.rgb.hires_factor;
+      add_input(cam + "_rgb", cam, spec(OMNID_INPUT_RGB, h, w));
+      if (k > 0) add_input(cam + "_rgb_hi", cam, spec(OMNID_INPUT_RGB, k * h, k * w));
+      if (cfg_.rgb.mask_labels > 0) add_input(cam + "_mask", cam, spec(OMNID_INPUT_MASK, h, w));
     }
     for (const auto& cam : cfg_.cameras) {
       if (!cfg_.has_bev()) break;
-      for (int32_t kind : {int32_t(OMNID_INPUT_RGB), int32_t(OMNID_INPUT_CAMERA)}) {
-        input_names_.push_back(cam + (kind == OMNID_INPUT_RGB ? "_rgb" : "_camera"));
-        input_cameras_.push_back(cam);
-        omnid_input_spec s = spec(kind);
-        s.height = cfg_.bev.image_height;
-        s.width = cfg_.bev.image_width;
-        specs_.push_back(s);
-      }
+      const int h = cfg_.bev.image_height, w = cfg_.bev.image_width;
+      add_input(cam + "_rgb", cam, spec(OMNID_INPUT_RGB, h, w));
+      add_input(cam + "_camera", cam, spec(OMNID_INPUT_CAMERA, h, w));
     }
+  }
+
+  void declare_inputs() {
+    declare_image_inputs();
     if (cfg_.has_points()) {
       std::string cams;
       for (const auto& c : cfg_.cameras) cams += (cams.empty() ? "" : ",") + c;
-      input_names_.push_back("pointcloud");
-      input_cameras_.push_back(cams);
       omnid_input_spec s = spec(OMNID_INPUT_POINTCLOUD);
       s.num_points = cfg_.pointcloud.num_points;
       for (int k = 0; k < 3; ++k) {
         s.bounds_min[k] = cfg_.pointcloud.bounds_min[size_t(k)];
         s.bounds_max[k] = cfg_.pointcloud.bounds_max[size_t(k)];
       }
-      specs_.push_back(s);
+      add_input("pointcloud", cams, s);
     }
     if (cfg_.lowdim.use_proprio) {
-      input_names_.push_back("proprio");
-      input_cameras_.push_back("");
       omnid_input_spec s = spec(OMNID_INPUT_PROPRIO);
       s.length = cfg_.proprio_dim;
-      specs_.push_back(s);
+      add_input("proprio", "", s);
     }
     for (size_t i = 0; i < cfg_.lowdim.extra_keys.size(); ++i) {
-      input_names_.push_back(cfg_.lowdim.extra_keys[i]);
-      input_cameras_.push_back("");
       omnid_input_spec s = spec(OMNID_INPUT_EXTRA);
       s.length = cfg_.lowdim.extra_dims[i];
-      specs_.push_back(s);
+      add_input(cfg_.lowdim.extra_keys[i], "", s);
     }
     for (size_t i = 0; i < specs_.size(); ++i) {
       specs_[i].name = input_names_[i].c_str();

@@ -1,5 +1,6 @@
 // ExpertConfig: what dp_native reads from expert.yaml (docs/training.md, "The expert folder").
-// Keys it does not know are ignored; missing optional keys take omnid_train's defaults.
+// Every key it accepts is declared (an unknown key fails the load naming the nearest known one);
+// missing optional keys take omnid_train's defaults.
 #pragma once
 
 #include <array>

@@ -19,11 +19,13 @@
 #include <string>
 #include <vector>
 
+#include "omnid_expert_yaml.hpp"
 #include "omnid_plugin.hpp"
 #include "omnid_safetensors.hpp"
 
 namespace {
 
+using Reader = omnid::sdk::YamlReader;
 using RowMajor = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
 struct Layer {
@@ -34,28 +36,50 @@ struct Layer {
 class LearnedGate final : public omnid::sdk::Gate {
  public:
   explicit LearnedGate(const omnid_create_args& args) {
-    const std::string file = args.config_path;
-    const YAML::Node cfg = YAML::LoadFile(file);
-    if (!cfg["plugin"] || cfg["plugin"].as<std::string>() != "gate_learned")
-      throw std::runtime_error(file + ": key 'plugin': expected gate_learned");
+    const Reader r(args.config_path);
+    const YAML::Node cfg = r.load();
+    r.allow(cfg, "",
+            {"format", "plugin", "weights", "experts", "hidden", "temperature", "training"});
+    std::string plugin;
+    r.opt(cfg, "plugin", "", &plugin);
+    if (plugin != "gate_learned") r.fail("plugin", "expected gate_learned");
+    read_experts(r, cfg, args);
+    temperature_ = 1.0f;
+    r.opt(cfg, "temperature", "", &temperature_);
+    if (!(temperature_ > 0)) r.fail("temperature", "expected a positive number");
+    std::vector<int> hidden;
+    r.opt(cfg, "hidden", "", &hidden);
+    std::string weights = "weights.safetensors";
+    r.opt(cfg, "weights", "", &weights);
+    load_layers((std::filesystem::path(args.model_dir) / weights).string(), hidden);
+    info_.n_inputs = 0;
+    info_.inputs = nullptr;
+    info_.needs_conditions = 1;
+  }
+
+  // gate expert k -> policy expert index; matched by name, so the policy may list them in any
+  // order.
+  void read_experts(const Reader& r, const YAML::Node& cfg, const omnid_create_args& args) {
+    const std::string& file = r.file();
     const YAML::Node experts = cfg["experts"];
     if (!experts || !experts.IsSequence() || experts.size() == 0)
-      throw std::runtime_error(file + ": key 'experts': expected a list of {name, feature_dim}");
+      r.fail("experts", "expected a list of {name, feature_dim}");
     const int E = int(experts.size());
     if (E != args.n_experts)
       throw std::runtime_error(file + ": the gate was trained for " + std::to_string(E) +
                                " experts, the policy has " + std::to_string(args.n_experts));
-    // gate expert k -> policy expert index; matched by name, so the policy may list them in any
-    // order.
     std::map<std::string, int> policy_index;
     for (int i = 0; i < args.n_experts; ++i) policy_index[args.expert_names[i]] = i;
     for (int k = 0; k < E; ++k) {
       const YAML::Node e = experts[size_t(k)];
-      if (!e.IsMap() || !e["name"] || !e["feature_dim"])
-        throw std::runtime_error(file + ": experts[" + std::to_string(k) +
-                                 "]: expected {name, feature_dim}");
-      const std::string name = e["name"].as<std::string>();
-      const int dim = e["feature_dim"].as<int>();
+      const std::string at = "experts[" + std::to_string(k) + "]";
+      if (!e.IsMap() || !e["name"] || !e["feature_dim"]) r.fail(at, "expected {name, feature_dim}");
+      r.allow(e, at, {"name", "feature_dim", "modality"});
+      std::string name, modality;
+      int dim = 0;
+      r.opt(e, "name", at, &name);
+      r.opt(e, "feature_dim", at, &dim);
+      r.opt(e, "modality", at, &modality);
       auto it = policy_index.find(name);
       if (it == policy_index.end()) {
         std::string have;
@@ -64,12 +88,11 @@ class LearnedGate final : public omnid::sdk::Gate {
         throw std::runtime_error(file + ": expert '" + name +
                                  "' is not in the policy (its experts: " + have + ")");
       }
-      if (e["modality"] && args.expert_modalities != nullptr &&
-          args.expert_modalities[it->second] != nullptr &&
-          e["modality"].as<std::string>() != args.expert_modalities[it->second])
-        throw std::runtime_error(
-            file + ": expert '" + name + "' was a " + e["modality"].as<std::string>() +
-            " expert in training, the policy's is " + args.expert_modalities[it->second]);
+      const char* policy_modality =
+          args.expert_modalities != nullptr ? args.expert_modalities[it->second] : nullptr;
+      if (!modality.empty() && policy_modality != nullptr && modality != policy_modality)
+        throw std::runtime_error(file + ": expert '" + name + "' was a " + modality +
+                                 " expert in training, the policy's is " + policy_modality);
       const int cond_dim = args.expert_cond_dims[it->second];
       if (dim <= 0 || dim > cond_dim)
         throw std::runtime_error(file + ": expert '" + name + "': feature_dim " +
@@ -86,17 +109,11 @@ class LearnedGate final : public omnid::sdk::Gate {
                                  "' is listed twice");
     }
     for (int i = 0; i < args.n_experts; ++i) cond_dims_.push_back(args.expert_cond_dims[i]);
-    temperature_ = cfg["temperature"] ? cfg["temperature"].as<float>() : 1.0f;
-    if (!(temperature_ > 0))
-      throw std::runtime_error(file + ": key 'temperature': expected a positive number");
-    std::vector<int> hidden;
-    if (cfg["hidden"]) {
-      for (const auto& h : cfg["hidden"]) hidden.push_back(h.as<int>());
-    }
+  }
 
-    const std::string weights =
-        cfg["weights"] ? cfg["weights"].as<std::string>() : "weights.safetensors";
-    const std::string wpath = (std::filesystem::path(args.model_dir) / weights).string();
+  // The input statistics and the MLP's layers, checked against the sizes gate.yaml implies.
+  void load_layers(const std::string& wpath, const std::vector<int>& hidden) {
+    const int E = int(index_.size());
     const auto st = omnid::sdk::SafetensorsFile::Read(wpath);
     auto tensor = [&](const std::string& name, std::vector<int64_t> shape) {
       const auto& e = st.entry(name);
@@ -129,9 +146,6 @@ class LearnedGate final : public omnid::sdk::Gate {
     if (st.contains("layers." + std::to_string(layers_.size()) + ".weight"))
       throw std::runtime_error(wpath + ": more layers than gate.yaml's hidden sizes " +
                                std::to_string(hidden.size()));
-    info_.n_inputs = 0;
-    info_.inputs = nullptr;
-    info_.needs_conditions = 1;
   }
 
   const omnid_gate_info& info() const override { return info_; }

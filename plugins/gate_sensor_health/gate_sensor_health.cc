@@ -25,6 +25,7 @@
 #include <unordered_map>
 #include <vector>
 
+#include "omnid_expert_yaml.hpp"
 #include "omnid_plugin.hpp"
 
 namespace {
@@ -38,12 +39,19 @@ struct Ramp {
   }
 };
 
-Ramp ReadRamp(const YAML::Node& n, const std::string& key, Ramp fallback) {
-  if (!n || !n[key]) return fallback;
-  const YAML::Node r = n[key];
-  if (!r.IsMap() || !r["bad"] || !r["good"])
-    throw std::runtime_error("gate.yaml: key '" + key + "' needs {bad, good}");
-  return {r["bad"].as<double>(), r["good"].as<double>()};
+using Reader = omnid::sdk::YamlReader;
+
+Ramp ReadRamp(const Reader& r, const YAML::Node& n, const std::string& section,
+              const std::string& key, Ramp fallback) {
+  if (!n || !n.IsMap() || !n[key]) return fallback;
+  const YAML::Node ramp = n[key];
+  const std::string at = section + "." + key;
+  if (!ramp.IsMap() || !ramp["bad"] || !ramp["good"]) r.fail(at, "needs {bad, good}");
+  r.allow(ramp, at, {"bad", "good"});
+  Ramp out;
+  r.opt(ramp, "bad", at, &out.bad);
+  r.opt(ramp, "good", at, &out.good);
+  return out;
 }
 
 struct Thresholds {
@@ -56,48 +64,65 @@ struct Thresholds {
 class SensorHealthGate final : public omnid::sdk::Gate {
  public:
   explicit SensorHealthGate(const omnid_create_args& args) {
-    const std::string file = args.config_path;
-    YAML::Node cfg = YAML::LoadFile(file);
+    const Reader r(args.config_path);
+    const YAML::Node cfg = r.load();
+    r.allow(cfg, "",
+            {"plugin", "cameras", "image_size", "rgb", "depth", "frozen_after", "max_streams",
+             "stream_idle_s", "use_depth", "expert_quality", "experts", "base_weights"});
     if (!cfg["cameras"] || !cfg["cameras"].IsSequence())
-      throw std::runtime_error(file + ": key 'cameras': expected a list of camera names");
-    for (const auto& c : cfg["cameras"]) cameras_.push_back(c.as<std::string>());
-    h_ = cfg["image_size"] ? cfg["image_size"][0].as<int>() : 84;
-    w_ = cfg["image_size"] ? cfg["image_size"][1].as<int>() : 84;
-    const YAML::Node rgb = cfg["rgb"], depth = cfg["depth"];
-    t_.dark = ReadRamp(rgb, "dark", t_.dark);
-    t_.bright = ReadRamp(rgb, "bright", t_.bright);
-    t_.clipped = ReadRamp(rgb, "clipped", t_.clipped);
-    t_.contrast = ReadRamp(rgb, "contrast", t_.contrast);
-    t_.sharpness = ReadRamp(rgb, "sharpness", t_.sharpness);
-    t_.depth_valid = ReadRamp(depth, "valid", t_.depth_valid);
-    t_.depth_noise = ReadRamp(depth, "noise", t_.depth_noise);
-    if (cfg["frozen_after"]) t_.frozen_after = cfg["frozen_after"].as<int>();
+      r.fail("cameras", "expected a list of camera names");
+    r.opt(cfg, "cameras", "", &cameras_);
+    std::vector<int> size{84, 84};
+    r.opt(cfg, "image_size", "", &size);
+    if (size.size() != 2) r.fail("image_size", "expected [height, width]");
+    h_ = size[0], w_ = size[1];
+    read_thresholds(r, cfg);
     // The server's bound on per-robot state (limits.max_sessions robots, limits.session_idle_s)
     // sets this gate's: one stream per robot and camera. gate.yaml may set a tighter one.
     if (args.max_robot_states > 0)
       max_streams_ =
-          int(std::min<int64_t>(args.max_robot_states * int64_t(cfg["cameras"].size()), 1 << 30));
+          int(std::min<int64_t>(args.max_robot_states * int64_t(cameras_.size()), 1 << 30));
     if (args.robot_state_idle_s > 0) stream_idle_s_ = args.robot_state_idle_s;
-    if (cfg["max_streams"])
-      max_streams_ = std::min(max_streams_, std::max(1, cfg["max_streams"].as<int>()));
-    if (cfg["stream_idle_s"])
-      stream_idle_s_ = std::min(stream_idle_s_, cfg["stream_idle_s"].as<double>());
-    use_depth_ = !cfg["use_depth"] || cfg["use_depth"].as<bool>();
-    if (cfg["expert_quality"]) {
-      const std::string q = cfg["expert_quality"].as<std::string>();
-      if (q != "min" && q != "mean")
-        throw std::runtime_error(file + ": key 'expert_quality': expected min or mean, got '" + q +
-                                 "'");
-      mean_quality_ = q == "mean";
-    }
+    int max_streams = max_streams_;
+    double idle_s = stream_idle_s_;
+    r.opt(cfg, "max_streams", "", &max_streams);
+    r.opt(cfg, "stream_idle_s", "", &idle_s);
+    max_streams_ = std::min(max_streams_, std::max(1, max_streams));
+    stream_idle_s_ = std::min(stream_idle_s_, idle_s);
+    use_depth_ = true;
+    r.opt(cfg, "use_depth", "", &use_depth_);
+    std::string q = "min";
+    r.opt(cfg, "expert_quality", "", &q);
+    if (q != "min" && q != "mean")
+      r.fail("expert_quality", "expected min or mean, got '" + q + "'");
+    mean_quality_ = q == "mean";
+    read_experts(r, cfg, args);
+    declare_inputs();
+  }
 
+  void read_thresholds(const Reader& r, const YAML::Node& cfg) {
+    const YAML::Node rgb = cfg["rgb"], depth = cfg["depth"];
+    r.allow(rgb, "rgb", {"dark", "bright", "clipped", "contrast", "sharpness"});
+    r.allow(depth, "depth", {"valid", "noise"});
+    t_.dark = ReadRamp(r, rgb, "rgb", "dark", t_.dark);
+    t_.bright = ReadRamp(r, rgb, "rgb", "bright", t_.bright);
+    t_.clipped = ReadRamp(r, rgb, "rgb", "clipped", t_.clipped);
+    t_.contrast = ReadRamp(r, rgb, "rgb", "contrast", t_.contrast);
+    t_.sharpness = ReadRamp(r, rgb, "rgb", "sharpness", t_.sharpness);
+    t_.depth_valid = ReadRamp(r, depth, "depth", "valid", t_.depth_valid);
+    t_.depth_noise = ReadRamp(r, depth, "depth", "noise", t_.depth_noise);
+    r.opt(cfg, "frozen_after", "", &t_.frozen_after);
+  }
+
+  void read_experts(const Reader& r, const YAML::Node& cfg, const omnid_create_args& args) {
+    const std::string& file = r.file();
     // Which sensors each expert reads: from `experts` in gate.yaml, else from its modality.
     const YAML::Node map = cfg["experts"];
     for (int e = 0; e < args.n_experts; ++e) {
       const std::string name = args.expert_names[e], modality = args.expert_modalities[e];
       std::vector<std::string> sensors;
-      if (map && map[name]) {
-        for (const auto& s : map[name]) sensors.push_back(s.as<std::string>());
+      if (map && map.IsMap() && map[name]) {
+        r.opt(map, name, "experts", &sensors);
       } else if (modality == "rgb" || modality == "bev") {
         for (const auto& c : cameras_) sensors.push_back(c + ".rgb");
       } else if (modality == "depth" || modality == "pointcloud") {
@@ -112,11 +137,15 @@ class SensorHealthGate final : public omnid::sdk::Gate {
                                    "', not a <camera>.rgb or <camera>.depth of the gate's cameras");
       }
       expert_sensors_.push_back(sensors);
-      const YAML::Node base = cfg["base_weights"];
-      base_.push_back(base && base[name] ? base[name].as<float>() : 1.0f);
+      float base = 1.0f;
+      r.opt(cfg["base_weights"], name, "base_weights", &base);
+      base_.push_back(base);
     }
-    // The gate asks only for the sensors some expert reads: a request need not carry a camera
-    // stream no expert uses (the side camera's RGB, say) for the gate to run.
+  }
+
+  // The gate asks only for the sensors some expert reads: a request need not carry a camera
+  // stream no expert uses (the side camera's RGB, say) for the gate to run.
+  void declare_inputs() {
     for (const auto& c : cameras_) {
       for (const char* kind : {".rgb", ".depth"}) {
         const std::string s = c + kind;

@@ -24,6 +24,7 @@
 #include <string>
 #include <vector>
 
+#include "omnid_expert_yaml.hpp"
 #include "omnid_plugin.hpp"
 #include "omnid_schedule.hpp"
 
@@ -31,138 +32,100 @@ namespace {
 
 using omnid::sdk::InvalidArgument;
 
-template <typename T>
-T required(const YAML::Node& node, const std::string& key, const std::string& file) {
-  if (!node[key]) throw std::runtime_error(file + ": missing key '" + key + "'");
-  try {
-    return node[key].as<T>();
-  } catch (const YAML::Exception&) {
-    throw std::runtime_error(file + ": key '" + key + "' has the wrong type");
-  }
-}
-
 class GaussianExpert final : public omnid::sdk::Expert {
  public:
   explicit GaussianExpert(const omnid_create_args& args) {
-    const std::string file = args.config_path ? args.config_path : "";
-    YAML::Node cfg;
-    try {
-      cfg = YAML::LoadFile(file);
-    } catch (const YAML::Exception& e) {
-      throw std::runtime_error(file + ": " + e.what());
-    }
-    modality_ = cfg["modality"] ? cfg["modality"].as<std::string>() : "state";
-    state_dim_ = required<int>(cfg, "state_dim", file);
-    const int action_dim = required<int>(cfg, "action_dim", file);
-    const int horizon = required<int>(cfg, "horizon", file);
-    const int n_obs = required<int>(cfg, "n_obs_steps", file);
-    if (action_dim <= 0 || horizon <= 0 || n_obs <= 0 || state_dim_ < 0)
-      throw std::runtime_error(file + ": action_dim, horizon and n_obs_steps must be positive");
-    std_ = required<double>(cfg, "std", file);
-    if (!(std_ > 0)) throw std::runtime_error(file + ": key 'std' must be positive");
-
-    // mean: a scalar, one value per action dimension, or one per chunk element.
-    const size_t n = size_t(horizon) * action_dim;
-    const YAML::Node mean = cfg["mean"];
-    if (!mean) throw std::runtime_error(file + ": missing key 'mean'");
-    if (mean.IsScalar()) {
-      mean_.assign(n, mean.as<double>());
-    } else {
-      const auto v = mean.as<std::vector<double>>();
-      if (v.size() == size_t(action_dim)) {
-        for (int h = 0; h < horizon; ++h) mean_.insert(mean_.end(), v.begin(), v.end());
-      } else if (v.size() == n) {
-        mean_ = v;
-      } else {
-        throw std::runtime_error(file + ": key 'mean' needs 1, action_dim (" +
-                                 std::to_string(action_dim) + ") or horizon*action_dim (" +
-                                 std::to_string(n) + ") values, got " + std::to_string(v.size()));
-      }
-    }
-
-    const YAML::Node sched = cfg["schedule"];
-    omnid_schedule s{};
-    s.num_train_timesteps =
-        sched["num_train_timesteps"] ? sched["num_train_timesteps"].as<int>() : 100;
-    const std::string beta =
-        sched["beta_schedule"] ? sched["beta_schedule"].as<std::string>() : "squaredcos_cap_v2";
-    s.beta_schedule = omnid::sdk::parse_beta_schedule(beta);
-    if (s.beta_schedule == 0)
-      throw std::runtime_error(file + ": unknown beta_schedule '" + beta + "'");
-    s.beta_start = sched["beta_start"] ? sched["beta_start"].as<float>() : 1e-4f;
-    s.beta_end = sched["beta_end"] ? sched["beta_end"].as<float>() : 2e-2f;
-    const std::string pred =
-        sched["prediction_type"] ? sched["prediction_type"].as<std::string>() : "epsilon";
-    s.prediction_type = omnid::sdk::parse_prediction_type(pred);
-    if (s.prediction_type < OMNID_PREDICT_EPSILON || s.prediction_type > OMNID_PREDICT_V)
-      throw std::runtime_error(file + ": prediction_type '" + pred +
-                               "' is not offered by gaussian");
-    s.clip_sample = sched["clip_sample"] ? sched["clip_sample"].as<bool>() : true;
-    s.clip_sample_range =
-        sched["clip_sample_range"] ? sched["clip_sample_range"].as<float>() : 1.0f;
+    const omnid::sdk::YamlReader r(args.config_path ? args.config_path : "");
+    const YAML::Node cfg = r.load();
+    r.allow(cfg, "",
+            {"plugin", "modality", "state_dim", "action_dim", "horizon", "n_obs_steps",
+             "n_action_steps", "dt", "mean", "std", "schedule", "family", "family_params",
+             "cameras", "image_size", "depth"});
+    modality_ = "state";
+    r.opt(cfg, "modality", "", &modality_);
+    state_dim_ = r.req<int>(cfg, "state_dim");
+    const int action_dim = r.req<int>(cfg, "action_dim");
+    const int horizon = r.req<int>(cfg, "horizon");
+    const int n_obs = r.req<int>(cfg, "n_obs_steps");
+    r.positive("action_dim", action_dim);
+    r.positive("horizon", horizon);
+    r.positive("n_obs_steps", n_obs);
+    if (state_dim_ < 0) r.fail("state_dim", "must be >= 0");
+    std_ = r.req<double>(cfg, "std");
+    if (!(std_ > 0)) r.fail("std", "must be positive");
+    read_mean(r, cfg, action_dim, horizon);
+    const omnid_schedule s = omnid::sdk::read_schedule(r, cfg["schedule"]);
     alphas_cumprod_ = omnid::sdk::alphas_cumprod(s);
-
-    // Optional camera inputs make the expert "need" a modality, so that tests and demos can
-    // exercise dropping an expert whose views are missing. Their content is not used.
-    if (cfg["cameras"]) {
-      const int h = cfg["image_size"] ? cfg["image_size"][0].as<int>() : 84;
-      const int w = cfg["image_size"] ? cfg["image_size"][1].as<int>() : 84;
-      const bool depth = cfg["depth"] && cfg["depth"].as<bool>();
-      for (const auto& cam : cfg["cameras"]) {
-        cameras_.push_back(cam.as<std::string>());
-        input_names_.push_back(cameras_.back() + (depth ? ".depth" : ".rgb"));
-        specs_.push_back(omnid_input_spec{depth ? OMNID_INPUT_DEPTH : OMNID_INPUT_RGB,
-                                          nullptr,
-                                          nullptr,
-                                          h,
-                                          w,
-                                          0,
-                                          0,
-                                          {0, 0, 0},
-                                          {0, 0, 0}});
-      }
-    }
-    if (state_dim_ > 0) {
-      input_names_.push_back("proprio");
-      specs_.push_back(omnid_input_spec{
-          OMNID_INPUT_PROPRIO, nullptr, nullptr, 0, 0, state_dim_, 0, {0, 0, 0}, {0, 0, 0}});
-    }
-    for (size_t i = 0; i < specs_.size(); ++i) {
-      specs_[i].name = input_names_[i].c_str();
-      if (i < cameras_.size()) specs_[i].camera = cameras_[i].c_str();
-    }
+    declare_inputs(r, cfg);
 
     info_.modality = modality_.c_str();
     info_.action_dim = action_dim;
     info_.horizon = horizon;
     info_.n_obs_steps = n_obs;
-    info_.n_action_steps = cfg["n_action_steps"] ? cfg["n_action_steps"].as<int>() : horizon;
-    info_.dt = cfg["dt"] ? cfg["dt"].as<float>() : 0.1f;
+    info_.n_action_steps = horizon;
+    r.opt(cfg, "n_action_steps", "", &info_.n_action_steps);
+    info_.dt = 0.1f;
+    r.opt(cfg, "dt", "", &info_.dt);
     info_.cond_dim = 1;
     info_.schedule = s;
     info_.action_min = nullptr;
     info_.action_max = nullptr;
     info_.n_inputs = int32_t(specs_.size());
     info_.inputs = specs_.data();
-    read_family(cfg, file);
+    omnid_family family{};
+    omnid::sdk::read_family(r, cfg, &family, &info_.noise);
+    info_.family = family;
   }
 
-  void read_family(const YAML::Node& cfg, const std::string& file) {
-    const std::string family = cfg["family"] ? cfg["family"].as<std::string>() : "ddpm";
-    if (family == "ddpm")
-      info_.family = OMNID_FAMILY_DDPM;
-    else if (family == "edm")
-      info_.family = OMNID_FAMILY_EDM;
-    else if (family == "consistency")
-      info_.family = OMNID_FAMILY_CONSISTENCY;
-    else if (family == "flow")
-      info_.family = OMNID_FAMILY_FLOW;
-    else
-      throw std::runtime_error(file + ": key 'family': unknown '" + family + "'");
-    const YAML::Node p = cfg["family_params"];
-    auto get = [&](const char* key, float dflt) { return p && p[key] ? p[key].as<float>() : dflt; };
-    info_.noise = {get("sigma_min", 0.02f), get("sigma_max", 80.0f), get("sigma_data", 0.5f),
-                   get("rho", 7.0f)};
+  // mean: a scalar, one value per action dimension, or one per chunk element.
+  void read_mean(const omnid::sdk::YamlReader& r, const YAML::Node& cfg, int action_dim,
+                 int horizon) {
+    const size_t n = size_t(horizon) * size_t(action_dim);
+    if (!cfg["mean"]) r.fail("mean", "missing");
+    if (cfg["mean"].IsScalar()) {
+      mean_.assign(n, r.req<double>(cfg, "mean"));
+      return;
+    }
+    const auto v = r.req<std::vector<double>>(cfg, "mean");
+    if (v.size() == size_t(action_dim)) {
+      for (int h = 0; h < horizon; ++h) mean_.insert(mean_.end(), v.begin(), v.end());
+    } else if (v.size() == n) {
+      mean_ = v;
+    } else {
+      r.fail("mean", "needs 1, action_dim (" + std::to_string(action_dim) +
+                         ") or horizon*action_dim (" + std::to_string(n) + ") values, got " +
+                         std::to_string(v.size()));
+    }
+  }
+
+  // Optional camera inputs make the expert "need" a modality, so that tests and demos can
+  // exercise dropping an expert whose views are missing. Their content is not used.
+  void declare_inputs(const omnid::sdk::YamlReader& r, const YAML::Node& cfg) {
+    std::vector<int> size{84, 84};
+    bool depth = false;
+    r.opt(cfg, "image_size", "", &size);
+    r.opt(cfg, "depth", "", &depth);
+    if (size.size() != 2) r.fail("image_size", "expected [height, width]");
+    r.opt(cfg, "cameras", "", &cameras_);
+    for (const std::string& cam : cameras_) {
+      input_names_.push_back(cam + (depth ? ".depth" : ".rgb"));
+      omnid_input_spec spec{};
+      spec.kind = depth ? OMNID_INPUT_DEPTH : OMNID_INPUT_RGB;
+      spec.height = size[0];
+      spec.width = size[1];
+      specs_.push_back(spec);
+    }
+    if (state_dim_ > 0) {
+      input_names_.push_back("proprio");
+      omnid_input_spec spec{};
+      spec.kind = OMNID_INPUT_PROPRIO;
+      spec.length = state_dim_;
+      specs_.push_back(spec);
+    }
+    for (size_t i = 0; i < specs_.size(); ++i) {
+      specs_[i].name = input_names_[i].c_str();
+      if (i < cameras_.size()) specs_[i].camera = cameras_[i].c_str();
+    }
   }
 
   const omnid_expert_info& info() const override { return info_; }

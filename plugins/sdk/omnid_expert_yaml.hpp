@@ -2,16 +2,21 @@
 // name the file and the key, and the keys every expert shares whatever runs it (docs/training.md,
 // "The expert folder"): the DDPM schedule, the family and its noise levels, min/max statistics and
 // the declared inputs. dp_native and torchscript both read them here, so one expert.yaml key means
-// the same thing to every plugin.
+// the same thing to every plugin. The server's config reader (server/config/yaml_reader.h) is
+// built on this one: every YAML file omnid reads names its file and key the same way, and a key
+// nobody declared is refused with the nearest declared one.
 #pragma once
 
 #include <yaml-cpp/yaml.h>
 
+#include <algorithm>
+#include <initializer_list>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
 #include "omnid_plugin.h"
+#include "omnid_plugin.hpp"
 #include "omnid_schedule.hpp"
 
 namespace omnid::sdk {
@@ -20,9 +25,39 @@ struct MinMax {
   std::vector<float> min, max;
 };
 
-class YamlReader {
+// Levenshtein distance, for "did you mean" hints.
+inline size_t edit_distance(const std::string& a, const std::string& b) {
+  std::vector<size_t> prev(b.size() + 1), cur(b.size() + 1);
+  for (size_t j = 0; j <= b.size(); ++j) prev[j] = j;
+  for (size_t i = 1; i <= a.size(); ++i) {
+    cur[0] = i;
+    for (size_t j = 1; j <= b.size(); ++j)
+      cur[j] =
+          std::min({prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (a[i - 1] == b[j - 1] ? 0 : 1)});
+    std::swap(prev, cur);
+  }
+  return prev[b.size()];
+}
+
+// The nearest of `known` to `key` when it is a near miss (at most a third of its letters, and
+// at most 3, differ), else "".
+inline std::string nearest_key(const std::string& key, const std::vector<std::string>& known) {
+  std::string best;
+  size_t best_d = std::min<size_t>(3, std::max<size_t>(1, key.size() / 3)) + 1;
+  for (const std::string& k : known) {
+    const size_t d = edit_distance(key, k);
+    if (d < best_d) best_d = d, best = k;
+  }
+  return best;
+}
+
+// Reads typed values out of one YAML file; errors throw Error naming the file and the key. The
+// plugins' reader (YamlReader below) throws InvalidArgument, so a plugin's create fails with
+// OMNID_ERR_INVALID_ARGUMENT; the server's throws its ConfigError.
+template <class Error>
+class BasicYamlReader {
  public:
-  explicit YamlReader(std::string file) : file_(std::move(file)) {}
+  explicit BasicYamlReader(std::string file) : file_(std::move(file)) {}
 
   const std::string& file() const { return file_; }
 
@@ -31,15 +66,37 @@ class YamlReader {
     YAML::Node y;
     try {
       y = YAML::LoadFile(file_);
+    } catch (const YAML::BadFile&) {
+      raise(file_ + ": cannot read file");
     } catch (const YAML::Exception& e) {
-      throw std::runtime_error(file_ + ": " + e.what());
+      raise(file_ + ": not valid YAML: " + e.what());
     }
-    if (!y.IsMap()) throw std::runtime_error(file_ + ": not a YAML mapping");
+    if (!y.IsMap()) raise(file_ + ": expected a mapping at the top level");
     return y;
   }
 
   [[noreturn]] void fail(const std::string& key, const std::string& what) const {
-    throw std::runtime_error(file_ + ": key '" + key + "': " + what);
+    raise(file_ + ": key '" + key + "': " + what);
+  }
+
+  // Declares the keys mapping `node` (at `path`, "" for the top level) may hold: any other is an
+  // error naming the file, the key and the nearest declared key. Keys that only document (written
+  // by the trainer, read by no plugin) are declared too, so a typo never passes silently.
+  void allow(const YAML::Node& node, const std::string& path,
+             std::initializer_list<const char*> keys) const {
+    if (!node || !node.IsMap()) return;
+    const std::vector<std::string> known(keys.begin(), keys.end());
+    for (const auto& kv : node) {
+      if (!kv.first.IsScalar()) fail(path.empty() ? "(top level)" : path, "keys must be strings");
+      const std::string k = kv.first.Scalar();
+      if (std::find(known.begin(), known.end(), k) != known.end()) continue;
+      const std::string full = path.empty() ? k : path + "." + k;
+      const std::string near = nearest_key(k, known);
+      std::string list;
+      for (const auto& a : known) list += (list.empty() ? "" : ", ") + a;
+      raise(file_ + ": unknown key '" + full + "'" +
+            (near.empty() ? "" : " (did you mean '" + near + "'?)") + "; known: " + list);
+    }
   }
 
   template <typename T>
@@ -54,7 +111,7 @@ class YamlReader {
 
   template <typename T>
   T req(const YAML::Node& node, const std::string& key) const {
-    if (!node[key]) throw std::runtime_error(file_ + ": missing key '" + key + "'");
+    if (!node[key]) raise(file_ + ": missing key '" + key + "'");
     T v{};
     opt(node, key, "", &v);
     return v;
@@ -80,13 +137,21 @@ class YamlReader {
     for (int x : v) positive(key, x);
   }
 
+ protected:
+  [[noreturn]] void raise(const std::string& message) const { throw Error(message); }
+
  private:
   std::string file_;
 };
 
+using YamlReader = BasicYamlReader<InvalidArgument>;
+
 // `schedule:` (num_train_timesteps, beta_schedule, beta_start, beta_end, prediction_type,
 // clip_sample, clip_sample_range, variance_type); missing keys take Diffusion Policy's defaults.
 inline omnid_schedule read_schedule(const YamlReader& r, const YAML::Node& s) {
+  r.allow(s, "schedule",
+          {"num_train_timesteps", "beta_schedule", "beta_start", "beta_end", "prediction_type",
+           "clip_sample", "clip_sample_range", "variance_type"});
   omnid_schedule sc{};
   sc.num_train_timesteps = 100;
   std::string beta = "squaredcos_cap_v2", pred = "epsilon", variance = "fixed_small";
@@ -131,6 +196,11 @@ inline void read_family(const YamlReader& r, const YAML::Node& y, omnid_family* 
     r.fail("family", "'" + name + "' is not ddpm, edm, consistency or flow");
   *noise = {0.02f, 80.0f, 0.5f, 7.0f};
   const YAML::Node f = y["family_params"];
+  // p_mean and p_std are the trainer's noise-level distribution; noise_scale, noise_offset and
+  // time_scale the c_noise map (read by the plugins that need them).
+  r.allow(f, "family_params",
+          {"sigma_min", "sigma_max", "sigma_data", "rho", "noise_scale", "noise_offset", "p_mean",
+           "p_std", "time_scale"});
   r.opt(f, "sigma_min", "family_params", &noise->sigma_min);
   r.opt(f, "sigma_max", "family_params", &noise->sigma_max);
   r.opt(f, "sigma_data", "family_params", &noise->sigma_data);
@@ -169,6 +239,9 @@ inline std::vector<InputDecl> read_inputs(const YamlReader& r, const YAML::Node&
   for (size_t i = 0; i < list.size(); ++i) {
     const YAML::Node n = list[i];
     const std::string at = "inputs[" + std::to_string(i) + "]";
+    r.allow(n, at,
+            {"kind", "name", "camera", "height", "width", "length", "num_points", "bounds_min",
+             "bounds_max"});
     InputDecl d;
     std::string kind;
     r.opt(n, "kind", at, &kind);

@@ -89,11 +89,30 @@ std::string shape_str(at::IntArrayRef shape) {
   return s + "]";
 }
 
+// The keys an expert.yaml of this plugin may hold.
+void CheckKeys(const sdk::YamlReader& r, const YAML::Node& y) {
+  // source, cameras, proprio_keys and observation_mapping document the folder
+  // (export_torchscript.py, import_lerobot.py).
+  r.allow(y, "", {"format",         "plugin",
+                  "module",         "device",
+                  "threads",        "modality",
+                  "cameras",        "proprio_keys",
+                  "inputs",         "cond_dim",
+                  "frame_dim",      "action_dim",
+                  "horizon",        "n_obs_steps",
+                  "n_action_steps", "dt",
+                  "schedule",       "family",
+                  "family_params",  "normalization",
+                  "source",         "observation_mapping"});
+  r.allow(y["normalization"], "normalization", {"action"});
+}
+
 class TorchScriptExpert final : public sdk::Expert {
  public:
   explicit TorchScriptExpert(const omnid_create_args& args) {
     const sdk::YamlReader r(args.config_path);
     const YAML::Node y = r.load();
+    CheckKeys(r, y);
     std::string format;
     r.opt(y, "format", "", &format);
     if (format != "omnid-torchscript/1")
@@ -133,17 +152,20 @@ class TorchScriptExpert final : public sdk::Expert {
     specs_ = sdk::specs_of(decls_);
     info_.n_inputs = int32_t(specs_.size());
     info_.inputs = specs_.data();
-    const YAML::Node norm = y["normalization"];
-    if (norm && norm["action"]) {
+    if (const YAML::Node norm = y["normalization"]; norm && norm["action"]) {
       action_ = r.minmax(norm["action"], "normalization.action", size_t(info_.action_dim));
-      info_.action_min = action_.min.data();
-      info_.action_max = action_.max.data();
+      info_.action_min = action_.min.data(), info_.action_max = action_.max.data();
     }
     info_.modality = modality_.c_str();
 
+    load_module(r, fs::path(dir) / module_file, device, threads);
+  }
+
+  // Loads the module on `device`, checks its methods and runs it once on zeros.
+  void load_module(const sdk::YamlReader& r, const fs::path& path, const std::string& device,
+                   int threads) {
     device_ = parse_device(r, device);
     if (threads > 0) request_threads(threads);
-    const fs::path path = fs::path(dir) / module_file;
     if (!fs::exists(path)) r.fail("module", "'" + path.string() + "' does not exist");
     module_ = torch_call(path.string(), [&] { return torch::jit::load(path.string(), device_); });
     module_.eval();

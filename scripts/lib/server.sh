@@ -1,4 +1,4 @@
-# Sourced by the scripts that need a running omnid-server (demo.sh, results.sh).
+# Sourced by the scripts that need a running omnid-server (demo.sh).
 #
 #   omnid_start_server BIN_DIR CONFIG [omnid-server args...]
 # starts BIN_DIR/omnid-server with CONFIG on a free loopback port, waits until it serves (printing

@@ -1,5 +1,7 @@
-// YamlReader: typed values out of one YAML file. Every failure throws ConfigError naming the
-// file, the key and what was expected; relative paths resolve against the file's folder.
+// YamlReader: typed values out of one YAML file, on the SDK's reader (plugins/sdk/
+// omnid_expert_yaml.hpp, which the plugins read their expert.yaml with). Every failure throws
+// ConfigError naming the file, the key and what was expected; an unknown key names the nearest
+// known one; relative paths resolve against the file's folder.
 #pragma once
 
 #include <yaml-cpp/yaml.h>
@@ -11,26 +13,17 @@
 
 #include "common/status.h"
 #include "config/server_config.h"
+#include "omnid_expert_yaml.hpp"
 
 namespace omnid {
 
 // Reads typed values out of one YAML file; every failure throws ConfigError naming file and key.
-class YamlReader {
+class YamlReader final : public sdk::BasicYamlReader<ConfigError> {
  public:
-  explicit YamlReader(std::string file) : file_(std::move(file)) {
-    try {
-      root_ = YAML::LoadFile(file_);
-    } catch (const YAML::BadFile&) {
-      throw ConfigError(file_ + ": cannot read file");
-    } catch (const YAML::Exception& e) {
-      throw ConfigError(file_ + ": not valid YAML: " + e.what());
-    }
-    if (!root_.IsMap()) throw ConfigError(file_ + ": expected a mapping at the top level");
-  }
+  explicit YamlReader(std::string file) : BasicYamlReader(std::move(file)) { root_ = load(); }
 
   const YAML::Node& root() const { return root_; }
-  const std::string& file() const { return file_; }
-  std::string dir() const { return std::filesystem::path(file_).parent_path().string(); }
+  std::string dir() const { return std::filesystem::path(file()).parent_path().string(); }
 
   [[noreturn]] void Fail(const std::string& key, const std::string& expected,
                          const YAML::Node& got) const {
@@ -41,7 +34,7 @@ class YamlReader {
       shown = "a list";
     else if (got && got.IsMap())
       shown = "a mapping";
-    throw ConfigError(file_ + ": key '" + key + "': expected " + expected + ", got " + shown);
+    throw ConfigError(file() + ": key '" + key + "': expected " + expected + ", got " + shown);
   }
 
   // A mapping's key as a string; a key that is a list or a mapping is refused.
@@ -57,8 +50,11 @@ class YamlReader {
       if (!allowed.count(k)) {
         std::string list;
         for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
-        throw ConfigError(file_ + ": unknown key '" + (where.empty() ? k : where + "." + k) +
-                          "' (expected one of: " + list + ")");
+        const std::string near =
+            sdk::nearest_key(k, std::vector<std::string>(allowed.begin(), allowed.end()));
+        throw ConfigError(file() + ": unknown key '" + (where.empty() ? k : where + "." + k) + "'" +
+                          (near.empty() ? "" : " (did you mean '" + near + "'?)") +
+                          " (expected one of: " + list + ")");
       }
     }
   }
@@ -122,7 +118,6 @@ class YamlReader {
   }
 
  private:
-  std::string file_;
   YAML::Node root_;
 };
 

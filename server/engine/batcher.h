@@ -77,6 +77,8 @@ class Batcher {
   void RunGates(Policy& policy, const std::vector<Job*>& rows);
   // tick.cc: one denoising step of every active job.
   void Tick(std::vector<JobPtr>& active);
+  bool ComposeRows(std::vector<JobPtr>& active,
+                   std::vector<std::vector<std::vector<float>>>* composed);
   void PredictGroup(Policy& policy, size_t e, const std::vector<Job*>& rows);
   // rtc: expert e's vector-Jacobian products for the guided rows of `jobs`.
   void VjpGroup(Policy& policy, size_t e, const std::vector<Job*>& jobs);

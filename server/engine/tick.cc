@@ -196,6 +196,38 @@ static void GuideRow(const Job& j, SampleRow& row, std::vector<float>* composed)
   s.FromDenoised(row.x0.data(), composed->data());
 }
 
+// Composes every live row's expert outputs into (*composed)[job][row]; for rtc rows also the
+// denoised estimate and its cotangent W (Y - x0). Returns whether any row needs the vjp pass.
+bool Batcher::ComposeRows(std::vector<JobPtr>& active,
+                          std::vector<std::vector<std::vector<float>>>* composed) {
+  bool guided = false;
+  for (size_t i = 0; i < active.size(); ++i) {
+    const Job& j = *active[i];
+    const Plan& plan = *j.plan;
+    const size_t n = plan.chunk_size();
+    StageTimer timer(metrics_, plan.policy->name(), "sampler");
+    (*composed)[i].resize(j.rows.size());
+    for (size_t r = 0; r < j.rows.size(); ++r) {
+      SampleRow& row = active[i]->rows[r];
+      if (row.sampler->done()) continue;
+      std::vector<const float*> outs(plan.policy->num_experts(), nullptr);
+      for (size_t e = 0; e < outs.size(); ++e)
+        if (j.uses(e)) outs[e] = row.out[e].data();
+      std::vector<float>& c = (*composed)[i][r];
+      c.resize(n);
+      Compose(plan.mode, outs, plan.weights.weights, n, c.data());
+      if (plan.real_time.method != RealTimeMethod::kRtc) continue;
+      row.x0.resize(n);
+      row.cotangent.resize(n);
+      row.sampler->ToDenoised(c.data(), row.x0.data());
+      for (size_t k = 0; k < n; ++k)
+        row.cotangent[k] = plan.real_time.weight[k] * (plan.real_time.target[k] - row.x0[k]);
+      guided = true;
+    }
+  }
+  return guided;
+}
+
 void Batcher::Tick(std::vector<JobPtr>& active) {
   const auto start = Clock::now();
   for (JobPtr& j : active)
@@ -213,30 +245,7 @@ void Batcher::Tick(std::vector<JobPtr>& active) {
       active, [](const Job&, size_t) { return true; }, &Batcher::PredictGroup);
   FinishFailed(active);
   std::vector<std::vector<std::vector<float>>> composed(active.size());
-  bool guided = false;
-  for (size_t i = 0; i < active.size(); ++i) {
-    const Job& j = *active[i];
-    const Plan& plan = *j.plan;
-    const size_t n = plan.chunk_size();
-    StageTimer timer(metrics_, plan.policy->name(), "sampler");
-    composed[i].resize(j.rows.size());
-    for (size_t r = 0; r < j.rows.size(); ++r) {
-      SampleRow& row = active[i]->rows[r];
-      if (row.sampler->done()) continue;
-      std::vector<const float*> outs(plan.policy->num_experts(), nullptr);
-      for (size_t e = 0; e < outs.size(); ++e)
-        if (j.uses(e)) outs[e] = row.out[e].data();
-      composed[i][r].resize(n);
-      Compose(plan.mode, outs, plan.weights.weights, n, composed[i][r].data());
-      if (plan.real_time.method != RealTimeMethod::kRtc) continue;
-      row.x0.resize(n);
-      row.cotangent.resize(n);
-      row.sampler->ToDenoised(composed[i][r].data(), row.x0.data());
-      for (size_t k = 0; k < n; ++k)
-        row.cotangent[k] = plan.real_time.weight[k] * (plan.real_time.target[k] - row.x0[k]);
-      guided = true;
-    }
-  }
+  const bool guided = ComposeRows(active, &composed);
   if (guided) {
     RunExpertGroups(
         active,

@@ -47,10 +47,13 @@ class PluginObject {
   template <typename CreateFn>
   Status CreateInstance(CreateFn create, const omnid_create_args& args, const std::string& kind) {
     PluginError e;
-    if (create(&args, &instance_, &e.err) != OMNID_OK || instance_ == nullptr) {
+    const omnid_status rc = create(&args, &instance_, &e.err);
+    if (rc != OMNID_OK || instance_ == nullptr) {
       instance_ = nullptr;
-      return Internal(kind + " '" + name_ + "': plugin " + library_->path() +
-                      " failed to create: " + e.str());
+      // A config the plugin refuses (an unknown key, a bad value) is the caller's error.
+      const std::string message =
+          kind + " '" + name_ + "': plugin " + library_->path() + " failed to create: " + e.str();
+      return rc == OMNID_ERR_INVALID_ARGUMENT ? InvalidArgument(message) : Internal(message);
     }
     return Status::Ok();
   }

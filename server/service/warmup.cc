@@ -95,7 +95,7 @@ Status WarmPolicy(Batcher& batcher, std::shared_ptr<const Generation> gen, const
     MakeFrame(p, uint64_t(r), f.get());
     PredictInput in;
     in.policy = p.name();
-    in.robot_id = "omnid-warmup-" + std::to_string(r);
+    in.robot_id = "";  // no robot: per-robot state (a gate's stream memory, /status) stays empty
     in.warmup = true;
     in.seed = uint64_t(r + 1);
     in.observations.assign(size_t(p.n_obs_steps()), f->obs);

@@ -1,4 +1,4 @@
-"""omnid_train.results_table: the table scripts/results.sh prints (docs/results.md), from rollout
+"""omnid_train.results_table: the table python3 -m omnid_train.cells prints (docs/results.md), from rollout
 JSON files laid out as <dir>/<variant>/<column>.json."""
 from __future__ import annotations
 

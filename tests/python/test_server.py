@@ -404,7 +404,7 @@ def test_cli_predict_from_json_with_png(server, tmp_path):
 def test_cli_reports_server_errors_with_their_code(server):
     r = _cli(server, "predict", "gab", "--proprio", "0,0,0")
     assert r.returncode == 1
-    assert "3 observations[0].proprio: expected 4 values, got 3" in r.stderr
+    assert "INVALID_ARGUMENT: observations[0].proprio: expected 4 values, got 3" in r.stderr
 
 
 # --- lifecycle -------------------------------------------------------------------------------

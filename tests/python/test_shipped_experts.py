@@ -36,7 +36,7 @@ def shipped_config(directory):
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     if not POLICY.exists():
-        pytest.skip("no trained lift policy shipped (scripts/train-all.sh makes it)")
+        pytest.skip("no trained lift policy shipped (python3 -m omnid_train.pipeline makes it)")
     if not (BUILD / "plugins" / "libomnid_dp_native.so").exists():
         pytest.skip("dp_native plugin not built")
     s = Server(shipped_config(tmp_path_factory.mktemp("shipped")))
@@ -82,7 +82,7 @@ def test_a_few_closed_loop_episodes_of_the_composed_and_a_single_expert(server, 
     ("stack", "stack_bev_gated", "stack_bev_gate", "stack_bev_health")])
 def test_the_gated_policy_runs_its_learned_gate_in_closed_loop(server, tmp_path, task, policy, gate, health):
     if not (CONFIG / "policies" / ("%s.yaml" % policy)).exists():
-        pytest.skip("no %s policy shipped (scripts/train-gates.sh makes its gate)" % policy)
+        pytest.skip("no %s policy shipped (python3 -m omnid_train.pipeline makes its gate)" % policy)
     d = server.client().describe(policy)
     gates = [gate, health]  # the learned gate, then the sensor-health gate
     assert d["gate"] == ",".join(gates)
@@ -113,7 +113,7 @@ def test_the_gated_lift_policy_moves_weight_off_a_dead_camera(server, tmp_path, 
 
 def test_the_stack_policy_runs_its_trained_experts_in_closed_loop(server, tmp_path):
     if not STACK.exists():
-        pytest.skip("no trained stack policy shipped (scripts/train-all.sh makes its experts)")
+        pytest.skip("no trained stack policy shipped (python3 -m omnid_train.pipeline makes its experts)")
     d = server.client().describe("stack")
     assert d["action_dim"] == 4 and all(e["plugin"] == "dp_native" for e in d["experts"])
     rollout(server, tmp_path, "stack", "stack", episodes=1)
@@ -125,7 +125,7 @@ def test_the_bev_policy_runs_omnid_bev_expert_in_closed_loop(server, tmp_path, t
     camera_shift (poses moved each episode, reported in the bundle) it runs alone and composed."""
     policy = "%s_bev" % task
     if not (CONFIG / "policies" / ("%s.yaml" % policy)).exists():
-        pytest.skip("no %s policy shipped (scripts/train-all.sh makes its BEV expert)" % policy)
+        pytest.skip("no %s policy shipped (python3 -m omnid_train.pipeline makes its BEV expert)" % policy)
     d = server.client().describe(policy)
     cams = {c["name"] for c in d["cameras"]}
     assert {"front", "side", "wrist"} <= cams, d["cameras"]
@@ -140,7 +140,7 @@ def test_the_bev_policy_runs_omnid_bev_expert_in_closed_loop(server, tmp_path, t
 @pytest.mark.parametrize("policy", ["lift_cm", "lift_cm_gated", "lift_dit_cm", "lift_dit_cm_gated"])
 def test_the_few_step_policies_run_their_consistency_students_in_closed_loop(server, tmp_path, policy):
     if not (CONFIG / "policies" / ("%s.yaml" % policy)).exists():
-        pytest.skip("no %s policy shipped (scripts/train-fewstep.sh makes its experts)" % policy)
+        pytest.skip("no %s policy shipped (python3 -m omnid_train.pipeline makes its experts)" % policy)
     d = server.client().describe(policy)
     assert d["family"] == "consistency" and d["sampler"]["kind"] == "consistency", d
     calls = lambda: server.metric("omnid_expert_calls_total", policy=policy, call="predict")  # noqa: E731
@@ -154,7 +154,7 @@ def test_the_few_step_policies_run_their_consistency_students_in_closed_loop(ser
 @pytest.mark.parametrize("policy", ["lift_flow", "lift_flow_gated"])
 def test_the_flow_policies_run_their_rectified_flow_experts_in_closed_loop(server, tmp_path, policy):
     if not (CONFIG / "policies" / ("%s.yaml" % policy)).exists():
-        pytest.skip("no %s policy shipped (scripts/train-fewstep.sh makes its experts)" % policy)
+        pytest.skip("no %s policy shipped (python3 -m omnid_train.pipeline makes its experts)" % policy)
     d = server.client().describe(policy)
     assert d["family"] == "flow" and d["sampler"]["kind"] == "flow" and d["sampler"]["steps"] == 3, d
     calls = lambda: server.metric("omnid_expert_calls_total", policy=policy, call="predict")  # noqa: E731
@@ -168,7 +168,7 @@ def test_the_dual_resolution_policy_asks_for_168_views_and_runs_in_closed_loop(s
     """lift_dual: the dual-resolution expert declares front and wrist at 168 x 168 (the server
     makes its 84 view by area resize); omnid-sim renders them at that size for it."""
     if not (CONFIG / "policies" / "lift_dual.yaml").exists():
-        pytest.skip("no lift_dual policy shipped (scripts/train-all.sh lift_rgb_dual)")
+        pytest.skip("no lift_dual policy shipped (python3 -m omnid_train.pipeline lift_rgb_dual)")
     cams = {c["name"]: c for c in server.client().describe("lift_dual")["cameras"]}
     for cam in ("front", "wrist"):
         assert (cams[cam]["width"], cams[cam]["height"]) == (168, 168), cams

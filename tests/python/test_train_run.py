@@ -122,7 +122,7 @@ def test_time_limit_exports_early_and_resume_finishes_the_schedule(demos, tmp_pa
 
 
 def test_resume_with_more_steps_is_a_warm_restart(demos, tmp_path):
-    """scripts/train-all.sh's "2000,5000": a finished schedule resumed with a larger --steps goes on
+    """The pipeline's two {steps} stages (2000, then 5000): a finished schedule resumed with a larger --steps goes on
     from its checkpoint on the new cosine schedule, so the LR comes back up from 0 and decays again."""
     out = str(tmp_path / "warm")
     args = ["--data", demos, "--modality", "state", "--out", out, "--batch-size", "4", "--log-every", "1",

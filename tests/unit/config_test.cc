@@ -71,7 +71,8 @@ TEST(ServerConfig, UnknownKeyIsRefused) {
   ServerConfig c;
   Status s = LoadServerConfig(file, &c);
   ASSERT_FALSE(s.ok());
-  EXPECT_NE(s.message().find("unknown key 'batchin'"), std::string::npos) << s.message();
+  EXPECT_NE(s.message().find("unknown key 'batchin' (did you mean 'batching'?)"), std::string::npos)
+      << s.message();
 }
 
 // Found by fuzz_config: a key that is itself a mapping ("? {a: b}") threw out of the loader (a

@@ -1,5 +1,8 @@
 #include <gtest/gtest.h>
 
+#include <filesystem>
+#include <fstream>
+
 #include "plugin/expert.h"
 #include "plugin/plugin_library.h"
 #include "test_paths.h"
@@ -94,6 +97,29 @@ TEST(Expert, DescribesWhatTheYamlSays) {
   ASSERT_EQ(s.inputs.size(), 1u);
   EXPECT_EQ(s.inputs[0].kind, OMNID_INPUT_PROPRIO);
   EXPECT_EQ(s.inputs[0].length, 4);
+}
+
+}  // namespace
+}  // namespace omnid
+
+namespace omnid {
+namespace {
+
+TEST(Expert, AnUnknownKeyInExpertYamlIsInvalidArgumentWithTheNearestKey) {
+  std::shared_ptr<PluginLibrary> lib;
+  ASSERT_TRUE(PluginLibrary::Open(PluginDir() + "/libomnid_gaussian.so", &lib).ok());
+  const std::string dir = ::testing::TempDir() + "omnid_gaussian_typo";
+  std::filesystem::create_directories(dir);
+  std::ofstream(dir + "/expert.yaml")
+      << "plugin: gaussian\nstate_dim: 4\naction_dim: 2\nhorizon: 8\nn_obs_steps: 2\nmean: 0\n"
+         "std: 0.1\nschedule: {num_train_timesteps: 100, beta_shedule: linear}\n";
+  std::unique_ptr<Expert> e;
+  const Status s = Expert::Create("typo", lib, dir + "/expert.yaml", &e);
+  ASSERT_FALSE(s.ok());
+  EXPECT_EQ(s.code(), StatusCode::kInvalidArgument) << s.message();
+  EXPECT_NE(s.message().find("unknown key 'schedule.beta_shedule' (did you mean 'beta_schedule'?)"),
+            std::string::npos)
+      << s.message();
 }
 
 }  // namespace

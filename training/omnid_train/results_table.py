@@ -1,4 +1,4 @@
-"""The results table of scripts/results.sh as markdown: one row per variant, one column per policy.
+"""The results table of python3 -m omnid_train.cells as markdown: one row per variant, one column per policy.
 
     python3 -m omnid_train.results_table runs/results/lift [--png table.png] [--subgoal]
     python3 -m omnid_train.results_table DIR_SEEDS_A DIR_SEEDS_B ... [--paired]

@@ -1,10 +1,10 @@
-"""Success against the number of sampler steps, from scripts/sampler-steps.sh's cells.
+"""Success against the number of sampler steps, from python3 -m omnid_train.cells sampler-steps.
 
     python3 -m omnid_train.sampler_steps runs/sampler_steps [--task lift] [--variant nominal]
         [--png steps.png]
 
 Reads <dir>/ddim<K>/<task>/<variant>/<column>.json (omnid-sim rollout JSON written by
-scripts/results.sh with OMNID_RESULTS_SAMPLER=ddim:K) and prints one row per step count, one
+python3 -m omnid_train.cells sampler-steps) and prints one row per step count, one
 column per policy (successes/episodes, rate, Wilson 95%); --png draws one curve per policy.
 """
 

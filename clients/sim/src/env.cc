@@ -8,10 +8,16 @@
 #include <mutex>
 #include <stdexcept>
 
+#include "env_random.h"
 #include "omnid/sim/seeding.h"
 
 namespace omnid::sim {
 namespace {
+
+using detail::RandomUnit;
+using detail::ShiftColour;
+using detail::Uniform;
+using detail::YawQuat;
 
 // MuJoCo's XML compiler keeps global state; compile one model at a time.
 std::mutex& CompileMutex() {
@@ -19,67 +25,6 @@ std::mutex& CompileMutex() {
   return m;
 }
 
-double Uniform(std::mt19937_64& rng, double lo, double hi) {
-  return std::uniform_real_distribution<double>(lo, hi)(rng);
-}
-
-std::array<double, 4> YawQuat(double yaw) {
-  return {std::cos(yaw / 2), 0, 0, std::sin(yaw / 2)};
-}
-
-std::array<double, 3> RandomUnit(std::mt19937_64& rng) {
-  std::normal_distribution<double> n(0, 1);
-  std::array<double, 3> v{n(rng), n(rng), n(rng)};
-  const double len = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + 1e-12;
-  for (double& c : v) c /= len;
-  return v;
-}
-
-// Hue rotation and value scale of an RGB colour (HSV round trip).
-void ShiftColour(float* rgb, double hue_shift_deg, double sat_scale, double val_scale) {
-  const double r = rgb[0], g = rgb[1], b = rgb[2];
-  const double mx = std::max({r, g, b}), mn = std::min({r, g, b}), c = mx - mn;
-  double h = 0;
-  if (c > 1e-9) {
-    if (mx == r)
-      h = std::fmod((g - b) / c + 6.0, 6.0);
-    else if (mx == g)
-      h = (b - r) / c + 2.0;
-    else
-      h = (r - g) / c + 4.0;
-  }
-  h = std::fmod(h * 60.0 + hue_shift_deg + 720.0, 360.0);
-  const double s = std::clamp((mx > 0 ? c / mx : 0) * sat_scale, 0.0, 1.0);
-  const double v = std::clamp(mx * val_scale, 0.0, 1.0);
-  const double cc = v * s, hp = h / 60.0, xx = cc * (1 - std::fabs(std::fmod(hp, 2.0) - 1));
-  double rr = 0, gg = 0, bb = 0;
-  if (hp < 1) {
-    rr = cc;
-    gg = xx;
-  } else if (hp < 2) {
-    rr = xx;
-    gg = cc;
-  } else if (hp < 3) {
-    gg = cc;
-    bb = xx;
-  } else if (hp < 4) {
-    gg = xx;
-    bb = cc;
-  } else if (hp < 5) {
-    rr = xx;
-    bb = cc;
-  } else {
-    rr = cc;
-    bb = xx;
-  }
-  const double m = v - cc;
-  rgb[0] = static_cast<float>(rr + m);
-  rgb[1] = static_cast<float>(gg + m);
-  rgb[2] = static_cast<float>(bb + m);
-}
-
-// The dead-sensor variants: a camera whose depth sensor returns no valid pixel, or whose RGB sensor
-// returns black (what a disconnected or covered camera sends).
 void KillSensor(Variant variant, CameraView* view) {
   if (variant == Variant::kDeadDepth) std::fill(view->depth.begin(), view->depth.end(), 0.f);
   if (variant == Variant::kDeadRgb) {
@@ -254,158 +199,6 @@ void TabletopEnv::PlaceObjects(std::mt19937_64& rng) {
              2 * kFingerTravel);
 }
 
-void TabletopEnv::ApplyVariant(std::mt19937_64& rng) {
-  mjModel* m = model_;
-  switch (config_.variant) {
-    case Variant::kNominal:
-    case Variant::kDepthNoise:  // applied to images in Observe
-    case Variant::kDeadDepth:
-    case Variant::kDeadRgb:
-    case Variant::kMaskNoise: break;  // applied to masks in Observe
-    case Variant::kBackground: {
-      const int table_geom = mj_name2id(m, mjOBJ_GEOM, "table");
-      const int floor_geom = mj_name2id(m, mjOBJ_GEOM, "floor");
-      const auto pick = [&](int geom, const std::string& prefix) {
-        const int k = std::uniform_int_distribution<int>(0, 3)(rng);
-        const int mat = mj_name2id(m, mjOBJ_MATERIAL, (prefix + std::to_string(k)).c_str());
-        m->geom_matid[geom] = mat;
-        for (int c = 0; c < 3; ++c)
-          m->mat_rgba[4 * mat + c] = static_cast<float>(Uniform(rng, 0.55, 1.0));
-      };
-      pick(table_geom, "table_alt");
-      pick(floor_geom, "floor_alt");
-      break;
-    }
-    case Variant::kLighting: {
-      const int key = mj_name2id(m, mjOBJ_LIGHT, "key");
-      const int fill = mj_name2id(m, mjOBJ_LIGHT, "fill");
-      const double azimuth = Uniform(rng, -M_PI, M_PI), elevation = Uniform(rng, 0.75, 1.45);
-      const double dir[3] = {-std::cos(elevation) * std::cos(azimuth),
-                             -std::cos(elevation) * std::sin(azimuth), -std::sin(elevation)};
-      for (int c = 0; c < 3; ++c) {
-        m->light_dir[3 * key + c] = m->light_dir0[3 * key + c] = dir[c];
-        m->light_pos[3 * key + c] = m->light_pos0[3 * key + c] = -1.7 * dir[c];
-      }
-      const double intensity = Uniform(rng, 0.2, 1.0);
-      for (int c = 0; c < 3; ++c) {
-        m->light_diffuse[3 * key + c] = static_cast<float>(intensity * Uniform(rng, 0.7, 1.2));
-        m->light_diffuse[3 * fill + c] = static_cast<float>(Uniform(rng, 0.0, 0.4));
-      }
-      const float ambient = static_cast<float>(Uniform(rng, 0.05, 0.45));
-      const float diffuse = static_cast<float>(Uniform(rng, 0.1, 0.5));
-      for (int c = 0; c < 3; ++c) {
-        m->vis.headlight.ambient[c] = ambient;
-        m->vis.headlight.diffuse[c] = diffuse;
-      }
-      break;
-    }
-    case Variant::kCameraShift: {
-      for (int cam = 0; cam < m->ncam; ++cam) {
-        const bool wrist = std::string(mj_id2name(m, mjOBJ_CAMERA, cam)) == "wrist";
-        const double shift = wrist ? Uniform(rng, 0.005, 0.01) : Uniform(rng, 0.01, 0.03);
-        const double angle = (wrist ? Uniform(rng, 1.0, 2.0) : Uniform(rng, 1.5, 4.0)) * M_PI / 180;
-        const auto dp = RandomUnit(rng);
-        const auto axis = RandomUnit(rng);
-        for (int c = 0; c < 3; ++c) m->cam_pos[3 * cam + c] += shift * dp[c];
-        const mjtNum dq[4] = {std::cos(angle / 2), std::sin(angle / 2) * axis[0],
-                              std::sin(angle / 2) * axis[1], std::sin(angle / 2) * axis[2]};
-        mjtNum q[4];
-        mju_mulQuat(q, m->cam_quat + 4 * cam, dq);
-        mju_normalize4(q);
-        std::copy(q, q + 4, m->cam_quat + 4 * cam);
-      }
-      break;
-    }
-    case Variant::kDistractors: {
-      std::vector<std::array<double, 2>> taken;
-      for (int b : object_bodies_) {
-        const int adr = m->jnt_qposadr[m->body_jntadr[b]];
-        taken.push_back({data_->qpos[adr], data_->qpos[adr + 1]});
-      }
-      if (config_.task == TaskKind::kPush) taken.push_back(push_target_);
-      const size_t n_task = taken.size();
-      for (int b : distractor_bodies_) {
-        double x = 0, y = 0;
-        for (int attempt = 0; attempt < 200; ++attempt) {
-          x = Uniform(rng, -0.2, 0.2);
-          y = Uniform(rng, -0.2, 0.2);
-          bool ok = true;
-          for (size_t i = 0; i < taken.size(); ++i)
-            ok = ok && std::hypot(x - taken[i][0], y - taken[i][1]) >= (i < n_task ? 0.1 : 0.06);
-          if (ok) break;
-        }
-        taken.push_back({x, y});
-        const int adr = m->jnt_qposadr[m->body_jntadr[b]];
-        const int geom = m->body_geomadr[b];
-        // Resting height: the geom's half extent along world z (the capsule lies on its side).
-        const mjtNum* size = m->geom_size + 3 * geom;
-        double zrest = size[2];
-        if (m->geom_type[geom] == mjGEOM_SPHERE || m->geom_type[geom] == mjGEOM_CAPSULE)
-          zrest = size[0];
-        if (m->geom_type[geom] == mjGEOM_CYLINDER) zrest = size[1];
-        data_->qpos[adr] = x;
-        data_->qpos[adr + 1] = y;
-        data_->qpos[adr + 2] = zrest + 0.001;
-        const auto quat = YawQuat(Uniform(rng, -M_PI, M_PI));
-        std::copy(quat.begin(), quat.end(), data_->qpos + adr + 3);
-        float* rgba = m->geom_rgba + 4 * geom;
-        ShiftColour(rgba, Uniform(rng, -180, 180), Uniform(rng, 0.7, 1.2), Uniform(rng, 0.7, 1.2));
-      }
-      break;
-    }
-    case Variant::kObjectColor: {
-      for (int b : object_bodies_) {
-        const int geom = m->body_geomadr[b];
-        const double sign = std::uniform_int_distribution<int>(0, 1)(rng) ? 1.0 : -1.0;
-        ShiftColour(m->geom_rgba + 4 * geom, sign * Uniform(rng, 25, 70), Uniform(rng, 0.6, 1.0),
-                    Uniform(rng, 0.6, 1.15));
-      }
-      break;
-    }
-  }
-}
-
-void TabletopEnv::RandomizeAppearance(std::mt19937_64& rng) {
-  mjModel* m = model_;
-  // Table and floor: the nominal material or one of randomization's own, in a random colour.
-  for (const char* name : {"table", "floor"}) {
-    const int geom = mj_name2id(m, mjOBJ_GEOM, name);
-    const int k = std::uniform_int_distribution<int>(-1, 3)(rng);
-    const int mat = k < 0 ? m->geom_matid[geom]
-                          : mj_name2id(m, mjOBJ_MATERIAL,
-                                       (std::string(name) + "_rand" + std::to_string(k)).c_str());
-    m->geom_matid[geom] = mat;
-    if (mat >= 0)
-      for (int c = 0; c < 3; ++c)
-        m->mat_rgba[4 * mat + c] = static_cast<float>(Uniform(rng, 0.35, 1.0));
-  }
-  // Lights: the key light's direction and strength, the fill and the headlight.
-  const int key = mj_name2id(m, mjOBJ_LIGHT, "key");
-  const int fill = mj_name2id(m, mjOBJ_LIGHT, "fill");
-  const double azimuth = Uniform(rng, -M_PI, M_PI), elevation = Uniform(rng, 0.7, 1.5);
-  const double dir[3] = {-std::cos(elevation) * std::cos(azimuth),
-                         -std::cos(elevation) * std::sin(azimuth), -std::sin(elevation)};
-  for (int c = 0; c < 3; ++c) {
-    m->light_dir[3 * key + c] = m->light_dir0[3 * key + c] = dir[c];
-    m->light_pos[3 * key + c] = m->light_pos0[3 * key + c] = -1.7 * dir[c];
-  }
-  const double intensity = Uniform(rng, 0.3, 1.0);
-  for (int c = 0; c < 3; ++c) {
-    m->light_diffuse[3 * key + c] = static_cast<float>(intensity * Uniform(rng, 0.75, 1.15));
-    m->light_diffuse[3 * fill + c] = static_cast<float>(Uniform(rng, 0.0, 0.4));
-  }
-  const float ambient = static_cast<float>(Uniform(rng, 0.1, 0.45));
-  const float diffuse = static_cast<float>(Uniform(rng, 0.15, 0.5));
-  for (int c = 0; c < 3; ++c) {
-    m->vis.headlight.ambient[c] = ambient;
-    m->vis.headlight.diffuse[c] = diffuse;
-  }
-  // Task objects: a hue turn of up to 80 degrees either way, saturation and value scaled.
-  for (int b : object_bodies_)
-    ShiftColour(m->geom_rgba + 4 * m->body_geomadr[b], Uniform(rng, -80, 80),
-                Uniform(rng, 0.55, 1.1), Uniform(rng, 0.55, 1.2));
-}
-
 void TabletopEnv::Step(const Action& action) {
   const double x = std::clamp<double>(action[0], -0.25, 0.25);
   const double y = std::clamp<double>(action[1], -0.25, 0.25);
@@ -527,64 +320,6 @@ void TabletopEnv::SkipImages(const std::vector<std::string>& cameras) {
     blank.mask.assign(mask_noise ? pixels : 0, 0);
     if (depth_noise) ApplyDepthNoise(&blank, noise_rng_[c]);
     if (mask_noise) ApplyMaskNoise(&blank, mask_rng_[c]);
-  }
-}
-
-void TabletopEnv::ApplyMaskNoise(CameraView* view, std::mt19937_64& rng) const {
-  // A detector's failures, per frame and object: a miss (15 %), a box-like shift of up to 8 % of
-  // the image (every frame), and under-segmentation, an erosion by 1-2 pixels (half the frames).
-  const int w = view->intrinsics.width, h = view->intrinsics.height;
-  const int max_shift = std::max(1, static_cast<int>(std::lround(0.08 * std::max(w, h))));
-  std::vector<std::uint8_t> out(view->mask.size(), 0);
-  const size_t n_objects = object_bodies_.size();
-  for (size_t o = 0; o < n_objects; ++o) {
-    const auto label = static_cast<std::uint8_t>(o + 1);
-    const bool dropped = Uniform(rng, 0, 1) < 0.15;
-    const int dx = static_cast<int>(std::lround(Uniform(rng, -max_shift, max_shift)));
-    const int dy = static_cast<int>(std::lround(Uniform(rng, -max_shift, max_shift)));
-    const double erode_draw = Uniform(rng, 0, 1);
-    const int erode = erode_draw < 0.25 ? 1 : erode_draw < 0.5 ? 2 : 0;
-    if (dropped) continue;
-    auto at = [&](int x, int y) {
-      return x >= 0 && y >= 0 && x < w && y < h &&
-             view->mask[static_cast<size_t>(y) * w + x] == label;
-    };
-    for (int y = 0; y < h; ++y)
-      for (int x = 0; x < w; ++x) {
-        if (!at(x, y)) continue;
-        bool keep = true;  // eroded: every pixel within `erode` (Chebyshev) is the object too
-        for (int ey = -erode; ey <= erode && keep; ++ey)
-          for (int ex = -erode; ex <= erode && keep; ++ex) keep = at(x + ex, y + ey);
-        const int tx = x + dx, ty = y + dy;
-        if (keep && tx >= 0 && ty >= 0 && tx < w && ty < h)
-          out[static_cast<size_t>(ty) * w + tx] = label;
-      }
-  }
-  view->mask = std::move(out);
-}
-
-void TabletopEnv::ApplyDepthNoise(CameraView* view, std::mt19937_64& rng) {
-  // Structured-light style: noise grows with distance squared; readings vanish at depth edges
-  // (more often) and at random pixels. A missing reading is 0.
-  const int w = view->intrinsics.width, h = view->intrinsics.height;
-  std::vector<float>& d = view->depth;
-  const std::vector<float> clean = d;
-  std::normal_distribution<float> gauss(0.f, 1.f);
-  std::uniform_real_distribution<float> u(0.f, 1.f);
-  for (int r = 0; r < h; ++r) {
-    for (int c = 0; c < w; ++c) {
-      const float z = clean[r * w + c];
-      float edge = 0.f;
-      if (r > 0) edge = std::max(edge, std::fabs(z - clean[(r - 1) * w + c]));
-      if (r + 1 < h) edge = std::max(edge, std::fabs(z - clean[(r + 1) * w + c]));
-      if (c > 0) edge = std::max(edge, std::fabs(z - clean[r * w + c - 1]));
-      if (c + 1 < w) edge = std::max(edge, std::fabs(z - clean[r * w + c + 1]));
-      const float sigma = 0.001f + 0.004f * z * z;
-      const float noisy = z + sigma * gauss(rng);
-      const float drop = u(rng);
-      const bool dropped = drop < 0.02f || (edge > 0.02f && drop < 0.6f);
-      d[r * w + c] = dropped ? 0.f : noisy;
-    }
   }
 }
 

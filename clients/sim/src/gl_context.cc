@@ -56,6 +56,26 @@ void LoadOsMesa(Loaded* s) {
 }
 
 #if OMNID_SIM_WITH_EGL
+// OMNID_SIM_EGL_DEVICE picks a device; otherwise the first that is not a software renderer.
+// Returns -1 with *error set when the variable names no device.
+int ChooseDevice(EGLDeviceEXT* devices, EGLint n, PFNEGLQUERYDEVICESTRINGEXTPROC query_string,
+                 std::string* error) {
+  if (const char* want = std::getenv("OMNID_SIM_EGL_DEVICE")) {
+    const int chosen = std::atoi(want);
+    if (chosen < 0 || chosen >= n) {
+      *error = "OMNID_SIM_EGL_DEVICE=" + std::string(want) + " but EGL has " + std::to_string(n) +
+               " devices";
+      return -1;
+    }
+    return chosen;
+  }
+  for (int i = 0; i < n; ++i) {
+    const char* ext = query_string ? query_string(devices[i], EGL_EXTENSIONS) : nullptr;
+    if (!ext || !std::strstr(ext, "EGL_MESA_device_software")) return i;
+  }
+  return 0;  // only software devices: still a working context
+}
+
 void LoadEgl(Loaded* s) {
   s->backend = GlBackend::kEgl;
   s->library = dlopen("libEGL.so.1", RTLD_NOW | RTLD_GLOBAL);
@@ -92,44 +112,19 @@ void LoadEgl(Loaded* s) {
     s->error = "EGL reports no devices";
     return;
   }
-  // OMNID_SIM_EGL_DEVICE picks a device; otherwise the first that is not a software renderer.
-  int chosen = -1;
-  if (const char* want = std::getenv("OMNID_SIM_EGL_DEVICE")) {
-    chosen = std::atoi(want);
-    if (chosen < 0 || chosen >= n) {
-      s->error = "OMNID_SIM_EGL_DEVICE=" + std::string(want) + " but EGL has " + std::to_string(n) +
-                 " devices";
-      return;
-    }
-  } else {
-    for (int i = 0; i < n && chosen < 0; ++i) {
-      const char* ext =
-          query_device_string ? query_device_string(devices[i], EGL_EXTENSIONS) : nullptr;
-      if (!ext || !std::strstr(ext, "EGL_MESA_device_software")) chosen = i;
-    }
-    if (chosen < 0) chosen = 0;  // only software devices: still a working context
-  }
+  const int chosen = ChooseDevice(devices, n, query_device_string, &s->error);
+  if (chosen < 0) return;
   s->display = platform_display(EGL_PLATFORM_DEVICE_EXT, devices[chosen], nullptr);
   EGLint major = 0, minor = 0;
   if (s->display == EGL_NO_DISPLAY || !initialize(s->display, &major, &minor)) {
     s->error = "eglInitialize failed on device " + std::to_string(chosen);
     return;
   }
-  const EGLint attributes[] = {EGL_SURFACE_TYPE,
-                               EGL_PBUFFER_BIT,
-                               EGL_RED_SIZE,
-                               8,
-                               EGL_GREEN_SIZE,
-                               8,
-                               EGL_BLUE_SIZE,
-                               8,
-                               EGL_ALPHA_SIZE,
-                               8,
-                               EGL_DEPTH_SIZE,
-                               24,
-                               EGL_RENDERABLE_TYPE,
-                               EGL_OPENGL_BIT,
-                               EGL_NONE};
+  // clang-format off
+  const EGLint attributes[] = {EGL_SURFACE_TYPE, EGL_PBUFFER_BIT, EGL_RED_SIZE, 8,
+                               EGL_GREEN_SIZE, 8, EGL_BLUE_SIZE, 8, EGL_ALPHA_SIZE, 8,
+                               EGL_DEPTH_SIZE, 24, EGL_RENDERABLE_TYPE, EGL_OPENGL_BIT, EGL_NONE};
+  // clang-format on
   EGLint configs = 0;
   if (!choose_config(s->display, attributes, &s->config, 1, &configs) || configs < 1) {
     s->error = "no EGL config with RGBA8 and 24-bit depth";

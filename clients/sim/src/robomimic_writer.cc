@@ -102,6 +102,116 @@ bool WriteStrings(hid_t group, const std::string& name, const std::vector<std::s
   return ok;
 }
 
+// actions, rewards, dones, states and the robot's low-dimensional observations.
+bool WriteSteps(hid_t g, hid_t obs, const Demonstration& demo, std::string* error) {
+  const hsize_t T = demo.actions.size();
+  bool ok = true;
+  std::vector<float> actions;
+  for (const Action& a : demo.actions) actions.insert(actions.end(), a.begin(), a.end());
+  ok = ok && WriteDataset(g, "actions", H5T_NATIVE_FLOAT, {T, kActionDim}, actions.data(), error);
+
+  std::vector<float> rewards(T, 0.f);
+  std::vector<std::uint8_t> dones(T, 0);
+  if (demo.success) rewards.back() = 1.f;
+  dones.back() = 1;
+  ok = ok && WriteDataset(g, "rewards", H5T_NATIVE_FLOAT, {T}, rewards.data(), error);
+  ok = ok && WriteDataset(g, "dones", H5T_NATIVE_UINT8, {T}, dones.data(), error);
+
+  const hsize_t state_dim = demo.states.front().size();
+  std::vector<double> states;
+  for (const auto& s : demo.states) states.insert(states.end(), s.begin(), s.end());
+  ok = ok && WriteDataset(g, "states", H5T_NATIVE_DOUBLE, {T, state_dim}, states.data(), error);
+
+  std::vector<float> eef, grip;
+  for (const auto& f : demo.frames) {
+    eef.insert(eef.end(), f.eef_pos.begin(), f.eef_pos.end());
+    grip.push_back(f.gripper);
+  }
+  ok = ok && WriteDataset(obs, "eef_pos", H5T_NATIVE_FLOAT, {T, 3}, eef.data(), error);
+  ok = ok && WriteDataset(obs, "gripper", H5T_NATIVE_FLOAT, {T, 1}, grip.data(), error);
+  const ObservationFrame& first = demo.frames.front();
+  if (first.joint_pos.empty()) return ok;
+  // The arm, under robosuite's names.
+  std::vector<float> jp, jv, quat, fingers;
+  for (const auto& f : demo.frames) {
+    jp.insert(jp.end(), f.joint_pos.begin(), f.joint_pos.end());
+    jv.insert(jv.end(), f.joint_vel.begin(), f.joint_vel.end());
+    quat.insert(quat.end(), f.eef_quat.begin(), f.eef_quat.end());
+    fingers.insert(fingers.end(), f.finger_qpos.begin(), f.finger_qpos.end());
+  }
+  const hsize_t nj = first.joint_pos.size();
+  ok = ok && WriteDataset(obs, "robot0_joint_pos", H5T_NATIVE_FLOAT, {T, nj}, jp.data(), error);
+  ok = ok && WriteDataset(obs, "robot0_joint_vel", H5T_NATIVE_FLOAT, {T, nj}, jv.data(), error);
+  ok = ok && WriteDataset(obs, "robot0_eef_pos", H5T_NATIVE_FLOAT, {T, 3}, eef.data(), error);
+  ok = ok && WriteDataset(obs, "robot0_eef_quat", H5T_NATIVE_FLOAT, {T, 4}, quat.data(), error);
+  return ok &&
+         WriteDataset(obs, "robot0_gripper_qpos", H5T_NATIVE_FLOAT, {T, 2}, fingers.data(), error);
+}
+
+// The task objects' poses: all of them in `object`, and each one's <name>_pos / _quat.
+bool WriteObjects(hid_t obs, const Demonstration& demo, std::string* error) {
+  const hsize_t T = demo.actions.size();
+  const ObservationFrame& first = demo.frames.front();
+  const hsize_t nobj = first.objects.size();
+  if (nobj == 0) return true;
+  std::vector<float> object;
+  for (const auto& f : demo.frames)
+    for (const auto& o : f.objects) {
+      for (double c : o.pos) object.push_back(static_cast<float>(c));
+      for (double c : o.quat) object.push_back(static_cast<float>(c));
+    }
+  bool ok = WriteDataset(obs, "object", H5T_NATIVE_FLOAT, {T, 7 * nobj}, object.data(), error);
+  for (hsize_t k = 0; k < nobj; ++k) {
+    std::vector<float> pos, quat;
+    for (const auto& f : demo.frames) {
+      for (double c : f.objects[k].pos) pos.push_back(static_cast<float>(c));
+      for (double c : f.objects[k].quat) quat.push_back(static_cast<float>(c));
+    }
+    ok = ok && WriteDataset(obs, first.objects[k].name + "_pos", H5T_NATIVE_FLOAT, {T, 3},
+                            pos.data(), error);
+    ok = ok && WriteDataset(obs, first.objects[k].name + "_quat", H5T_NATIVE_FLOAT, {T, 4},
+                            quat.data(), error);
+  }
+  return ok;
+}
+
+// Camera v's RGB, depth, mask (when rendered) and extrinsics over the episode.
+bool WriteView(hid_t obs, const Demonstration& demo, size_t v, std::string* error) {
+  const hsize_t T = demo.actions.size();
+  const ObservationFrame& first = demo.frames.front();
+  const CameraView& view0 = first.views[v];
+  const hsize_t h = view0.intrinsics.height, w = view0.intrinsics.width;
+  std::vector<std::uint8_t> rgb, mask;
+  std::vector<float> depth, extr;
+  const bool masks = !view0.mask.empty();
+  rgb.reserve(T * h * w * 3);
+  depth.reserve(T * h * w);
+  for (const auto& f : demo.frames) {
+    if (f.views.size() != first.views.size()) {
+      *error = "frames differ in their cameras";
+      return false;
+    }
+    const CameraView& cv = f.views[v];
+    rgb.insert(rgb.end(), cv.rgb.begin(), cv.rgb.end());
+    depth.insert(depth.end(), cv.depth.begin(), cv.depth.end());
+    if (masks && cv.mask.size() != view0.mask.size()) {
+      *error = "frames differ in their masks";
+      return false;
+    }
+    mask.insert(mask.end(), cv.mask.begin(), cv.mask.end());
+    for (double c : cv.world_from_camera) extr.push_back(static_cast<float>(c));
+  }
+  bool ok =
+      WriteDataset(obs, view0.name + "_rgb", H5T_NATIVE_UINT8, {T, h, w, 3}, rgb.data(), error);
+  ok = ok &&
+       WriteDataset(obs, view0.name + "_depth", H5T_NATIVE_FLOAT, {T, h, w}, depth.data(), error);
+  if (masks)
+    ok = ok &&
+         WriteDataset(obs, view0.name + "_mask", H5T_NATIVE_UINT8, {T, h, w}, mask.data(), error);
+  return ok && WriteDataset(obs, view0.name + "_extrinsics", H5T_NATIVE_FLOAT, {T, 4, 4},
+                            extr.data(), error);
+}
+
 }  // namespace
 
 std::unique_ptr<RobomimicWriter> RobomimicWriter::Create(const std::string& path,
@@ -139,104 +249,12 @@ bool RobomimicWriter::Write(const Demonstration& demo, std::string* error) {
   const std::string name = "demo_" + std::to_string(names_.size());
   const hid_t g = H5Gcreate2(data_, name.c_str(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
   const hid_t obs = H5Gcreate2(g, "obs", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
-  bool ok = true;
-
-  std::vector<float> actions;
-  for (const Action& a : demo.actions) actions.insert(actions.end(), a.begin(), a.end());
-  ok = ok && WriteDataset(g, "actions", H5T_NATIVE_FLOAT, {T, kActionDim}, actions.data(), error);
-
-  std::vector<float> rewards(T, 0.f);
-  std::vector<std::uint8_t> dones(T, 0);
-  if (demo.success) rewards.back() = 1.f;
-  dones.back() = 1;
-  ok = ok && WriteDataset(g, "rewards", H5T_NATIVE_FLOAT, {T}, rewards.data(), error);
-  ok = ok && WriteDataset(g, "dones", H5T_NATIVE_UINT8, {T}, dones.data(), error);
-
-  const hsize_t state_dim = demo.states.front().size();
-  std::vector<double> states;
-  for (const auto& s : demo.states) states.insert(states.end(), s.begin(), s.end());
-  ok = ok && WriteDataset(g, "states", H5T_NATIVE_DOUBLE, {T, state_dim}, states.data(), error);
-
-  std::vector<float> eef, grip, object;
-  for (const auto& f : demo.frames) {
-    eef.insert(eef.end(), f.eef_pos.begin(), f.eef_pos.end());
-    grip.push_back(f.gripper);
-    for (const auto& o : f.objects) {
-      for (double c : o.pos) object.push_back(static_cast<float>(c));
-      for (double c : o.quat) object.push_back(static_cast<float>(c));
-    }
-  }
-  ok = ok && WriteDataset(obs, "eef_pos", H5T_NATIVE_FLOAT, {T, 3}, eef.data(), error);
-  ok = ok && WriteDataset(obs, "gripper", H5T_NATIVE_FLOAT, {T, 1}, grip.data(), error);
-  if (!first.joint_pos.empty()) {  // the arm, under robosuite's names
-    std::vector<float> jp, jv, quat, fingers;
-    for (const auto& f : demo.frames) {
-      jp.insert(jp.end(), f.joint_pos.begin(), f.joint_pos.end());
-      jv.insert(jv.end(), f.joint_vel.begin(), f.joint_vel.end());
-      quat.insert(quat.end(), f.eef_quat.begin(), f.eef_quat.end());
-      fingers.insert(fingers.end(), f.finger_qpos.begin(), f.finger_qpos.end());
-    }
-    const hsize_t nj = first.joint_pos.size();
-    ok = ok && WriteDataset(obs, "robot0_joint_pos", H5T_NATIVE_FLOAT, {T, nj}, jp.data(), error);
-    ok = ok && WriteDataset(obs, "robot0_joint_vel", H5T_NATIVE_FLOAT, {T, nj}, jv.data(), error);
-    ok = ok && WriteDataset(obs, "robot0_eef_pos", H5T_NATIVE_FLOAT, {T, 3}, eef.data(), error);
-    ok = ok && WriteDataset(obs, "robot0_eef_quat", H5T_NATIVE_FLOAT, {T, 4}, quat.data(), error);
-    ok = ok &&
-         WriteDataset(obs, "robot0_gripper_qpos", H5T_NATIVE_FLOAT, {T, 2}, fingers.data(), error);
-  }
-  const hsize_t nobj = first.objects.size();
-  if (nobj > 0) {
-    ok = ok && WriteDataset(obs, "object", H5T_NATIVE_FLOAT, {T, 7 * nobj}, object.data(), error);
-    for (hsize_t k = 0; k < nobj; ++k) {
-      std::vector<float> pos, quat;
-      for (const auto& f : demo.frames) {
-        for (double c : f.objects[k].pos) pos.push_back(static_cast<float>(c));
-        for (double c : f.objects[k].quat) quat.push_back(static_cast<float>(c));
-      }
-      ok = ok && WriteDataset(obs, first.objects[k].name + "_pos", H5T_NATIVE_FLOAT, {T, 3},
-                              pos.data(), error);
-      ok = ok && WriteDataset(obs, first.objects[k].name + "_quat", H5T_NATIVE_FLOAT, {T, 4},
-                              quat.data(), error);
-    }
-  }
-
-  for (size_t v = 0; v < first.views.size(); ++v) {
-    const CameraView& view0 = first.views[v];
-    const hsize_t h = view0.intrinsics.height, w = view0.intrinsics.width;
-    std::vector<std::uint8_t> rgb, mask;
-    std::vector<float> depth, extr;
-    const bool masks = !view0.mask.empty();
-    rgb.reserve(T * h * w * 3);
-    depth.reserve(T * h * w);
-    for (const auto& f : demo.frames) {
-      if (f.views.size() != first.views.size()) {
-        *error = "frames differ in their cameras";
-        ok = false;
-        break;
-      }
-      const CameraView& cv = f.views[v];
-      rgb.insert(rgb.end(), cv.rgb.begin(), cv.rgb.end());
-      depth.insert(depth.end(), cv.depth.begin(), cv.depth.end());
-      if (masks && cv.mask.size() != view0.mask.size()) {
-        *error = "frames differ in their masks";
-        ok = false;
-        break;
-      }
-      mask.insert(mask.end(), cv.mask.begin(), cv.mask.end());
-      for (double c : cv.world_from_camera) extr.push_back(static_cast<float>(c));
-    }
+  bool ok = WriteSteps(g, obs, demo, error) && WriteObjects(obs, demo, error);
+  for (size_t v = 0; ok && v < first.views.size(); ++v) {
+    ok = WriteView(obs, demo, v, error);
     if (!ok) break;
-    ok = ok &&
-         WriteDataset(obs, view0.name + "_rgb", H5T_NATIVE_UINT8, {T, h, w, 3}, rgb.data(), error);
-    ok = ok &&
-         WriteDataset(obs, view0.name + "_depth", H5T_NATIVE_FLOAT, {T, h, w}, depth.data(), error);
-    if (masks)
-      ok = ok &&
-           WriteDataset(obs, view0.name + "_mask", H5T_NATIVE_UINT8, {T, h, w}, mask.data(), error);
-    ok = ok && WriteDataset(obs, view0.name + "_extrinsics", H5T_NATIVE_FLOAT, {T, 4, 4},
-                            extr.data(), error);
-    CameraAttrs(g, view0);
-    if (!camera_attrs_written_) CameraAttrs(data_, view0);
+    CameraAttrs(g, first.views[v]);
+    if (!camera_attrs_written_) CameraAttrs(data_, first.views[v]);
   }
   camera_attrs_written_ = true;
   AttrInt(g, "num_samples", static_cast<long long>(T));

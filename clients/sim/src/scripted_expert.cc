@@ -120,6 +120,12 @@ void ScriptedExpert::Begin(Phase phase, const ObservationFrame& f) {
               Steps(8, 12));
       break;
     }
+    default: BeginLater(phase, f); break;
+  }
+}
+
+void ScriptedExpert::BeginLater(Phase phase, const ObservationFrame& f) {
+  switch (phase) {
     case Phase::kOpen:
       gripper_ = -1;
       Segment(target_, Steps(4, 6));
@@ -149,6 +155,70 @@ void ScriptedExpert::Begin(Phase phase, const ObservationFrame& f) {
     case Phase::kPush:
     case Phase::kStart:
     case Phase::kDone: Segment(target_, 1); break;
+    default: break;  // Begin's
+  }
+}
+
+void ScriptedExpert::Transition(const ObservationFrame& f) {
+  const char* grasped = task_ == TaskKind::kStack ? "cube_red" : "cube";
+  switch (phase_) {
+    case Phase::kApproach: Begin(Phase::kDescend, f); break;
+    case Phase::kDescend: Begin(Phase::kClose, f); break;
+    case Phase::kClose: Begin(Phase::kLift, f); break;
+    case Phase::kLift: {
+      const bool holding = PosOf(f, grasped)[2] > kCubeHalf + 0.03 && f.gripper > 0.03;
+      if (!holding) {
+        ++retries_;
+        Begin(Phase::kOpen, f);
+      } else {
+        Begin(task_ == TaskKind::kStack ? Phase::kCarry : Phase::kWait, f);
+      }
+      break;
+    }
+    case Phase::kCarry: Begin(Phase::kLower, f); break;
+    case Phase::kLower: Begin(Phase::kOpen, f); break;
+    case Phase::kOpen:
+      Begin(task_ == TaskKind::kStack && PosOf(f, grasped)[2] > 2 * kCubeHalf ? Phase::kRetreat
+                                                                              : Phase::kRise,
+            f);
+      break;
+    case Phase::kRetreat: Begin(Phase::kWait, f); break;
+    case Phase::kRise:
+      Begin(task_ == TaskKind::kPush ? Phase::kPushApproach : Phase::kApproach, f);
+      break;
+    case Phase::kWait:
+      // Success ends the episode before we get here; waiting long means it failed: retry.
+      if (++wait_steps_ > 8) {
+        ++retries_;
+        Begin(Phase::kRise, f);
+      } else {
+        t_ = 0;
+      }
+      break;
+    case Phase::kPushApproach: Begin(Phase::kPushDescend, f); break;
+    case Phase::kPushDescend: Begin(Phase::kPush, f); break;
+    case Phase::kPush: PushStep(f); break;
+    case Phase::kStart:
+    case Phase::kDone: t_ = 0; break;
+  }
+}
+
+void ScriptedExpert::PushStep(const ObservationFrame& f) {
+  const Vec3 c = PosOf(f, "cube"), g = PosOf(f, "target"), e = Eef(f);
+  const double dx = g[0] - c[0], dy = g[1] - c[1], n = std::hypot(dx, dy) + 1e-9;
+  const double ux = dx / n, uy = dy / n;
+  const double lateral = std::fabs((e[0] - c[0]) * -uy + (e[1] - c[1]) * ux);
+  const double behind = (c[0] - e[0]) * ux + (c[1] - e[1]) * uy;
+  if (n < 0.008) {
+    Begin(Phase::kRetreat, f);
+  } else if (lateral > 0.02 || behind < kCubeHalf) {
+    ++retries_;
+    Begin(Phase::kRise, f);
+  } else {
+    const double advance = std::min(0.012, n);
+    Segment({c[0] - kPushStandoff * ux + advance * ux, c[1] - kPushStandoff * uy + advance * uy,
+             target_[2]},
+            1);
   }
 }
 
@@ -160,69 +230,8 @@ ActionChunk ScriptedExpert::next(std::span<const ObservationFrame> history) {
     target_ = Eef(f);
     Begin(task_ == TaskKind::kPush ? Phase::kPushApproach : Phase::kApproach, f);
   }
-  const char* grasped = task_ == TaskKind::kStack ? "cube_red" : "cube";
   // Advance through finished phases (a phase may decide to restart the grasp).
-  for (int guard = 0; guard < 4 && PhaseDone(); ++guard) {
-    switch (phase_) {
-      case Phase::kApproach: Begin(Phase::kDescend, f); break;
-      case Phase::kDescend: Begin(Phase::kClose, f); break;
-      case Phase::kClose: Begin(Phase::kLift, f); break;
-      case Phase::kLift: {
-        const bool holding = PosOf(f, grasped)[2] > kCubeHalf + 0.03 && f.gripper > 0.03;
-        if (!holding) {
-          ++retries_;
-          Begin(Phase::kOpen, f);
-        } else {
-          Begin(task_ == TaskKind::kStack ? Phase::kCarry : Phase::kWait, f);
-        }
-        break;
-      }
-      case Phase::kCarry: Begin(Phase::kLower, f); break;
-      case Phase::kLower: Begin(Phase::kOpen, f); break;
-      case Phase::kOpen:
-        Begin(task_ == TaskKind::kStack && PosOf(f, grasped)[2] > 2 * kCubeHalf ? Phase::kRetreat
-                                                                                : Phase::kRise,
-              f);
-        break;
-      case Phase::kRetreat: Begin(Phase::kWait, f); break;
-      case Phase::kRise:
-        Begin(task_ == TaskKind::kPush ? Phase::kPushApproach : Phase::kApproach, f);
-        break;
-      case Phase::kWait:
-        // Success ends the episode before we get here; waiting long means it failed: retry.
-        if (++wait_steps_ > 8) {
-          ++retries_;
-          Begin(Phase::kRise, f);
-        } else {
-          t_ = 0;
-        }
-        break;
-      case Phase::kPushApproach: Begin(Phase::kPushDescend, f); break;
-      case Phase::kPushDescend: Begin(Phase::kPush, f); break;
-      case Phase::kPush: {
-        // Closed-loop push: keep the pusher behind the cube on the cube-target line and advance.
-        const Vec3 c = PosOf(f, "cube"), g = PosOf(f, "target"), e = Eef(f);
-        const double dx = g[0] - c[0], dy = g[1] - c[1], n = std::hypot(dx, dy) + 1e-9;
-        const double ux = dx / n, uy = dy / n;
-        const double lateral = std::fabs((e[0] - c[0]) * -uy + (e[1] - c[1]) * ux);
-        const double behind = (c[0] - e[0]) * ux + (c[1] - e[1]) * uy;
-        if (n < 0.008) {
-          Begin(Phase::kRetreat, f);
-        } else if (lateral > 0.02 || behind < kCubeHalf) {
-          ++retries_;
-          Begin(Phase::kRise, f);
-        } else {
-          const double advance = std::min(0.012, n);
-          Segment({c[0] - kPushStandoff * ux + advance * ux,
-                   c[1] - kPushStandoff * uy + advance * uy, target_[2]},
-                  1);
-        }
-        break;
-      }
-      case Phase::kStart:
-      case Phase::kDone: t_ = 0; break;
-    }
-  }
+  for (int guard = 0; guard < 4 && PhaseDone(); ++guard) Transition(f);
   ++t_;
   const double s = std::clamp(static_cast<double>(t_) / steps_, 0.0, 1.0);
   const double w = s * s * (3 - 2 * s);  // smoothstep

@@ -298,33 +298,8 @@ class ServerSource final : public ActionSource {
   int reconnects_ = 0;
 };
 
-}  // namespace
-
-std::string ServerEpisodeId(const EpisodeInfo& e) {
-  return e.task + "-" + e.variant + "-" + std::to_string(e.seed);
-}
-
-ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options, std::string* error,
-                                            ServerPolicyFacts* facts_out) {
-  if (options.image_encoding != "raw" && options.image_encoding != "png") {
-    *error = "--image-encoding: expected raw or png, got '" + options.image_encoding + "'";
-    return {};
-  }
-  client::PolicyClient probe(options.target, options.timeout_s, options.connection);
-  if (!probe.WaitReady(std::min(options.timeout_s, 5.0))) {
-    *error = "cannot reach omnid-server at " + options.target;
-    return {};
-  }
-  v1::PolicyDescription d;
-  if (grpc::Status s = probe.Describe(options.policy, &d); !s.ok()) {
-    *error = "describe " + options.policy + " at " + options.target + ": " + s.error_message();
-    return {};
-  }
-  if (d.action_dim() != uint32_t(kActionDim)) {
-    *error = "policy '" + options.policy + "' has " + std::to_string(d.action_dim()) +
-             "-D actions; omnid-sim needs 4 (x, y, z, gripper)";
-    return {};
-  }
+// What the rollout loop needs of the policy: its history, chunk and the cameras to render.
+ServerPolicyFacts FactsOf(const v1::PolicyDescription& d, const ServerSourceOptions& options) {
   ServerPolicyFacts facts;
   facts.n_obs_steps = int(std::max<uint32_t>(1, d.n_obs_steps()));
   facts.n_action_steps = int(d.n_action_steps());
@@ -367,6 +342,37 @@ ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options, 
   }
   facts.needs_images = !facts.cameras.empty();
   for (bool m : facts.camera_mask) facts.needs_masks = facts.needs_masks || m;
+  return facts;
+}
+
+}  // namespace
+
+std::string ServerEpisodeId(const EpisodeInfo& e) {
+  return e.task + "-" + e.variant + "-" + std::to_string(e.seed);
+}
+
+ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options, std::string* error,
+                                            ServerPolicyFacts* facts_out) {
+  if (options.image_encoding != "raw" && options.image_encoding != "png") {
+    *error = "--image-encoding: expected raw or png, got '" + options.image_encoding + "'";
+    return {};
+  }
+  client::PolicyClient probe(options.target, options.timeout_s, options.connection);
+  if (!probe.WaitReady(std::min(options.timeout_s, 5.0))) {
+    *error = "cannot reach omnid-server at " + options.target;
+    return {};
+  }
+  v1::PolicyDescription d;
+  if (grpc::Status s = probe.Describe(options.policy, &d); !s.ok()) {
+    *error = "describe " + options.policy + " at " + options.target + ": " + s.error_message();
+    return {};
+  }
+  if (d.action_dim() != uint32_t(kActionDim)) {
+    *error = "policy '" + options.policy + "' has " + std::to_string(d.action_dim()) +
+             "-D actions; omnid-sim needs 4 (x, y, z, gripper)";
+    return {};
+  }
+  const ServerPolicyFacts facts = FactsOf(d, options);
   if (facts_out != nullptr) *facts_out = facts;
   return [options, facts](int worker) {
     return std::make_unique<ServerSource>(options, facts, worker);

@@ -166,32 +166,11 @@ std::vector<std::string> TaskObjects(TaskKind task) {
   return {"cube"};
 }
 
-std::string BuildMjcf(TaskKind task, Variant variant, const SceneOptions& scene) {
-  const int off = std::max(640, scene.image_size_hint);
-  std::ostringstream x;
-  x << "<mujoco model=\"omnid_" << TaskName(task) << "_" << VariantName(variant) << "\">\n";
-  x << R"(<compiler angle="radian" autolimits="true"/>
-<option timestep=")"
-    << kTimestep << R"(" cone="elliptic" impratio="10"/>
-<statistic extent="1" center="0 0 0.1"/>
-<visual>
-  <global offwidth=")"
-    << off << "\" offheight=\"" << off << R"("/>
-  <quality offsamples="0" shadowsize="2048"/>
-  <map znear="0.01" zfar="5"/>
-  <headlight ambient="0.25 0.25 0.25" diffuse="0.35 0.35 0.35" specular="0.05 0.05 0.05"/>
-</visual>
-<asset>
-  <texture name="floor_tex" type="2d" builtin="checker" rgb1="0.42 0.44 0.46" rgb2="0.36 0.38 0.40" width="256" height="256"/>
-  <material name="floor" texture="floor_tex" texrepeat="6 6" reflectance="0"/>
-  <material name="wall" rgba="0.78 0.78 0.74 1"/>
-  <material name="table" rgba="0.62 0.52 0.40 1" specular="0.1"/>
-  <material name="metal" rgba="0.55 0.57 0.6 1" specular="0.5" shininess="0.5"/>
-  <material name="finger" rgba="0.25 0.25 0.28 1"/>
-)";
-  if (variant == Variant::kBackground) {
-    // Alternatives the environment chooses between at every reset (and tints).
-    x << R"(  <texture name="table_tex0" type="2d" builtin="checker" rgb1="0.9 0.9 0.9" rgb2="0.2 0.2 0.2" width="256" height="256"/>
+namespace {
+
+// The background variant's alternatives the environment chooses between at every reset.
+void BackgroundAssets(std::ostringstream& x) {
+  x << R"(  <texture name="table_tex0" type="2d" builtin="checker" rgb1="0.9 0.9 0.9" rgb2="0.2 0.2 0.2" width="256" height="256"/>
   <texture name="table_tex1" type="2d" builtin="flat" mark="random" random="0.25" rgb1="0.45 0.3 0.2" markrgb="0.8 0.7 0.5" width="256" height="256"/>
   <texture name="table_tex2" type="2d" builtin="gradient" rgb1="0.2 0.5 0.3" rgb2="0.8 0.9 0.7" width="256" height="256"/>
   <texture name="table_tex3" type="2d" builtin="flat" mark="cross" rgb1="0.3 0.35 0.6" markrgb="0.9 0.9 0.3" width="256" height="256"/>
@@ -208,10 +187,11 @@ std::string BuildMjcf(TaskKind task, Variant variant, const SceneOptions& scene)
   <material name="floor_alt2" texture="floor_tex2" texrepeat="1 1"/>
   <material name="floor_alt3" texture="floor_tex3" texrepeat="12 12"/>
 )";
-  }
-  if (scene.appearance_textures) {
-    // Appearance randomization's own textures (none of them is a background-variant texture).
-    x << R"(  <texture name="table_rtex0" type="2d" builtin="checker" rgb1="0.75 0.7 0.55" rgb2="0.5 0.42 0.3" width="256" height="256"/>
+}
+
+// Appearance randomization's own textures (none of them is a background-variant texture).
+void AppearanceAssets(std::ostringstream& x) {
+  x << R"(  <texture name="table_rtex0" type="2d" builtin="checker" rgb1="0.75 0.7 0.55" rgb2="0.5 0.42 0.3" width="256" height="256"/>
   <texture name="table_rtex1" type="2d" builtin="flat" mark="edge" rgb1="0.55 0.55 0.6" markrgb="0.2 0.2 0.25" width="256" height="256"/>
   <texture name="table_rtex2" type="2d" builtin="gradient" rgb1="0.7 0.4 0.35" rgb2="0.3 0.25 0.5" width="256" height="256"/>
   <texture name="table_rtex3" type="2d" builtin="flat" mark="random" random="0.15" rgb1="0.35 0.45 0.35" markrgb="0.9 0.9 0.85" width="256" height="256"/>
@@ -228,7 +208,10 @@ std::string BuildMjcf(TaskKind task, Variant variant, const SceneOptions& scene)
   <material name="floor_rand2" texture="floor_rtex2" texrepeat="1 1"/>
   <material name="floor_rand3" texture="floor_rtex3" texrepeat="6 6"/>
 )";
-  }
+}
+
+// The end of the assets, the defaults, lights, floor, walls, table and fixed cameras.
+void SceneMjcf(std::ostringstream& x) {
   x << R"(</asset>
 <default>
   <default class="cube">
@@ -256,6 +239,10 @@ std::string BuildMjcf(TaskKind task, Variant variant, const SceneOptions& scene)
   )" << Camera("front", {0.72, 0.0, 0.52}, {0.0, 0.0, 0.06}, 45)
     << "\n  " << Camera("side", {0.05, -0.72, 0.52}, {0.0, 0.0, 0.06}, 45) << R"(
 )";
+}
+
+// The robot, the task's objects, the push target and the distractors.
+void BodiesMjcf(std::ostringstream& x, TaskKind task, Variant variant, const SceneOptions& scene) {
   const std::string wrist = Camera("wrist", {0.05, 0.0, 0.085}, {-0.005, 0.0, -0.03}, 65);
   x << (scene.robot == Robot::kArm ? ArmBodiesMjcf(wrist) : GripperMjcf(wrist));
   if (task == TaskKind::kStack) {
@@ -277,6 +264,10 @@ std::string BuildMjcf(TaskKind task, Variant variant, const SceneOptions& scene)
   <body name="distractor3" pos="0.3 0.45 0.02"><freejoint/><geom type="capsule" size="0.014 0.025" euler="0 1.5708 0" mass="0.05" rgba="0.95 0.5 0.1 1"/></body>
 )";
   }
+}
+
+// The end of the world, the finger contact exclusion and the actuators.
+void ActuatorsMjcf(std::ostringstream& x, const SceneOptions& scene) {
   x << R"(</worldbody>
 <contact>
   <exclude body1="finger_left" body2="finger_right"/>
@@ -298,6 +289,38 @@ std::string BuildMjcf(TaskKind task, Variant variant, const SceneOptions& scene)
 </actuator>
 </mujoco>
 )";
+}
+
+}  // namespace
+
+std::string BuildMjcf(TaskKind task, Variant variant, const SceneOptions& scene) {
+  const int off = std::max(640, scene.image_size_hint);
+  std::ostringstream x;
+  x << "<mujoco model=\"omnid_" << TaskName(task) << "_" << VariantName(variant) << "\">\n";
+  x << R"(<compiler angle="radian" autolimits="true"/>
+<option timestep=")"
+    << kTimestep << R"(" cone="elliptic" impratio="10"/>
+<statistic extent="1" center="0 0 0.1"/>
+<visual>
+  <global offwidth=")"
+    << off << "\" offheight=\"" << off << R"("/>
+  <quality offsamples="0" shadowsize="2048"/>
+  <map znear="0.01" zfar="5"/>
+  <headlight ambient="0.25 0.25 0.25" diffuse="0.35 0.35 0.35" specular="0.05 0.05 0.05"/>
+</visual>
+<asset>
+  <texture name="floor_tex" type="2d" builtin="checker" rgb1="0.42 0.44 0.46" rgb2="0.36 0.38 0.40" width="256" height="256"/>
+  <material name="floor" texture="floor_tex" texrepeat="6 6" reflectance="0"/>
+  <material name="wall" rgba="0.78 0.78 0.74 1"/>
+  <material name="table" rgba="0.62 0.52 0.40 1" specular="0.1"/>
+  <material name="metal" rgba="0.55 0.57 0.6 1" specular="0.5" shininess="0.5"/>
+  <material name="finger" rgba="0.25 0.25 0.28 1"/>
+)";
+  if (variant == Variant::kBackground) BackgroundAssets(x);
+  if (scene.appearance_textures) AppearanceAssets(x);
+  SceneMjcf(x);
+  BodiesMjcf(x, task, variant, scene);
+  ActuatorsMjcf(x, scene);
   return x.str();
 }
 

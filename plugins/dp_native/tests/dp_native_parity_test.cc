@@ -8,6 +8,8 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
+#include <functional>
 #include <memory>
 #include <string>
 #include <tuple>
@@ -399,6 +401,55 @@ TEST(Refusals, AWrongInputShapeIsInvalidArgument) {
   EXPECT_EQ(api->encode(e, &obs, cond.data(), &err), OMNID_ERR_INVALID_ARGUMENT);
   EXPECT_NE(std::string(text).find("proprio: expected f32 [1, 2, 4]"), std::string::npos) << text;
   api->destroy(e);
+}
+
+}  // namespace
+}  // namespace omnid
+
+namespace omnid {
+namespace {
+
+// A copy of fixture `name`'s folder whose expert.yaml has `line` added under `section` (or at the
+// top level when section is empty).
+fs::path FixtureWith(const std::string& name, const std::string& section, const std::string& line) {
+  const fs::path dir = fs::temp_directory_path() / ("omnid_keys_" + name + "_" +
+                                                    std::to_string(std::hash<std::string>{}(line)));
+  fs::remove_all(dir);
+  fs::copy(FixtureDir(name), dir, fs::copy_options::recursive);
+  std::ifstream in(dir / "expert.yaml");
+  std::string text, l;
+  while (std::getline(in, l)) {
+    text += l + "\n";
+    if (!section.empty() && l == section + ":") text += "  " + line + "\n";
+  }
+  if (section.empty()) text += line + "\n";
+  std::ofstream(dir / "expert.yaml") << text;
+  return dir;
+}
+
+TEST(DeclaredKeys, AnUnknownKeyIsInvalidArgumentNamingTheNearestKnownOne) {
+  if (!HaveFixture("rgb_nonsquare")) GTEST_SKIP() << "no fixtures";
+  auto lib = OpenPlugin();
+  ASSERT_TRUE(lib);
+  for (const auto& [section, line, named, nearest] :
+       std::vector<std::tuple<std::string, std::string, std::string, std::string>>{
+           {"rgb", "crop_heigth: 30", "rgb.crop_heigth", "crop_height"},
+           {"", "n_obs_step: 2", "n_obs_step", "n_obs_steps"},
+           {"", "sampler_hint: fast", "sampler_hint", ""}}) {
+    const fs::path dir = FixtureWith("rgb_nonsquare", section, line);
+    std::unique_ptr<Expert> e;
+    const Status s = Expert::Create("r", lib, (dir / "expert.yaml").string(), &e);
+    ASSERT_FALSE(s.ok()) << line;
+    EXPECT_EQ(s.code(), StatusCode::kInvalidArgument) << s.message();
+    EXPECT_NE(s.message().find((dir / "expert.yaml").string()), std::string::npos) << s.message();
+    EXPECT_NE(s.message().find("unknown key '" + named + "'"), std::string::npos) << s.message();
+    if (!nearest.empty())
+      EXPECT_NE(s.message().find("did you mean '" + nearest + "'"), std::string::npos)
+          << s.message();
+    else
+      EXPECT_EQ(s.message().find("did you mean"), std::string::npos) << s.message();
+    fs::remove_all(dir);
+  }
 }
 
 }  // namespace

@@ -76,6 +76,43 @@ std::unique_ptr<Instance> Create(const std::string& name, const std::vector<int>
   return in;
 }
 
+// Runs the gate on `rows` rows with the `dropped` experts' conditions missing (policy order
+// `order`) and checks the weights against `want` (gate order); returns the largest difference.
+template <typename G>
+double CheckWeights(const G& g, const std::vector<int>& order,
+                    const std::vector<std::vector<float>>& conds, const std::vector<bool>& dropped,
+                    const std::vector<float>& want, int64_t rows, const std::string& what) {
+  const int E = int(order.size());
+  char buf[256];
+  omnid_error err{buf, sizeof(buf)};
+  std::vector<const float*> ptrs;
+  for (int i : order) ptrs.push_back(dropped[size_t(i)] ? nullptr : conds[size_t(i)].data());
+  omnid_observation_batch obs{};
+  obs.batch = rows;
+  obs.n_steps = 2;
+  std::vector<float> out(size_t(rows * E), -1.0f);
+  EXPECT_EQ(g.lib->table().gate->weights(g.gate, &obs, ptrs.data(), out.data(), &err), OMNID_OK)
+      << buf;
+  double worst = 0;
+  for (int64_t b = 0; b < rows; ++b) {
+    double sum = 0;
+    for (int p = 0; p < E; ++p) {
+      const int i = order[size_t(p)];
+      const float got = out[size_t(b * E + p)];
+      const double diff = std::fabs(double(got) - double(want[size_t(b * E + i)]));
+      worst = std::max(worst, diff);
+      EXPECT_LT(diff, kTolerance) << what << " row " << b << " expert " << kNames[size_t(i)];
+      if (dropped[size_t(i)]) {
+        EXPECT_EQ(got, 0.0f);
+      }
+      EXPECT_GE(got, 0.0f);
+      sum += got;
+    }
+    EXPECT_NEAR(sum, 1.0, 1e-5);
+  }
+  return worst;
+}
+
 class Parity : public ::testing::TestWithParam<std::string> {};
 
 TEST_P(Parity, WeightsMatchTheReferenceForEveryDropPattern) {
@@ -113,34 +150,9 @@ TEST_P(Parity, WeightsMatchTheReferenceForEveryDropPattern) {
         }
       }
       const auto want = ref.floats(key);
-      for (int64_t rows : {B, int64_t(1)}) {
-        std::vector<const float*> ptrs;
-        for (int i : order) ptrs.push_back(dropped[size_t(i)] ? nullptr : conds[size_t(i)].data());
-        omnid_observation_batch obs{};
-        obs.batch = rows;
-        obs.n_steps = 2;
-        std::vector<float> out(size_t(rows * E), -1.0f);
-        ASSERT_EQ(g->lib->table().gate->weights(g->gate, &obs, ptrs.data(), out.data(), &err),
-                  OMNID_OK)
-            << buf;
-        for (int64_t b = 0; b < rows; ++b) {
-          double sum = 0;
-          for (int p = 0; p < E; ++p) {
-            const int i = order[size_t(p)];
-            const float got = out[size_t(b * E + p)];
-            const double diff = std::fabs(double(got) - double(want[size_t(b * E + i)]));
-            worst = std::max(worst, diff);
-            EXPECT_LT(diff, kTolerance)
-                << name << " drop " << drop << " row " << b << " expert " << kNames[size_t(i)];
-            if (dropped[size_t(i)]) {
-              EXPECT_EQ(got, 0.0f);
-            }
-            EXPECT_GE(got, 0.0f);
-            sum += got;
-          }
-          EXPECT_NEAR(sum, 1.0, 1e-5);
-        }
-      }
+      for (int64_t rows : {B, int64_t(1)})
+        worst = std::max(
+            worst, CheckWeights(*g, order, conds, dropped, want, rows, name + " drop " + drop));
       ++patterns;
     }
     EXPECT_EQ(patterns, 7);

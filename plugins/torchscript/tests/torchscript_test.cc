@@ -197,9 +197,22 @@ v1::PredictRequest Request(const std::string& policy, uint64_t seed) {
       v.mutable_intrinsics()->set_fy(80.0f);
       v.mutable_intrinsics()->set_cx(41.5f);
       v.mutable_intrinsics()->set_cy(41.5f);
+      // A point cloud is in the world frame: its view carries world-from-camera (here identity).
+      for (int k = 0; k < 16; ++k) v.add_extrinsics(k % 5 == 0 ? 1.0f : 0.0f);
     }
   }
   return r;
+}
+
+// A fixture policy (null after a failed assertion).
+std::shared_ptr<Policy> LoadFixturePolicy(const fs::path& yaml) {
+  PolicyConfig pc;
+  Status s = LoadPolicyConfig(yaml.string(), (kFixtures / "models").string(), &pc);
+  EXPECT_TRUE(s.ok()) << s.message();
+  std::shared_ptr<Policy> p;
+  if (s.ok()) s = Policy::Load(pc, {OMNID_PLUGIN_DIR}, &p);
+  EXPECT_TRUE(s.ok()) << s.message();
+  return s.ok() ? p : nullptr;
 }
 
 class ChunkParity : public ::testing::TestWithParam<std::string> {};
@@ -212,13 +225,8 @@ TEST_P(ChunkParity, TorchScriptExportsGiveDpNativesChunks) {
                  << " fixture (shipped lift experts not trained, or torch missing)";
   std::map<std::string, std::shared_ptr<Policy>> policies;
   for (const std::string suffix : {"_dp", "_ts"}) {
-    PolicyConfig pc;
-    Status s = LoadPolicyConfig((pol / (name + suffix + ".yaml")).string(),
-                                (kFixtures / "models").string(), &pc);
-    ASSERT_TRUE(s.ok()) << s.message();
-    std::shared_ptr<Policy> p;
-    s = Policy::Load(pc, {OMNID_PLUGIN_DIR}, &p);
-    ASSERT_TRUE(s.ok()) << s.message();
+    std::shared_ptr<Policy> p = LoadFixturePolicy(pol / (name + suffix + ".yaml"));
+    ASSERT_TRUE(p);
     policies[name + suffix] = p;
   }
   Metrics metrics;

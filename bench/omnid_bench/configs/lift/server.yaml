@@ -1,5 +1,5 @@
 # omnid-bench on the trained lift experts (config/models/lift_state, lift_pc, lift_rgb, written by
-# scripts/train-all.sh). Policies with 1, 2 and 3 experts, for cost against expert count.
+# python3 -m omnid_train.pipeline). Policies with 1, 2 and 3 experts, for cost against expert count.
 # Relative paths resolve against this file's folder; batching as config/server.yaml.
 listen: 127.0.0.1:0
 metrics_listen: 127.0.0.1:0

@@ -49,6 +49,12 @@ class ScriptedExpert final : public ActionSource {
   };
   using Vec3 = std::array<double, 3>;
   void Begin(Phase phase, const ObservationFrame& frame);
+  // Begin's phases after the grasp is lifted: open, retreat, wait, rise and the push's.
+  void BeginLater(Phase phase, const ObservationFrame& frame);
+  // The next phase once the current one is done (a phase may restart the grasp).
+  void Transition(const ObservationFrame& frame);
+  // One step of the closed-loop push: behind the cube on the cube-target line, advancing.
+  void PushStep(const ObservationFrame& frame);
   void Segment(const Vec3& goal, int steps);
   int Steps(int lo, int hi);
   double Draw(double lo, double hi);

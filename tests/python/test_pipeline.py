@@ -1,11 +1,14 @@
-"""scripts/train-all.sh's stage syntax ("N", "N@S", "N,M", "+N"): the omnid_train runs it starts,
-in order, when it resumes, and what it copies into the models folder. omnid_train is replaced by
-a stand-in interpreter (OMNID_TRAIN_PYTHON) that records its arguments and writes what a run
-writes, so the script's bookkeeping is tested without training anything."""
+"""python3 -m omnid_train.pipeline over config/pipeline.yaml: the omnid_train runs each expert's
+stages start ({steps}, {steps, stop_at}, a second {steps} resuming on a new schedule, {warm}), in
+order, when they resume, what is copied into the models folder, the order of dependent experts with
+--jobs, and the manifest's refusals. omnid_train is replaced by a stand-in interpreter (--python)
+that records its arguments and writes what a run writes, so the pipeline's bookkeeping is tested
+without training anything."""
 import json
 import os
 import stat
 import subprocess
+import sys
 
 import pytest
 
@@ -16,6 +19,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 FAKE = r'''#!/usr/bin/python3
 import json, os, sys
 args = sys.argv[3:]  # "-m omnid_train ..."
+import time
+t0 = time.time(); time.sleep(float(os.environ.get("FAKE_SLEEP", "0")))
+with open(os.environ["FAKE_CALLS"] + ".spans", "a") as f:
+    f.write("%f %f\n" % (t0, time.time()))
 with open(os.environ["FAKE_CALLS"], "a") as f:
     f.write(json.dumps(args) + "\n")
 def val(k):
@@ -47,17 +54,23 @@ def env(tmp_path):
     fake.write_text(FAKE)
     for f in (sim, fake):
         f.chmod(f.stat().st_mode | stat.S_IEXEC)
-    e = dict(os.environ, OMNID_RUNS_DIR=str(runs), OMNID_MODELS_DIR=str(models), OMNID_BUILD_DIR=str(build),
-             OMNID_TRAIN_PYTHON=str(fake), FAKE_CALLS=str(tmp_path / "calls.jsonl"))
+    e = dict(os.environ, FAKE_CALLS=str(tmp_path / "calls.jsonl"),
+             PIPELINE_ARGS=json.dumps(["--runs", str(runs), "--models", str(models), "--build", str(build),
+                                       "--python", str(fake)]))
     e.pop("FAKE_STOP_EARLY", None)
     return e, runs, models, tmp_path / "calls.jsonl"
 
 
-def run(env, *experts, **extra):
+def pipeline(env, *args, **extra):
     e = dict(env, **extra)
-    p = subprocess.run(["bash", os.path.join(ROOT, "scripts", "train-all.sh"), *experts], env=e, cwd=ROOT,
-                       capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0, p.stdout + p.stderr
+    cmd = [sys.executable, "-m", "omnid_train.pipeline", *json.loads(e["PIPELINE_ARGS"]), *args]
+    return subprocess.run(cmd, env=dict(e, PYTHONPATH=os.path.join(ROOT, "training")), cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+
+
+def run(env, *experts, **extra):
+    p = pipeline(env, *experts, **extra)
+    assert p.returncode in (0, 1), p.stdout + p.stderr
     return p.stdout
 
 
@@ -75,7 +88,7 @@ def flag(args, k):
 
 def test_stop_at_then_warm_restart_then_its_resume(env):
     e, runs, models, log = env
-    run(e, "lift_bev")   # "3000@1077,+1800,3300"
+    run(e, "lift_bev")   # {steps: 3000, stop_at: 1077}, {warm: 1800}, {steps: 3300}
     c = calls(log)
     assert len(c) == 3
     first, warm, longer = c
@@ -140,14 +153,14 @@ def test_resume_on_a_new_schedule(env):
 
 def test_a_rows_own_arguments_reach_every_run(env):
     e, runs, models, log = env
-    run(e, "stack_mask")   # "3500 --init-from {models}/stack_rgb --mask-labels 2"
+    run(e, "stack_mask")   # init_from stack_rgb, --mask-labels 2, {steps: 3500}
     c = calls(log)
     assert len(c) == 1
     assert flag(c[0], "--init-from") == str(models / "stack_rgb")  # {models} is the models folder
     assert flag(c[0], "--mask-labels") == "2" and flag(c[0], "--steps") == "3500"
     # The warm start takes modality and cameras from the expert it starts from.
     assert "--modality" not in c[0] and "--cameras" not in c[0]
-    run(e, "stack_rgb")    # "2000,6000 --max-demos 200": both stages read the first 200 demos
+    run(e, "stack_rgb")    # {steps: 2000}, {steps: 6000}, --max-demos 200: both stages read 200 demos
     c = calls(log)
     assert [flag(x, "--max-demos") for x in c] == ["200", "200"]
     assert flag(c[0], "--modality") == "rgb"
@@ -155,8 +168,8 @@ def test_a_rows_own_arguments_reach_every_run(env):
 
 def test_stack_bev_warm_starts_from_lift_bev_with_its_ranges_refit(env):
     e, runs, models, log = env
-    # "1500,+300 --init-from {models}/lift_bev --refit-normalization --pad-after 15
-    #  --action-normalization-from {models}/stack_mask_pad"
+    # init_from lift_bev, --refit-normalization --pad-after 15 --action-normalization-from
+    # {models}/stack_mask_pad, {steps: 1500}, {warm: 300}
     run(e, "stack_bev")
     c = calls(log)
     assert [flag(x, "--steps") for x in c] == ["1500", "300"]
@@ -169,3 +182,66 @@ def test_stack_bev_warm_starts_from_lift_bev_with_its_ranges_refit(env):
         assert "--refit-normalization" in x and flag(x, "--pad-after") == "15"
         assert flag(x, "--action-normalization-from") == str(models / "stack_mask_pad")
     assert (models / "stack_bev" / "expert.yaml").read_text() == "from: %s\n" % (runs / "train" / "stack_bev.warm")
+
+
+def test_a_consistency_student_distills_from_its_teachers_export_and_waits_for_it(env):
+    e, runs, models, log = env
+    out = run(e, "lift_rgb_dit_edm", "lift_rgb_dit_cm", "--jobs", "2", FAKE_SLEEP="0.5")
+    c = calls(log)
+    assert [flag(x, "--out") for x in c] == [str(runs / "train" / n) for n in ("lift_rgb_dit_edm", "lift_rgb_dit_cm")]
+    teacher, student = c
+    assert flag(teacher, "--objective") == "edm" and flag(teacher, "--init-from") == str(models / "lift_rgb")
+    assert "--freeze-encoder" in teacher and flag(teacher, "--backbone") == "transformer"
+    assert flag(student, "--objective") == "consistency"
+    assert flag(student, "--distill-from") == str(models / "lift_rgb_dit_edm")
+    assert "--init-from" not in student and "--modality" not in student
+    assert (models / "lift_rgb_dit_cm" / "expert.yaml").exists(), out
+
+
+def test_an_unfinished_teacher_holds_back_its_student(env):
+    e, runs, models, log = env
+    p = pipeline(e, "lift_pc_edm", "lift_pc_cm", FAKE_STOP_EARLY="100")
+    assert p.returncode == 1 and "not finished: lift_pc_edm, lift_pc_cm" in p.stdout, p.stdout
+    assert [flag(x, "--out") for x in calls(log)] == [str(runs / "train" / "lift_pc_edm")]
+
+
+def test_independent_experts_run_side_by_side_with_jobs_and_one_by_one_without(env):
+    e, runs, models, log = env
+    spans = lambda: [tuple(map(float, l.split())) for l in open(str(log) + ".spans").read().splitlines()]  # noqa: E731
+    run(e, "lift_state", "lift_pc", "--jobs", "2", FAKE_SLEEP="1")
+    (a0, a1), (b0, b1) = spans()
+    assert a0 < b1 and b0 < a1  # the two runs overlapped
+    assert len(calls(log)) == 2
+    os.unlink(str(log) + ".spans")
+    run(e, "stack_state", "lift_mask", FAKE_SLEEP="0.2")
+    (a0, a1), (b0, b1) = spans()
+    assert a1 <= b0  # one at a time
+
+
+@pytest.mark.parametrize("text, message", [
+    ("experts: {x: {data: lift, stages: [{steps: 10}]}}\ndemos: {lift: {task: lift, episodes: 1, seed: 0}}",
+     "a fresh expert needs a modality"),
+    ("experts: {x: {data: nowhere, modality: state, stages: [{steps: 10}]}}", "'nowhere' is not in demos"),
+    ("demos: {lift: {task: lift, episodes: 1, seed: 0, colour: red}}", "unknown key 'colour'"),
+    ("experts: {x: {data: lift, modality: state, stages: [{steps: 10, stop_at: 20}]}}\n"
+     "demos: {lift: {task: lift, episodes: 1, seed: 0}}", "stop_at within them"),
+    ("experts: {a: {data: d, init_from: b, stages: [{steps: 1}]}, b: {data: d, init_from: a, stages: [{steps: 1}]}}\n"
+     "demos: {d: {task: lift, episodes: 1, seed: 0}}", "a dependency cycle"),
+])
+def test_a_bad_manifest_is_refused_naming_the_entry(env, tmp_path, text, message):
+    e, runs, models, log = env
+    m = tmp_path / "manifest.yaml"
+    m.write_text(text + "\n")
+    p = pipeline(e, "--manifest", str(m))
+    assert p.returncode == 2 and message in p.stderr, p.stderr
+    assert calls(log) == []
+
+
+def test_the_shipped_manifest_lists_every_shipped_expert_and_gate():
+    sys.path.insert(0, os.path.join(ROOT, "training"))
+    from omnid_train.pipeline import load_manifest
+    m = load_manifest(os.path.join(ROOT, "config", "pipeline.yaml"))
+    shipped = sorted(d for d in os.listdir(os.path.join(ROOT, "config", "models"))
+                     if os.path.exists(os.path.join(ROOT, "config", "models", d, "train_log.csv")))
+    missing = [d for d in shipped if d not in m.experts and d not in m.gates]
+    assert missing == []
