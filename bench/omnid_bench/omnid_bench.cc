@@ -113,7 +113,16 @@ class ChildServer {
     return true;
   }
 
+  // Uses a server started elsewhere (its CPU is read from /proc/<pid> when pid > 0; never stopped).
+  void Attach(const std::string& address, pid_t pid, int metrics_port) {
+    address_ = address;
+    pid_ = pid;
+    metrics_port_ = metrics_port;
+    attached_ = true;
+  }
+
   void Stop() {
+    if (attached_) return;
     if (pid_ > 0) {
       kill(pid_, SIGTERM);
       int status = 0;
@@ -195,7 +204,7 @@ class ChildServer {
   std::thread reader_;
   std::mutex mu_;
   std::condition_variable cv_;
-  bool serving_ = false, eof_ = false;
+  bool serving_ = false, eof_ = false, attached_ = false;
   std::string tail_, address_;
   int metrics_port_ = -1;
 };
@@ -485,10 +494,12 @@ int main(int argc, char** argv) {
   double duration = 10, warmup = 1, period = 0, rate_hz = 10;
   int seeds = 4, frames = 8, max_batch = 0, torch_threads = 2;
   bool paced = false;
+  std::string attach;
+  int attach_pid = -1, attach_metrics = -1;
   client::ConnectionOptions conn;
   CLI::App app{
       "omnid-bench: many simulated robots against one host, closed loop, with real camera frames"};
-  app.add_option("--config", config, "the server.yaml to serve")->required();
+  app.add_option("--config", config, "the server.yaml to serve (required unless --server)");
   app.add_option("--policy", policy, "policy to drive (default: the first the server lists)");
   app.add_option("--robots", robots, "robot counts (default 1,4,16,64)")->delimiter(',');
   app.add_option("--duration", duration,
@@ -530,6 +541,12 @@ int main(int argc, char** argv) {
                  "PYTHONPATH for it (default SRC/training:BUILD/python)");
   app.add_option("--torch-threads", torch_threads,
                  "torch.set_num_threads in the PyTorch server (default 2)");
+  app.add_option("--server", attach,
+                 "HOST:PORT: drive a server started elsewhere instead of starting one (system "
+                 "omnid only; for load beside other clients)");
+  app.add_option("--server-pid", attach_pid, "with --server: its pid, for its CPU per chunk");
+  app.add_option("--server-metrics-port", attach_metrics,
+                 "with --server: its metrics port, for batch sizes and phases");
   app.add_option("--ca", conn.ca_file, "TLS: the CA certificate to trust (PEM)");
   app.add_option("--cert", conn.cert_file, "mTLS: this client's certificate (PEM)");
   app.add_option("--key", conn.key_file, "mTLS: this client's private key (PEM)");
@@ -540,6 +557,8 @@ int main(int argc, char** argv) {
     return omnid::cli::Exit(app, e, "omnid-bench");
   }
   if (paced && !(rate_hz > 0)) return std::cerr << "omnid-bench: --rate-hz must be positive\n", 2;
+  if (config.empty() == attach.empty())
+    return std::cerr << "omnid-bench: give --config (start a server) or --server (use one)\n", 2;
   for (const auto& s : systems)
     if (s != "omnid" && s != "nobatch" && s != "torch")
       return std::cerr << "omnid-bench: unknown system " << s << "\n", 2;
@@ -561,7 +580,7 @@ int main(int argc, char** argv) {
   if (pythonpath.empty())
     pythonpath = std::string(OMNID_BENCH_SOURCE_DIR) +
                  "/training:" + fs::path(exe_dir + "/../python").lexically_normal().string();
-  const std::string config_abs = fs::absolute(config).string();
+  const std::string config_abs = config.empty() ? "" : fs::absolute(config).string();
 
   json out;
   out["machine"] = {{"cores", std::thread::hardware_concurrency()},
@@ -616,10 +635,15 @@ int main(int argc, char** argv) {
       if (max_batch > 0) args.insert(args.end(), {"--max-batch", std::to_string(max_batch)});
     }
     std::string error;
-    std::cerr << "omnid-bench: starting " << system << std::endl;
-    if (!server.Start(args, env, 120, &error)) {
-      std::cerr << "omnid-bench: " << error << "\n";
-      return 1;
+    if (!attach.empty()) {
+      if (system != "omnid") continue;  // another system cannot be attached to
+      server.Attach(attach, attach_pid, attach_metrics);
+    } else {
+      std::cerr << "omnid-bench: starting " << system << std::endl;
+      if (!server.Start(args, env, 120, &error)) {
+        std::cerr << "omnid-bench: " << error << "\n";
+        return 1;
+      }
     }
     client::PolicyClient probe(server.address(), 30, conn);
     if (!probe.WaitReady(30)) {
@@ -726,7 +750,9 @@ int main(int argc, char** argv) {
                                  {"p95", Num(Percentile(pr.latency_ms, 0.95))},
                                  {"p99", Num(Percentile(pr.latency_ms, 0.99))},
                                  {"max", Num(Percentile(pr.latency_ms, 1.0))}};
-            res["server_cpu_cores"] = wall > 0 ? Num((cpu1 - cpu0) / wall) : json(nullptr);
+            const bool have_cpu = attach.empty() || attach_pid > 0;
+            res["server_cpu_cores"] =
+                wall > 0 && have_cpu ? Num((cpu1 - cpu0) / wall) : json(nullptr);
             res["server_cpu_ms_per_chunk"] =
                 pr.chunks > 0 ? Num(1000.0 * (cpu1 - cpu0) * duration / wall / double(pr.chunks))
                               : json(nullptr);
