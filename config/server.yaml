@@ -1,13 +1,18 @@
 # omnid-server configuration. Relative paths resolve against this file's folder.
-listen: 0.0.0.0:50051
-metrics_listen: 0.0.0.0:9464
+# Loopback: reachable from this machine only. To serve robots on the network give the address to
+# bind (0.0.0.0:50051 for every interface) here or with --listen / --metrics-listen, and see
+# docs/hardening.md (TLS, tokens) before you do.
+listen: 127.0.0.1:50051
+metrics_listen: 127.0.0.1:9464
 # Folders searched for libomnid_<plugin>.so; the folder beside the binary (build/plugins) is
 # always searched last.
 plugin_dirs: [../build/plugins]
 model_repository: models
 policies: [policies]
 experiments: [experiments]      # A/B experiments (config/experiments/<name>.yaml)
-outcomes_db: ../runs/outcomes.sqlite   # reported episode outcomes (SQLite, WAL); bandits rebuild from it
+# Reported episode outcomes (SQLite, WAL; bandits rebuild from them) are kept outside the checkout:
+# in $OMNID_STATE_DIR/outcomes.sqlite when OMNID_STATE_DIR is set, in the file --outcomes names,
+# or (neither) in memory until the server stops. An outcomes_db: key here sets a file for good.
 batching:
   enabled: true
   max_batch: 64        # rows per expert call

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The main job: install, build, start omnid-server with the shipped experts (config/server.yaml),
 # run a short closed-loop comparison on lift under a shift (the composed policy against each of its
-# single experts), print that table, write a rollout video and a weight-sweep plot, stop the
+# single experts, the 50-step gated policy and the best shipped one, the gated 2-step transformer
+# student lift_dit_cm_gated; each row with its success and its p50 latency), print that table, write a rollout video and a weight-sweep plot, stop the
 # server and say where the files are. Without trained experts it falls back to the Gaussian demo
 # policy: calls from omnid-cli and the Python client, the composed chunk and the applied weights.
 set -euo pipefail
@@ -39,6 +40,8 @@ import sys; from omnid_client import PolicyClient
 print(' '.join(e['name'] for e in PolicyClient(sys.argv[1]).describe('lift')['experts']))" "127.0.0.1:$port")
   rows="composed $experts"
   [ -f config/policies/lift_gated.yaml ] && rows="$rows gated"
+  # Today's best shipped policy: the gated transformer consistency student at 2 steps.
+  [ -f config/policies/lift_dit_cm_gated.yaml ] && rows="$rows gated_fewstep"
   echo "== closed loop on lift, variant $variant, $episodes episodes each (same seeds): composed vs single experts"
   run() {  # name, policy, extra args...
     local name=$1 policy=$2; shift 2
@@ -48,15 +51,19 @@ print(' '.join(e['name'] for e in PolicyClient(sys.argv[1]).describe('lift')['ex
   run composed lift
   for e in $experts; do run "$e" lift --weights "$e=1"; done
   case " $rows " in *" gated "*) run gated lift_gated ;; esac
+  case " $rows " in *" gated_fewstep "*) run gated_fewstep lift_dit_cm_gated ;; esac
   /usr/bin/python3 - "$out" $rows <<'PY'
 import json, sys
 out, names = sys.argv[1], sys.argv[2:]
-print("%-14s %9s %18s %10s %12s" % ("policy", "success", "Wilson 95%", "mean len", "p50 latency"))
+what = {"composed": "lift, 3 experts, DDIM 50", "gated": "lift_gated, DDIM 50",
+        "gated_fewstep": "lift_dit_cm_gated, 2 steps"}
+print("%-14s %-28s %9s %18s %10s %12s" % ("row", "policy", "success", "Wilson 95%", "mean len", "p50 latency"))
 for n in names:
     r = json.load(open("%s/%s.json" % (out, n)))
     lo, hi = r["success_rate_wilson95"]
-    print("%-14s %4d/%-4d [%5.2f, %5.2f]   %8.1f %9.1f ms" % (n, r["successes"], r["episodes"], lo, hi,
-          r["mean_episode_length"], r["latency_ms"]["p50"]))
+    print("%-14s %-28s %4d/%-4d [%5.2f, %5.2f]   %8.1f %9.1f ms" % (
+        n, what.get(n, "lift, %s alone, DDIM 50" % n), r["successes"], r["episodes"], lo, hi,
+        r["mean_episode_length"], r["latency_ms"]["p50"]))
 PY
   echo "== rollout video of the composed policy"
   "$sim" rollout --task lift --variant "$variant" --episodes 1 --seed 7000 --quiet --server "127.0.0.1:$port" \

@@ -36,7 +36,7 @@ std::string ExeDir() {
 }
 
 struct Options {
-  std::string config, listen, metrics_listen, health_agent_listen;
+  std::string config, listen, metrics_listen, health_agent_listen, outcomes;
   bool no_batching = false, check = false;
   int max_batch = 0;
 };
@@ -49,6 +49,9 @@ int ParseOptions(int argc, char** argv, Options* o, CLI::App* app) {
                   "HAProxy agent-check address (overrides health_agent_listen; '' disables)");
   app->add_option("--metrics-listen", o->metrics_listen,
                   "Prometheus /metrics address (overrides metrics_listen; '' disables)");
+  app->add_option("--outcomes", o->outcomes,
+                  "the SQLite file of experiment outcomes (overrides outcomes_db; default: "
+                  "$OMNID_STATE_DIR/outcomes.sqlite when OMNID_STATE_DIR is set, else in memory)");
   app->add_flag("--check", o->check,
                 "load the configuration, plugins, models, policies and experiments, then exit "
                 "(0: it would serve)");
@@ -137,6 +140,15 @@ void PrintBanner(const omnid::ServerConfig& config, int port, int metrics_port) 
               << config.metrics_listen.substr(0, config.metrics_listen.rfind(':')) << ":"
               << metrics_port;
   std::cout << (config.tls.enabled() ? " (TLS)" : "") << std::endl;
+  if (config.experiment_files.empty()) return;
+  if (config.outcomes.backend == "postgres")
+    std::cout << "omnid-server: experiment outcomes in PostgreSQL" << std::endl;
+  else if (!config.outcomes.path.empty())
+    std::cout << "omnid-server: experiment outcomes in " << config.outcomes.path << std::endl;
+  else
+    std::cout << "omnid-server: experiment outcomes are kept in memory only (outcomes_db, "
+                 "--outcomes or OMNID_STATE_DIR keeps them)"
+              << std::endl;
 }
 
 // The configuration with the command line's overrides.
@@ -150,6 +162,17 @@ int LoadConfig(int argc, char** argv, omnid::ServerConfig* config, Options* opt)
   if (app.count("--listen")) config->listen = opt->listen;
   if (app.count("--metrics-listen")) config->metrics_listen = opt->metrics_listen;
   if (app.count("--health-agent-listen")) config->health_agent_listen = opt->health_agent_listen;
+  if (!opt->outcomes.empty()) {
+    config->outcomes.backend = "sqlite";
+    config->outcomes.path = config->outcomes_db = opt->outcomes;
+  } else if (const char* dir = std::getenv("OMNID_STATE_DIR");
+             dir != nullptr && *dir != '\0' && config->outcomes.backend == "sqlite" &&
+             config->outcomes.path.empty()) {
+    std::error_code ec;
+    std::filesystem::create_directories(dir, ec);
+    config->outcomes.path = config->outcomes_db =
+        (std::filesystem::path(dir) / "outcomes.sqlite").lexically_normal().string();
+  }
   if (opt->no_batching) config->batching.enabled = false;
   if (opt->max_batch > 0) config->batching.max_batch = opt->max_batch;
   config->plugin_dirs.push_back(

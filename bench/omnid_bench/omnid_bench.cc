@@ -550,6 +550,8 @@ int main(int argc, char** argv) {
   app.add_option("--ca", conn.ca_file, "TLS: the CA certificate to trust (PEM)");
   app.add_option("--cert", conn.cert_file, "mTLS: this client's certificate (PEM)");
   app.add_option("--key", conn.key_file, "mTLS: this client's private key (PEM)");
+  app.add_option("--server-name", conn.server_name,
+                 "TLS: the name to check the server's certificate against (default: the host)");
   app.add_option("--token", conn.token, "bearer token (or OMNID_TOKEN)")->envname("OMNID_TOKEN");
   try {
     app.parse(argc, argv);

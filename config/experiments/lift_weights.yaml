@@ -10,5 +10,5 @@ min_exploration: 0.05
 control: first_guess
 arms:
   first_guess: {weights: {lift_rgb: 0.4, lift_pc: 0.4, lift_state: 0.2}}   # the shipped default before the sweep
-  sweep: {weights: {lift_pc: 0.5, lift_rgb: 0.5}}                           # the sweep's choice (the default now)
+  sweep: {weights: {lift_pc: 0.5, lift_rgb: 0.5}}                           # the 10-step sweep's choice (the 50-step default is pc 0.4 / rgb 0.6)
   state_heavy: {weights: {lift_state: 0.6, lift_pc: 0.2, lift_rgb: 0.2}}   # leans on the blind expert

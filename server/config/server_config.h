@@ -119,8 +119,9 @@ struct PolicyConfig {
 
 struct ServerConfig {
   std::string file;
-  std::string listen = "0.0.0.0:50051";
-  std::string metrics_listen = "0.0.0.0:9464";
+  // Loopback unless the config says otherwise: a server is opened to the network on purpose.
+  std::string listen = "127.0.0.1:50051";
+  std::string metrics_listen = "127.0.0.1:9464";
   std::string health_agent_listen;  // HAProxy agent-check port ("" = none)
   bool status_pages = true;         // /status and /experiments/<name> on the metrics port
   bool warmup = true;               // NOT_SERVING until every policy ran its warm-up chunks

@@ -71,8 +71,9 @@ void MakeFrame(const Policy& p, uint64_t salt, SyntheticFrame* f) {
   }
   // Views are filled after every image exists (string_views into a stable vector).
   size_t k = 0;
+  const std::map<std::string, CameraNeed> cameras = Cameras(p);
   for (auto& v : f->obs.views) {
-    const CameraNeed& c = Cameras(p).at(v.name);
+    const CameraNeed& c = cameras.at(v.name);
     if (c.rgb) v.rgb = Raw(int(RgbEncoding::kRgb8), c, f->images[k++]);
     if (c.depth) v.depth = Raw(int(DepthEncoding::kFloat32M), c, f->images[k++]);
     if (c.mask) v.mask = Raw(int(MaskEncoding::kLabel8), c, f->images[k++]);

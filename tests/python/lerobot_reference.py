@@ -352,3 +352,25 @@ def reference_inputs(ck: Checkpoint, cameras, batch: int, seed: int = 0):
     x_t = torch.randn(batch, ck.c["horizon"], ck.action_dim, generator=g)
     t = torch.randint(0, ck.c["num_train_timesteps"], (batch,), generator=g)
     return obs, x_t, t
+
+
+def main() -> None:
+    """Writes a stand-in checkpoint (random weights, LeRobot's files and names) where no real one can
+    be downloaded: docs/lerobot.md's walkthrough runs on it."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=main.__doc__)
+    ap.add_argument("out", help="the folder to write: config.json, model.safetensors, policy_*processor*")
+    ap.add_argument("--layout", choices=["processor", "legacy"], default="processor")
+    ap.add_argument("--cameras", default="top", help="comma-separated LeRobot camera names")
+    a = ap.parse_args()
+    torch.set_num_threads(2)
+    ck = Checkpoint(small_config(noise_scheduler_type="DDIM", num_inference_steps=10), a.cameras.split(","),
+                    state_dim=4, env_dim=0, action_dim=4, image_shape=(3, 48, 48),
+                    modes={"VISUAL": "MEAN_STD", "STATE": "MIN_MAX", "ACTION": "MIN_MAX"})
+    ck.save(a.out, a.layout, "features")
+    print(f"wrote a stand-in LeRobot DiffusionPolicy checkpoint to {a.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -45,7 +45,7 @@ def test_a_bad_column_is_refused():
 
 
 def ns(**kw):
-    d = dict(task="lift", seed=20000, weights=["0.25", "0.5"], expert=None, partner=None, folder=None,
+    d = dict(task="lift", seed=20000, weights=["0.25", "0.5"], expert=None, partner=None, folder=None, model=None, policy_file=None,
              family="cm", column=None)
     d.update(kw)
     return types.SimpleNamespace(**d)

@@ -36,6 +36,18 @@ TEST(ServerConfig, ResolvesPathsAgainstTheFilesFolder) {
   EXPECT_EQ(c.policies[0].experts[1].config_path, DataDir() + "/models/gb/expert.yaml");
 }
 
+TEST(ServerConfig, ListensOnLoopbackUnlessTold) {
+  const std::string file =
+      WriteTemp("quiet.yaml", "model_repository: " + DataDir() + "/models\npolicies: [" +
+                                  DataDir() + "/policies/gab.yaml]\n");
+  ServerConfig c;
+  Status s = LoadServerConfig(file, &c);
+  ASSERT_TRUE(s.ok()) << s.message();
+  EXPECT_EQ(c.listen, "127.0.0.1:50051");
+  EXPECT_EQ(c.metrics_listen, "127.0.0.1:9464");
+  EXPECT_TRUE(c.outcomes.path.empty());  // no file unless one is named
+}
+
 TEST(ServerConfig, BadValueNamesFileKeyAndExpectation) {
   const std::string file = WriteTemp(
       "bad.yaml", "model_repository: " + DataDir() + "/models\nbatching: {max_batch: lots}\n");

@@ -18,6 +18,7 @@ when given. Presets build the columns of docs/results.md's tables:
     python3 -m omnid_train.cells fewstep --family dit_cm           # the few-step students
     python3 -m omnid_train.cells sampler-steps --task lift --steps 5,10,20,50,100
     python3 -m omnid_train.cells custom --task lift --column a=lift:lift_pc=1 --column b=lift_gated
+    python3 -m omnid_train.cells custom --task stack --model runs/train/x --policy-file x.yaml --column x=x
 
 Every preset takes --variants, --episodes (50), --seed (20000), --parallel (2, 4 for stack),
 --out, --robot and --server HOST:PORT (use a running server instead of starting one).
@@ -222,7 +223,8 @@ def preset(a, tmp: pathlib.Path) -> Tuple[List[Tuple[str, str, str]], List[str],
     if a.preset == "custom":
         if not a.column:
             raise SystemExit("cells: custom needs --column NAME=POLICY[:WEIGHTS] (one or more)")
-        return [parse_column(c) for c in a.column], SEVEN, f"runs/cells/{t}", [], []
+        models = [pathlib.Path(m) for m in a.model or []]
+        return [parse_column(c) for c in a.column], SEVEN, f"runs/cells/{t}", models, [pathlib.Path(p) for p in a.policy_file or []]
     raise SystemExit(f"cells: unknown preset {a.preset}")
 
 
@@ -236,6 +238,8 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", help="comma-separated (default: the preset's)")
     ap.add_argument("--columns", help="only these of the preset's columns (comma-separated)")
     ap.add_argument("--column", action="append", help="custom: NAME=POLICY[:WEIGHTS] (repeat)")
+    ap.add_argument("--model", action="append", help="custom: serve this expert folder too (repeat)")
+    ap.add_argument("--policy-file", action="append", help="custom: serve this policy YAML too (repeat)")
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--seed", type=int, default=20000)
     ap.add_argument("--parallel", type=int, default=0, help="episodes in flight (default 2, stack 4)")

@@ -359,7 +359,12 @@ ActionSourceFactory MakeServerSourceFactory(const ServerSourceOptions& options, 
   }
   client::PolicyClient probe(options.target, options.timeout_s, options.connection);
   if (!probe.WaitReady(std::min(options.timeout_s, 5.0))) {
-    *error = "cannot reach omnid-server at " + options.target;
+    *error = "cannot reach omnid-server at " + options.target +
+             (options.connection.tls()
+                  ? std::string(" (TLS: check --ca, and --server-name if the certificate names "
+                                "another host)")
+                  : std::string(" (a server with TLS refuses a plaintext client: pass --ca "
+                                "CA.pem; docs/hardening.md)"));
     return {};
   }
   v1::PolicyDescription d;
