@@ -7,10 +7,6 @@
 namespace omnid {
 namespace {
 
-double Seconds(Clock::duration d) {
-  return std::chrono::duration<double>(d).count();
-}
-
 Status ShuttingDown() {
   return Status(StatusCode::kUnavailable, "server is shutting down");
 }

@@ -13,10 +13,6 @@
 namespace omnid {
 namespace {
 
-double Seconds(Clock::duration d) {
-  return std::chrono::duration<double>(d).count();
-}
-
 BatchRow Row(const Job* j, const std::vector<PreparedInput>& inputs, int step = -1) {
   return BatchRow{&inputs, &j->plan->robot_id, &j->plan->episode_id, step};
 }

@@ -18,6 +18,11 @@
 namespace omnid {
 
 using Clock = std::chrono::steady_clock;
+
+// A duration in seconds (for metrics).
+inline double Seconds(Clock::duration d) {
+  return std::chrono::duration<double>(d).count();
+}
 using DoneFn = std::function<void(const Status&, PredictResult&&)>;
 using CancelledFn = std::function<bool()>;
 

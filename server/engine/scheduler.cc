@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "engine/prediction_type.h"
 #include "omnid_schedule.hpp"
 
 namespace omnid {
@@ -40,12 +41,7 @@ Status Scheduler::Create(const omnid_schedule& schedule, SamplerKind kind, int s
 }
 
 double Scheduler::PredictX0(double x, double m, double a) const {
-  double x0;
-  switch (schedule_.prediction_type) {
-    case OMNID_PREDICT_SAMPLE: x0 = m; break;
-    case OMNID_PREDICT_V: x0 = std::sqrt(a) * x - std::sqrt(1.0 - a) * m; break;
-    default: x0 = (x - std::sqrt(1.0 - a) * m) / std::sqrt(a); break;
-  }
+  double x0 = prediction::Sample(schedule_.prediction_type, x, m, a);
   if (schedule_.clip_sample) {
     const double r = schedule_.clip_sample_range;
     x0 = std::clamp(x0, -r, r);
@@ -83,12 +79,7 @@ void Scheduler::Step(int step_index, const float* model_output, float* x, size_t
   const double dir = std::sqrt(std::max(1.0 - a_prev - std_dev * std_dev, 0.0));
   for (size_t i = 0; i < n; ++i) {
     const double m = model_output[i];
-    double eps;
-    switch (schedule_.prediction_type) {
-      case OMNID_PREDICT_SAMPLE: eps = (x[i] - std::sqrt(a_t) * m) / std::sqrt(b_t); break;
-      case OMNID_PREDICT_V: eps = std::sqrt(a_t) * m + std::sqrt(b_t) * x[i]; break;
-      default: eps = m; break;
-    }
+    const double eps = prediction::Epsilon(schedule_.prediction_type, x[i], m, a_t);
     const double x0 = PredictX0(x[i], m, a_t);
     double v = std::sqrt(a_prev) * x0 + dir * eps;
     if (eta_ > 0.0f) v += std_dev * rng.Normal();

@@ -7,37 +7,10 @@
 
 #include "engine/batcher.h"
 #include "engine/composer.h"
+#include "engine/prediction_type.h"
 
 namespace omnid {
 namespace {
-
-double Seconds(Clock::duration d) {
-  return std::chrono::duration<double>(d).count();
-}
-
-// A DDPM expert's output of another prediction type as epsilon at the same alpha-bar (exact:
-// each is linear in the others given x_t).
-void ToEpsilon(int32_t type, const float* x, double a, size_t n, float* m) {
-  const double sa = std::sqrt(a), s1 = std::sqrt(1.0 - a);
-  for (size_t i = 0; i < n; ++i) {
-    if (type == OMNID_PREDICT_SAMPLE)
-      m[i] = float((x[i] - sa * m[i]) / s1);
-    else if (type == OMNID_PREDICT_V)
-      m[i] = float(sa * m[i] + s1 * x[i]);
-  }
-}
-
-// The same conversion for a vector-Jacobian product: g (the output's, in place) becomes
-// epsilon's, for the cotangent e.
-void VjpToEpsilon(int32_t type, const float* e, double a, size_t n, float* g) {
-  const double sa = std::sqrt(a), s1 = std::sqrt(1.0 - a);
-  for (size_t i = 0; i < n; ++i) {
-    if (type == OMNID_PREDICT_SAMPLE)
-      g[i] = float((e[i] - sa * g[i]) / s1);
-    else if (type == OMNID_PREDICT_V)
-      g[i] = float(sa * g[i] + s1 * e[i]);
-  }
-}
 
 // Leaves before any work is spent on it: cancelled by the client or past its deadline.
 Status Abandoned(const Job& j, Clock::time_point now) {
@@ -107,8 +80,8 @@ void Batcher::PredictGroup(Policy& policy, size_t e, const std::vector<Job*>& jo
         return Internal("expert '" + ex.name() + "' predicted a non-finite value");
     for (size_t k = 0; k < B; ++k) {
       if (policy.converts(e))
-        ToEpsilon(ex.spec().schedule.prediction_type, x.data() + k * n,
-                  policy.alphas_cumprod()[size_t(t[k])], n, out.data() + k * n);
+        prediction::ToEpsilon(ex.spec().schedule.prediction_type, x.data() + k * n,
+                              policy.alphas_cumprod()[size_t(t[k])], n, out.data() + k * n);
       rows[k]->out[e].assign(out.begin() + long(k * n), out.begin() + long((k + 1) * n));
     }
     return Status::Ok();
@@ -143,9 +116,9 @@ void Batcher::VjpGroup(Policy& policy, size_t e, const std::vector<Job*>& jobs) 
       return st;
     for (size_t k = 0; k < B; ++k) {
       if (policy.converts(e))
-        VjpToEpsilon(ex.spec().schedule.prediction_type, cot.data() + k * n,
-                     policy.alphas_cumprod()[size_t(rows[k]->sampler->timestep())], n,
-                     out.data() + k * n);
+        prediction::ToEpsilon(ex.spec().schedule.prediction_type, cot.data() + k * n,
+                              policy.alphas_cumprod()[size_t(rows[k]->sampler->timestep())], n,
+                              out.data() + k * n);
       rows[k]->grad[e].assign(out.begin() + long(k * n), out.begin() + long((k + 1) * n));
     }
     return Status::Ok();

@@ -34,18 +34,23 @@ constexpr double kTolerance = 1e-4;
 const std::string kFront = std::string(OMNID_PLUGIN_DIR) + "/libomnid_dp_native.so";
 const std::string kV3 =
     std::string(OMNID_PLUGIN_DIR) + "/dp_native/libomnid_dp_native_x86_64_v3.so";
+const std::string kV4 =
+    std::string(OMNID_PLUGIN_DIR) + "/dp_native/libomnid_dp_native_x86_64_v4.so";
 
 // The library the server loads (CTest runs these with OMNID_DP_NATIVE_ISA=baseline, so that it
-// keeps its own baseline code) or, for "x86-64-v3", that build directly.
+// keeps its own baseline code) or, for "x86-64-v3" / "x86-64-v4", that build directly.
 std::shared_ptr<PluginLibrary> OpenPlugin(const std::string& variant = "front") {
   std::shared_ptr<PluginLibrary> lib;
-  const Status s = PluginLibrary::Open(variant == "front" ? kFront : kV3, &lib);
+  const std::string& path = variant == "front" ? kFront : variant == "x86-64-v3" ? kV3 : kV4;
+  const Status s = PluginLibrary::Open(path, &lib);
   EXPECT_TRUE(s.ok()) << s.message();
   return lib;
 }
 
 bool HaveVariant(const std::string& variant) {
-  return variant == "front" || (dp_native::cpu_has_v3() && fs::exists(kV3));
+  if (variant == "x86-64-v3") return dp_native::cpu_has_v3() && fs::exists(kV3);
+  if (variant == "x86-64-v4") return dp_native::cpu_has_v4() && fs::exists(kV4);
+  return true;
 }
 
 fs::path FixtureDir(const std::string& name) {
@@ -228,9 +233,10 @@ INSTANTIATE_TEST_SUITE_P(
                                          "pointcloud_default_size", "pointcloud_edm",
                                          "rgb_consistency", "state_flow", "bev",
                                          "bev_default_size"),
-                       ::testing::Values("front", "x86-64-v3")),
+                       ::testing::Values("front", "x86-64-v3", "x86-64-v4")),
     [](const ::testing::TestParamInfo<std::tuple<std::string, std::string>>& p) {
-      std::string v = std::get<1>(p.param) == "front" ? "served" : "x86_64_v3";
+      const std::string& isa = std::get<1>(p.param);
+      std::string v = isa == "front" ? "served" : isa == "x86-64-v3" ? "x86_64_v3" : "x86_64_v4";
       return std::get<0>(p.param) + "_" + v;
     });
 
@@ -314,9 +320,12 @@ TEST(IsaDispatch, TheServedLibraryPicksTheBuildForTheCpu) {
   ASSERT_TRUE(lib);
   const std::string version = lib->table().version;
   const char* force = std::getenv("OMNID_DP_NATIVE_ISA");
-  if (force != nullptr && std::string(force) == "baseline")
+  const std::string cap = force != nullptr ? force : "";
+  if (cap == "baseline")
     EXPECT_EQ(version, "1.0.0+baseline");
-  else if (dp_native::cpu_has_v3() && fs::exists(kV3))
+  else if (cap.empty() && dp_native::cpu_has_v4() && fs::exists(kV4))
+    EXPECT_EQ(version, "1.0.0+x86-64-v4");
+  else if ((cap.empty() || cap == "x86-64-v3") && dp_native::cpu_has_v3() && fs::exists(kV3))
     EXPECT_EQ(version, "1.0.0+x86-64-v3");
   else
     EXPECT_EQ(version, "1.0.0+baseline");
