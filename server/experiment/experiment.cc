@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <numeric>
+#include <tuple>
 
 #include "common/escape.h"
 #include "config/yaml_reader.h"
@@ -268,50 +269,49 @@ void Experiment::RecordLatency(int arm, double ms) {
   }
 }
 
-Status Experiment::Report(const v1::ReportOutcomeRequest& r, OutcomeStore* store,
-                          v1::ReportOutcomeResponse* out, int* arm) {
-  if (r.robot_id().empty()) return InvalidArgument("robot_id: required");
-  if (!std::isfinite(r.reward()) || r.reward() < 0 || r.reward() > 1)
-    return InvalidArgument("reward: expected a value in [0, 1], got " + std::to_string(r.reward()));
-  for (const auto& [k, v] : r.metrics()) {
+Status Experiment::Report(const OutcomeReport& r, OutcomeStore* store, OutcomeAck* out, int* arm) {
+  if (r.robot_id.empty()) return InvalidArgument("robot_id: required");
+  if (!std::isfinite(r.reward) || r.reward < 0 || r.reward > 1)
+    return InvalidArgument("reward: expected a value in [0, 1], got " + std::to_string(r.reward));
+  for (const auto& [k, v] : r.metrics) {
     if (!std::isfinite(v)) return InvalidArgument("metrics[\"" + k + "\"]: non-finite value");
   }
   int a = -1;
   {
     std::lock_guard<std::mutex> lock(mu_);
-    if (!CachedArm({r.robot_id(), r.episode_id()}, &a)) a = -1;
+    if (!CachedArm({r.robot_id, r.episode_id}, &a)) a = -1;
   }
   if (a < 0) {  // not in this replica's cache: the store knows every replica's assignments
     std::string stored;
-    if (Status s = store->Lookup(config_.name, r.robot_id(), r.episode_id(), &stored); !s.ok())
+    if (Status s = store->Lookup(config_.name, r.robot_id, r.episode_id, &stored); !s.ok())
       return s;
     a = ArmIndex(stored);
   }
   if (a < 0)
     return Status(StatusCode::kFailedPrecondition,
-                  "episode '" + r.episode_id() + "' of robot '" + r.robot_id() +
+                  "episode '" + r.episode_id + "' of robot '" + r.robot_id +
                       "' never requested an arm of experiment '" + config_.name + "'");
   std::string metrics = "{";
-  for (const auto& [k, v] : r.metrics()) {
+  for (const auto& [k, v] : r.metrics) {
     if (metrics.size() > 1) metrics += ',';
     metrics.append(JsonString(k)).append(":").append(std::to_string(v));
   }
   metrics += "}";
   bool duplicate = false;
-  StoredOutcome o{config_.name, r.robot_id(), r.episode_id(), config_.arms[size_t(a)].name,
-                  r.success(),  r.reward()};
+  StoredOutcome o{config_.name, r.robot_id, r.episode_id, config_.arms[size_t(a)].name,
+                  r.success,    r.reward};
   if (Status s = store->Record(o, metrics, &duplicate); !s.ok())
     return s;  // committed before counted
   {
     std::lock_guard<std::mutex> lock(mu_);
     if (!duplicate) {
       stats_[size_t(a)].episodes += 1;
-      stats_[size_t(a)].successes += r.success() ? 1 : 0;
-      stats_[size_t(a)].reward_sum += r.reward();
+      stats_[size_t(a)].successes += r.success ? 1 : 0;
+      stats_[size_t(a)].reward_sum += r.reward;
     }
   }
-  out->set_duplicate(duplicate);
-  out->set_arm(config_.arms[size_t(a)].name);
+  out->duplicate = duplicate;
+  out->arm = config_.arms[size_t(a)].name;
   *arm = a;
   return Status::Ok();
 }
@@ -333,37 +333,34 @@ Status Experiment::Refresh(OutcomeStore* store) {
   return Status::Ok();
 }
 
-v1::ExperimentReport Experiment::Summary() const {
+ExperimentSummary Experiment::Summary() const {
   std::lock_guard<std::mutex> lock(mu_);
-  v1::ExperimentReport r;
-  r.set_name(config_.name);
-  r.set_policy(config_.policy);
-  r.set_mode(config_.mode == BanditMode::kFixed      ? "fixed"
-             : config_.mode == BanditMode::kThompson ? "thompson"
-                                                     : "epsilon_greedy");
-  r.set_control_arm(config_.control);
+  ExperimentSummary r;
+  r.name = config_.name;
+  r.policy = config_.policy;
+  r.mode = config_.mode == BanditMode::kFixed      ? "fixed"
+           : config_.mode == BanditMode::kThompson ? "thompson"
+                                                   : "epsilon_greedy";
+  r.control_arm = config_.control;
   int64_t assigned = 0;
   for (const auto& s : stats_) assigned += s.assigned;
   const ArmStats& c = stats_[size_t(control_)];
   for (size_t i = 0; i < config_.arms.size(); ++i) {
     const ArmStats& s = stats_[i];
-    auto* a = r.add_arms();
-    a->set_name(config_.arms[i].name);
-    a->set_episodes(s.episodes);
-    a->set_successes(s.successes);
-    a->set_success_rate(s.episodes ? double(s.successes) / double(s.episodes) : 0.0);
-    const auto [lo, hi] = Wilson(s.successes, s.episodes);
-    a->set_ci95_low(lo);
-    a->set_ci95_high(hi);
-    a->set_mean_reward(s.episodes ? s.reward_sum / double(s.episodes) : 0.0);
-    a->set_traffic_share(assigned ? double(s.assigned) / double(assigned) : 0.0);
-    a->set_latency_p50_ms(Percentile(latency_ms_[i], 0.50));
-    a->set_latency_p95_ms(Percentile(latency_ms_[i], 0.95));
-    a->set_p_value_vs_control(
-        int(i) == control_ ? 1.0
-                           : TwoProportionP(s.successes, s.episodes, c.successes, c.episodes));
+    ArmSummary& a = r.arms.emplace_back();
+    a.name = config_.arms[i].name;
+    a.episodes = s.episodes;
+    a.successes = s.successes;
+    a.success_rate = s.episodes ? double(s.successes) / double(s.episodes) : 0.0;
+    std::tie(a.ci95_low, a.ci95_high) = Wilson(s.successes, s.episodes);
+    a.mean_reward = s.episodes ? s.reward_sum / double(s.episodes) : 0.0;
+    a.traffic_share = assigned ? double(s.assigned) / double(assigned) : 0.0;
+    a.latency_p50_ms = Percentile(latency_ms_[i], 0.50);
+    a.latency_p95_ms = Percentile(latency_ms_[i], 0.95);
+    a.p_value_vs_control =
+        int(i) == control_ ? 1.0 : TwoProportionP(s.successes, s.episodes, c.successes, c.episodes);
     const auto& w = arm_weights_[i];
-    for (size_t e = 0; e < w.size(); ++e) (*a->mutable_weights())[policy_->expert(e).name()] = w[e];
+    for (size_t e = 0; e < w.size(); ++e) a.weights[policy_->expert(e).name()] = w[e];
   }
   return r;
 }
@@ -436,15 +433,13 @@ void ExperimentRegistry::RecordLatency(const std::string& experiment, const std:
   if (a >= 0) it->second->RecordLatency(a, ms);
 }
 
-Status ExperimentRegistry::ReportOutcome(const v1::ReportOutcomeRequest& r,
-                                         v1::ReportOutcomeResponse* out) {
-  auto it = experiments_.find(r.experiment());
+Status ExperimentRegistry::ReportOutcome(const OutcomeReport& r, OutcomeAck* out) {
+  auto it = experiments_.find(r.experiment);
   if (it == experiments_.end())
-    return NotFound("experiment: no experiment named '" + r.experiment() + "'");
+    return NotFound("experiment: no experiment named '" + r.experiment + "'");
   int arm = 0;
   if (Status s = it->second->Report(r, store_.get(), out, &arm); !s.ok()) return s;
-  if (!out->duplicate())
-    metrics_->ExperimentOutcome(r.experiment(), out->arm(), r.success(), r.reward());
+  if (!out->duplicate) metrics_->ExperimentOutcome(r.experiment, out->arm, r.success, r.reward);
   return Status::Ok();
 }
 
@@ -464,11 +459,9 @@ bool ExperimentRegistry::History(const std::string& name, std::vector<std::strin
   return true;
 }
 
-Status ExperimentRegistry::GetExperiment(const v1::GetExperimentRequest& r,
-                                         v1::ExperimentReport* out) {
-  auto it = experiments_.find(r.name());
-  if (it == experiments_.end())
-    return NotFound("experiment: no experiment named '" + r.name() + "'");
+Status ExperimentRegistry::GetExperiment(const std::string& name, ExperimentSummary* out) {
+  auto it = experiments_.find(name);
+  if (it == experiments_.end()) return NotFound("experiment: no experiment named '" + name + "'");
   if (Status s = it->second->Refresh(store_.get()); !s.ok()) return s;  // every replica's outcomes
   *out = it->second->Summary();
   return Status::Ok();

@@ -26,9 +26,9 @@
 #include "engine/generation.h"
 #include "engine/policy.h"
 #include "engine/weights.h"
+#include "experiment/experiment_types.h"
 #include "experiment/outcome_store.h"
 #include "metrics/metrics.h"
-#include "omnid/v1/policy.pb.h"
 
 namespace omnid {
 
@@ -96,11 +96,10 @@ class Experiment {
   // Weights (expert order) for an arm; empty for a gate arm.
   std::vector<float> ArmWeights(int arm) const;
   void RecordLatency(int arm, double ms);
-  Status Report(const v1::ReportOutcomeRequest& r, OutcomeStore* store,
-                v1::ReportOutcomeResponse* out, int* arm);
+  Status Report(const OutcomeReport& r, OutcomeStore* store, OutcomeAck* out, int* arm);
   // Reads every arm's totals from the store (every replica's outcomes).
   Status Refresh(OutcomeStore* store);
-  v1::ExperimentReport Summary() const;
+  ExperimentSummary Summary() const;
   int ArmIndex(const std::string& name) const;
   size_t cached_episodes() const;
   // This replica's new assignments since it started (time since the epoch in seconds, arm
@@ -151,8 +150,9 @@ class ExperimentRegistry {
   Status ResolveArm(const Policy& policy, const std::string& experiment,
                     const std::string& robot_id, const std::string& episode_id, ArmChoice* out);
   void RecordLatency(const std::string& experiment, const std::string& arm, double ms);
-  Status ReportOutcome(const v1::ReportOutcomeRequest& r, v1::ReportOutcomeResponse* out);
-  Status GetExperiment(const v1::GetExperimentRequest& r, v1::ExperimentReport* out);
+  Status ReportOutcome(const OutcomeReport& r, OutcomeAck* out);
+  // Every arm's figures after reading every replica's outcomes from the store.
+  Status GetExperiment(const std::string& name, ExperimentSummary* out);
   std::vector<std::string> Names() const;
   // An experiment's assignment history on this replica (Experiment::AssignmentHistory), with its
   // arms' names in index order; false when there is no such experiment.

@@ -260,4 +260,42 @@ v1::PolicyDescription Describe(const Policy& p) {
   return d;
 }
 
+OutcomeReport ToOutcomeReport(const v1::ReportOutcomeRequest& r) {
+  OutcomeReport o;
+  o.experiment = r.experiment();
+  o.robot_id = r.robot_id();
+  o.episode_id = r.episode_id();
+  o.success = r.success();
+  o.reward = r.reward();
+  o.metrics.insert(r.metrics().begin(), r.metrics().end());
+  return o;
+}
+
+void ToReportOutcomeResponse(const OutcomeAck& a, v1::ReportOutcomeResponse* out) {
+  out->set_duplicate(a.duplicate);
+  out->set_arm(a.arm);
+}
+
+void ToExperimentReport(const ExperimentSummary& s, v1::ExperimentReport* out) {
+  out->set_name(s.name);
+  out->set_policy(s.policy);
+  out->set_mode(s.mode);
+  out->set_control_arm(s.control_arm);
+  for (const ArmSummary& a : s.arms) {
+    v1::ArmReport* r = out->add_arms();
+    r->set_name(a.name);
+    r->set_episodes(a.episodes);
+    r->set_successes(a.successes);
+    r->set_success_rate(a.success_rate);
+    r->set_ci95_low(a.ci95_low);
+    r->set_ci95_high(a.ci95_high);
+    r->set_mean_reward(a.mean_reward);
+    r->set_traffic_share(a.traffic_share);
+    r->set_latency_p50_ms(a.latency_p50_ms);
+    r->set_latency_p95_ms(a.latency_p95_ms);
+    r->set_p_value_vs_control(a.p_value_vs_control);
+    r->mutable_weights()->insert(a.weights.begin(), a.weights.end());
+  }
+}
+
 }  // namespace omnid

@@ -93,9 +93,7 @@ HttpResponse OperatorRoutes::Experiment(const std::string& name) const {
   v.now = Now();
   if (reg == nullptr || !reg->History(name, &v.arms, &v.history))
     return Plain(404, "no experiment named '" + name + "'");
-  v1::GetExperimentRequest req;
-  req.set_name(name);
-  if (omnid::Status st = reg->GetExperiment(req, &v.report); !st.ok())
+  if (omnid::Status st = reg->GetExperiment(name, &v.report); !st.ok())
     return Plain(500, st.message());
   return Html(RenderExperimentPage(v));
 }

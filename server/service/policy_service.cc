@@ -287,7 +287,11 @@ grpc::ServerUnaryReactor* PolicyService::ReportOutcome(grpc::CallbackServerConte
   if (!experiments_.report) {
     reactor->Finish(grpc::Status(grpc::StatusCode::UNIMPLEMENTED, "no experiments configured"));
   } else {
-    experiments_.report(*request, response, [reactor](Status s) { reactor->Finish(ToGrpc(s)); });
+    experiments_.report(ToOutcomeReport(*request),
+                        [reactor, response](Status s, const OutcomeAck& ack) {
+                          if (s.ok()) ToReportOutcomeResponse(ack, response);
+                          reactor->Finish(ToGrpc(s));
+                        });
   }
   return reactor;
 }
@@ -300,7 +304,10 @@ grpc::ServerUnaryReactor* PolicyService::GetExperiment(grpc::CallbackServerConte
   if (!experiments_.get) {
     reactor->Finish(grpc::Status(grpc::StatusCode::UNIMPLEMENTED, "no experiments configured"));
   } else {
-    reactor->Finish(ToGrpc(experiments_.get(*request, response)));
+    ExperimentSummary summary;
+    const Status s = experiments_.get(request->name(), &summary);
+    if (s.ok()) ToExperimentReport(summary, response);
+    reactor->Finish(ToGrpc(s));
   }
   return reactor;
 }

@@ -8,6 +8,7 @@
 #include <functional>
 
 #include "engine/batcher.h"
+#include "experiment/experiment_types.h"
 #include "omnid/v1/policy.grpc.pb.h"
 #include "service/auth.h"
 #include "service/session_registry.h"
@@ -20,10 +21,8 @@ grpc::Status ToGrpc(const Status& s);
 struct ExperimentHandlers {
   // Answers through `done` (possibly on another thread: the durable write runs off the gRPC
   // threads).
-  std::function<void(const v1::ReportOutcomeRequest&, v1::ReportOutcomeResponse*,
-                     std::function<void(Status)> done)>
-      report;
-  std::function<Status(const v1::GetExperimentRequest&, v1::ExperimentReport*)> get;
+  std::function<void(OutcomeReport, std::function<void(Status, const OutcomeAck&)> done)> report;
+  std::function<Status(const std::string& name, ExperimentSummary*)> get;
   // Called with each answered request under an arm: its total latency.
   std::function<void(const std::string& experiment, const std::string& arm, double ms)> latency;
 };

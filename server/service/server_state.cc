@@ -184,13 +184,16 @@ std::shared_ptr<ExperimentRegistry> ServerState::experiments() const {
 ExperimentHandlers ServerState::Handlers() {
   ExperimentHandlers h;
   if (store_ == nullptr) return h;
-  h.report = [this](const v1::ReportOutcomeRequest& r, v1::ReportOutcomeResponse* out,
-                    std::function<void(Status)> done) {
+  h.report = [this](OutcomeReport r, std::function<void(Status, const OutcomeAck&)> done) {
     std::shared_ptr<ExperimentRegistry> reg = experiments();
-    writer_.Post([reg, &r, out, done = std::move(done)] { done(reg->ReportOutcome(r, out)); });
+    writer_.Post([reg, r = std::move(r), done = std::move(done)] {
+      OutcomeAck ack;
+      const Status s = reg->ReportOutcome(r, &ack);
+      done(s, ack);
+    });
   };
-  h.get = [this](const v1::GetExperimentRequest& r, v1::ExperimentReport* out) {
-    return experiments()->GetExperiment(r, out);
+  h.get = [this](const std::string& name, ExperimentSummary* out) {
+    return experiments()->GetExperiment(name, out);
   };
   h.latency = [this](const std::string& e, const std::string& a, double ms) {
     experiments()->RecordLatency(e, a, ms);

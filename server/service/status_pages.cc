@@ -146,13 +146,13 @@ std::vector<double> BetaDensity(double a, double b, int n) {
   return d;
 }
 
-std::string PosteriorSvg(const v1::ExperimentReport& r) {
+std::string PosteriorSvg(const ExperimentSummary& r) {
   const int n = 400, W = 620, H = 220, L = 40, B = 30;
   std::vector<std::vector<double>> dens;
   double top = 0;
-  for (const auto& arm : r.arms()) {
-    dens.push_back(BetaDensity(1.0 + double(arm.successes()),
-                               1.0 + double(arm.episodes() - arm.successes()), n));
+  for (const auto& arm : r.arms) {
+    dens.push_back(
+        BetaDensity(1.0 + double(arm.successes), 1.0 + double(arm.episodes - arm.successes), n));
     top = std::max(top, *std::max_element(dens.back().begin(), dens.back().end()));
   }
   std::ostringstream s;
@@ -177,7 +177,7 @@ std::string PosteriorSvg(const v1::ExperimentReport& r) {
       s << Fmt("%.1f", x) << "," << Fmt("%.1f", y) << " ";
     }
     s << "\"/><text x=\"" << L << "\" y=\"" << H + 16 + 20 * int(a) << "\" fill=\""
-      << kColours[a % 8] << "\" font-size=\"12\">" << E(r.arms(int(a)).name()) << "</text>";
+      << kColours[a % 8] << "\" font-size=\"12\">" << E(r.arms[a].name) << "</text>";
   }
   s << "</svg>";
   return s.str();
@@ -218,14 +218,14 @@ std::string ShareSvg(const ExperimentView& v) {
   return s.str();
 }
 
-std::string BanditState(const v1::ExperimentReport& r) {
-  if (r.mode() == "fixed") return "<p>Fixed split: each arm keeps its configured share.</p>";
-  std::string s = "<p>Bandit (" + E(r.mode()) + "): new episodes are assigned from the arms' " +
+std::string BanditState(const ExperimentSummary& r) {
+  if (r.mode == "fixed") return "<p>Fixed split: each arm keeps its configured share.</p>";
+  std::string s = "<p>Bandit (" + E(r.mode) + "): new episodes are assigned from the arms' " +
                   "Beta posteriors; ";
-  for (int i = 0; i < r.arms_size(); ++i) {
-    const auto& a = r.arms(i);
-    s += (i ? ", " : "") + E(a.name()) + " Beta(" + std::to_string(1 + a.successes()) + ", " +
-         std::to_string(1 + a.episodes() - a.successes()) + ")";
+  for (int i = 0; i < int(r.arms.size()); ++i) {
+    const auto& a = r.arms[size_t(i)];
+    s += (i ? ", " : "") + E(a.name) + " Beta(" + std::to_string(1 + a.successes) + ", " +
+         std::to_string(1 + a.episodes - a.successes) + ")";
   }
   return s + ".</p>";
 }
@@ -277,25 +277,25 @@ std::string RenderStatusPage(const StatusView& v) {
 }
 
 std::string RenderExperimentPage(const ExperimentView& v) {
-  const v1::ExperimentReport& r = v.report;
+  const ExperimentSummary& r = v.report;
   std::vector<std::pair<int64_t, int64_t>> st;
-  for (const auto& a : r.arms()) st.emplace_back(a.successes(), a.episodes());
+  for (const auto& a : r.arms) st.emplace_back(a.successes, a.episodes);
   const std::vector<double> best = ProbabilityBest(st);
   std::vector<std::vector<std::string>> rows;
-  for (int i = 0; i < r.arms_size(); ++i) {
-    const auto& a = r.arms(i);
+  for (int i = 0; i < int(r.arms.size()); ++i) {
+    const auto& a = r.arms[size_t(i)];
     rows.push_back({"<span style=\"color:" + std::string(kColours[i % 8]) + "\">&#9632;</span> " +
-                        E(a.name()) + (a.name() == r.control_arm() ? " (control)" : ""),
-                    std::to_string(a.episodes()), std::to_string(a.successes()),
-                    Fmt("%.3f", a.success_rate()), Interval(a.ci95_low(), a.ci95_high()),
-                    Fmt("%.3f", a.mean_reward()), Fmt("%.3f", a.traffic_share()),
-                    Fmt("%.3f", best[size_t(i)]), Fmt("%.4f", a.p_value_vs_control()),
-                    Fmt("%.1f", a.latency_p50_ms())});
+                        E(a.name) + (a.name == r.control_arm ? " (control)" : ""),
+                    std::to_string(a.episodes), std::to_string(a.successes),
+                    Fmt("%.3f", a.success_rate), Interval(a.ci95_low, a.ci95_high),
+                    Fmt("%.3f", a.mean_reward), Fmt("%.3f", a.traffic_share),
+                    Fmt("%.3f", best[size_t(i)]), Fmt("%.4f", a.p_value_vs_control),
+                    Fmt("%.1f", a.latency_p50_ms)});
   }
-  return Head("experiment " + r.name()) +
-         "<p><a href=\"/status\">&larr; status</a></p><h1>Experiment " + E(r.name()) +
-         "</h1><p>Policy <b>" + E(r.policy()) + "</b>, mode <b>" + E(r.mode()) +
-         "</b>, control arm <b>" + E(r.control_arm()) + "</b>.</p>" +
+  return Head("experiment " + r.name) +
+         "<p><a href=\"/status\">&larr; status</a></p><h1>Experiment " + E(r.name) +
+         "</h1><p>Policy <b>" + E(r.policy) + "</b>, mode <b>" + E(r.mode) +
+         "</b>, control arm <b>" + E(r.control_arm) + "</b>.</p>" +
          Table({"arm", "episodes", "successes", "rate", "Wilson 95%", "mean reward", "traffic",
                 "P(best)", "p vs control", "p50 ms"},
                rows, {false, true, true, true, true, true, true, true, true, true}) +

@@ -8,8 +8,8 @@
 #include <utility>
 #include <vector>
 
+#include "experiment/experiment_types.h"
 #include "metrics/metrics.h"
-#include "omnid/v1/policy.pb.h"
 
 namespace omnid {
 
@@ -39,7 +39,7 @@ struct StatusView {
 std::string RenderStatusPage(const StatusView& v);
 
 struct ExperimentView {
-  v1::ExperimentReport report;
+  ExperimentSummary report;
   std::vector<std::string> arms;                // in index order
   std::vector<std::pair<double, int>> history;  // (unix time, arm) of this replica's assignments
   double now = 0;

@@ -4,6 +4,8 @@
 
 #include <filesystem>
 #include <fstream>
+#include <future>
+#include <thread>
 
 #include "policy_fixture.h"
 
@@ -156,16 +158,88 @@ TEST(Experiment, EvictedEpisodesKeepTheirArmFromTheStore) {
   }
   EXPECT_EQ(e.cached_episodes(), 8u);
   // An outcome of an evicted episode is still counted under its arm.
-  v1::ReportOutcomeRequest r;
-  r.set_experiment("b");
-  r.set_robot_id(robot(0));
-  r.set_episode_id("ep");
-  r.set_success(true);
-  r.set_reward(1);
-  v1::ReportOutcomeResponse out;
+  OutcomeReport r;
+  r.experiment = "b";
+  r.robot_id = robot(0);
+  r.episode_id = "ep";
+  r.success = true;
+  r.reward = 1;
+  OutcomeAck out;
   int arm = -1;
   ASSERT_TRUE(e.Report(r, store.get(), &out, &arm).ok());
   EXPECT_EQ(arm, first[0]);
+}
+
+// A store whose lookups for robot "stuck" block until released (a database round trip that
+// hangs); everything else goes to an in-memory SQLite store.
+class StuckStore : public OutcomeStore {
+ public:
+  explicit StuckStore(std::unique_ptr<OutcomeStore> inner) : inner_(std::move(inner)) {}
+  Status Assign(const StoredAssignment& a, std::string* stored) override {
+    return inner_->Assign(a, stored);
+  }
+  Status Lookup(const std::string& e, const std::string& robot, const std::string& episode,
+                std::string* arm) override {
+    if (robot == "stuck") {
+      entered.set_value();
+      release.get_future().wait();
+    }
+    return inner_->Lookup(e, robot, episode, arm);
+  }
+  Status Record(const StoredOutcome& o, const std::string& m, bool* duplicate) override {
+    return inner_->Record(o, m, duplicate);
+  }
+  Status Totals(const std::string& e, std::map<std::string, ArmTotals>* out) override {
+    return inner_->Totals(e, out);
+  }
+  bool shared() const override { return inner_->shared(); }
+  std::promise<void> entered, release;
+
+ private:
+  std::unique_ptr<OutcomeStore> inner_;
+};
+
+// The experiment's lock is not held across the store: while one robot's assignment waits on a
+// store that does not answer, other robots are assigned (cached or new) and outcomes reported.
+TEST(Experiment, AStoreThatHangsForOneRobotDoesNotStallTheOthers) {
+  auto policy = test::MustLoad("policies/gab.yaml");
+  const std::string f =
+      Write("hang.yaml",
+            "name: h\npolicy: gab\nmode: thompson\narms:\n  a: {weights: {ga: 1}}\n"
+            "  b: {weights: {gb: 1}}\n");
+  ExperimentConfig c;
+  ASSERT_TRUE(LoadExperimentConfig(f, &c).ok());
+  std::unique_ptr<OutcomeStore> inner;
+  ASSERT_TRUE(OutcomeStore::OpenSqlite(":memory:", &inner).ok());
+  StuckStore store(std::move(inner));
+  Experiment e(c, policy);
+  int cached = -1;
+  ASSERT_TRUE(e.Assign("early", "ep", &store, &cached).ok());
+  auto stuck = std::async(std::launch::async, [&] {
+    int arm = -1;
+    return e.Assign("stuck", "ep", &store, &arm);
+  });
+  store.entered.get_future().wait();  // "stuck" is inside the store now
+  auto others = std::async(std::launch::async, [&] {
+    int again = -1, fresh = -1, arm = -1;
+    bool ok = e.Assign("early", "ep", &store, &again).ok() && again == cached;
+    ok = ok && e.Assign("new-robot", "ep", &store, &fresh).ok();
+    OutcomeReport r;
+    r.experiment = "h";
+    r.robot_id = "early";
+    r.episode_id = "ep";
+    r.success = true;
+    r.reward = 1;
+    OutcomeAck ack;
+    ok = ok && e.Report(r, &store, &ack, &arm).ok() && arm == cached;
+    return ok;
+  });
+  // A deadlock shows as a wait that never ends; 60 s is a bound on a hang, not a speed.
+  const bool done = others.wait_for(std::chrono::seconds(60)) == std::future_status::ready;
+  store.release.set_value();
+  ASSERT_TRUE(done) << "other robots waited on the stuck store";
+  EXPECT_TRUE(others.get());
+  EXPECT_TRUE(stuck.get().ok());
 }
 
 // Two replicas on one store: the first to assign an episode decides its arm for both.
@@ -253,13 +327,13 @@ TEST(Experiment, BanditsLearnFromOtherReplicasWithinRefreshS) {
     const std::string robot = "r2-" + std::to_string(i);
     int arm = -1;
     ASSERT_TRUE(learner.Assign(robot, "ep", &s2, &arm).ok());
-    v1::ReportOutcomeRequest r;
-    r.set_experiment("t");
-    r.set_robot_id(robot);
-    r.set_episode_id("ep");
-    r.set_success(arm == 1);
-    r.set_reward(arm == 1 ? 1 : 0);
-    v1::ReportOutcomeResponse out;
+    OutcomeReport r;
+    r.experiment = "t";
+    r.robot_id = robot;
+    r.episode_id = "ep";
+    r.success = arm == 1;
+    r.reward = arm == 1 ? 1 : 0;
+    OutcomeAck out;
     ASSERT_TRUE(learner.Report(r, &s2, &out, &arm).ok());
   }
   // Within the bound: replica 1 still draws from its old (empty) posterior, about half to b.
@@ -273,7 +347,7 @@ TEST(Experiment, BanditsLearnFromOtherReplicasWithinRefreshS) {
   EXPECT_GT(NewEpisodesOnB(stale, &s1, "after-", 100), 85);
   const auto report = stale.Summary();
   int64_t episodes = 0;
-  for (const auto& arm : report.arms()) episodes += arm.episodes();
+  for (const auto& arm : report.arms) episodes += arm.episodes;
   EXPECT_EQ(episodes, 200);  // every replica's outcomes, each counted once
 }
 
