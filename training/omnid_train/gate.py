@@ -29,99 +29,17 @@ import argparse
 import csv
 import json
 import os
-import random
 import time
-from typing import List, Optional, Sequence
+from typing import List, Optional
 
 import numpy as np
 import torch
-import yaml
-from torch import nn
 
 from .dataset import SequenceDataset
 from .export import load_expert
-from .safetensors_format import load_file_with_metadata, save_file
+from .gate_model import FORMAT, WEIGHTS, LearnedGate, load_gate, save_gate  # noqa: F401 (re-exported)
+from .harness import CHECKPOINT, LOG, CsvLog, Rngs, Session, load_checkpoint, save_checkpoint, seed_everything
 
-FORMAT = "omnid-gate-learned/1"
-WEIGHTS = "weights.safetensors"
-CHECKPOINT = "checkpoint.pt"
-LOG = "train_log.csv"
-
-
-class LearnedGate(nn.Module):
-    """features: list of E tensors [B, d_i] (any values where the mask is 0); mask [B, E] in {0,1}."""
-
-    def __init__(self, feature_dims: Sequence[int], hidden: Sequence[int] = (64, 64),
-                 temperature: float = 1.0):
-        super().__init__()
-        self.feature_dims = [int(d) for d in feature_dims]
-        self.hidden = [int(h) for h in hidden]
-        self.temperature = float(temperature)
-        n = len(self.feature_dims)
-        total = sum(self.feature_dims)
-        self.register_buffer("input_mean", torch.zeros(total))
-        self.register_buffer("input_std", torch.ones(total))
-        sizes = [total + n] + self.hidden + [n]
-        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:]))
-        # Start at the uniform mix: the last layer's output is zero.
-        nn.init.zeros_(self.layers[-1].weight)
-        nn.init.zeros_(self.layers[-1].bias)
-
-    @property
-    def n_experts(self) -> int:
-        return len(self.feature_dims)
-
-    def logits(self, features: List[torch.Tensor], mask: torch.Tensor) -> torch.Tensor:
-        parts = []
-        off = 0
-        for i, (f, d) in enumerate(zip(features, self.feature_dims)):
-            z = (f - self.input_mean[off:off + d]) / self.input_std[off:off + d]
-            parts.append(z * mask[:, i:i + 1])
-            off += d
-        h = torch.cat(parts + [mask], dim=1)
-        for layer in self.layers[:-1]:
-            h = torch.relu(layer(h))
-        return self.layers[-1](h) / self.temperature
-
-    def forward(self, features: List[torch.Tensor], mask: torch.Tensor) -> torch.Tensor:
-        logits = self.logits(features, mask)
-        logits = logits.masked_fill(mask <= 0, float("-inf"))
-        return torch.softmax(logits, dim=1).nan_to_num(0.0)
-
-
-def save_gate(gate: LearnedGate, names: Sequence[str], out_dir: str, experts: Optional[Sequence[dict]] = None,
-              training: Optional[dict] = None) -> None:
-    os.makedirs(out_dir, exist_ok=True)
-    tensors = {k: v.detach().to(torch.float32).contiguous() for k, v in gate.state_dict().items()}
-    save_file(tensors, os.path.join(out_dir, WEIGHTS), metadata={"format": FORMAT})
-    d = {"format": FORMAT, "plugin": "gate_learned", "weights": WEIGHTS,
-         "experts": [{"name": str(n), "feature_dim": int(dim)} for n, dim in zip(names, gate.feature_dims)],
-         "hidden": list(gate.hidden), "temperature": gate.temperature}
-    for e, extra in zip(d["experts"], experts or []):
-        e.update({k: v for k, v in extra.items() if k not in e})
-    if training:
-        d["training"] = training
-    tmp = os.path.join(out_dir, "gate.yaml.tmp")
-    with open(tmp, "w") as f:
-        f.write("# omnid learned gate (plugins/gate_learned); docs/gates.md defines every key.\n")
-        yaml.safe_dump(d, f, sort_keys=False, default_flow_style=None, width=100)
-    os.replace(tmp, os.path.join(out_dir, "gate.yaml"))
-
-
-def load_gate(gate_dir: str):
-    """-> (LearnedGate in eval mode, expert names)."""
-    with open(os.path.join(gate_dir, "gate.yaml")) as f:
-        d = yaml.safe_load(f)
-    if d.get("plugin") != "gate_learned":
-        raise ValueError(f"{gate_dir}: plugin is {d.get('plugin')!r}, not gate_learned")
-    names = [e["name"] for e in d["experts"]]
-    gate = LearnedGate([e["feature_dim"] for e in d["experts"]], d.get("hidden", []), d.get("temperature", 1.0))
-    tensors, _ = load_file_with_metadata(os.path.join(gate_dir, d.get("weights", WEIGHTS)))
-    gate.load_state_dict(tensors, strict=True)
-    return gate.eval(), names
-
-
-# ---- training -------------------------------------------------------------------------------------
 
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(prog="omnid_train.gate", description="Train a learned gate over frozen experts.")
@@ -297,9 +215,7 @@ def main(argv=None) -> dict:
     os.makedirs(a.out, exist_ok=True)
     ckpt_path, log_path = os.path.join(a.out, CHECKPOINT), os.path.join(a.out, LOG)
 
-    random.seed(a.seed)
-    np.random.seed(a.seed)
-    torch.manual_seed(a.seed)
+    seed_everything(a.seed)
     t0 = time.time()
     experts = [load_expert(d) for d in dirs]
     for e in experts:
@@ -310,21 +226,18 @@ def main(argv=None) -> dict:
     data = Data(paths, experts, a.max_demos)
     gate = LearnedGate(dims, hidden, a.temperature)
     opt = torch.optim.AdamW(gate.parameters(), lr=a.lr, weight_decay=a.weight_decay)
-    gen = torch.Generator().manual_seed(a.seed + 1)
-    np_rng = np.random.default_rng(a.seed)
+    rngs = Rngs(a.seed)
+    gen, np_rng = rngs.gen, rngs.np
     step = 0
-    if a.resume and os.path.exists(ckpt_path):
-        ck = torch.load(ckpt_path, map_location="cpu")
+    resumed = a.resume and os.path.exists(ckpt_path)
+    if resumed:
+        ck = load_checkpoint(ckpt_path)
         if ck["names"] != names or ck["dims"] != dims or ck["hidden"] != hidden:
             raise SystemExit(f"--resume: {ckpt_path} was trained for other experts or sizes")
         gate.load_state_dict(ck["gate"])
         opt.load_state_dict(ck["optimizer"])
-        gen.set_state(ck["rng"]["torch_gen"])
-        np_rng.bit_generator.state = ck["rng"]["numpy"]
+        rngs.restore(ck["rng"])
         step = ck["step"]
-        rows = list(csv.reader(open(log_path))) if os.path.exists(log_path) else []
-        with open(log_path, "w", newline="") as f:
-            csv.writer(f).writerows(rows[:1] + [r for r in rows[1:] if int(r[0]) <= step])
     else:
         if a.resume:
             print(f"omnid_train.gate: --resume: no {ckpt_path}, starting afresh", flush=True)
@@ -338,36 +251,19 @@ def main(argv=None) -> dict:
         allf = torch.cat(feats)
         gate.input_mean.copy_(allf.mean(0))
         gate.input_std.copy_(allf.std(0).clamp_min(1e-3))
-        if os.path.exists(log_path):
-            os.remove(log_path)
     load_s = time.time() - t0
-
-    new_log = not os.path.exists(log_path)
-    log_f = open(log_path, "a", newline="")
-    log = csv.writer(log_f)
-    if new_log:
-        log.writerow(["step", "loss", "uniform_loss"] + [f"w_{n}" for n in names] + ["elapsed_s"])
+    log = CsvLog(log_path, ["step", "loss", "uniform_loss"] + [f"w_{n}" for n in names] + ["elapsed_s"],
+                 step if resumed else None)
 
     def checkpoint():
-        tmp = ckpt_path + ".tmp"
-        torch.save({"step": step, "gate": gate.state_dict(), "optimizer": opt.state_dict(),
-                    "rng": {"torch_gen": gen.get_state(), "numpy": np_rng.bit_generator.state},
-                    "names": names, "dims": dims, "hidden": hidden}, tmp)
-        os.replace(tmp, ckpt_path)
+        save_checkpoint(ckpt_path, {"step": session.step, "gate": gate.state_dict(), "optimizer": opt.state_dict(),
+                                    "rng": rngs.state(), "names": names, "dims": dims, "hidden": hidden})
 
-    bar = None
-    if not a.no_progress:
-        from tqdm import tqdm
-        bar = tqdm(total=a.steps, initial=step, desc="gate", dynamic_ncols=True)
-    t_start = time.time()
+    session = Session(total=a.steps, start=step, time_limit_min=a.time_limit_min, progress=not a.no_progress,
+                      desc="gate")
     win_loss, win_uni, win_w = [], [], []
     gate.train()
-    deadline = t_start + a.time_limit_min * 60 if a.time_limit_min > 0 else float("inf")
-    while step < a.steps:
-        if time.time() > deadline:
-            print(f"omnid_train.gate: --time-limit-min {a.time_limit_min} reached at step {step} of {a.steps}; "
-                  "exporting; --resume finishes the schedule", flush=True)
-            break
+    for step in session:
         obs, actions = data.sample(a.batch_size, np_rng)
         feats, eps, noise = expert_outputs(experts, obs, actions, gen)
         mask = drop_mask(actions.shape[0], len(experts), a.drop_prob, gen)
@@ -376,31 +272,29 @@ def main(argv=None) -> dict:
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        step += 1
         with torch.no_grad():
             uni = composed_loss(mask / mask.sum(1, keepdim=True), eps, noise)
         win_loss.append(loss.item()); win_uni.append(uni.item()); win_w.append(w.detach().mean(0))
         if step % a.log_every == 0 or step == a.steps:
             mw = torch.stack(win_w).mean(0)
-            log.writerow([step, f"{np.mean(win_loss):.6g}", f"{np.mean(win_uni):.6g}"] +
-                         [f"{float(v):.4f}" for v in mw] + [f"{time.time() - t_start:.2f}"])
-            log_f.flush()
+            log.row([step, f"{np.mean(win_loss):.6g}", f"{np.mean(win_uni):.6g}"] +
+                    [f"{float(v):.4f}" for v in mw] + [f"{session.elapsed():.2f}"])
             win_loss, win_uni, win_w = [], [], []
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(loss=f"{loss.item():.4f}", uniform=f"{uni.item():.4f}")
+        session.postfix(loss=f"{loss.item():.4f}", uniform=f"{uni.item():.4f}")
         if step % a.ckpt_every == 0:
             checkpoint()
-    if bar is not None:
-        bar.close()
-    log_f.close()
+    step = session.step
+    if session.timed_out:
+        print(f"omnid_train.gate: --time-limit-min {a.time_limit_min} reached at step {step} of {a.steps}; "
+              "exporting; --resume finishes the schedule", flush=True)
+    log.close()
     checkpoint()
     gate.eval()
     training = {"steps": step, "seed": a.seed, "batch_size": a.batch_size, "lr": a.lr, "drop_prob": a.drop_prob,
                 "data": [os.path.basename(p) for p in paths], "experts": [os.path.basename(os.path.normpath(d)) for d in dirs]}
     extra = [{"modality": e.cfg.modality} for e in experts]
     save_gate(gate, names, a.out, extra, training)
-    summary = {"steps": step, "load_s": round(load_s, 2), "train_s_this_run": round(time.time() - t_start, 2)}
+    summary = {"steps": step, "load_s": round(load_s, 2), "train_s_this_run": round(session.elapsed(), 2)}
     if a.eval_windows > 0:
         summary["eval"] = evaluate(gate, experts, data, names, a.eval_windows, a.seed)
     with open(os.path.join(a.out, "eval.json"), "w") as f:

@@ -11,7 +11,6 @@ import csv
 import json
 import math
 import os
-import random
 import time
 
 import numpy as np
@@ -22,14 +21,17 @@ from .dataset import SequenceDataset, lowdim_keys_in
 from .ema import EMAModel
 from .export import save_expert
 from .families import FAMILIES
+from .harness import (CHECKPOINT, LOG, CsvLog, Rngs, Session, load_checkpoint, restore_args, save_checkpoint,
+                      seed_everything)
 from .objectives import make_objective, warm_start_config
 from .policy import DiffusionPolicy
 
 # Steps and batch size per modality that fit 90 minutes on 2 CPU cores (docs/training.md, timings).
 DEFAULT_STEPS = {"state": 8000, "rgb": 3000, "depth": 4000, "pointcloud": 4000, "bev": 4000}
 DEFAULT_BATCH = {"state": 256, "rgb": 64, "depth": 64, "pointcloud": 64, "bev": 32}
-CHECKPOINT = "checkpoint.pt"
-LOG = "train_log.csv"
+# What a resumed session may change; every other argument comes back from the checkpoint.
+RESUMABLE_CHANGES = ("steps", "stop_at", "time_limit_min", "threads", "no_progress", "resume", "ckpt_every",
+                     "log_every", "eval_samples", "out", "data")
 
 
 def parse_args(argv=None):
@@ -275,35 +277,6 @@ def evaluate(model: DiffusionPolicy, ds: SequenceDataset, n: int, seed: int) -> 
             "mse_executed": float(err[:, start:start + k].mean())}
 
 
-def rng_state(gen: torch.Generator, np_rng: np.random.Generator) -> dict:
-    return {"torch_gen": gen.get_state(), "torch_global": torch.get_rng_state(),
-            "numpy": np_rng.bit_generator.state, "python": random.getstate()}
-
-
-def set_rng_state(d: dict, gen: torch.Generator, np_rng: np.random.Generator) -> None:
-    gen.set_state(d["torch_gen"])
-    torch.set_rng_state(d["torch_global"])
-    np_rng.bit_generator.state = d["numpy"]
-    random.setstate(d["python"])
-
-
-def save_checkpoint(path: str, payload: dict) -> None:
-    tmp = path + ".tmp"
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
-
-
-def trim_log(csv_path: str, last_step: int) -> None:
-    """Drop log rows written after the checkpoint being resumed."""
-    if not os.path.exists(csv_path):
-        return
-    with open(csv_path) as f:
-        rows = list(csv.reader(f))
-    keep = [rows[0]] + [r for r in rows[1:] if int(r[0]) <= last_step]
-    with open(csv_path, "w", newline="") as f:
-        csv.writer(f).writerows(keep)
-
-
 def action_normalization_of(expert_dir: str, cfg: ExpertConfig) -> dict:
     """The action min/max of the expert in expert_dir, checked against this expert's action_dim."""
     import yaml
@@ -330,16 +303,18 @@ def main(argv=None) -> dict:
     if a.resume:
         if not os.path.exists(ckpt_path):
             raise SystemExit(f"--resume: no {ckpt_path}")
-        ckpt = torch.load(ckpt_path, map_location="cpu")
+        ckpt = load_checkpoint(ckpt_path)
         cfg = ExpertConfig.from_dict(ckpt["config"])
         saved = ckpt["args"]
         total_steps = a.steps if a.steps is not None else saved["total_steps"]
         batch_size, seed = saved["batch_size"], saved["seed"]
         lr, wd, warmup, ema_power = saved["lr"], saved["weight_decay"], saved["warmup"], saved["ema_power"]
-        for k in ("init_from", "distill_from", "freeze_encoder", "bins", "target_ema", "cm_loss", "pad_after",
-                  "refit_normalization", "action_normalization_from"):
-            if k in saved:
-                setattr(a, k, saved[k])
+        if "cli" in ckpt:  # every argument of the first session
+            restore_args(a, ckpt["cli"], RESUMABLE_CHANGES)
+        else:  # checkpoints written before the harness kept these only
+            restore_args(a, {k: v for k, v in saved.items() if k in (
+                "init_from", "distill_from", "freeze_encoder", "bins", "target_ema", "cm_loss", "pad_after",
+                "refit_normalization", "action_normalization_from")}, RESUMABLE_CHANGES)
         a.objective = cfg.family.family
     else:
         if a.objective == "consistency" and not a.distill_from:
@@ -381,9 +356,7 @@ def main(argv=None) -> dict:
         seed, lr, wd, ema_power = a.seed, a.lr, a.weight_decay, a.ema_power
         warmup = min(a.warmup_steps, total_steps // 10)
 
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
+    seed_everything(seed)
     t0 = time.time()
     ds = SequenceDataset(a.data, cfg, max_demos=a.max_demos, pad_after=a.pad_after)
     if cfg.normalization is None:
@@ -409,8 +382,8 @@ def main(argv=None) -> dict:
     ema = EMAModel(model, power=ema_power)
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=lr, betas=(0.95, 0.999), eps=1e-8, weight_decay=wd)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine_with_warmup(warmup, total_steps))
-    gen = torch.Generator().manual_seed(seed + 1)
-    np_rng = np.random.default_rng(seed)
+    rngs = Rngs(seed)
+    gen, np_rng = rngs.gen, rngs.np
     step = 0
     elapsed_before = 0.0
     if ckpt is not None:
@@ -418,14 +391,11 @@ def main(argv=None) -> dict:
         ema.load_state_dict(ckpt["ema"])
         opt.load_state_dict(ckpt["optimizer"])
         sched.load_state_dict(ckpt["lr_scheduler"])
-        set_rng_state(ckpt["rng"], gen, np_rng)
+        rngs.restore(ckpt["rng"])
         if "objective" in ckpt:
             objective.load_state_dict(ckpt["objective"])
         step = ckpt["step"]
         elapsed_before = ckpt.get("elapsed_s", 0.0)
-        trim_log(log_path, step)
-    elif os.path.exists(log_path):
-        os.remove(log_path)
 
     run_args = {"total_steps": total_steps, "batch_size": batch_size, "seed": seed, "lr": lr,
                 "weight_decay": wd, "warmup": warmup, "ema_power": ema_power,
@@ -435,35 +405,23 @@ def main(argv=None) -> dict:
                 "refit_normalization": a.refit_normalization,
                 "action_normalization_from": a.action_normalization_from}
     n_params = sum(p.numel() for p in model.parameters())
-    new_log = not os.path.exists(log_path)
-    log_f = open(log_path, "a", newline="")
-    log = csv.writer(log_f)
-    if new_log:
-        log.writerow(["step", "loss", "lr", "ema_decay", "elapsed_s"])
+    cli = dict(vars(a))
+    log = CsvLog(log_path, ["step", "loss", "lr", "ema_decay", "elapsed_s"], step if ckpt is not None else None)
+    desc = cfg.modality if cfg.family.family == "ddpm" else f"{cfg.modality} {cfg.family.family}"
+    session = Session(total=total_steps, start=step, stop=a.stop_at, time_limit_min=a.time_limit_min,
+                      since=time.time() - load_s, progress=not a.no_progress, desc=desc)
 
     def checkpoint():
         save_checkpoint(ckpt_path, {
-            "step": step, "model": model.state_dict(), "ema": ema.state_dict(),
+            "step": session.step, "model": model.state_dict(), "ema": ema.state_dict(),
             "optimizer": opt.state_dict(), "lr_scheduler": sched.state_dict(),
-            "rng": rng_state(gen, np_rng), "config": cfg.to_dict(), "args": run_args,
+            "rng": rngs.state(), "config": cfg.to_dict(), "args": run_args, "cli": cli,
             "objective": objective.state_dict(),
-            "elapsed_s": elapsed_before + time.time() - t_start})
+            "elapsed_s": elapsed_before + session.elapsed()})
 
-    bar = None
-    if not a.no_progress:
-        from tqdm import tqdm
-        desc = cfg.modality if cfg.family.family == "ddpm" else f"{cfg.modality} {cfg.family.family}"
-        bar = tqdm(total=total_steps, initial=step, desc=desc, dynamic_ncols=True)
-    t_start = time.time()
     model.train()
     window = []
-    stop = min(total_steps, a.stop_at) if a.stop_at else total_steps
-    deadline = t_start - load_s + a.time_limit_min * 60 if a.time_limit_min > 0 else float("inf")
-    timed_out = False
-    while step < stop:
-        if time.time() > deadline:
-            timed_out = True
-            break
+    for step in session:
         ids = np_rng.integers(0, len(ds), batch_size)
         obs, actions = ds.batch(ids, np_rng)
         loss = objective(obs, actions, gen)
@@ -473,22 +431,17 @@ def main(argv=None) -> dict:
         sched.step()
         ema.step(model)
         objective.after_step()
-        step += 1
         window.append(loss.item())
         if step % a.log_every == 0 or step == total_steps:
-            log.writerow([step, f"{np.mean(window):.6g}", f"{sched.get_last_lr()[0]:.6g}",
-                          f"{ema.decay:.6g}", f"{elapsed_before + time.time() - t_start:.2f}"])
-            log_f.flush()
+            log.row([step, f"{np.mean(window):.6g}", f"{sched.get_last_lr()[0]:.6g}",
+                     f"{ema.decay:.6g}", f"{elapsed_before + session.elapsed():.2f}"])
             window = []
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(loss=f"{loss.item():.4f}")
+        session.postfix(loss=f"{loss.item():.4f}")
         if step % a.ckpt_every == 0 and step < total_steps:
             checkpoint()
-    if bar is not None:
-        bar.close()
-    log_f.close()
-    train_s = time.time() - t_start
+    step, timed_out = session.step, session.timed_out
+    log.close()
+    train_s = session.elapsed()
     checkpoint()
     if step < total_steps and not timed_out:
         print(json.dumps({"stopped_at": step, "total_steps": total_steps, "checkpoint": ckpt_path}))
