@@ -198,7 +198,8 @@ std::string ShareSvg(const ExperimentView& v) {
     << "<text x=\"" << L - 6 << "\" y=\"14\" font-size=\"10\" text-anchor=\"end\">1</text>"
     << "<text x=\"" << (W + L) / 2 << "\" y=\"" << H - 8
     << "\" font-size=\"11\" text-anchor=\"middle\">share of the assignments so far, over the last "
-    << Fmt("%.0f", t1 - t0) << " s (" << v.history.size() << " episodes)</text>";
+    << Fmt(t1 - t0 < 10 ? "%.1f" : "%.0f", t1 - t0) << " s (" << v.history.size()
+    << " episodes)</text>";
   for (size_t a = 0; a < v.arms.size(); ++a) {
     s << "<polyline fill=\"none\" stroke-width=\"2\" stroke=\"" << kColours[a % 8]
       << "\" points=\"";

@@ -6,6 +6,7 @@ only its robots."""
 from __future__ import annotations
 
 import hashlib
+import os
 import pathlib
 import re
 import shutil
@@ -62,6 +63,9 @@ def browser(url: str, out_dir: pathlib.Path, name: str) -> str:
                    capture_output=True, timeout=60)
     p = subprocess.run([CHROMIUM, *flags, "--dump-dom", url], capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stderr[-2000:]
+    keep = os.environ.get("OMNID_SCREENSHOT_DIR")  # docs/operations/*.png come from here
+    if keep and (out_dir / (name + ".png")).exists():
+        shutil.copy(out_dir / (name + ".png"), pathlib.Path(keep) / (name + ".png"))
     return p.stdout
 
 
