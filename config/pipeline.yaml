@@ -51,7 +51,7 @@
 #   rectified-flow experts warm-started (docs/training.md, "Few-step experts").
 # - stack_mask_rand: stack_mask_pad trained on demos whose appearance is randomized every episode
 #   (textures, colours, lights; --randomize appearance) with colour jitter (issue 35).
-# - the arm_* experts: the gripper's experts trained on on the arm's demonstrations (the same
+# - the arm_* experts: the gripper's experts trained on the arm's demonstrations (the same
 #   action, another body in the views), then their consistency students (issue 35).
 demos:
   lift: {task: lift, episodes: 120, seed: 1000}
@@ -146,8 +146,8 @@ experts:
     args: [--pad-after, 15, --color-jitter, "0.3,0.3,0.3,0.03"]
     stages: [{steps: 3000}]
 
-  # The arm (issue 35): the gripper's experts trained on on the arm's demonstrations.
-  arm_lift_rgb_dit_edm: {data: arm_lift, objective: edm, init_from: lift_rgb_dit_edm, stages: [{steps: 1200}]}
+  # The arm (issue 35): the gripper's experts trained on the arm's demonstrations.
+  arm_lift_rgb_dit_edm: {data: arm_lift, objective: edm, init_from: lift_rgb_dit_edm, stages: [{steps: 600}]}
   arm_lift_pc_edm: {data: arm_lift, objective: edm, init_from: lift_pc_edm, stages: [{steps: 1000}]}
   arm_lift_rgb_dit_cm:
     data: arm_lift
