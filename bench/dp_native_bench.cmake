@@ -26,3 +26,7 @@ endif()
 if(TARGET omnid_plugin_dp_native_x86_64_v3)
   omnid_bench_gemm(x86-64-v3 -march=x86-64-v3)
 endif()
+if(TARGET omnid_plugin_dp_native_x86_64_v4)
+  # GCC 12's maybe-uninitialized false positive in its AVX-512 intrinsics, as for the plugin.
+  omnid_bench_gemm(x86-64-v4 -march=x86-64-v4 $<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>)
+endif()

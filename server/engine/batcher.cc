@@ -73,11 +73,11 @@ void Batcher::SubmitOn(std::shared_ptr<const Generation> gen, PredictInput input
     metrics_->RequestError(label, s.code_name(), s.message());
     done(s, {});
   };
-  const std::string label = gen->Find(input.policy) ? input.policy
-                            : input.policy.empty()  ? "(none)"
-                                                    : "(unknown)";
-  if (label != input.policy)
-    return refuse(label, NotFound("policy: no policy named '" + input.policy + "'"));
+  if (input.resolved == nullptr) input.resolved = gen->Find(input.policy);
+  const std::string label = input.resolved != nullptr ? input.policy
+                            : input.policy.empty()    ? "(none)"
+                                                      : "(unknown)";
+  if (input.resolved == nullptr) return refuse(label, NoSuchPolicy(input.policy));
   const int64_t bytes = input.size_bytes;
   if (inflight_.fetch_add(1) >= limits_.max_inflight) {
     inflight_.fetch_sub(1);

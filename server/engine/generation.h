@@ -29,6 +29,11 @@ using ArmResolver = std::function<Status(const Policy& policy, const std::string
                                          const std::string& robot_id, const std::string& episode_id,
                                          ArmChoice* out)>;
 
+// The one answer to a request for a policy that is not loaded (service, batcher, planner).
+inline Status NoSuchPolicy(const std::string& name) {
+  return NotFound("policy: no policy named '" + name + "'");
+}
+
 struct Generation {
   uint64_t id = 0;
   std::map<std::string, std::shared_ptr<Policy>> policies;

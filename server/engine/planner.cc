@@ -210,8 +210,9 @@ Status CheckNegative(const std::vector<float>& w, const Policy& p, CompositionMo
 Status MakePlan(const PredictInput& in, std::shared_ptr<const Generation> generation,
                 const LimitsConfig& limits, Plan* out) {
   if (Status s = CheckStrings(in, limits); !s.ok()) return s;
-  std::shared_ptr<Policy> policy = generation->Find(in.policy);
-  if (policy == nullptr) return NotFound("policy: no policy named '" + in.policy + "'");
+  std::shared_ptr<Policy> policy =
+      in.resolved != nullptr ? in.resolved : generation->Find(in.policy);
+  if (policy == nullptr) return NoSuchPolicy(in.policy);
   const Policy& p = *policy;
   if (in.size_bytes > limits.max_request_bytes)
     return InvalidArgument("request: " + std::to_string(in.size_bytes) +

@@ -16,6 +16,8 @@
 
 namespace omnid {
 
+class Policy;
+
 enum class RgbEncoding { kUnspecified = 0, kRgb8 = 1, kPng = 2, kJpeg = 3 };
 enum class DepthEncoding { kUnspecified = 0, kUint16Mm = 1, kFloat32M = 2, kPng16Mm = 3 };
 enum class MaskEncoding { kUnspecified = 0, kLabel8 = 1, kPng = 2 };
@@ -91,6 +93,9 @@ struct PredictInput {
   // A StreamPredict session's prepared frames and frame features (observations carry frame ids),
   // or null.
   std::shared_ptr<SessionFrames> session;
+  // The policy, once looked up in the generation the request is submitted on: whoever looks it
+  // up first sets it, and the batcher and the planner use it rather than looking again.
+  std::shared_ptr<Policy> resolved;
 };
 
 // An expert left out of a request because its inputs were missing, and why.

@@ -60,7 +60,7 @@ class StreamSession final
     std::shared_ptr<const Generation> gen = batcher_->generation();
     std::shared_ptr<Policy> policy = gen ? gen->Find(policy_name_) : nullptr;
     if (gen == nullptr) return End(Status(StatusCode::kUnavailable, "policies are still loading"));
-    if (policy == nullptr) return End(NotFound("policy: no policy named '" + policy_name_ + "'"));
+    if (policy == nullptr) return End(NoSuchPolicy(policy_name_));
     if (request_.episode_id() != episode_id_ || policy_name_ != history_policy_) {
       history_.clear();  // a new episode starts with a fresh history
       frames_ = nullptr;
@@ -81,7 +81,7 @@ class StreamSession final
     if (history_.empty())
       return End(InvalidArgument(
           "observations: the first request of a session needs at least one observation"));
-    Submit(n);
+    Submit(std::move(gen), std::move(policy));
   }
 
   void OnWriteDone(bool ok) override {
@@ -127,7 +127,8 @@ class StreamSession final
   // The request over the whole history, each frame mapped from the session's copy with its id
   // (the engine prepares only frames it has not seen); until the session has n observations,
   // the oldest repeats.
-  void Submit(size_t n) {
+  void Submit(std::shared_ptr<const Generation> gen, std::shared_ptr<Policy> policy) {
+    const size_t n = size_t(policy->n_obs_steps());
     PredictInput in;
     StageTimer map_timer(service_->metrics(), policy_name_, "map");
     ToPredictInput(request_, &in);
@@ -141,10 +142,11 @@ class StreamSession final
     for (size_t i = history_.size(); i < n; ++i) add(history_.front());
     for (const auto& h : history_) add(h);
     in.session = frames_;
+    in.resolved = std::move(policy);
     if (Status s = SessionPrefix(&in.real_time); !s.ok()) return End(s);
     response_.Clear();
-    batcher_->Submit(
-        std::move(in), SteadyDeadline(ctx_), [this] { return cancelled_.load(); },
+    batcher_->SubmitOn(
+        std::move(gen), std::move(in), SteadyDeadline(ctx_), [this] { return cancelled_.load(); },
         [this](const Status& s, PredictResult&& r) {
           if (!s.ok()) return Finish(ToGrpc(s));
           RecordArmLatency(*experiments_, r);
@@ -271,7 +273,7 @@ grpc::ServerUnaryReactor* PolicyService::DescribePolicy(grpc::CallbackServerCont
   auto gen = batcher_->generation();
   std::shared_ptr<Policy> p = gen ? gen->Find(request->policy()) : nullptr;
   if (p == nullptr) {
-    reactor->Finish(ToGrpc(NotFound("policy: no policy named '" + request->policy() + "'")));
+    reactor->Finish(ToGrpc(NoSuchPolicy(request->policy())));
   } else {
     *response = Describe(*p);
     reactor->Finish(grpc::Status::OK);
