@@ -2,9 +2,10 @@
 # The main job: install, build, start omnid-server with the shipped experts (config/server.yaml),
 # run a short closed-loop comparison on lift under a shift (the composed policy against each of its
 # single experts, the 50-step gated policy and the best shipped one, the gated 2-step transformer
-# student lift_dit_cm_gated; each row with its success and its p50 latency), print that table, write a rollout video and a weight-sweep plot, stop the
-# server and say where the files are. Without trained experts it falls back to the Gaussian demo
-# policy: calls from omnid-cli and the Python client, the composed chunk and the applied weights.
+# student lift_dit_cm_gated; each row with its success and its p50 latency), print that table,
+# write a rollout video and a weight-sweep plot, stop the server and say where the files are.
+# Without trained experts it falls back to the Gaussian demo policy: calls from omnid-cli and the
+# Python client, the composed chunk and the applied weights.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
