@@ -116,6 +116,22 @@ def client_with(server, token):
     return PolicyClient(server.address, token=token)
 
 
+def test_a_robot_prefixed_token_lists_and_describes_and_omnid_cli_predicts_with_it(token_server):
+    """The predict scope covers listing and describing, which name no robot; a prefixed token
+    used to get PERMISSION_DENIED "may act only for robots 'lab-a-*', not ''" there, so
+    omnid-cli predict (which describes first) always failed with it."""
+    robots = client_with(token_server, "s3cret-robots")
+    assert robots.list_policies() == ["gab"]
+    assert robots.describe("gab")["action_dim"] == 2
+    cli = [str(require_binary("omnid-cli")), "--server", token_server.address, "--token", "s3cret-robots"]
+    p = subprocess.run(cli + ["predict", "gab", "--proprio", "0,0,0,0", "--robot", "lab-a-1", "--seed", "1"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    p = subprocess.run(cli + ["predict", "gab", "--proprio", "0,0,0,0", "--robot", "lab-b-1"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode != 0 and "PERMISSION_DENIED" in p.stderr
+
+
 def test_calls_need_a_token_with_the_scope_and_robot_prefix(token_server):
     none, robots, ops = (client_with(token_server, t) for t in ("", "s3cret-robots", "s3cret-ops"))
     assert none.health() == "SERVING"  # health stays open

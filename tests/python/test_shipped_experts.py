@@ -66,6 +66,17 @@ def test_lift_policy_describes_its_trained_experts(server):
     d = server.client().describe("lift")
     assert d["action_dim"] == 4 and d["horizon"] == 16 and d["n_obs_steps"] == 2
     assert all(e["plugin"] == "dp_native" for e in d["experts"])
+    # What a client must send, per camera: the point-cloud expert's cameras need depth,
+    # intrinsics and extrinsics at any size; the RGB expert's need rgb at 84 x 84.
+    cams = {c["name"]: c for c in d["cameras"]}
+    assert cams["front"]["fields"] == ["rgb", "depth", "intrinsics", "extrinsics"]
+    assert (cams["front"]["width"], cams["front"]["height"], cams["front"]["any_size"]) == (84, 84, False)
+    assert cams["side"]["fields"] == ["depth", "intrinsics", "extrinsics"] and cams["side"]["any_size"]
+    assert cams["wrist"]["fields"] == ["rgb"]
+    assert {e["name"]: e["model"] for e in d["experts"]} == {"lift_rgb": "lift_rgb", "lift_pc": "lift_pc",
+                                                             "lift_state": "lift_state"}
+    gated = {e["name"]: e["model"] for e in server.client().describe("lift_dit_cm_gated")["experts"]}
+    assert gated == {"lift_rgb": "lift_rgb_dit_cm", "lift_pc": "lift_pc_cm"}
 
 
 def test_a_few_closed_loop_episodes_of_the_composed_and_a_single_expert(server, tmp_path):
