@@ -85,6 +85,17 @@ def test_a_few_closed_loop_episodes_of_the_composed_and_a_single_expert(server, 
     rollout(server, tmp_path, "lift", "lift", "--weights", "%s=1" % names[0])
 
 
+def test_the_arm_policy_drives_the_arm_in_closed_loop(server, tmp_path):
+    """The arm's expert over the same action as the gripper's: two episodes on omnid-sim --robot
+    arm, every request answered (success is measured in docs/results.md, not pinned here)."""
+    if not (CONFIG / "policies" / "arm_lift.yaml").exists():
+        pytest.skip("no arm policy shipped (python3 -m omnid_train.pipeline arm_lift_rgb_dit_edm)")
+    d = server.client().describe("arm_lift")
+    assert [e["model"] for e in d["experts"]] == ["arm_lift_rgb_dit_edm"] and d["action_dim"] == 4
+    r = rollout(server, tmp_path, "lift", "arm_lift", "--robot", "arm")
+    assert r["requests"] >= 2 and r["errors"] == 0
+
+
 @pytest.mark.parametrize("task, policy, gate, health", [
     ("lift", "lift_gated", "lift_gate", "lift_health"),
     ("stack", "stack_gated", "stack_gate", "stack_health"),
