@@ -114,6 +114,22 @@ experts:
     init_from: stack_mask
     args: [--pad-after, 15]
     stages: [{steps: 2000}, {steps: 4000}]
+  # Issue 36: lift_bev trained on from the shipped expert with the fused sampling kernel and its
+  # backbone frozen (2.7x the windows per second of a full step: docs/results.md, "BEV at parity"),
+  # 6000 steps at batch 32 (192 k windows; 332 k in all against lift_rgb's 320 k), an export every
+  # 1000 steps for the curve of success against windows.
+  lift_bev_long:
+    data: lift
+    init_from: lift_bev
+    args: [--freeze-backbone, --export-every, 1000]
+    stages: [{steps: 6000}]
+  # stack_bev the same way: the shipped expert (its action range is stack_mask_pad's, so they
+  # compose), windows to each demo's end, backbone frozen, 4000 steps (128 k windows).
+  stack_bev_long:
+    data: stack
+    init_from: stack_bev
+    args: [--freeze-backbone, --pad-after, 15, --export-every, 1000]
+    stages: [{steps: 4000}]
   lift_rgb_dual:
     data: lift_hires
     init_from: lift_rgb

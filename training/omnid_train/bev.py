@@ -30,6 +30,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from . import bev_kernels
 from .encoders import ResNetBackbone, group_count
 
 EPS_Z = 1e-3
@@ -67,6 +68,67 @@ def project(points: torch.Tensor, camera: torch.Tensor, width: int, height: int)
     return torch.stack([un, vn], dim=-1).reshape(shape + (2,)), valid.reshape(shape)
 
 
+def deformable_sample_reference(value: torch.Tensor, loc: torch.Tensor, w: torch.Tensor, heads: int) -> torch.Tensor:
+    """deformable_sample in PyTorch operations: grid_sample, then one batched mat-vec per (sample,
+    head, query) over views, anchors and points. The fallback where the fused kernel is missing."""
+    n, v, c, hf, wf = value.shape
+    dh = c // heads
+    nq, a, p = loc.shape[1], loc.shape[4], loc.shape[5]
+    grid = (2 * loc - 1).permute(0, 3, 2, 1, 4, 5, 6).reshape(n * v * heads, nq, a * p, 2)
+    s = F.grid_sample(value.reshape(n * v * heads, dh, hf, wf), grid, mode="bilinear", padding_mode="zeros",
+                      align_corners=False)
+    # (N V H dh Q AP) -> (N H Q dh V AP)
+    s = s.reshape(n, v, heads, dh, nq, a * p).permute(0, 2, 4, 3, 1, 5).reshape(n * heads * nq, dh, v * a * p)
+    out = torch.bmm(s, w.permute(0, 2, 1, 3, 4, 5).reshape(n * heads * nq, v * a * p, 1))
+    return out.reshape(n, heads, nq, dh).permute(0, 2, 1, 3)
+
+
+class _FusedSample(torch.autograd.Function):
+    """csrc/bev_sample.cc as an autograd function (its forward and its exact backward)."""
+
+    @staticmethod
+    def forward(ctx, value, loc, w, heads):
+        n, v, c, hf, wf = value.shape
+        dh, nq = c // heads, loc.shape[1]
+        table = value.detach().reshape(n, v, heads, dh, hf * wf).permute(0, 1, 2, 4, 3).contiguous()
+        locp = loc.detach().permute(0, 2, 1, 3, 4, 5, 6).contiguous()
+        wp = w.detach().permute(0, 2, 1, 3, 4, 5).contiguous()
+        k = wp[0, 0, 0].numel()
+        out = torch.empty(n, heads, nq, dh)
+        dims = (n, v, heads, hf, wf, dh, nq, k)
+        bev_kernels.forward(table, locp, wp, out, dims)
+        ctx.save_for_backward(table, locp, wp)
+        ctx.dims, ctx.value_shape, ctx.loc_shape, ctx.w_shape = dims, value.shape, locp.shape, wp.shape
+        return out.permute(0, 2, 1, 3)
+
+    @staticmethod
+    def backward(ctx, gout):
+        table, locp, wp = ctx.saved_tensors
+        n, v, heads, hf, wf, dh, nq, k = ctx.dims
+        g = gout.permute(0, 2, 1, 3).contiguous()
+        gtable = torch.zeros_like(table)
+        gloc = torch.empty_like(locp)
+        gw = torch.empty_like(wp)
+        bev_kernels.backward(table, locp, wp, g, gtable, gloc, gw, ctx.dims)
+        gvalue = gtable.permute(0, 1, 2, 4, 3).reshape(ctx.value_shape)
+        return gvalue, gloc.permute(0, 2, 1, 3, 4, 5, 6), gw.permute(0, 2, 1, 3, 4, 5), None
+
+
+def deformable_sample(value: torch.Tensor, loc: torch.Tensor, w: torch.Tensor, heads: int) -> torch.Tensor:
+    """The attention-weighted sum of bilinear samples: value (N, V, C, Hf, Wf), C = heads * dh;
+    loc (N, Q, H, V, A, P, 2) normalized (u, v); w (N, Q, H, V, A, P) -> (N, Q, H, dh).
+
+    out[n, q, h] = sum over v, a, p of w * bilinear(value[n, v, h-th slice], loc), with
+    grid_sample's align_corners=False convention (pixel = u W_f - 0.5) and zeros outside the map.
+    On CPU float32 it runs the fused kernel (csrc/bev_sample.cc, compiled on first use): no tensor of
+    samples is made and the backward pass is one sweep. grid_sample, its CPU backward and the
+    permutes of the sample tensor were half of a BEV training step (omnid_train.bev_profile)."""
+    if (value.dtype == torch.float32 and value.device.type == "cpu" and loc.dtype == torch.float32
+            and bev_kernels.available()):
+        return _FusedSample.apply(value, loc, w, heads)
+    return deformable_sample_reference(value, loc, w, heads)
+
+
 class DeformableCrossAttention(nn.Module):
     def __init__(self, d: int, value_dim: int, heads: int, views: int, anchors: int, points: int):
         super().__init__()
@@ -98,15 +160,8 @@ class DeformableCrossAttention(nn.Module):
         qp = q + pos
         off = self.offsets(qp).reshape(n, nq, h, v, a, p, 2)
         logits = self.weights(qp).reshape(n, nq, h, v, a, p)
-        # Sampling locations (N, V, H, Q, A, P, 2) in grid_sample's [-1, 1] coordinates.
-        loc = ref.permute(0, 2, 1, 3, 4)[:, :, None, :, :, None, :] + off        # (N, Q, H, V, A, P, 2)
-        grid = (2 * loc - 1).permute(0, 3, 2, 1, 4, 5, 6).reshape(n * v * h, nq, a * p, 2)
-        hf, wf = value.shape[-2:]
-        vals = value.reshape(n * v * h, dh, hf, wf)
-        s = F.grid_sample(vals, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
-        # (N V H dh Q AP) -> (N H Q dh V AP): one batched mat-vec per (sample, head, query) sums
-        # over views, anchors and points (cheaper on CPU than a broadcast multiply and a sum).
-        s = s.reshape(n, v, h, dh, nq, a * p).permute(0, 2, 4, 3, 1, 5).reshape(n * h * nq, dh, v * a * p)
+        # Sampling locations in normalized image units (N, Q, H, V, A, P, 2).
+        loc = ref.permute(0, 2, 1, 3, 4)[:, :, None, :, :, None, :] + off
         # Softmax over views x points per (query, head, anchor), invalid views masked out.
         ok = valid.permute(0, 2, 1, 3)                                           # (N, Q, V, A)
         mask = ok[:, :, None, :, :, None].expand(n, nq, h, v, a, p)
@@ -117,9 +172,8 @@ class DeformableCrossAttention(nn.Module):
         w = w / seen[:, :, None, None, None, None]                             # (N, Q, H, V, A, P)
         if self.trace is not None:
             self.trace.append({"loc": loc.detach(), "weight": w.detach(), "valid": ok.detach()})
-        w = w.permute(0, 2, 1, 3, 4, 5)                                          # (N, H, Q, V, A, P)
-        out = torch.bmm(s, w.reshape(n * h * nq, v * a * p, 1))                 # (N H Q, dh, 1)
-        out = out.reshape(n, h, nq, dh).permute(0, 2, 1, 3).reshape(n * nq, h * dh)
+        out = deformable_sample(value, loc, w, h)                                 # (N, Q, H, dh)
+        out = out.reshape(n * nq, h * dh)
         return self.out(out).reshape(n, nq, d)
 
 

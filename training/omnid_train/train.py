@@ -31,7 +31,7 @@ DEFAULT_STEPS = {"state": 8000, "rgb": 3000, "depth": 4000, "pointcloud": 4000, 
 DEFAULT_BATCH = {"state": 256, "rgb": 64, "depth": 64, "pointcloud": 64, "bev": 32}
 # What a resumed session may change; every other argument comes back from the checkpoint.
 RESUMABLE_CHANGES = ("steps", "stop_at", "time_limit_min", "threads", "no_progress", "resume", "ckpt_every",
-                     "log_every", "eval_samples", "out", "data")
+                     "export_every", "log_every", "eval_samples", "out", "data")
 
 
 def parse_args(argv=None):
@@ -116,6 +116,13 @@ def parse_args(argv=None):
     ap.add_argument("--freeze-encoder", action="store_true",
                     help="keep the observation encoder fixed (with --init-from / --distill-from: the "
                          "teacher's features), training the U-Net only")
+    ap.add_argument("--freeze-backbone", action="store_true",
+                    help="rgb / bev: keep the image backbone(s) fixed (a warm start's), training the rest of "
+                         "the encoder and the network; its backward pass, most of a BEV step's after the "
+                         "fused sampling, is skipped (docs/training.md, BEV training cost)")
+    ap.add_argument("--export-every", type=int, default=0,
+                    help="also export the EMA expert every N steps to OUT/at_<step>/ (a curve of success "
+                         "against windows seen); 0: only at the end")
     ap.add_argument("--bins", type=int, default=40, help="consistency: Karras discretization of the ODE")
     ap.add_argument("--target-ema", type=float, default=0.95, help="consistency: the target network's EMA")
     ap.add_argument("--cm-loss", choices=("mse", "pseudo_huber"), default="mse",
@@ -224,6 +231,27 @@ def build_config(a, data_path: str) -> ExpertConfig:
     if a.modality == "state" and not cfg.lowdim.use_proprio and not cfg.lowdim.extra_keys:
         raise SystemExit("a state expert needs proprio or --extra-keys")
     return cfg
+
+
+def image_backbones(model: DiffusionPolicy) -> list:
+    """The image backbones --freeze-backbone fixes: every RGB camera's (and its high-resolution one)
+    and the BEV encoder's shared one."""
+    enc = model.obs_encoder
+    out = []
+    if hasattr(enc, "rgb"):
+        for m in enc.rgb.values():
+            out += [m.backbone] + ([m.hires] if m.hires_factor else [])
+    if hasattr(enc, "bev"):
+        out.append(enc.bev.backbone)
+    return out
+
+
+def export_along_the_way(ema: EMAModel, cfg: ExpertConfig, out_dir: str, step: int, batch_size: int) -> None:
+    """The EMA expert at `step`, exported as a servable folder (no loss plot, no eval.json)."""
+    m = ema.averaged_model
+    m.set_normalization(cfg.normalization)
+    save_expert(m, out_dir, {"objective": cfg.family.family, "steps": step, "batch_size": batch_size,
+                             "windows_this_run": step * batch_size, "along_the_way": True})
 
 
 def _base(path):
@@ -378,6 +406,12 @@ def main(argv=None) -> dict:
         model.load_state_dict(widen_inputs(state, model.state_dict()), strict=True)
     if a.freeze_encoder:
         model.obs_encoder.requires_grad_(False)
+    if a.freeze_backbone:
+        backbones = image_backbones(model)
+        if not backbones:
+            raise SystemExit(f"--freeze-backbone: a {cfg.modality} expert has no image backbone")
+        for b in backbones:
+            b.requires_grad_(False)
     objective = make_objective(model, a)
     ema = EMAModel(model, power=ema_power)
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=lr, betas=(0.95, 0.999), eps=1e-8, weight_decay=wd)
@@ -439,6 +473,8 @@ def main(argv=None) -> dict:
         session.postfix(loss=f"{loss.item():.4f}")
         if step % a.ckpt_every == 0 and step < total_steps:
             checkpoint()
+        if a.export_every and step % a.export_every == 0 and step < total_steps:
+            export_along_the_way(ema, cfg, os.path.join(a.out, f"at_{step}"), step, batch_size)
     step, timed_out = session.step, session.timed_out
     log.close()
     train_s = session.elapsed()
@@ -454,7 +490,8 @@ def main(argv=None) -> dict:
     ema_model = ema.averaged_model
     ema_model.set_normalization(cfg.normalization)
     training = {"objective": cfg.family.family, "init_from": _base(a.init_from),
-                "distill_from": _base(a.distill_from), "freeze_encoder": bool(a.freeze_encoder), "steps": step, "total_steps": total_steps, "batch_size": batch_size, "seed": seed, "lr": lr, "warmup_steps": warmup,
+                "distill_from": _base(a.distill_from), "freeze_encoder": bool(a.freeze_encoder),
+                "freeze_backbone": bool(a.freeze_backbone), "steps": step, "total_steps": total_steps, "batch_size": batch_size, "seed": seed, "lr": lr, "warmup_steps": warmup,
                 "ema_power": ema_power, "dataset": os.path.basename(a.data), "episodes": len(ds.episode_lengths),
                 "windows": len(ds), "pad_after": ds.pad_after, "parameters": n_params}
     if a.refit_normalization:
