@@ -61,6 +61,21 @@ def test_pixel_centres_and_map_edges_read_as_grid_sample(kernel):
     assert (got - ref).abs().max().item() <= 1e-5 * max(1.0, ref.abs().max().item())
 
 
+def test_far_and_non_finite_locations_read_zero(kernel):
+    value, loc, w, heads = inputs(seed=9)
+    with torch.no_grad():
+        loc2 = loc.clone()
+        loc2[0, 0, 0, 0, 0, 0] = torch.tensor([1e30, 0.5])
+        loc2[0, 0, 0, 0, 0, 1] = torch.tensor([float("nan"), 0.5])
+        loc2[0, 0, 0, 0, 1, 0] = torch.tensor([0.5, -1e30])
+        got = deformable_sample(value, loc2, w, heads)
+        w2 = w.clone()
+        w2[0, 0, 0, 0, 0, 0] = w2[0, 0, 0, 0, 0, 1] = w2[0, 0, 0, 0, 1, 0] = 0.0
+        ref = deformable_sample_reference(value, loc2.nan_to_num(0.0), w2, heads)
+    assert torch.isfinite(got).all()
+    assert (got - ref).abs().max().item() <= 1e-5 * max(1.0, ref.abs().max().item())
+
+
 def test_the_kernel_is_what_runs_and_the_fallback_matches(kernel, monkeypatch):
     value, loc, w, heads = inputs(seed=3)
     calls = []

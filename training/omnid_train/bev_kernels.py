@@ -27,7 +27,10 @@ def _build() -> str:
     with open(SOURCE, "rb") as f:
         digest = hashlib.sha1(f.read()).hexdigest()[:12]
     out_dir = _cache_dir()
-    os.makedirs(out_dir, exist_ok=True)
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError:  # no writable home: this process's own folder
+        out_dir = tempfile.mkdtemp(prefix="omnid-bev-")
     path = os.path.join(out_dir, f"bev_sample-{digest}.so")
     if not os.path.exists(path):
         fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)

@@ -147,6 +147,15 @@ def policy_experts(name: str) -> List[str]:
     return [e if isinstance(e, str) else e["name"] for e in experts]
 
 
+def policy_model(policy: str, expert: str) -> str:
+    """The model folder a shipped policy serves `expert` from (its `model:`, else the name)."""
+    f = REPO / "config" / "policies" / f"{policy}.yaml"
+    for e in (yaml.safe_load(f.read_text()) or {}).get("experts", []):
+        if isinstance(e, dict) and e.get("name") == expert:
+            return e.get("model", expert)
+    return expert
+
+
 def exists_policy(name: str) -> bool:
     return (REPO / "config" / "policies" / f"{name}.yaml").exists()
 
@@ -170,15 +179,15 @@ def preset(a, tmp: pathlib.Path) -> Tuple[List[Tuple[str, str, str]], List[str],
             cols = [(f"composed_bev_w{w}", bev, f"{bev}={w},{partner}={round(1 - float(w), 6)}") for w in a.weights]
             return cols, ["nominal", "background", "camera_shift"], f"docs/results/{bev}/seed{s}", [], []
         # The camera ablation: the same weights, fewer views (python3 -m omnid_train.bev_views).
-        models = []
+        models, src = [], policy_model(bev, bev)
         for views in ("front", "front,side"):
             d = tmp / "extra" / f"{bev}_{views.replace(',', '_')}"
-            subprocess.run([sys.executable, "-m", "omnid_train.bev_views", str(REPO / "config" / "models" / bev),
+            subprocess.run([sys.executable, "-m", "omnid_train.bev_views", str(REPO / "config" / "models" / src),
                             str(d), "--cameras", views], check=True, env=dict(os.environ, PYTHONPATH=str(REPO / "training")))
             models.append(d)
         pol = tmp / "extra" / f"{bev}_views.yaml"
         steps = 50 if t == "lift" else 10
-        pol.write_text(f"name: {bev}_views\nexperts: [{bev}, {bev}_front_side, {bev}_front]\n"
+        pol.write_text(f"name: {bev}_views\nexperts: [{{name: {bev}, model: {src}}}, {bev}_front_side, {bev}_front]\n"
                        f"weights: {{{bev}: 1.0, {bev}_front_side: 0.0, {bev}_front: 0.0}}\n"
                        f"sampler: {{kind: ddim, steps: {steps}}}\ncomposition: convex\n")
         cols = [(f"{bev}_front", f"{bev}_views", f"{bev}_front=1"),

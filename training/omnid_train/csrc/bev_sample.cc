@@ -29,6 +29,12 @@ inline void Corners(const Shape& s, float u, float v, Corner c[4]) {
   const float px = u * static_cast<float>(s.wf) - 0.5f;
   const float py = v * static_cast<float>(s.hf) - 0.5f;
   const float x0f = std::floor(px), y0f = std::floor(py);
+  // Far outside the map (or not a number): every corner reads zero, and the integer conversion
+  // below stays defined.
+  if (!(x0f >= -1.0f && x0f <= static_cast<float>(s.wf) && y0f >= -1.0f && y0f <= static_cast<float>(s.hf))) {
+    for (int i = 0; i < 4; ++i) c[i] = Corner{-1, 0.0f, 0.0f, 0.0f};
+    return;
+  }
   const float fx = px - x0f, fy = py - y0f;
   const int64_t x0 = static_cast<int64_t>(x0f), y0 = static_cast<int64_t>(y0f);
   for (int i = 0; i < 4; ++i) {
