@@ -59,6 +59,7 @@ demos:
   lift_hires: {task: lift, episodes: 120, seed: 1000, camera_size: "front=168,wrist=168"}
   stack_rand: {task: stack, episodes: 300, seed: 1000, randomize: appearance}
   arm_lift: {task: lift, robot: arm, episodes: 120, seed: 1000}
+  lift_more: {task: lift, episodes: 480, seed: 5000}
   arm_stack: {task: stack, robot: arm, episodes: 300, seed: 1000}
 
 experts:
@@ -123,13 +124,21 @@ experts:
     init_from: lift_bev
     args: [--freeze-backbone, --export-every, 1000]
     stages: [{steps: 6000}]
+  # lift_bev_long's success peaked at 204 k windows and fell while its probe on the training demos
+  # kept improving (docs/results.md, "BEV at parity"): the same start on 4x the demonstrations
+  # (480 on seeds from 5000; the action and proprio ranges kept, so it composes with lift_rgb).
+  lift_bev_more:
+    data: lift_more
+    init_from: lift_bev
+    args: [--freeze-backbone, --export-every, 500]
+    stages: [{steps: 2500}]
   # stack_bev the same way: the shipped expert (its action range is stack_mask_pad's, so they
-  # compose), windows to each demo's end, backbone frozen, 4000 steps (128 k windows).
+  # compose), windows to each demo's end, backbone frozen, 3000 steps (96 k windows).
   stack_bev_long:
     data: stack
     init_from: stack_bev
     args: [--freeze-backbone, --pad-after, 15, --export-every, 1000]
-    stages: [{steps: 4000}]
+    stages: [{steps: 3000}]
   lift_rgb_dual:
     data: lift_hires
     init_from: lift_rgb
@@ -193,5 +202,8 @@ gates:
   stack_mask_pad_gate:
     {task: stack, experts: [stack_pc, stack_mask_pad], policy: stack_mask_pad, demos: 10, steps: 500}
   lift_bev_gate: {task: lift, experts: [lift_pc, lift_rgb, lift_bev], policy: lift_bev, demos: 10, steps: 200}
+  # The same gate over the retrained BEV expert (issue 36; the lift_bev policy serves lift_bev_long).
+  lift_bev_long_gate:
+    {task: lift, experts: [lift_pc, lift_rgb, lift_bev_long], policy: lift_bev, demos: 10, steps: 200}
   stack_bev_gate:
     {task: stack, experts: [stack_mask_pad, stack_bev], policy: stack_bev, demos: 10, steps: 200}

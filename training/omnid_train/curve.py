@@ -9,7 +9,8 @@ For every `at_<step>/` export of the run (omnid_train --export-every) and the ru
 the localization probe (omnid_train.probe, 40 demos) and closed-loop cells (omnid_train.cells, one
 server for all; --variants, default nominal; 50 episodes on the seeds of docs/results.md), the
 expert served alone as `--name` at `--sampler` (default DDIM 50). Windows seen = --windows-before
-+ step x the run's batch size. --prior adds points measured earlier (LABEL=WINDOWS:CELL_JSON:PROBE_JSON).
++ step x the run's batch size. --prior adds points measured earlier (LABEL=WINDOWS:CELL_JSON:PROBE_JSON; {variant} in CELL_JSON
+stands for each variant).
 Writes OUT/curve.json and OUT/curve.png; resumable (a probe or cell whose JSON exists is kept).
 """
 import argparse
@@ -43,14 +44,19 @@ def batch_size(folder: pathlib.Path) -> int:
     return int(yaml.safe_load((folder / "expert.yaml").read_text())["training"]["batch_size"])
 
 
-def plot(points, variants, png, title):
+def plot(points, variants, png, title, reference=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(7, 4))
     xs = [p["windows"] / 1e3 for p in points]
-    for v in variants:
-        ax.plot(xs, [p["cells"].get(v, {}).get("successes", float("nan")) for p in points], "o-", label=f"{v} (of 50)")
+    for i, v in enumerate(variants):
+        ax.plot(xs, [p["cells"].get(v, {}).get("successes", float("nan")) for p in points], "o-", color=f"C{i}",
+                label=f"{v} (of 50)")
+        if reference and v in reference["cells"]:
+            ax.axhline(reference["cells"][v], color=f"C{i}", ls=":", lw=1)
+    if reference:
+        ax.plot([], [], "k:", lw=1, label=f"{reference['name']} (dotted, same colours)")
     ax.set_xlabel("training windows seen (thousands)")
     ax.set_ylabel("successes")
     ax2 = ax.twinx()
@@ -71,13 +77,16 @@ def main(argv=None):
     ap.add_argument("--task", default="lift")
     ap.add_argument("--name", required=True, help="the expert's name in the policy (e.g. lift_bev)")
     ap.add_argument("--windows-before", type=int, default=0, help="windows the run's init expert had seen")
-    ap.add_argument("--prior", action="append", default=[], help="LABEL=WINDOWS:CELL_JSON:PROBE_JSON")
+    ap.add_argument("--prior", action="append", default=[],
+                    help="LABEL=WINDOWS:CELL_JSON:PROBE_JSON ({variant} in CELL_JSON: each variant's)")
     ap.add_argument("--variants", default="nominal")
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--seed", type=int, default=20000)
     ap.add_argument("--sampler", default="ddim:50")
     ap.add_argument("--steps", default=None, help="only these export steps (comma-separated)")
     ap.add_argument("--objects", default=None, help="the probe's objects (default: the task's)")
+    ap.add_argument("--reference", default=None,
+                    help="NAME=CELL_JSON ({variant} for each variant's): drawn as dotted lines, e.g. lift_rgb")
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     run, out = pathlib.Path(a.run).resolve(), pathlib.Path(a.out)
@@ -93,10 +102,14 @@ def main(argv=None):
     for label_spec in a.prior:
         label, _, rest = label_spec.partition("=")
         windows, cell, probe_json = rest.split(":")
-        c = json.loads(pathlib.Path(cell).read_text())
+        cs = {}
+        for v in variants:  # CELL_JSON may name the variant as {variant}
+            f = pathlib.Path(cell.replace("{variant}", v))
+            if f.exists() and ("{variant}" in cell or v == variants[0]):
+                c = json.loads(f.read_text())
+                cs[v] = {"successes": c["successes"], "episodes": c["episodes"]}
         pr = json.loads(pathlib.Path(probe_json).read_text())["expert_chunk"]
-        points.append({"label": label, "windows": int(windows), "prior": True,
-                       "cells": {variants[0]: {"successes": c["successes"], "episodes": c["episodes"]}},
+        points.append({"label": label, "windows": int(windows), "prior": True, "cells": cs,
                        "probe_median_cm": next(iter(pr.values()))["median_cm"]})
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = pathlib.Path(tmp_name)
@@ -137,7 +150,17 @@ def main(argv=None):
     points.sort(key=lambda p: p["windows"])
     (out / "curve.json").write_text(json.dumps({"run": run.name, "expert": a.name, "sampler": a.sampler,
                                                 "seed": a.seed, "points": points}, indent=1))
-    plot(points, variants, out / "curve.png", f"{a.name}: success and probe against windows seen")
+    reference = None
+    if a.reference:
+        rname, _, rcell = a.reference.partition("=")
+        reference = {"name": rname, "cells": {}}
+        for v in variants:
+            f = pathlib.Path(rcell.replace("{variant}", v))
+            if f.exists():
+                reference["cells"][v] = json.loads(f.read_text())["successes"]
+    plot(points, variants, out / "curve.png", f"{a.name}: success and probe against windows seen", reference)
+    if a.reference:
+        print(f"reference {reference['name']}: " + ", ".join(f"{v} {n}/50" for v, n in reference["cells"].items()))
     print(f"{'point':>16s} {'windows':>9s} " + " ".join(f"{v:>14s}" for v in variants) + "  probe (cm)")
     for p in points:
         print(f"{p['label']:>16s} {p['windows']:9d} "
