@@ -13,6 +13,7 @@
 #            {warm: N}               a new N-step run in runs/train/NAME.warm warm-started from the
 #                                    run before (--init-from: the LR warms up again, the optimizer
 #                                    starts fresh); later stages resume that run
+#          export_at: S ships the final run's at_S/ export (--export-every) instead of its end.
 #          init_from / distill_from name another expert of this file (its exported folder) or a
 #          folder; the expert waits for it. {models} in args is the models folder. The first stage
 #          of an expert with no init_from gets --modality and --cameras.

@@ -38,6 +38,12 @@ with open(os.path.join(out, "train_log.csv"), "w") as f:
 for name in ("checkpoint.pt", "weights.safetensors", "loss.png"):
     open(os.path.join(out, name), "w").write(out)
 open(os.path.join(out, "expert.yaml"), "w").write("from: %s\n" % out)
+every = int(val("--export-every") or 0)
+for k in range(every, target, every) if every else ():
+    at = os.path.join(out, "at_%d" % k)
+    os.makedirs(at, exist_ok=True)
+    for name in ("weights.safetensors", "expert.yaml"):
+        open(os.path.join(at, name), "w").write("from: %s\n" % at)
 '''
 
 
@@ -235,6 +241,20 @@ def test_a_bad_manifest_is_refused_naming_the_entry(env, tmp_path, text, message
     p = pipeline(e, "--manifest", str(m))
     assert p.returncode == 2 and message in p.stderr, p.stderr
     assert calls(log) == []
+
+
+def test_export_at_ships_that_step_of_the_run_with_the_whole_runs_log(env, tmp_path):
+    e, runs, models, log = env
+    m = tmp_path / "manifest.yaml"
+    m.write_text("demos: {lift: {task: lift, episodes: 1, seed: 1}}\n"
+                 "experts:\n  x: {data: lift, modality: bev, export_at: 2000,"
+                 " args: [--export-every, 1000], stages: [{steps: 4000}]}\n")
+    p = pipeline(e, "--manifest", str(m), "x")
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "its step 2000" in p.stdout
+    assert (models / "x" / "expert.yaml").read_text() == "from: %s\n" % (runs / "train" / "x" / "at_2000")
+    assert (models / "x" / "weights.safetensors").read_text() == "from: %s\n" % (runs / "train" / "x" / "at_2000")
+    assert (models / "x" / "train_log.csv").read_text().splitlines()[-1].startswith("4000,")
 
 
 def test_the_shipped_manifest_lists_every_shipped_expert_and_gate():

@@ -40,6 +40,12 @@ def exports(run: pathlib.Path):
     return sorted(out)
 
 
+def probe_stats(path: pathlib.Path, objects) -> dict:
+    """The probe's figures for the first of `objects` (default: the first object it measured)."""
+    chunk = json.loads(path.read_text())["expert_chunk"]
+    return chunk[objects.split(",")[0]] if objects else next(iter(chunk.values()))
+
+
 def batch_size(folder: pathlib.Path) -> int:
     return int(yaml.safe_load((folder / "expert.yaml").read_text())["training"]["batch_size"])
 
@@ -108,9 +114,9 @@ def main(argv=None):
             if f.exists() and ("{variant}" in cell or v == variants[0]):
                 c = json.loads(f.read_text())
                 cs[v] = {"successes": c["successes"], "episodes": c["episodes"]}
-        pr = json.loads(pathlib.Path(probe_json).read_text())["expert_chunk"]
+        pr = probe_stats(pathlib.Path(probe_json), a.objects)
         points.append({"label": label, "windows": int(windows), "prior": True, "cells": cs,
-                       "probe_median_cm": next(iter(pr.values()))["median_cm"]})
+                       "probe_median_cm": pr["median_cm"], "probe_within_2cm": pr["within"]})
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = pathlib.Path(tmp_name)
         policies, models, columns = [], [], []
@@ -139,14 +145,13 @@ def main(argv=None):
         cells.main(args)
     for step, d in todo:
         tag = f"{a.name}_at_{step}"
-        pr = json.loads((out / f"probe_{tag}.json").read_text())["expert_chunk"]
+        pr = probe_stats(out / f"probe_{tag}.json", a.objects)
         cs = {}
         for v in variants:
             c = json.loads((out / "cells" / v / f"{tag}.json").read_text())
             cs[v] = {"successes": c["successes"], "episodes": c["episodes"]}
         points.append({"label": f"+{step} steps", "step": step, "windows": a.windows_before + step * batch_size(d),
-                       "cells": cs, "probe_median_cm": next(iter(pr.values()))["median_cm"],
-                       "probe_within_2cm": next(iter(pr.values()))["within"]})
+                       "cells": cs, "probe_median_cm": pr["median_cm"], "probe_within_2cm": pr["within"]})
     points.sort(key=lambda p: p["windows"])
     (out / "curve.json").write_text(json.dumps({"run": run.name, "expert": a.name, "sampler": a.sampler,
                                                 "seed": a.seed, "points": points}, indent=1))

@@ -72,6 +72,7 @@ class Expert:
     freeze_encoder: bool = False
     args: List[str] = dataclasses.field(default_factory=list)
     after: List[str] = dataclasses.field(default_factory=list)
+    export_at: int = 0  # ship the run's at_<step>/ export (omnid_train --export-every), not its end
 
 
 @dataclasses.dataclass
@@ -324,9 +325,22 @@ def train_expert(ctx: Context, e: Expert) -> bool:
             else:
                 directory.mkdir(parents=True, exist_ok=True)
                 (directory / "DONE").touch()
-        if export(final_run(ctx, e), ctx.models / e.name):
-            ctx.say(f"== {e.name}: in {ctx.models / e.name}")
+        if export_expert(ctx, e):
+            ctx.say(f"== {e.name}: in {ctx.models / e.name}" + (f" (its step {e.export_at})" if e.export_at else ""))
         return (directory / "DONE").exists()
+
+
+def export_expert(ctx: Context, e: Expert) -> bool:
+    """The finished run's expert into the models folder; with export_at, the weights and
+    expert.yaml of its at_<step>/ export, beside the whole run's log and loss curve."""
+    run = final_run(ctx, e)
+    if not e.export_at:
+        return export(run, ctx.models / e.name)
+    at = run / f"at_{e.export_at}"
+    if not (run / "weights.safetensors").exists() or not (at / "weights.safetensors").exists():
+        return False
+    export(run, ctx.models / e.name, ("train_log.csv", "loss.png"))
+    return export(at, ctx.models / e.name, ("expert.yaml", "weights.safetensors"))
 
 
 def gate_names(ctx: Context, g: Gate) -> List[str]:

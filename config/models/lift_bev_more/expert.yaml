@@ -1,0 +1,71 @@
+# omnid native Diffusion Policy expert; docs/training.md defines every key.
+format: omnid-dp-native/1
+plugin: dp_native
+modality: bev
+cameras: [front, side, wrist]
+weights: weights.safetensors
+weights_prefix: {unet: noise_pred_net., obs_encoder: obs_encoder.}
+cond_dim: 384
+proprio_keys: [eef_pos, gripper]
+inputs:
+- {kind: rgb, name: front_rgb, camera: front, height: 84, width: 84}
+- {kind: camera, name: front_camera, camera: front, height: 84, width: 84}
+- {kind: rgb, name: side_rgb, camera: side, height: 84, width: 84}
+- {kind: camera, name: side_camera, camera: side, height: 84, width: 84}
+- {kind: rgb, name: wrist_rgb, camera: wrist, height: 84, width: 84}
+- {kind: camera, name: wrist_camera, camera: wrist, height: 84, width: 84}
+- {kind: proprio, name: proprio, length: 4}
+family: ddpm
+action_dim: 4
+proprio_dim: 4
+extra_dims: {}
+horizon: 16
+n_obs_steps: 2
+n_action_steps: 8
+dt: 0.1
+backbone: unet
+unet:
+  diffusion_step_embed_dim: 64
+  down_dims: [32, 64, 128]
+  kernel_size: 5
+  n_groups: 8
+  cond_predict_scale: true
+transformer: {n_emb: 128, n_layer: 6, n_head: 4, mlp_ratio: 4, p_drop_attn: 0.1}
+bev:
+  image_height: 84
+  image_width: 84
+  crop_height: 76
+  crop_width: 76
+  backbone_widths: [16, 32]
+  query_dim: 64
+  value_dim: 32
+  nx: 16
+  ny: 16
+  bounds_min: [-0.2, -0.2, 0.0]
+  bounds_max: [0.2, 0.2, 0.24]
+  anchors: 4
+  heads: 2
+  points: 2
+  blocks: 2
+  ffn_dim: 128
+  self_attention: false
+  reduce_channels: [32, 32]
+  feature_dim: 128
+lowdim:
+  proprio_keys: [eef_pos, gripper]
+  use_proprio: true
+  extra_keys: []
+  mlp_sizes: [64, 64]
+schedule: {num_train_timesteps: 100, beta_schedule: squaredcos_cap_v2, beta_start: 0.0001, beta_end: 0.02,
+  prediction_type: epsilon, clip_sample: true, clip_sample_range: 1.0, variance_type: fixed_small}
+normalization:
+  action:
+    min: [-0.10288766026496887, -0.10485007613897324, 0.011710275895893574, -1.0]
+    max: [0.1018463522195816, 0.10156618803739548, 0.24009649455547333, 1.0]
+  proprio:
+    min: [-0.10288479924201965, -0.10479416698217392, 0.010564547032117844, 0.0409894622862339]
+    max: [0.1018364280462265, 0.10155942291021347, 0.2394876778125763, 0.07999999821186066]
+  extra: {}
+training: {objective: ddpm, init_from: lift_bev, distill_from: null, freeze_encoder: false, freeze_backbone: true,
+  steps: 2500, total_steps: 2500, batch_size: 32, seed: 0, lr: 0.0001, warmup_steps: 250, ema_power: 0.75,
+  dataset: lift_more.hdf5, episodes: 480, windows: 10218, pad_after: 7, parameters: 1988596}
