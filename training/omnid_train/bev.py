@@ -121,10 +121,12 @@ def deformable_sample(value: torch.Tensor, loc: torch.Tensor, w: torch.Tensor, h
     out[n, q, h] = sum over v, a, p of w * bilinear(value[n, v, h-th slice], loc), with
     grid_sample's align_corners=False convention (pixel = u W_f - 0.5) and zeros outside the map.
     On CPU float32 it runs the fused kernel (csrc/bev_sample.cc, compiled on first use): no tensor of
-    samples is made and the backward pass is one sweep. grid_sample, its CPU backward and the
+    samples is made and the backward pass is one sweep (under a TorchScript trace it is grid_sample:
+    the exported module carries no kernel). grid_sample, its CPU backward and the
     permutes of the sample tensor were half of a BEV training step (omnid_train.bev_profile)."""
+    # A TorchScript trace (omnid_train.export_torchscript) records PyTorch operations only.
     if (value.dtype == torch.float32 and value.device.type == "cpu" and loc.dtype == torch.float32
-            and bev_kernels.available()):
+            and not torch.jit.is_tracing() and bev_kernels.available()):
         return _FusedSample.apply(value, loc, w, heads)
     return deformable_sample_reference(value, loc, w, heads)
 
