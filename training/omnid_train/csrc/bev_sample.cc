@@ -1,9 +1,9 @@
 // The BEV encoder's deformable sampling, fused (omnid_train/bev.py, deformable_sample): for every
-// (sample n, head h, query q) the attention-weighted sum of bilinear reads of its views' value maps,
-// and the exact gradients with respect to the value maps, the sampling locations and the weights.
-// Same arithmetic as grid_sample (align_corners=False, zeros outside the map) followed by the
-// weighted sum, without the (N, V, H, dh, Q, A P) tensor of samples. Loaded with ctypes; plain C++
-// and OpenMP, no PyTorch headers. Layouts (all float32, contiguous):
+// (sample n, head h, query q) the attention-weighted sum of bilinear reads of its views' value
+// maps, and the exact gradients with respect to the value maps, the sampling locations and the
+// weights. Same arithmetic as grid_sample (align_corners=False, zeros outside the map) followed by
+// the weighted sum, without the (N, V, H, dh, Q, A P) tensor of samples. Loaded with ctypes; plain
+// C++ and OpenMP, no PyTorch headers. Layouts (all float32, contiguous):
 //   table [n][views][heads][hf * wf][dh]   the value maps, channels last per head
 //   loc   [n][heads][nq][k][2]             normalized (u, v), k = view * per_view + i
 //   w     [n][heads][nq][k]                attention weights
@@ -31,7 +31,8 @@ inline void Corners(const Shape& s, float u, float v, Corner c[4]) {
   const float x0f = std::floor(px), y0f = std::floor(py);
   // Far outside the map (or not a number): every corner reads zero, and the integer conversion
   // below stays defined.
-  if (!(x0f >= -1.0f && x0f <= static_cast<float>(s.wf) && y0f >= -1.0f && y0f <= static_cast<float>(s.hf))) {
+  if (!(x0f >= -1.0f && x0f <= static_cast<float>(s.wf) && y0f >= -1.0f &&
+        y0f <= static_cast<float>(s.hf))) {
     for (int i = 0; i < 4; ++i) c[i] = Corner{-1, 0.0f, 0.0f, 0.0f};
     return;
   }
@@ -57,9 +58,9 @@ inline const float* Plane(const Shape& s, const float* table, int64_t n, int64_t
 
 extern "C" {
 
-void omnid_bev_sample_forward(const float* table, const float* loc, const float* w, float* out, int64_t n,
-                              int64_t views, int64_t heads, int64_t hf, int64_t wf, int64_t dh, int64_t nq,
-                              int64_t k, int threads) {
+void omnid_bev_sample_forward(const float* table, const float* loc, const float* w, float* out,
+                              int64_t n, int64_t views, int64_t heads, int64_t hf, int64_t wf,
+                              int64_t dh, int64_t nq, int64_t k, int threads) {
   const Shape s{n, views, heads, hf, wf, dh, nq, k, k / views};
 #pragma omp parallel for num_threads(threads) schedule(static)
   for (int64_t bag = 0; bag < n * heads * nq; ++bag) {
@@ -83,9 +84,10 @@ void omnid_bev_sample_forward(const float* table, const float* loc, const float*
 }
 
 // gout [n][heads][nq][dh] -> gtable (accumulated into; zero it first), gloc, gw (overwritten).
-void omnid_bev_sample_backward(const float* table, const float* loc, const float* w, const float* gout,
-                               float* gtable, float* gloc, float* gw, int64_t n, int64_t views, int64_t heads,
-                               int64_t hf, int64_t wf, int64_t dh, int64_t nq, int64_t k, int threads) {
+void omnid_bev_sample_backward(const float* table, const float* loc, const float* w,
+                               const float* gout, float* gtable, float* gloc, float* gw, int64_t n,
+                               int64_t views, int64_t heads, int64_t hf, int64_t wf, int64_t dh,
+                               int64_t nq, int64_t k, int threads) {
   const Shape s{n, views, heads, hf, wf, dh, nq, k, k / views};
   // One sample's maps are written by one thread only: parallel over samples.
 #pragma omp parallel for num_threads(threads) schedule(static)
