@@ -98,7 +98,7 @@ class _FusedSample(torch.autograd.Function):
         dims = (n, v, heads, hf, wf, dh, nq, k)
         bev_kernels.forward(table, locp, wp, out, dims)
         ctx.save_for_backward(table, locp, wp)
-        ctx.dims, ctx.value_shape, ctx.loc_shape, ctx.w_shape = dims, value.shape, locp.shape, wp.shape
+        ctx.dims, ctx.value_shape = dims, value.shape
         return out.permute(0, 2, 1, 3)
 
     @staticmethod
