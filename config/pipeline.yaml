@@ -62,6 +62,7 @@ demos:
   arm_lift: {task: lift, robot: arm, episodes: 120, seed: 1000}
   lift_more: {task: lift, episodes: 480, seed: 5000}
   arm_stack: {task: stack, robot: arm, episodes: 300, seed: 1000}
+  arm_lift_more: {task: lift, robot: arm, episodes: 480, seed: 5000}
 
 experts:
   lift_state: {data: lift, modality: state, stages: [{steps: 4000}]}
@@ -174,6 +175,22 @@ experts:
 
   # The arm (issue 35): the gripper's experts trained on the arm's demonstrations.
   arm_lift_rgb_dit_edm: {data: arm_lift, objective: edm, init_from: lift_rgb_dit_edm, stages: [{steps: 600}]}
+  # The arm expert trained on: 33/50 after 600 steps (38 k windows) on 120 demos; the same start on
+  # 480 new arm demos (seeds from 5000) for 3000 steps (192 k windows), an export every 500 for the
+  # curve (docs/results.md, "The arm"). Its point-cloud partner: the gripper's rectified-flow
+  # point-cloud expert trained on the same demos, encoder not frozen (the arm is in the cloud).
+  arm_lift_rgb_dit_edm_more:
+    data: arm_lift_more
+    objective: edm
+    init_from: arm_lift_rgb_dit_edm
+    args: [--export-every, 500]
+    stages: [{steps: 3000}]
+  arm_lift_pc_flow:
+    data: arm_lift_more
+    objective: flow
+    init_from: lift_pc_flow
+    args: [--export-every, 500]
+    stages: [{steps: 1500}]
   arm_lift_pc_edm: {data: arm_lift, objective: edm, init_from: lift_pc_edm, stages: [{steps: 1000}]}
   arm_lift_rgb_dit_cm:
     data: arm_lift
@@ -203,8 +220,8 @@ gates:
   stack_mask_pad_gate:
     {task: stack, experts: [stack_pc, stack_mask_pad], policy: stack_mask_pad, demos: 10, steps: 500}
   lift_bev_gate: {task: lift, experts: [lift_pc, lift_rgb, lift_bev], policy: lift_bev, demos: 10, steps: 200}
-  # The same gate over the retrained BEV expert (issue 36; the lift_bev policy serves lift_bev_long).
-  lift_bev_long_gate:
-    {task: lift, experts: [lift_pc, lift_rgb, lift_bev_long], policy: lift_bev, demos: 10, steps: 200}
+  # The same gate over the BEV expert trained on 4x the demos (issue 36; policy lift_bev_more_gated).
+  lift_bev_more_gate:
+    {task: lift, experts: [lift_pc, lift_rgb, lift_bev_more], policy: lift_bev_more, demos: 10, steps: 200}
   stack_bev_gate:
     {task: stack, experts: [stack_mask_pad, stack_bev], policy: stack_bev, demos: 10, steps: 200}

@@ -3,6 +3,8 @@
 #include <cmath>
 #include <stdexcept>
 
+#include <unsupported/Eigen/SpecialFunctions>
+
 namespace omnid::dp_native {
 namespace {
 
@@ -76,22 +78,21 @@ Matrix gated(const Matrix& g, const Matrix& mod, Eigen::Index gate_row, Eigen::I
   return out;
 }
 
-// g *= GELU'(x) = Phi(x) + x phi(x), exact GELU.
+// The erf GELU (torch's default) through Eigen's vectorized erf, a rational approximation within
+// a few ulp of std::erf in float. The scalar std::erf was a tenth of a transformer expert's step
+// (perf, lift_rgb_dit_cm at batch 16): one call per hidden unit of every token and layer.
+constexpr float kInvSqrt2 = float(0.70710678118654752440);
+
+// g *= GELU'(x) = Phi(x) + x phi(x).
 void gelu_backward(const Matrix& x, Matrix* g) {
-  const float inv_sqrt2 = float(1.0 / std::sqrt(2.0)),
-              inv_sqrt2pi = float(1.0 / std::sqrt(2 * M_PI));
-  const float* v = x.data();
-  float* d = g->data();
-  for (Eigen::Index i = 0; i < x.size(); ++i)
-    d[i] *= 0.5f * (1.0f + std::erf(v[i] * inv_sqrt2)) +
-            v[i] * inv_sqrt2pi * std::exp(-0.5f * v[i] * v[i]);
+  const float inv_sqrt2pi = float(1.0 / std::sqrt(2 * M_PI));
+  const auto v = x.array();
+  g->array() *= 0.5f * (1.0f + (v * kInvSqrt2).erf()) + v * inv_sqrt2pi * (-0.5f * v.square()).exp();
 }
 
-void gelu_inplace(Matrix* x) {  // exact (erf) GELU, torch's default
-  const float inv_sqrt2 = float(1.0 / std::sqrt(2.0));
-  float* v = x->data();
-  for (Eigen::Index i = 0; i < x->size(); ++i)
-    v[i] = 0.5f * v[i] * (1.0f + std::erf(v[i] * inv_sqrt2));
+void gelu_inplace(Matrix* x) {
+  auto v = x->array();
+  v = 0.5f * v * (1.0f + (v * kInvSqrt2).erf());
 }
 
 }  // namespace
