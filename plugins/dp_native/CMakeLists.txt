@@ -5,6 +5,7 @@ set(OMNID_DP_NATIVE_SOURCES
   ${CMAKE_CURRENT_SOURCE_DIR}/weight_loader.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/expert_config.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/layers.cc
+  ${CMAKE_CURRENT_SOURCE_DIR}/bf16_gemm.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/obs_encoder.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/bev_encoder.cc
   ${CMAKE_CURRENT_SOURCE_DIR}/unet.cc

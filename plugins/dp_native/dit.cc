@@ -2,7 +2,6 @@
 
 #include <cmath>
 #include <stdexcept>
-
 #include <unsupported/Eigen/SpecialFunctions>
 
 namespace omnid::dp_native {
@@ -87,7 +86,8 @@ constexpr float kInvSqrt2 = float(0.70710678118654752440);
 void gelu_backward(const Matrix& x, Matrix* g) {
   const float inv_sqrt2pi = float(1.0 / std::sqrt(2 * M_PI));
   const auto v = x.array();
-  g->array() *= 0.5f * (1.0f + (v * kInvSqrt2).erf()) + v * inv_sqrt2pi * (-0.5f * v.square()).exp();
+  g->array() *=
+      0.5f * (1.0f + (v * kInvSqrt2).erf()) + v * inv_sqrt2pi * (-0.5f * v.square()).exp();
 }
 
 void gelu_inplace(Matrix* x) {

@@ -70,7 +70,8 @@ class DpNativeExpert final : public omnid::sdk::Expert {
         pool_(thread_count()) {
     const auto weights_path = (std::filesystem::path(cfg_.dir) / cfg_.weights).string();
     const SafetensorsFile file = SafetensorsFile::Read(weights_path);
-    const WeightLoader enc(file, cfg_.encoder_prefix), unet(file, cfg_.unet_prefix);
+    const bool bf16 = cfg_.precision == "bf16";
+    const WeightLoader enc(file, cfg_.encoder_prefix, bf16), unet(file, cfg_.unet_prefix, bf16);
     step_dim_ = build_encoders(enc);
     const int obs_dim = step_dim_ * cfg_.n_obs_steps;
     if (cfg_.cond_dim >= 0 && cfg_.cond_dim != obs_dim)

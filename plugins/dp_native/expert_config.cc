@@ -21,35 +21,14 @@ namespace {
 void ReadShape(const Reader& r, const YAML::Node& y, ExpertConfig& c) {
   // Every key omnid_train writes (training/omnid_train/export.py); proprio_keys, inputs and
   // training document the expert and are not read here.
-  r.allow(y, "",
-          {"format",
-           "plugin",
-           "modality",
-           "cameras",
-           "weights",
-           "weights_prefix",
-           "cond_dim",
-           "proprio_keys",
-           "inputs",
-           "family",
-           "family_params",
-           "action_dim",
-           "proprio_dim",
-           "extra_dims",
-           "horizon",
-           "n_obs_steps",
-           "n_action_steps",
-           "dt",
-           "backbone",
-           "unet",
-           "transformer",
-           "rgb",
-           "bev",
-           "pointcloud",
-           "lowdim",
-           "schedule",
-           "normalization",
-           "training"});
+  r.allow(y, "", {"format",       "plugin",         "modality",   "cameras",
+                  "weights",      "weights_prefix", "precision",  "cond_dim",
+                  "proprio_keys", "inputs",         "family",     "family_params",
+                  "action_dim",   "proprio_dim",    "extra_dims", "horizon",
+                  "n_obs_steps",  "n_action_steps", "dt",         "backbone",
+                  "unet",         "transformer",    "rgb",        "bev",
+                  "pointcloud",   "lowdim",         "schedule",   "normalization",
+                  "training"});
   r.allow(y["weights_prefix"], "weights_prefix", {"unet", "obs_encoder"});
   std::string format;
   r.opt(y, "format", "", &format);
@@ -61,6 +40,9 @@ void ReadShape(const Reader& r, const YAML::Node& y, ExpertConfig& c) {
     r.fail("modality", "'" + c.modality + "' is not state, rgb, depth, pointcloud or bev");
   r.opt(y, "cameras", "", &c.cameras);
   r.opt(y, "weights", "", &c.weights);
+  r.opt(y, "precision", "", &c.precision);
+  if (c.precision != "fp32" && c.precision != "bf16")
+    r.fail("precision", "'" + c.precision + "' is not fp32 or bf16");
   r.opt(y["weights_prefix"], "unet", "weights_prefix", &c.unet_prefix);
   r.opt(y["weights_prefix"], "obs_encoder", "weights_prefix", &c.encoder_prefix);
   r.opt(y, "cond_dim", "", &c.cond_dim);

@@ -19,6 +19,9 @@ struct ExpertConfig {
   std::string modality;  // state | rgb | depth | pointcloud | bev
   std::vector<std::string> cameras;
   std::string weights = "weights.safetensors";
+  // fp32, or bf16: every layer's weights rounded to bfloat16 and its products run on bfloat16
+  // inputs with float32 sums (bf16_gemm.h).
+  std::string precision = "fp32";
   std::string unet_prefix = "noise_pred_net.", encoder_prefix = "obs_encoder.";
   int cond_dim = -1;  // the encoder's output size as written by the trainer; -1: not given
   int action_dim = 4, proprio_dim = 4, horizon = 16, n_obs_steps = 2, n_action_steps = 8;

@@ -37,15 +37,23 @@ void matmul_t(const Matrix& w, const Matrix& x, Matrix* y) {
   for (Eigen::Index j = 0; j < x.cols(); ++j) y->col(j).noalias() = w.transpose() * x.col(j);
 }
 
+void matmul(const Matrix& w, const Bf16Weights& wb, const Matrix& x, Matrix* y) {
+  if (wb.empty())
+    matmul(w, x, y);
+  else
+    wb.multiply(x, y);
+}
+
 void Linear::load(const WeightLoader& wl, const std::string& name, int in, int out, bool bias) {
   const auto w_ = wl.get(name + ".weight", {out, in});
   // Row-major [out, in] is column-major [in, out]; transpose once at load.
   w = Eigen::Map<const Matrix>(w_.data(), in, out).transpose();
   if (bias) b = to_vector(wl.get(name + ".bias", {out}));
+  if (wl.bf16()) wb.pack(w);
 }
 
 void Linear::apply(const Matrix& x, Matrix* y) const {
-  matmul(w, x, y);
+  matmul(w, wb, x, y);
   if (b.size()) y->colwise() += b;
 }
 
@@ -123,13 +131,14 @@ void Conv1d::load(const WeightLoader& wl, const std::string& name, int in_ch, in
     for (int c = 0; c < in; ++c)
       for (int j = 0; j < k; ++j) w(o, j * in + c) = w_[size_t((o * in + c) * k + j)];
   b = to_vector(wl.get(name + ".bias", {out}));
+  if (wl.bf16()) wb.pack(w);
 }
 
 void Conv1d::apply(const Matrix& x, int len, Matrix* y, Matrix* cols) const {
   const Eigen::Index nb = x.cols() / len;
   const int lo = out_len(len);
   if (k == 1 && stride == 1 && pad == 0) {
-    matmul(w, x, y);
+    matmul(w, wb, x, y);
   } else {
     cols->resize(Eigen::Index(k) * in, nb * lo);
     for (Eigen::Index r = 0; r < nb; ++r) {
@@ -144,7 +153,7 @@ void Conv1d::apply(const Matrix& x, int len, Matrix* y, Matrix* cols) const {
         }
       }
     }
-    matmul(w, *cols, y);
+    matmul(w, wb, *cols, y);
   }
   y->colwise() += b;
 }
@@ -176,12 +185,13 @@ void ConvTranspose1d::load(const WeightLoader& wl, const std::string& name, int 
     for (int o = 0; o < out; ++o)
       for (int j = 0; j < k; ++j) w(j * out + o, c) = w_[size_t((c * out + o) * k + j)];
   b = to_vector(wl.get(name + ".bias", {out}));
+  if (wl.bf16()) wb.pack(w);
 }
 
 void ConvTranspose1d::apply(const Matrix& x, int len, Matrix* y, Matrix* z) const {
   const Eigen::Index nb = x.cols() / len;
   const int lo = out_len(len);
-  matmul(w, x, z);
+  matmul(w, wb, x, z);
   y->resize(out, nb * lo);
   y->colwise() = b;
   for (Eigen::Index r = 0; r < nb; ++r)
@@ -217,20 +227,21 @@ void Conv2d::load(const WeightLoader& wl, const std::string& name, int in_ch, in
       for (int kh = 0; kh < k; ++kh)
         for (int kw = 0; kw < k; ++kw)
           w(o, (kh * k + kw) * in + c) = w_[size_t(((o * in + c) * k + kh) * k + kw)];
+  if (wl.bf16()) wb.pack(w);
 }
 
 void Conv2d::apply(const Matrix& x, int h, int w_, Matrix* y, Matrix* cols) const {
   const int ho = out_size(h), wo = out_size(w_);
   if (k == 1 && pad == 0) {
     if (stride == 1) {
-      matmul(w, x, y);
+      matmul(w, wb, x, y);
       return;
     }
     cols->resize(in, Eigen::Index(ho) * wo);
     for (int oy = 0; oy < ho; ++oy)
       for (int ox = 0; ox < wo; ++ox)
         cols->col(oy * wo + ox) = x.col((oy * stride) * w_ + ox * stride);
-    matmul(w, *cols, y);
+    matmul(w, wb, *cols, y);
     return;
   }
   cols->resize(Eigen::Index(k) * k * in, Eigen::Index(ho) * wo);
@@ -249,7 +260,7 @@ void Conv2d::apply(const Matrix& x, int h, int w_, Matrix* y, Matrix* cols) cons
         }
       }
     }
-  matmul(w, *cols, y);
+  matmul(w, wb, *cols, y);
 }
 
 void mish_inplace(float* x, Eigen::Index n) {

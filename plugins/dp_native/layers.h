@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "bf16_gemm.h"
 #include "weight_loader.h"
 
 namespace omnid::dp_native {
@@ -19,11 +20,15 @@ using Vector = Eigen::VectorXf;
 void matmul(const Matrix& w, const Matrix& x, Matrix* y);
 // y = w^T x, the same way (the backward passes' products).
 void matmul_t(const Matrix& w, const Matrix& x, Matrix* y);
+// y = w x, through wb's bf16 product where the layer packed one (precision: bf16), else matmul.
+// Backward passes keep the float32 w.
+void matmul(const Matrix& w, const Bf16Weights& wb, const Matrix& x, Matrix* y);
 
 // y = x W^T + b on columns: Y = W X + b.
 struct Linear {
-  Matrix w;  // [out, in]
-  Vector b;  // [out]; empty: no bias
+  Matrix w;        // [out, in]
+  Vector b;        // [out]; empty: no bias
+  Bf16Weights wb;  // w packed for bf16 products (precision: bf16), else empty
   void load(const WeightLoader& wl, const std::string& name, int in, int out, bool bias = true);
   void apply(const Matrix& x, Matrix* y) const;
   // The input gradient for the output gradient gy (the backward pass of vjp): W^T gy.
@@ -53,6 +58,7 @@ struct LayerNorm {
 struct Conv1d {
   Matrix w;  // [out, k * in], column j * in + c holds weight[:, c, j]
   Vector b;
+  Bf16Weights wb;
   int in = 0, out = 0, k = 1, stride = 1, pad = 0;
   void load(const WeightLoader& wl, const std::string& name, int in_ch, int out_ch, int kernel,
             int stride_, int padding);
@@ -67,6 +73,7 @@ struct Conv1d {
 struct ConvTranspose1d {
   Matrix w;  // [k * out, in], row j * out + o holds weight[:, o, j]
   Vector b;
+  Bf16Weights wb;
   int in = 0, out = 0, k = 1, stride = 1, pad = 0;
   void load(const WeightLoader& wl, const std::string& name, int in_ch, int out_ch, int kernel,
             int stride_, int padding);
@@ -79,6 +86,7 @@ struct ConvTranspose1d {
 // Conv2d without bias on one image [in, height * width] (pixels row-major), zero padding.
 struct Conv2d {
   Matrix w;  // [out, k * k * in], column (kh * k + kw) * in + c holds weight[:, c, kh, kw]
+  Bf16Weights wb;
   int in = 0, out = 0, k = 1, stride = 1, pad = 0;
   void load(const WeightLoader& wl, const std::string& name, int in_ch, int out_ch, int kernel,
             int stride_, int padding);

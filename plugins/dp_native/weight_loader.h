@@ -16,8 +16,10 @@ using omnid::sdk::TensorEntry;
 
 class WeightLoader {
  public:
-  WeightLoader(const SafetensorsFile& file, std::string prefix)
-      : file_(file), prefix_(std::move(prefix)) {}
+  // bf16: the layers loaded through it also pack their weights for bf16 products
+  // (expert.yaml `precision: bf16`, bf16_gemm.h).
+  WeightLoader(const SafetensorsFile& file, std::string prefix, bool bf16 = false)
+      : file_(file), prefix_(std::move(prefix)), bf16_(bf16) {}
 
   // The tensor prefix + name as float32; throws naming the tensor if it is missing or its shape
   // differs from `shape`.
@@ -25,10 +27,12 @@ class WeightLoader {
   // Names under the prefix that were never taken (a network smaller than the file's).
   std::vector<std::string> unused() const;
   const std::string& prefix() const { return prefix_; }
+  bool bf16() const { return bf16_; }
 
  private:
   const SafetensorsFile& file_;
   std::string prefix_;
+  bool bf16_ = false;
   mutable std::set<std::string> used_;
 };
 
