@@ -100,6 +100,8 @@ def test_the_arm_policy_drives_the_arm_in_closed_loop(server, tmp_path):
     ("lift", "lift_gated", "lift_gate", "lift_health"),
     ("stack", "stack_gated", "stack_gate", "stack_health"),
     ("lift", "lift_bev_gated", "lift_bev_gate", "lift_health"),
+    ("lift", "lift_bev_more_gated", "lift_bev_more_gate", "lift_health"),
+    ("lift", "lift_dit_cm_gated_bf16", "lift_gate", "lift_health"),
     ("stack", "stack_mask_pad_gated", "stack_mask_pad_gate", "stack_mask_pad_health"),
     ("stack", "stack_bev_gated", "stack_bev_gate", "stack_bev_health")])
 def test_the_gated_policy_runs_its_learned_gate_in_closed_loop(server, tmp_path, task, policy, gate, health):
@@ -159,7 +161,8 @@ def test_the_bev_policy_runs_omnid_bev_expert_in_closed_loop(server, tmp_path, t
     assert all(w > 0.1 for w in both["mean_applied_weights"].values()), both["mean_applied_weights"]
 
 
-@pytest.mark.parametrize("policy", ["lift_cm", "lift_cm_gated", "lift_dit_cm", "lift_dit_cm_gated"])
+@pytest.mark.parametrize("policy", ["lift_cm", "lift_cm_gated", "lift_dit_cm", "lift_dit_cm_gated",
+                                    "lift_dit_cm_gated_bf16"])
 def test_the_few_step_policies_run_their_consistency_students_in_closed_loop(server, tmp_path, policy):
     if not (CONFIG / "policies" / ("%s.yaml" % policy)).exists():
         pytest.skip("no %s policy shipped (python3 -m omnid_train.pipeline makes its experts)" % policy)
