@@ -9,21 +9,9 @@
 #include <string>
 #include <vector>
 
-namespace omnid::cli {
+#include "omnid_text.hpp"
 
-// Levenshtein distance, for the hint.
-inline size_t EditDistance(const std::string& a, const std::string& b) {
-  std::vector<size_t> prev(b.size() + 1), cur(b.size() + 1);
-  for (size_t j = 0; j <= b.size(); ++j) prev[j] = j;
-  for (size_t i = 1; i <= a.size(); ++i) {
-    cur[0] = i;
-    for (size_t j = 1; j <= b.size(); ++j)
-      cur[j] =
-          std::min({prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (a[i - 1] == b[j - 1] ? 0 : 1)});
-    std::swap(prev, cur);
-  }
-  return prev[b.size()];
-}
+namespace omnid::cli {
 
 // The closest long option of `app` (and its chosen subcommands) to `arg`, or "".
 inline std::string ClosestOption(const CLI::App& app, const std::string& arg) {
@@ -34,7 +22,7 @@ inline std::string ClosestOption(const CLI::App& app, const std::string& arg) {
   for (const CLI::App* a : apps)
     for (const CLI::Option* o : a->get_options()) {
       for (const std::string& name : o->get_lnames()) {
-        const size_t d = EditDistance(arg, "--" + name);
+        const size_t d = omnid::sdk::edit_distance(arg, "--" + name);
         if (d < best_d) best_d = d, best = "--" + name;
       }
     }

@@ -18,26 +18,13 @@
 #include "omnid_plugin.h"
 #include "omnid_plugin.hpp"
 #include "omnid_schedule.hpp"
+#include "omnid_text.hpp"
 
 namespace omnid::sdk {
 
 struct MinMax {
   std::vector<float> min, max;
 };
-
-// Levenshtein distance, for "did you mean" hints.
-inline size_t edit_distance(const std::string& a, const std::string& b) {
-  std::vector<size_t> prev(b.size() + 1), cur(b.size() + 1);
-  for (size_t j = 0; j <= b.size(); ++j) prev[j] = j;
-  for (size_t i = 1; i <= a.size(); ++i) {
-    cur[0] = i;
-    for (size_t j = 1; j <= b.size(); ++j)
-      cur[j] =
-          std::min({prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (a[i - 1] == b[j - 1] ? 0 : 1)});
-    std::swap(prev, cur);
-  }
-  return prev[b.size()];
-}
 
 // The nearest of `known` to `key` when it is a near miss (at most a third of its letters, and
 // at most 3, differ), else "".
