@@ -11,11 +11,12 @@ old=${1:?usage: bench/kernels_figures.sh OLD_DP_NATIVE_DIR}
 export PYTHONPATH=build/python:training
 M=${OMNID_MEASURE_DIR:-runs/measure/kernels}; mkdir -p "$M"
 root=$(pwd)
-rm -rf "$M/old_plugins" "$M/old_policies"; cp -r build/plugins "$M/old_plugins"
+rm -rf "$M/old_plugins" "$M/old_policies" "$M/old_experiments"; cp -r build/plugins "$M/old_plugins"
 cp "$old/libomnid_dp_native.so" "$M/old_plugins/"; cp "$old"/dp_native/*.so "$M/old_plugins/dp_native/"
-mkdir -p "$M/old_policies"; cp config/policies/lift_dit_cm_gated.yaml config/policies/lift_gated.yaml "$M/old_policies/"
+mkdir -p "$M/old_policies" "$M/old_experiments"  # only the policies measured; no experiments
+cp config/policies/lift_dit_cm_gated.yaml config/policies/lift_gated.yaml "$M/old_policies/"
 sed -e "s#^plugin_dirs:.*#plugin_dirs: [$root/$M/old_plugins]#" -e "s#^model_repository:.*#model_repository: $root/config/models#" \
-  -e "s#^policies:.*#policies: [$root/$M/old_policies]#" -e "s#^experiments:.*#experiments: [$root/config/experiments]#" \
+  -e "s#^policies:.*#policies: [$root/$M/old_policies]#" -e "s#^experiments:.*#experiments: [$root/$M/old_experiments]#" \
   config/server.yaml > "$M/server_old.yaml"
 echo "== load"; uptime
 
@@ -63,11 +64,19 @@ done
 
 echo "== 3. paced robots over StreamPredict (a chunk every 0.8 s each, deadline 0.8 s, PNG)"
 build/bin/omnid-bench --config "$M/server_old.yaml" --policy lift_dit_cm_gated --robots 192,256 --paced --mode stream \
-  --systems omnid --encodings png --duration 15 --json "$M/paced_old.json" 2>&1 | tail -4 | sed 's/^/old  /'
+  --systems omnid --encodings png --duration 15 --json "$M/paced_old_lift_dit_cm_gated.json" > "$M/paced_old.log" 2>&1
 for p in lift_dit_cm_gated lift_dit_cm_gated_bf16; do
   build/bin/omnid-bench --config config/server.yaml --policy $p --robots 192,256 --paced --mode stream \
-    --systems omnid --encodings png --duration 15 --json "$M/paced_$p.json" 2>&1 | tail -4 | sed "s/^/new $p  /"
+    --systems omnid --encodings png --duration 15 --json "$M/paced_new_$p.json" > "$M/paced_new_$p.log" 2>&1
 done
+/usr/bin/python3 - "$M"/paced_old_*.json "$M"/paced_new_*.json <<'PY'
+import json, os, sys
+for f in sys.argv[1:]:
+    for r in json.load(open(f))["results"]:
+        print("%-34s %3d robots %-6s %6.1f chunks/s  misses %4d of %5d  p50 %6.1f  p99 %6.1f ms  server %.2f ms/chunk" % (
+            os.path.basename(f)[len("paced_"):-len(".json")], r["robots"], r["mode"], r["chunks_per_s"],
+            r["deadline_misses"], r["chunks"], r["latency_ms"]["p50"], r["latency_ms"]["p99"], r["server_cpu_ms_per_chunk"]))
+PY
 
 echo "== 4. per-stage profile (new build)"
 for p in lift_dit_cm_gated lift_dit_cm_gated_bf16; do

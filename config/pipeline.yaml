@@ -17,10 +17,11 @@
 #          init_from / distill_from name another expert of this file (its exported folder) or a
 #          folder; the expert waits for it. {models} in args is the models folder. The first stage
 #          of an expert with no init_from gets --modality and --cameras.
-# gates:   NAME: {task, experts, policy, demos, steps} -> a learned gate (python3 -m
+# gates:   NAME: {task, experts, policy, demos, steps, robot} -> a learned gate (python3 -m
 #          omnid_train.gate) over those experts, on `demos` successful episodes of every variant
-#          (seeds 3000, 3100, ...; mask_noise too when an expert reads masks). The expert names are
-#          those `policy` gives the folders.
+#          (seeds 3000, 3100, ...; mask_noise too when an expert reads masks; robot: arm records
+#          them on the arm, runs/data/arm_<task>_gate_*). The expert names are those `policy` gives
+#          the folders.
 #
 # Why each expert has its steps (the loss curves are in config/models/<expert>/loss.png; the
 # closed-loop figures in docs/results.md):
@@ -191,6 +192,14 @@ experts:
     init_from: lift_pc_flow
     args: [--export-every, 500]
     stages: [{steps: 1500}]
+  # And the RGB partner in the same family (rectified flow, so the two compose and gate: the
+  # gripper's lift_rgb_flow trained on the arm's demos, encoder not frozen).
+  arm_lift_rgb_flow:
+    data: arm_lift_more
+    objective: flow
+    init_from: lift_rgb_flow
+    args: [--export-every, 500]
+    stages: [{steps: 1500}]
   arm_lift_pc_edm: {data: arm_lift, objective: edm, init_from: lift_pc_edm, stages: [{steps: 1000}]}
   arm_lift_rgb_dit_cm:
     data: arm_lift
@@ -223,5 +232,8 @@ gates:
   # The same gate over the BEV expert trained on 4x the demos (issue 36; policy lift_bev_more_gated).
   lift_bev_more_gate:
     {task: lift, experts: [lift_pc, lift_rgb, lift_bev_more], policy: lift_bev_more, demos: 10, steps: 200}
+  # The arm's flow experts gated (lift_gate's recipe, on demos the arm recorded under every variant).
+  arm_lift_flow_gate:
+    {task: lift, robot: arm, experts: [arm_lift_pc_flow, arm_lift_rgb_flow], policy: arm_lift_flow, demos: 10, steps: 300}
   stack_bev_gate:
     {task: stack, experts: [stack_mask_pad, stack_bev], policy: stack_bev, demos: 10, steps: 200}

@@ -76,11 +76,24 @@ def plot(points, variants, png, title, reference=None):
     fig.savefig(png, dpi=110)
 
 
+def sampler_yaml(spec: str) -> str:
+    """The policy's sampler line for omnid-sim's KIND[:STEPS][:euler|heun] (the family's sampler, so
+    that the server accepts the policy: a flow expert refuses the default DDIM)."""
+    parts = spec.split(":")
+    fields = [f"kind: {parts[0]}"]
+    if len(parts) > 1 and parts[1]:
+        fields.append(f"steps: {int(parts[1])}")
+    if len(parts) > 2 and parts[2]:
+        fields.append(f"method: {parts[2]}")
+    return "sampler: {" + ", ".join(fields) + "}\n"
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="omnid_train.curve", description=__doc__.splitlines()[0])
     ap.add_argument("--run", required=True, help="an omnid_train output folder with at_<step>/ exports")
     ap.add_argument("--data", required=True, help="the demos the probe reads")
     ap.add_argument("--task", default="lift")
+    ap.add_argument("--robot", default="gripper", help="omnid-sim's robot (gripper | arm)")
     ap.add_argument("--name", required=True, help="the expert's name in the policy (e.g. lift_bev)")
     ap.add_argument("--windows-before", type=int, default=0, help="windows the run's init expert had seen")
     ap.add_argument("--prior", action="append", default=[],
@@ -126,7 +139,8 @@ def main(argv=None):
             os.symlink(d, link)
             models.append(link)
             pol = tmp / f"curve_{tag}.yaml"
-            pol.write_text(f"name: curve_{tag}\nexperts: [{{name: {a.name}, model: {tag}}}]\n")
+            pol.write_text(f"name: curve_{tag}\nexperts: [{{name: {a.name}, model: {tag}}}]\n"
+                           + sampler_yaml(a.sampler))
             policies.append(pol)
             columns.append(f"{tag}=curve_{tag}")
             pj = out / f"probe_{tag}.json"
@@ -134,7 +148,7 @@ def main(argv=None):
                 # Relative paths: the JSON records them, and it is committed.
                 probe.main(["--expert", os.path.relpath(d), "--data", os.path.relpath(a.data), "--demos", "40", "--json", str(pj)]
                            + (["--objects", a.objects] if a.objects else []))
-        args = ["custom", "--task", a.task, "--variants", a.variants, "--episodes", str(a.episodes), "--seed",
+        args = ["custom", "--task", a.task, "--robot", a.robot, "--variants", a.variants, "--episodes", str(a.episodes), "--seed",
                 str(a.seed), "--sampler", a.sampler, "--out", str(out / "cells"), "--no-table"]
         for m in models:
             args += ["--model", str(m)]

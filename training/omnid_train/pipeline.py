@@ -83,6 +83,7 @@ class Gate:
     policy: str = ""
     demos: int = 10
     steps: int = 500
+    robot: str = "gripper"  # omnid-sim's robot for the gate's demos (gripper | arm)
 
 
 @dataclasses.dataclass
@@ -367,11 +368,12 @@ def train_gate(ctx: Context, g: Gate, parallel: int) -> bool:
         variants.append("mask_noise")  # a gate over a mask expert also sees the detector failing
     data = []
     for i, v in enumerate(variants):  # seeds 3000, 3100, ...: disjoint from the experts' 1000
-        out = ctx.runs / "data" / f"{g.task}_gate_{v}_{g.demos}.hdf5"
+        prefix = "" if g.robot == "gripper" else f"{g.robot}_"
+        out = ctx.runs / "data" / f"{prefix}{g.task}_gate_{v}_{g.demos}.hdf5"
         if not out.exists():
-            ctx.say(f"== demos: {g.task}, variant {v} ({g.demos} successful episodes, seed {3000 + 100 * i})")
-            cmd = [str(ctx.build / "bin" / "omnid-sim"), "demos", "--task", g.task, "--variant", v, "--episodes",
-                   str(g.demos), "--seed", str(3000 + 100 * i), "--parallel", str(parallel), "--masks",
+            ctx.say(f"== demos: {prefix}{g.task}, variant {v} ({g.demos} successful episodes, seed {3000 + 100 * i})")
+            cmd = [str(ctx.build / "bin" / "omnid-sim"), "demos", "--task", g.task, "--robot", g.robot, "--variant", v,
+                   "--episodes", str(g.demos), "--seed", str(3000 + 100 * i), "--parallel", str(parallel), "--masks",
                    "--out", str(out) + ".tmp"]
             if ctx.run(cmd) != 0:
                 raise RuntimeError(f"omnid-sim demos for {g.name} ({v}) failed")
