@@ -181,3 +181,12 @@ def test_the_curve_reads_every_export_in_step_order(demos, tmp_path):
     assert [s for s, _ in got] == [2, 4, 5]
     assert got[-1][1] == pathlib.Path(out) and got[0][1].name == "at_2"
     assert batch_size(got[0][1]) == 4
+
+
+def test_the_curves_policy_names_the_sampler_its_family_needs():
+    """A flow or EDM expert's policy must say its sampler (the server refuses DDIM for them)."""
+    import yaml
+    from omnid_train.curve import sampler_yaml
+    assert yaml.safe_load(sampler_yaml("flow:3"))["sampler"] == {"kind": "flow", "steps": 3}
+    assert yaml.safe_load(sampler_yaml("edm:10:heun"))["sampler"] == {"kind": "edm", "steps": 10, "method": "heun"}
+    assert yaml.safe_load(sampler_yaml("ddim"))["sampler"] == {"kind": "ddim"}
