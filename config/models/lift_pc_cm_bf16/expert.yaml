@@ -1,6 +1,6 @@
-# lift_pc_cm in bfloat16: the same weights (../lift_pc_cm/weights.safetensors), rounded to bf16 at load;
-# every matrix product runs on bf16 inputs with float32 sums (dp_native, AVX512_BF16;
-# docs/performance.md, "BF16 experts"). docs/training.md defines every key.
+# lift_pc_cm in bfloat16: the same weights, rounded to bf16 at load; every matrix product
+# runs on bf16 inputs with float32 sums (python3 -m omnid_train.precision; dp_native,
+# AVX512_BF16). docs/training.md defines every key.
 format: omnid-dp-native/1
 plugin: dp_native
 modality: pointcloud
