@@ -201,11 +201,12 @@ experts:
     args: [--export-every, 500]
     stages: [{steps: 1500}]
   arm_lift_pc_edm: {data: arm_lift, objective: edm, init_from: lift_pc_edm, stages: [{steps: 1000}]}
-  arm_lift_rgb_dit_cm:
-    data: arm_lift
+  arm_lift_rgb_dit_cm:  # the student of the arm's stronger teacher, on its demos
+    data: arm_lift_more
     objective: consistency
-    distill_from: arm_lift_rgb_dit_edm
+    distill_from: arm_lift_rgb_dit_edm_more
     freeze_encoder: true
+    args: [--export-every, 350]
     stages: [{steps: 700}]
   arm_lift_pc_cm:
     {data: arm_lift, objective: consistency, distill_from: arm_lift_pc_edm, freeze_encoder: true, stages: [{steps: 700}]}

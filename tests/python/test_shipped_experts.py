@@ -89,9 +89,9 @@ def test_the_arm_policy_drives_the_arm_in_closed_loop(server, tmp_path):
     """The arm's expert over the same action as the gripper's: two episodes on omnid-sim --robot
     arm, every request answered (success is measured in docs/results.md, not pinned here)."""
     if not (CONFIG / "policies" / "arm_lift.yaml").exists():
-        pytest.skip("no arm policy shipped (python3 -m omnid_train.pipeline arm_lift_rgb_dit_edm)")
+        pytest.skip("no arm policy shipped (python3 -m omnid_train.pipeline arm_lift_rgb_dit_edm_more)")
     d = server.client().describe("arm_lift")
-    assert [e["model"] for e in d["experts"]] == ["arm_lift_rgb_dit_edm"] and d["action_dim"] == 4
+    assert [e["model"] for e in d["experts"]] == ["arm_lift_rgb_dit_edm_more"] and d["action_dim"] == 4
     r = rollout(server, tmp_path, "lift", "arm_lift", "--robot", "arm")
     assert r["requests"] >= 2 and r["errors"] == 0
 

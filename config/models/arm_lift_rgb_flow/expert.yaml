@@ -11,7 +11,7 @@ inputs:
 - {kind: rgb, name: front_rgb, camera: front, height: 84, width: 84}
 - {kind: rgb, name: wrist_rgb, camera: wrist, height: 84, width: 84}
 - {kind: proprio, name: proprio, length: 4}
-family: edm
+family: flow
 family_params: {sigma_min: 0.02, sigma_max: 80.0, sigma_data: 0.5, rho: 7.0, noise_scale: 22.0, noise_offset: 50.0,
   p_mean: -1.2, p_std: 1.2, time_scale: 100.0}
 action_dim: 4
@@ -21,7 +21,7 @@ horizon: 16
 n_obs_steps: 2
 n_action_steps: 8
 dt: 0.1
-backbone: transformer
+backbone: unet
 unet:
   diffusion_step_embed_dim: 64
   down_dims: [32, 64, 128]
@@ -57,6 +57,6 @@ normalization:
     min: [-0.10288479924201965, -0.10479416698217392, 0.010564547032117844, 0.0409894622862339]
     max: [0.1018364280462265, 0.10155942291021347, 0.2394876778125763, 0.07999999821186066]
   extra: {}
-training: {objective: edm, init_from: lift_rgb_dit_edm, distill_from: null, freeze_encoder: false, steps: 600,
-  total_steps: 600, batch_size: 64, seed: 0, lr: 0.0001, warmup_steps: 60, ema_power: 0.75, dataset: arm_lift.hdf5,
-  episodes: 120, windows: 2649, pad_after: 7, parameters: 2071268}
+training: {objective: flow, init_from: lift_rgb_flow, distill_from: null, freeze_encoder: false, freeze_backbone: false,
+  steps: 1500, total_steps: 1500, batch_size: 64, seed: 0, lr: 0.0001, warmup_steps: 150, ema_power: 0.75,
+  dataset: arm_lift_more.hdf5, episodes: 480, windows: 10527, pad_after: 7, parameters: 1968644}
