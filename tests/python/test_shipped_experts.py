@@ -96,6 +96,28 @@ def test_the_arm_policy_drives_the_arm_in_closed_loop(server, tmp_path):
     assert r["requests"] >= 2 and r["errors"] == 0
 
 
+@pytest.mark.parametrize("policy, family, steps, gates", [
+    ("arm_lift_cm", "consistency", 2, []),
+    ("arm_lift_flow", "flow", 3, []),
+    ("arm_lift_flow_gated", "flow", 3, ["arm_lift_flow_gate", "lift_health"])])
+def test_the_arms_few_step_policies_drive_the_arm(server, tmp_path, policy, family, steps, gates):
+    """The arm's consistency student and its flow experts, composed and gated: each request runs
+    the family's sampler for its steps on the arm, and a gated one runs both gates on every request."""
+    if not (CONFIG / "policies" / ("%s.yaml" % policy)).exists():
+        pytest.skip("no %s policy shipped (python3 -m omnid_train.pipeline)" % policy)
+    d = server.client().describe(policy)
+    assert d["family"] == family and d["sampler"]["steps"] == steps, d
+    assert d.get("gate", "") == ",".join(gates), d
+    predicts = lambda: server.metric("omnid_expert_calls_total", policy=policy, call="predict")  # noqa: E731
+    gate_calls = lambda g: server.metric("omnid_expert_calls_total", policy=policy, expert=g, call="gate")  # noqa: E731
+    before, gates_before = predicts(), [gate_calls(g) for g in gates]
+    r = rollout(server, tmp_path, "lift", policy, "--robot", "arm", episodes=1)
+    experts = len(d["experts"])
+    assert steps <= predicts() - before <= steps * experts * r["requests"]
+    for g, b in zip(gates, gates_before):
+        assert gate_calls(g) - b >= r["requests"], g
+
+
 @pytest.mark.parametrize("task, policy, gate, health", [
     ("lift", "lift_gated", "lift_gate", "lift_health"),
     ("stack", "stack_gated", "stack_gate", "stack_health"),
