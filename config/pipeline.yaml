@@ -214,7 +214,7 @@ experts:
     data: arm_stack
     objective: edm
     init_from: stack_mask_pad
-    args: [--pad-after, 15]
+    args: [--pad-after, 15, --export-every, 350]
     stages: [{steps: 1500}]
   arm_stack_mask_cm:
     data: arm_stack
