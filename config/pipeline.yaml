@@ -62,7 +62,7 @@ demos:
   stack_rand: {task: stack, episodes: 300, seed: 1000, randomize: appearance}
   arm_lift: {task: lift, robot: arm, episodes: 120, seed: 1000}
   lift_more: {task: lift, episodes: 480, seed: 5000}
-  arm_stack: {task: stack, robot: arm, episodes: 300, seed: 1000}
+  arm_stack: {task: stack, robot: arm, episodes: 150, seed: 1000}
   arm_lift_more: {task: lift, robot: arm, episodes: 480, seed: 5000}
 
 experts:
@@ -210,6 +210,13 @@ experts:
     stages: [{steps: 700}]
   arm_lift_pc_cm:
     {data: arm_lift, objective: consistency, distill_from: arm_lift_pc_edm, freeze_encoder: true, stages: [{steps: 700}]}
+  # Stack on the arm: the gripper's stack_mask_pad (19/50 zero-shot on the arm) trained on 150 arm
+  # stack demos in its own family (DDPM, DDIM 10), windows to each demo's end as its parent's.
+  arm_stack_mask_pad:
+    data: arm_stack
+    init_from: stack_mask_pad
+    args: [--pad-after, 15, --export-every, 400]
+    stages: [{steps: 800}]
   arm_stack_mask_edm:
     data: arm_stack
     objective: edm

@@ -27,15 +27,15 @@ uint32_t float_bits(float x) {
 // the last pair's high half zero when the input count is odd; columns padded with zeros to a
 // multiple of kCols. AVX512_BF16 converts 32 at a time (nearest even, as bf16_bits); an even
 // input count makes all the columns one run.
-__attribute__((target("avx512f,avx512bw,avx512bf16"))) std::vector<uint32_t> pack_columns_avx512(
+__attribute__((target("avx512f,avx512bw,avx512bf16"))) std::vector<uint16_t> pack_columns_avx512(
     const Eigen::MatrixXf& x, int64_t pairs, int64_t cols_padded) {
-  std::vector<uint32_t> out(size_t(cols_padded * pairs), 0u);
+  std::vector<uint16_t> out(size_t(cols_padded * pairs * 2), 0u);
   const int64_t in = x.rows();
   const bool flat = in % 2 == 0;
   const int64_t runs = flat ? 1 : x.cols(), len = flat ? in * x.cols() : in;
   for (int64_t j = 0; j < runs; ++j) {
     const float* c = x.data() + j * in;
-    uint16_t* d = reinterpret_cast<uint16_t*>(out.data() + j * pairs);
+    uint16_t* d = out.data() + j * pairs * 2;
     int64_t i = 0;
     for (; i + 32 <= len; i += 32)
       _mm512_storeu_si512(
@@ -49,11 +49,11 @@ __attribute__((target("avx512f,avx512bw,avx512bf16"))) std::vector<uint32_t> pac
 // lane (an output row), the two products of a pair of inputs.
 __attribute__((target("avx512f,avx512bw,avx512bf16"))) void kernel(const uint16_t* packed,
                                                                    int64_t blocks, int64_t pairs,
-                                                                   const uint32_t* xb,
+                                                                   const uint16_t* xb,
                                                                    int64_t cols_padded, int64_t out,
                                                                    int64_t cols, float* y) {
   for (int64_t j0 = 0; j0 < cols_padded; j0 += kCols) {
-    const uint32_t* xc = xb + j0 * pairs;
+    const uint16_t* xc = xb + j0 * pairs * 2;
     const int nc = int(std::min<int64_t>(kCols, cols - j0));
     for (int64_t b = 0; b < blocks; ++b) {
       __m512 acc0[kCols], acc1[kCols];
@@ -63,7 +63,9 @@ __attribute__((target("avx512f,avx512bw,avx512bf16"))) void kernel(const uint16_
         const __m512bh w0 = (__m512bh)_mm512_loadu_si512(w);
         const __m512bh w1 = (__m512bh)_mm512_loadu_si512(w + kRows);
         for (int c = 0; c < kCols; ++c) {
-          const __m512bh v = (__m512bh)_mm512_set1_epi32(int(xc[c * pairs + p]));
+          int32_t pair;  // the two bf16 of column j0 + c's pair p, low half first
+          std::memcpy(&pair, xc + (c * pairs + p) * 2, sizeof pair);
+          const __m512bh v = (__m512bh)_mm512_set1_epi32(pair);
           acc0[c] = _mm512_dpbf16_ps(acc0[c], w0, v);
           acc1[c] = _mm512_dpbf16_ps(acc1[c], w1, v);
         }
@@ -129,7 +131,7 @@ void Bf16Weights::multiply(const Eigen::MatrixXf& x, Eigen::MatrixXf* y, bool em
 #ifdef OMNID_BF16_KERNEL
   if (!emulated && cpu_has_bf16()) {
     const int64_t cols_padded = (x.cols() + kCols - 1) / kCols * kCols;
-    const std::vector<uint32_t> xb = pack_columns_avx512(x, pairs_, cols_padded);
+    const std::vector<uint16_t> xb = pack_columns_avx512(x, pairs_, cols_padded);
     kernel(packed_.data(), blocks_, pairs_, xb.data(), cols_padded, out_, x.cols(), y->data());
     return;
   }

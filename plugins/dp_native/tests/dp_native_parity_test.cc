@@ -508,7 +508,7 @@ TEST(Bf16, TheKernelEqualsTheRoundedFloat32Product) {
 
 // An expert with `precision: bf16` gives the float32 expert's conditions and noise predictions
 // within 3 % of the largest |eps| (measured: 0.3-1 % for U-Net, transformer, point-cloud and
-// state experts, 2.2 % for BEV; docs/performance.md gives the closed-loop figures).
+// state experts, 1.3 % for BEV; docs/performance.md gives the closed-loop figures).
 TEST(Bf16, AnExpertInBf16IsWithinThreePercentOfFloat32) {
   auto lib = OpenPlugin();
   ASSERT_TRUE(lib);
