@@ -96,6 +96,17 @@ def test_the_arm_policy_drives_the_arm_in_closed_loop(server, tmp_path):
     assert r["requests"] >= 2 and r["errors"] == 0
 
 
+def test_the_arm_stack_policy_stacks_on_the_arm_with_masks(server, tmp_path):
+    """arm_stack: the mask expert trained on the arm's stack demos reads RGB and semantic masks
+    of front and wrist; an episode on the arm is served without an error."""
+    if not (CONFIG / "policies" / "arm_stack.yaml").exists():
+        pytest.skip("no arm stack policy shipped (python3 -m omnid_train.pipeline arm_stack_mask_pad)")
+    d = server.client().describe("arm_stack")
+    assert [e["model"] for e in d["experts"]] == ["arm_stack_mask_pad"] and d["action_dim"] == 4
+    r = rollout(server, tmp_path, "stack", "arm_stack", "--robot", "arm", episodes=1)
+    assert r["requests"] >= 2 and r["errors"] == 0
+
+
 @pytest.mark.parametrize("policy, family, steps, gates", [
     ("arm_lift_cm", "consistency", 2, []),
     ("arm_lift_flow", "flow", 3, []),
