@@ -114,13 +114,17 @@ bool cpu_has_bf16() {
 void Bf16Weights::pack(const Eigen::MatrixXf& w) {
   out_ = w.rows(), in_ = w.cols();
   pairs_ = (in_ + 1) / 2, blocks_ = (out_ + kRows - 1) / kRows;
-  rounded_ = w.unaryExpr([](float v) { return round_bf16(v); });
+  // The fallback's operand; a CPU that runs the kernel never reads it (the tests' emulated
+  // product unpacks packed_ instead), so it is not kept there.
+  rounded_ =
+      cpu_has_bf16() ? Eigen::MatrixXf() : w.unaryExpr([](float v) { return round_bf16(v); });
   packed_.assign(size_t(blocks_ * pairs_ * 2 * kRows), 0u);
   for (int64_t o = 0; o < out_; ++o)
-    for (int64_t k = 0; k < in_; ++k) {
-      const int64_t b = o / kRows, r = o % kRows, p = k / 2;
-      packed_[size_t(((b * pairs_ + p) * kRows + r) * 2 + k % 2)] = bf16_bits(w(o, k));
-    }
+    for (int64_t k = 0; k < in_; ++k) packed_[index(o, k)] = bf16_bits(w(o, k));
+}
+
+size_t Bf16Weights::index(int64_t o, int64_t k) const {
+  return size_t((((o / kRows) * pairs_ + k / 2) * kRows + o % kRows) * 2 + k % 2);
 }
 
 void Bf16Weights::multiply(const Eigen::MatrixXf& x, Eigen::MatrixXf* y, bool emulated) const {
@@ -136,7 +140,18 @@ void Bf16Weights::multiply(const Eigen::MatrixXf& x, Eigen::MatrixXf* y, bool em
     return;
   }
 #endif
-  y->noalias() = rounded_ * x.unaryExpr([](float v) { return round_bf16(v); });
+  const auto xr = x.unaryExpr([](float v) { return round_bf16(v); });
+  if (rounded_.size()) {
+    y->noalias() = rounded_ * xr;
+    return;
+  }
+  Eigen::MatrixXf w(out_, in_);  // packed_ back to float32: the same rounded values
+  for (int64_t o = 0; o < out_; ++o)
+    for (int64_t k = 0; k < in_; ++k) {
+      const uint32_t u = uint32_t(packed_[index(o, k)]) << 16;
+      std::memcpy(&w(o, k), &u, sizeof u);
+    }
+  y->noalias() = w * xr;
 }
 
 }  // namespace omnid::dp_native

@@ -30,11 +30,12 @@ class Bf16Weights {
   void multiply(const Eigen::MatrixXf& x, Eigen::MatrixXf* y, bool emulated = false) const;
 
  private:
+  size_t index(int64_t o, int64_t k) const;  // w(o, k)'s place in packed_
   int64_t out_ = 0, in_ = 0, pairs_ = 0, blocks_ = 0;
   // [blocks_ of 32 output rows][pairs_ of inputs][32 rows][2]: the operand VDPBF16PS reads, a
   // 16-row half of a block per register.
   std::vector<uint16_t> packed_;
-  Eigen::MatrixXf rounded_;  // w rounded to bf16, for the fallback (kept on every CPU)
+  Eigen::MatrixXf rounded_;  // w rounded to bf16, for the fallback (empty where the kernel runs)
 };
 
 }  // namespace omnid::dp_native

@@ -97,8 +97,8 @@ def test_the_arm_policy_drives_the_arm_in_closed_loop(server, tmp_path):
 
 
 def test_the_arm_stack_policy_stacks_on_the_arm_with_masks(server, tmp_path):
-    """arm_stack: the mask expert trained on the arm's stack demos reads RGB and semantic masks
-    of front and wrist; an episode on the arm is served without an error."""
+    """arm_stack: the mask expert trained on the arm's stack demos serves an episode on the arm
+    without an error (success is measured in docs/results.md, not pinned here)."""
     if not (CONFIG / "policies" / "arm_stack.yaml").exists():
         pytest.skip("no arm stack policy shipped (python3 -m omnid_train.pipeline arm_stack_mask_pad)")
     d = server.client().describe("arm_stack")
