@@ -158,8 +158,8 @@ void ReadRgb(const Reader& r, const YAML::Node& y, ExpertConfig& c) {
   const YAML::Node n = y["rgb"];
   r.allow(n, "rgb",
           {"image_height", "image_width", "crop_height", "crop_width", "backbone_widths", "num_kp",
-           "feature_dim", "mask_labels", "mask_dropout", "color_jitter", "hires_factor",
-           "hires_widths"});
+           "feature_dim", "mask_labels", "mask_dropout", "color_jitter", "rgb_dropout",
+           "hires_factor", "hires_widths"});
   r.opt(n, "image_height", "rgb", &c.rgb.image_height);
   r.opt(n, "image_width", "rgb", &c.rgb.image_width);
   r.opt(n, "crop_height", "rgb", &c.rgb.crop_height);

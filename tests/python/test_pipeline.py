@@ -51,7 +51,7 @@ for k in range(every, target, every) if every else ():
 def env(tmp_path):
     runs, models, build = tmp_path / "runs", tmp_path / "models", tmp_path / "build"
     (runs / "data").mkdir(parents=True)
-    for task in ("lift", "stack"):
+    for task in ("lift", "stack", "stack_rand"):
         (runs / "data" / f"{task}.hdf5").write_text("")
     (build / "bin").mkdir(parents=True)
     sim = build / "bin" / "omnid-sim"
@@ -172,6 +172,15 @@ def test_a_rows_own_arguments_reach_every_run(env):
     assert flag(c[0], "--modality") == "rgb"
 
 
+def test_an_expert_on_several_demo_sets_reads_them_all(env):
+    e, runs, models, log = env
+    run(e, "stack_mask_mixed_drop")   # data: [stack, stack_rand]
+    c = calls(log)
+    assert len(c) == 1
+    assert flag(c[0], "--data") == f"{runs / 'data' / 'stack.hdf5'},{runs / 'data' / 'stack_rand.hdf5'}"
+    assert flag(c[0], "--rgb-dropout") == "0.3" and flag(c[0], "--init-from") == str(models / "stack_mask_pad")
+
+
 def test_stack_bev_warm_starts_from_lift_bev_with_its_ranges_refit(env):
     e, runs, models, log = env
     # init_from lift_bev, --refit-normalization --pad-after 15 --action-normalization-from
@@ -228,6 +237,8 @@ def test_independent_experts_run_side_by_side_with_jobs_and_one_by_one_without(e
     ("experts: {x: {data: lift, stages: [{steps: 10}]}}\ndemos: {lift: {task: lift, episodes: 1, seed: 0}}",
      "a fresh expert needs a modality"),
     ("experts: {x: {data: nowhere, modality: state, stages: [{steps: 10}]}}", "'nowhere' is not in demos"),
+    ("experts: {x: {data: [lift, nowhere], modality: state, stages: [{steps: 10}]}}\n"
+     "demos: {lift: {task: lift, episodes: 1, seed: 0}}", "'nowhere' is not in demos"),
     ("demos: {lift: {task: lift, episodes: 1, seed: 0, colour: red}}", "unknown key 'colour'"),
     ("experts: {x: {data: lift, modality: state, stages: [{steps: 10, stop_at: 20}]}}\n"
      "demos: {lift: {task: lift, episodes: 1, seed: 0}}", "stop_at within them"),

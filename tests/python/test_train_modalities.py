@@ -151,6 +151,27 @@ def test_mask_dropout_blanks_labels_in_training_only():
     assert m.obs_encoder.mask_channels(obs, "front", 4, 2, g).sum() == 8 * 36 * 36
 
 
+def test_rgb_dropout_blanks_the_colours_in_training_and_keeps_the_masks():
+    m = masked_model(labels=2)
+    obs = {"proprio": torch.rand(4, 2, 4),
+           "front_rgb": torch.randint(0, 256, (4, 2, 36, 36, 3), dtype=torch.uint8),
+           "front_mask": torch.randint(0, 3, (4, 2, 36, 36), dtype=torch.uint8)}
+    black = dict(obs, front_rgb=torch.zeros_like(obs["front_rgb"]))
+    m.train()
+
+    def enc(o, p):
+        m.cfg.rgb.rgb_dropout = p
+        return m.encode(o, torch.Generator().manual_seed(3))
+    # every frame blanked: the colours do not matter, the masks still do
+    torch.testing.assert_close(enc(obs, 1.0), enc(black, 1.0))
+    assert not torch.allclose(enc(dict(obs, front_mask=torch.zeros_like(obs["front_mask"])), 1.0), enc(obs, 1.0))
+    assert not torch.allclose(enc(obs, 0.0), enc(black, 0.0))
+    # at inference nothing is blanked
+    m.eval()
+    m.cfg.rgb.rgb_dropout = 1.0
+    assert not torch.allclose(m.encode(obs), m.encode(black))
+
+
 def test_widening_a_warm_start_keeps_the_rgb_experts_predictions():
     from omnid_train.train import widen_inputs
     cfg = ExpertConfig(modality="rgb", cameras=["front"], normalization=NORM)

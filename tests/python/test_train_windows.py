@@ -91,3 +91,22 @@ def test_release_probe_counts_chunks_that_open_before_the_end(tmp_path):
         # the acting frame L-1-k executes frames L-1-k .. L-2-k+n: the open one iff k < n
         assert s["demonstrated_opens"] == (3 if k < n else 0), k
         assert 0 <= s["expert_opens"] <= 3
+
+
+def test_several_files_train_as_one_set_with_windows_inside_each_episode(demos, tmp_path):
+    other = tmp_path / "other.hdf5"
+    synth.write(str(other), demos=2, seed=9, cameras=())
+    cfg = small_expert("state").cfg
+    one, two = SequenceDataset(demos, cfg), SequenceDataset(str(other), cfg)
+    both = SequenceDataset(f"{demos},{other}", cfg)
+    assert both.episode_lengths == one.episode_lengths + two.episode_lengths
+    assert len(both) == len(one) + len(two)
+    n = int(np.sum(one.episode_lengths))
+    np.testing.assert_array_equal(both.data["actions"][:n], one.data["actions"])
+    np.testing.assert_array_equal(both.data["actions"][n:], two.data["actions"])
+    # the second file's windows are its own, moved by the first file's frames
+    np.testing.assert_array_equal(both.windows[len(one):], two.windows + n)
+    # max_demos counts in each file
+    assert len(SequenceDataset(f"{demos},{other}", cfg, max_demos=1).episode_lengths) == 2
+    with pytest.raises(OSError):
+        SequenceDataset(f"{demos},{tmp_path / 'missing.hdf5'}", cfg)

@@ -49,6 +49,9 @@ class RgbConfig:
     # Training only: per frame colour jitter (brightness, contrast, saturation, hue), each a
     # maximum relative change (hue: a fraction of a full turn); all 0 = none (policy.color_jitter).
     color_jitter: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    # Training only, with masks: per frame the RGB channels are blanked (black) with this
+    # probability, the masks kept, so the policy learns to act from the masks where colours mislead.
+    rgb_dropout: float = 0.0
     # Dual resolution (Imit-Diff's fine-detail path, docs/training.md "Dual-resolution experts"):
     # with hires_factor k > 0 each camera is also read at k times image_height x image_width
     # (<camera>_rgb_hi) through a lighter backbone, fused FPN-style with the low-resolution map.

@@ -42,8 +42,9 @@ def camera_param(f: h5py.File, demo: str, key: str, length: int, shape) -> np.nd
 
 
 def lowdim_keys_in(path: str) -> List[str]:
-    """Low-dimensional obs keys of the first demo (2-D float datasets), sorted."""
-    with h5py.File(path, "r") as f:
+    """Low-dimensional obs keys of the first demo (2-D float datasets), sorted; of the first file
+    where path names several, comma-separated."""
+    with h5py.File(path.split(",")[0], "r") as f:
         obs = f["data"][demo_names(f)[0]]["obs"]
         return sorted(k for k in obs.keys()
                       if obs[k].ndim <= 2 and not k.endswith(("_intrinsics", "_extrinsics")))
@@ -64,6 +65,8 @@ CLOUD_CAP_FACTOR = 4
 
 class SequenceDataset:
     """All demos in memory as flat arrays; sample i is a horizon window of global frame indices.
+    path is one HDF5 file or several, comma-separated (their episodes concatenated in order;
+    max_demos applies to each).
 
     Windows follow Diffusion Policy's SequenceSampler: per episode of length L, starts run from
     -pad_before to L - horizon + pad_after (pad_before = n_obs_steps - 1, pad_after =
@@ -96,65 +99,13 @@ class SequenceDataset:
                 arrays[f"{cam}_camera"] = []
         clouds = []  # per frame, the workspace points (at most CLOUD_CAP_FACTOR * num_points)
         lengths = []
-        with h5py.File(path, "r") as f:
-            names = demo_names(f)[:max_demos]
-            if not names:
-                raise ValueError(f"{path}: no data/demo_<i> groups")
-            for name in names:
-                g = f["data"][name]
-                actions = np.asarray(g["actions"], dtype=np.float32)
-                n = actions.shape[0]
-                lengths.append(n)
-                arrays["actions"].append(actions)
-                arrays["proprio"].append(np.concatenate(
-                    [np.asarray(g["obs"][k], dtype=np.float32).reshape(n, -1)
-                     for k in cfg.lowdim.proprio_keys], axis=1))
-                for k in cfg.lowdim.extra_keys:
-                    arrays[k].append(np.asarray(g["obs"][k], dtype=np.float32).reshape(n, -1))
-                if cfg.modality == "rgb":
-                    for cam in cfg.cameras:
-                        img = np.asarray(g["obs"][f"{cam}_rgb"], dtype=np.uint8)
-                        want = (cfg.rgb.image_height, cfg.rgb.image_width, 3)
-                        k = cfg.rgb.hires_factor
-                        if k:  # demos rendered at k times the size: they are the hi-res view
-                            hi_want = (k * want[0], k * want[1], 3)
-                            if img.shape[1:] != hi_want:
-                                raise ValueError(f"{name}/obs/{cam}_rgb: a dual-resolution expert needs {hi_want} "
-                                                 f"images (omnid-sim demos --camera-size {cam}={hi_want[0]}), "
-                                                 f"got {img.shape[1:]}")
-                            arrays[f"{cam}_rgb_hi"].append(img)
-                            img = downsample(img, k)
-                        if img.shape[1:] != want:
-                            raise ValueError(f"{name}/obs/{cam}_rgb: expected {want} images, got {img.shape[1:]}")
-                        arrays[f"{cam}_rgb"].append(img)
-                        if cfg.rgb.mask_labels:
-                            key = f"{cam}_mask"
-                            if key not in g["obs"]:
-                                raise ValueError(f"{name}/obs/{key}: missing (record demos with omnid-sim --masks)")
-                            mask = np.asarray(g["obs"][key], dtype=np.uint8)
-                            if mask.shape != img.shape[:3]:
-                                raise ValueError(f"{name}/obs/{key}: expected {img.shape[:3]}, got {mask.shape}")
-                            arrays[key].append(mask)
-                if cfg.modality == "bev":
-                    bv = cfg.bev
-                    for cam in cfg.cameras:
-                        img = np.asarray(g["obs"][f"{cam}_rgb"], dtype=np.uint8)
-                        want = (bv.image_height, bv.image_width, 3)
-                        if img.shape[1:] != want:
-                            raise ValueError(f"{name}/obs/{cam}_rgb: expected {want} images, got {img.shape[1:]}")
-                        arrays[f"{cam}_rgb"].append(img)
-                        intr = camera_param(f, name, f"{cam}_intrinsics", n, (4,))
-                        extr = camera_param(f, name, f"{cam}_extrinsics", n, (4, 4))
-                        arrays[f"{cam}_camera"].append(
-                            np.concatenate([intr, extr.reshape(n, 16)], axis=1).astype(np.float32))
-                if cfg.modality in ("depth", "pointcloud"):
-                    p = cfg.pointcloud
-                    depths = [np.asarray(g["obs"][f"{cam}_depth"], dtype=np.float32) for cam in cfg.cameras]
-                    intr = [camera_param(f, name, f"{cam}_intrinsics", n, (4,)) for cam in cfg.cameras]
-                    extr = [camera_param(f, name, f"{cam}_extrinsics", n, (4, 4)) for cam in cfg.cameras]
-                    cap = CLOUD_CAP_FACTOR * p.num_points
-                    for pts in workspace_points_batch(depths, intr, extr, p.bounds_min, p.bounds_max):
-                        clouds.append(subsample(pts, cap) if len(pts) > cap else pts.astype(np.float32))
+        for one in path.split(","):  # several files: their episodes in order
+            with h5py.File(one, "r") as f:
+                names = demo_names(f)[:max_demos]
+                if not names:
+                    raise ValueError(f"{one}: no data/demo_<i> groups")
+                for name in names:
+                    self._load_demo(f, name, arrays, clouds, lengths)
         self.data = {k: np.concatenate(v, axis=0) for k, v in arrays.items()}
         if cfg.modality in ("depth", "pointcloud"):
             counts = np.array([len(c) for c in clouds], dtype=np.int64)
@@ -162,6 +113,64 @@ class SequenceDataset:
             self.cloud_points = (np.concatenate(clouds, axis=0) if counts.sum() else np.zeros((0, 3), np.float32))
         self.episode_lengths = lengths
         self.windows = self._windows(lengths)
+
+    def _load_demo(self, f: h5py.File, name: str, arrays: Dict[str, list], clouds: list, lengths: list) -> None:
+        """Appends one demo's frames to arrays (and its clouds, its length)."""
+        cfg = self.cfg
+        g = f["data"][name]
+        actions = np.asarray(g["actions"], dtype=np.float32)
+        n = actions.shape[0]
+        lengths.append(n)
+        arrays["actions"].append(actions)
+        arrays["proprio"].append(np.concatenate(
+            [np.asarray(g["obs"][k], dtype=np.float32).reshape(n, -1)
+             for k in cfg.lowdim.proprio_keys], axis=1))
+        for k in cfg.lowdim.extra_keys:
+            arrays[k].append(np.asarray(g["obs"][k], dtype=np.float32).reshape(n, -1))
+        if cfg.modality == "rgb":
+            for cam in cfg.cameras:
+                img = np.asarray(g["obs"][f"{cam}_rgb"], dtype=np.uint8)
+                want = (cfg.rgb.image_height, cfg.rgb.image_width, 3)
+                k = cfg.rgb.hires_factor
+                if k:  # demos rendered at k times the size: they are the hi-res view
+                    hi_want = (k * want[0], k * want[1], 3)
+                    if img.shape[1:] != hi_want:
+                        raise ValueError(f"{name}/obs/{cam}_rgb: a dual-resolution expert needs {hi_want} "
+                                         f"images (omnid-sim demos --camera-size {cam}={hi_want[0]}), "
+                                         f"got {img.shape[1:]}")
+                    arrays[f"{cam}_rgb_hi"].append(img)
+                    img = downsample(img, k)
+                if img.shape[1:] != want:
+                    raise ValueError(f"{name}/obs/{cam}_rgb: expected {want} images, got {img.shape[1:]}")
+                arrays[f"{cam}_rgb"].append(img)
+                if cfg.rgb.mask_labels:
+                    key = f"{cam}_mask"
+                    if key not in g["obs"]:
+                        raise ValueError(f"{name}/obs/{key}: missing (record demos with omnid-sim --masks)")
+                    mask = np.asarray(g["obs"][key], dtype=np.uint8)
+                    if mask.shape != img.shape[:3]:
+                        raise ValueError(f"{name}/obs/{key}: expected {img.shape[:3]}, got {mask.shape}")
+                    arrays[key].append(mask)
+        if cfg.modality == "bev":
+            bv = cfg.bev
+            for cam in cfg.cameras:
+                img = np.asarray(g["obs"][f"{cam}_rgb"], dtype=np.uint8)
+                want = (bv.image_height, bv.image_width, 3)
+                if img.shape[1:] != want:
+                    raise ValueError(f"{name}/obs/{cam}_rgb: expected {want} images, got {img.shape[1:]}")
+                arrays[f"{cam}_rgb"].append(img)
+                intr = camera_param(f, name, f"{cam}_intrinsics", n, (4,))
+                extr = camera_param(f, name, f"{cam}_extrinsics", n, (4, 4))
+                arrays[f"{cam}_camera"].append(
+                    np.concatenate([intr, extr.reshape(n, 16)], axis=1).astype(np.float32))
+        if cfg.modality in ("depth", "pointcloud"):
+            p = cfg.pointcloud
+            depths = [np.asarray(g["obs"][f"{cam}_depth"], dtype=np.float32) for cam in cfg.cameras]
+            intr = [camera_param(f, name, f"{cam}_intrinsics", n, (4,)) for cam in cfg.cameras]
+            extr = [camera_param(f, name, f"{cam}_extrinsics", n, (4, 4)) for cam in cfg.cameras]
+            cap = CLOUD_CAP_FACTOR * p.num_points
+            for pts in workspace_points_batch(depths, intr, extr, p.bounds_min, p.bounds_max):
+                clouds.append(subsample(pts, cap) if len(pts) > cap else pts.astype(np.float32))
 
     def _windows(self, lengths: List[int]) -> np.ndarray:
         c = self.cfg

@@ -62,7 +62,7 @@ class Demos:
 @dataclasses.dataclass
 class Expert:
     name: str
-    data: str
+    data: List[str]  # demos names; several are concatenated (episodes of each, in order)
     stages: List[Stage]
     modality: str = ""
     cameras: List[str] = dataclasses.field(default_factory=list)
@@ -149,8 +149,10 @@ def load_manifest(path: pathlib.Path) -> Manifest:
         d = _entry("experts", n, d, ("data", "stages"))
         d["stages"] = _stages(n, d["stages"])
         d["args"] = [str(a) for a in d.get("args", [])]
-        if d["data"] not in demos:
-            raise ManifestError(f"experts.{n}.data: '{d['data']}' is not in demos")
+        d["data"] = [d["data"]] if isinstance(d["data"], str) else [str(x) for x in d["data"]]
+        for x in d["data"]:
+            if x not in demos:
+                raise ManifestError(f"experts.{n}.data: '{x}' is not in demos")
         if not d.get("init_from") and not d.get("distill_from") and not d.get("modality"):
             raise ManifestError(f"experts.{n}: a fresh expert needs a modality (or init_from)")
         experts[n] = Expert(name=n, **d)
@@ -231,7 +233,7 @@ def _source(ctx: Context, name: str) -> str:
 def stage_commands(ctx: Context, e: Expert):
     """Yields (run folder, target step, trainer arguments) for each stage still to run, in order;
     the caller runs each and stops when one ends short of its target."""
-    base = ["--data", str(demo_file(ctx, e.data)), "--seed", "0", "--threads", str(ctx.threads),
+    base = ["--data", ",".join(str(demo_file(ctx, x)) for x in e.data), "--seed", "0", "--threads", str(ctx.threads),
             "--time-limit-min", f"{ctx.time_limit_min:g}"]
     if e.objective:
         base += ["--objective", e.objective]
@@ -500,7 +502,7 @@ def main(argv=None) -> int:
     gates = [n for n in wanted if n in m.gates]
     # The demos the wanted experts read (or the named demos, or all with --demos-only).
     demos = [n for n in wanted if n in m.demos]
-    demos += [m.experts[n].data for n in experts if m.experts[n].data not in demos]
+    demos += [x for n in experts for x in m.experts[n].data if x not in demos]
     if a.demos_only:
         demos = [n for n in wanted if n in m.demos] or list(m.demos)
     for n in demos:

@@ -224,6 +224,9 @@ class ObsEncoder(nn.Module):
                 x[:, :3] /= 255.0
                 if self.training and any(v > 0 for v in r.color_jitter):
                     x = torch.cat([color_jitter(x[:, :3], r.color_jitter, generator), x[:, 3:]], dim=1)
+                if self.training and r.rgb_dropout > 0:
+                    keep = torch.rand((x.shape[0], 1, 1, 1), generator=generator) >= r.rgb_dropout
+                    x = torch.cat([x[:, :3] * keep.to(x.dtype), x[:, 3:]], dim=1)
                 feats.append(self.rgb[cam](x, hi))
         if c.modality == "bev":
             bv = c.bev

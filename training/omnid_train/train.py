@@ -83,6 +83,9 @@ def parse_args(argv=None):
                          "(demos from omnid-sim --masks; lift 1, stack 2)")
     ap.add_argument("--mask-dropout", type=float, default=0.15,
                     help="with --mask-labels: per frame and label, blank that label's mask in training")
+    ap.add_argument("--rgb-dropout", type=float, default=0.0,
+                    help="with masks: per frame, blank the RGB channels in training with this probability "
+                         "(the masks kept)")
     ap.add_argument("--hires-factor", type=int, default=None,
                     help="rgb: also read each camera at K times the image size through a lighter backbone, "
                          "fused FPN-style (demos rendered at K x, e.g. omnid-sim demos --camera-size front=168)")
@@ -369,6 +372,12 @@ def main(argv=None) -> dict:
             if len(vals) != 4 or any(v < 0 for v in vals):
                 raise SystemExit("--color-jitter: expected four non-negative numbers B,C,S,H")
             cfg.rgb.color_jitter = vals
+        if a.rgb_dropout:
+            if cfg.modality != "rgb" or not cfg.rgb.mask_labels:
+                raise SystemExit("--rgb-dropout: only rgb experts with masks (--mask-labels) blank their colours")
+            if not 0 < a.rgb_dropout < 1:
+                raise SystemExit(f"--rgb-dropout: expected a probability in (0, 1), got {a.rgb_dropout}")
+            cfg.rgb.rgb_dropout = a.rgb_dropout
         if a.hires_factor:
             if cfg.modality != "rgb":
                 raise SystemExit(f"--hires-factor: only rgb experts read a second resolution, not {cfg.modality}")
@@ -492,7 +501,7 @@ def main(argv=None) -> dict:
     training = {"objective": cfg.family.family, "init_from": _base(a.init_from),
                 "distill_from": _base(a.distill_from), "freeze_encoder": bool(a.freeze_encoder),
                 "freeze_backbone": bool(a.freeze_backbone), "steps": step, "total_steps": total_steps, "batch_size": batch_size, "seed": seed, "lr": lr, "warmup_steps": warmup,
-                "ema_power": ema_power, "dataset": os.path.basename(a.data), "episodes": len(ds.episode_lengths),
+                "ema_power": ema_power, "dataset": ",".join(os.path.basename(x) for x in a.data.split(",")), "episodes": len(ds.episode_lengths),
                 "windows": len(ds), "pad_after": ds.pad_after, "parameters": n_params}
     if a.refit_normalization:
         training["refit_normalization"] = True
