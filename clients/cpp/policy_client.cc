@@ -12,15 +12,34 @@ PolicySession::~PolicySession() {
   Close();
 }
 
+grpc::Status PolicySession::Fail() {
+  closed_ = true;
+  stream_->WritesDone();
+  failed_ = stream_->Finish();
+  if (failed_.ok())  // the server ended the stream without an error: this call has no answer
+    failed_ = grpc::Status(grpc::StatusCode::UNAVAILABLE, "the session's stream ended");
+  return failed_;
+}
+
 grpc::Status PolicySession::Predict(const v1::PredictRequest& request,
                                     v1::PredictResponse* response) {
+  if (!failed_.ok()) return failed_;
   if (closed_) return grpc::Status(grpc::StatusCode::FAILED_PRECONDITION, "session is closed");
-  if (!stream_->Write(request) || !stream_->Read(response)) {
-    closed_ = true;
-    stream_->WritesDone();
-    return stream_->Finish();
-  }
+  if (!stream_->Write(request)) return Fail();
+  for (; unanswered_ > 0; --unanswered_)
+    if (!stream_->Read(response)) return Fail();
+  if (!stream_->Read(response)) return Fail();
   return grpc::Status::OK;
+}
+
+void PolicySession::Observe(v1::PredictRequest request) {
+  if (closed_) return;
+  request.set_observe_only(true);
+  if (!stream_->Write(request)) {
+    Fail();
+    return;
+  }
+  ++unanswered_;
 }
 
 grpc::Status PolicySession::Close() {

@@ -16,17 +16,24 @@ namespace omnid::client {
 class PolicySession {
  public:
   ~PolicySession();
-  // Writes `request` and waits for its response. A failed call ends the session; the status
-  // then carries the server's code and message.
+  // Writes `request` and waits for its response (after the answers to the Observe calls before
+  // it). A failed call ends the session; the status then carries the server's code and message.
   grpc::Status Predict(const v1::PredictRequest& request, v1::PredictResponse* response);
+  // Writes `request` as observe_only (frames ahead of the next Predict) without waiting: the
+  // server prepares and encodes them meanwhile; the next Predict reads the answer. A failure
+  // shows in that Predict's status.
+  void Observe(v1::PredictRequest request);
   grpc::Status Close();
 
  private:
   friend class PolicyClient;
   PolicySession() = default;
+  grpc::Status Fail();
   grpc::ClientContext ctx_;
   std::unique_ptr<grpc::ClientReaderWriter<v1::PredictRequest, v1::PredictResponse>> stream_;
   bool closed_ = false;
+  int unanswered_ = 0;   // Observe calls whose answers have not been read
+  grpc::Status failed_;  // how the stream ended, once it failed
 };
 
 // How to reach a server that wants TLS (ca_file: the CA to trust; cert_file + key_file: this

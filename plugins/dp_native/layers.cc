@@ -245,11 +245,18 @@ void Conv2d::apply(const Matrix& x, int h, int w_, Matrix* y, Matrix* cols) cons
     return;
   }
   cols->resize(Eigen::Index(k) * k * in, Eigen::Index(ho) * wo);
+  const size_t run = sizeof(float) * size_t(k) * size_t(in);
   for (int oy = 0; oy < ho; ++oy)
     for (int ox = 0; ox < wo; ++ox) {
       float* dst = cols->data() + Eigen::Index(oy * wo + ox) * k * k * in;
+      const int ix0 = ox * stride - pad;
       for (int kh = 0; kh < k; ++kh) {
         const int iy = oy * stride + kh - pad;
+        if (iy >= 0 && iy < h && ix0 >= 0 && ix0 + k <= w_) {  // the k taps of this row, at once
+          std::memcpy(dst, x.data() + Eigen::Index(iy * w_ + ix0) * in, run);
+          dst += k * in;
+          continue;
+        }
         for (int kw = 0; kw < k; ++kw, dst += in) {
           const int ix = ox * stride + kw - pad;
           if (iy < 0 || iy >= h || ix < 0 || ix >= w_)

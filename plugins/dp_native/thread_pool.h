@@ -2,9 +2,15 @@
 // job at a time. run() may be called from several threads at once (the plugin is thread-safe, so
 // the server may encode one batch while it predicts another): a caller that finds the workers
 // busy with another job runs its own job alone on its thread instead of waiting.
+//
+// A network runs one job per layer, so the hand-offs are frequent: a worker that finishes a job
+// polls for the next for kSpin before it sleeps, and the caller polls for the workers to finish
+// before it sleeps, as OpenMP runtimes do (their block time). Waking a sleeping thread costs tens
+// of microseconds here, a few times a layer's work at batch 1.
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <condition_variable>
 #include <exception>
 #include <functional>
@@ -47,19 +53,35 @@ class ThreadPool {
       job_ = &fn;
       n_ = n;
       next_.store(0);
-      active_ = int(workers_.size());
+      active_.store(int(workers_.size()));
       error_ = nullptr;
-      ++generation_;
+      generation_.fetch_add(1, std::memory_order_release);
     }
     wake_.notify_all();
     drain(fn, n);
+    poll([this] { return active_.load(std::memory_order_acquire) == 0; });
     std::unique_lock<std::mutex> lock(mu_);
-    done_.wait(lock, [this] { return active_ == 0; });
+    done_.wait(lock, [this] { return active_.load() == 0; });
     job_ = nullptr;
     if (error_) std::rethrow_exception(error_);
   }
 
  private:
+  static constexpr std::chrono::microseconds kSpin{50};
+
+  // Polls `ready` for up to kSpin; whether it became true.
+  template <typename Ready>
+  static bool poll(Ready ready) {
+    const auto until = std::chrono::steady_clock::now() + kSpin;
+    for (int k = 0;; ++k) {
+      if (ready()) return true;
+      if ((k & 63) == 63 && std::chrono::steady_clock::now() > until) return false;
+#if defined(__x86_64__) || defined(__i386__)
+      __builtin_ia32_pause();
+#endif
+    }
+  }
+
   void drain(const std::function<void(int)>& fn, int n) {
     for (int i = next_.fetch_add(1); i < n; i = next_.fetch_add(1)) {
       try {
@@ -76,17 +98,21 @@ class ThreadPool {
     for (;;) {
       const std::function<void(int)>* job;
       int n;
+      poll([&] {
+        return stop_.load(std::memory_order_acquire) ||
+               generation_.load(std::memory_order_acquire) != seen;
+      });
       {
         std::unique_lock<std::mutex> lock(mu_);
-        wake_.wait(lock, [&] { return stop_ || generation_ != seen; });
-        if (stop_) return;
-        seen = generation_;
+        wake_.wait(lock, [&] { return stop_.load() || generation_.load() != seen; });
+        if (stop_.load()) return;
+        seen = generation_.load();
         job = job_;
         n = n_;
       }
       drain(*job, n);
       std::lock_guard<std::mutex> lock(mu_);
-      if (--active_ == 0) done_.notify_one();
+      if (active_.fetch_sub(1) == 1) done_.notify_one();
     }
   }
 
@@ -95,10 +121,10 @@ class ThreadPool {
   std::mutex mu_;
   std::condition_variable wake_, done_;
   const std::function<void(int)>* job_ = nullptr;
-  int n_ = 0, active_ = 0;
-  std::atomic<int> next_{0};
-  uint64_t generation_ = 0;
-  bool stop_ = false;
+  int n_ = 0;
+  std::atomic<int> active_{0}, next_{0};
+  std::atomic<uint64_t> generation_{0};
+  std::atomic<bool> stop_{false};
   std::exception_ptr error_;
 };
 

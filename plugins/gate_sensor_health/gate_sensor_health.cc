@@ -261,14 +261,27 @@ class SensorHealthGate final : public omnid::sdk::Gate {
   // 0 once the robot's newest frame of this camera has repeated frozen_after times in a row.
   double Frozen(const char* robot, const std::string& cam, const uint8_t* px) {
     if (robot == nullptr || robot[0] == '\0' || t_.frozen_after <= 0) return 1.0;
-    uint64_t h = 14695981039346656037ull;  // FNV-1a
-    for (int i = 0; i < h_ * w_ * 3; ++i) h = (h ^ px[i]) * 1099511628211ull;
+    const uint64_t h = FrameHash(px, size_t(h_) * size_t(w_) * 3);
     std::lock_guard<std::mutex> lock(mu_);
     Stream& s = Touch(std::string(robot) + "/" + cam);
     s.repeats = s.seen && s.hash == h ? s.repeats + 1 : 0;
     s.hash = h;
     s.seen = true;
     return s.repeats >= t_.frozen_after ? 0.0 : 1.0;
+  }
+
+  // FNV-1a over 8-byte words (then the tail bytes): a byte at a time the hash's multiply chain
+  // cost a tenth of a millisecond per request for three 84 x 84 views.
+  static uint64_t FrameHash(const uint8_t* px, size_t n) {
+    uint64_t h = 14695981039346656037ull;
+    size_t i = 0;
+    for (; i + 8 <= n; i += 8) {
+      uint64_t word;
+      std::memcpy(&word, px + i, 8);
+      h = (h ^ word) * 1099511628211ull;
+    }
+    for (; i < n; ++i) h = (h ^ px[i]) * 1099511628211ull;
+    return h;
   }
 
   struct Stream {

@@ -323,7 +323,7 @@ void Batcher::TickWorkerLoop() {
 
 void Batcher::FinishFailed(std::vector<JobPtr>& jobs) {
   for (JobPtr& j : jobs) {
-    if (!j->failed()) continue;
+    if (j == nullptr || !j->failed()) continue;  // (null: answered already)
     const Status failure = j->failure;
     Finish(std::move(j), failure);
   }
@@ -338,13 +338,19 @@ void Batcher::Finish(JobPtr job, const Status& status) {
   t.denoise_s = job->denoise_s;
   t.queue_s = std::max(0.0, t.total_s - t.preprocess_s - t.encode_s - t.denoise_s);
   PredictResult r;
-  if (status.ok()) {
+  const bool chunk = status.ok() && !job->input.observe_only;
+  if (chunk) {
     const auto t0 = Clock::now();
     AssembleResult(*job->plan, job->rows, &r);
     r.timings = t;
     metrics_->StageTime(r.policy, "result", Seconds(Clock::now() - t0));
+  } else if (status.ok()) {  // observe-only: no chunk, and not in the latency histograms
+    r.policy = job->plan->policy->name();
+    r.robot_id = job->plan->robot_id;
+    r.episode_id = job->plan->episode_id;
+    r.timings = t;
   }
-  metrics_->RequestDone(job->policy_label, status.code_name(), status.ok() ? &t : nullptr);
+  metrics_->RequestDone(job->policy_label, status.code_name(), chunk ? &t : nullptr);
   if (!status.ok()) metrics_->RequestError(job->policy_label, status.code_name(), status.message());
   metrics_->InflightAdd(-1);
   inflight_.fetch_sub(1);

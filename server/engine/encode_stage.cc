@@ -1,6 +1,7 @@
 // The batcher's encode stage: each expert's encode over every joined row that uses it (or, for a
 // session's per-frame experts, encode_frame of the frames not seen before and combine_frames),
-// then the policy's gates, then each row's x_T.
+// then the policy's gates, then each row's x_T. A session's observe-only request stops after
+// encode_frame: its frames wait in the session for the request that reads them.
 #include <algorithm>
 #include <cmath>
 #include <map>
@@ -124,9 +125,9 @@ void Batcher::EncodeFrames(Policy& policy, size_t e, const std::vector<Job*>& ro
   const size_t cd = size_t(std::max(ex.spec().cond_dim, 0));
   FramePlan fp = GatherFrames(rows, ex, size_t(policy.n_obs_steps()), metrics_);
   EncodeMissingFrames(policy, e, fp);
-  std::vector<Job*> ok;
+  std::vector<Job*> ok;  // combined into a condition: the requests for a chunk
   for (Job* j : rows)
-    if (!j->failed()) ok.push_back(j);
+    if (!j->failed() && !j->plan->observe_only) ok.push_back(j);
   for (const auto& chunk : Chunks(ok, size_t(batching_.max_batch))) {
     RunIsolated(chunk, [&](const std::vector<Job*>& part) {
       std::vector<float> in, cond(part.size() * cd);
@@ -205,14 +206,17 @@ void Batcher::EncodeJoined(std::vector<JobPtr>& jobs) {
       std::vector<Job*> whole, framed;
       for (Job* j : group) {
         if (j->failed() || !j->plan->needs(e)) continue;
-        (j->plan->frame_mode[e] ? framed : whole).push_back(j);
+        if (j->plan->frame_mode[e])
+          framed.push_back(j);
+        else if (!j->plan->observe_only)  // a whole-history encoder waits for the request
+          whole.push_back(j);
       }
       EncodeExpert(*policy, e, whole);
       if (!framed.empty()) EncodeFrames(*policy, e, framed);
     }
     std::vector<Job*> gated;
     for (Job* j : group)
-      if (!j->failed() && j->plan->weights.gated) gated.push_back(j);
+      if (!j->failed() && j->plan->weights.gated && !j->plan->observe_only) gated.push_back(j);
     if (!gated.empty()) RunGates(*policy, gated);
   }
   const double encode_s = Seconds(Clock::now() - start);
@@ -220,7 +224,10 @@ void Batcher::EncodeJoined(std::vector<JobPtr>& jobs) {
   for (JobPtr& j : jobs) {
     if (j->failed()) continue;
     j->encode_s = encode_s;
-    StartRows(*j);
+    if (j->plan->observe_only)  // its frames are in the session now: answered, no chunk
+      Finish(std::move(j), Status::Ok());
+    else
+      StartRows(*j);
   }
   FinishFailed(jobs);
 }

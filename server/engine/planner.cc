@@ -160,7 +160,8 @@ Status ResolveWeights(const PredictInput& in, const Policy& p, const Generation&
   if (!request.empty()) {
     w.weights = std::move(request);
     w.source = "request";
-  } else if (!in.warmup && (!in.experiment.empty() || !p.config().default_experiment.empty())) {
+  } else if (!in.warmup && !in.observe_only &&
+             (!in.experiment.empty() || !p.config().default_experiment.empty())) {
     if (!gen.arms) {
       if (!in.experiment.empty())
         return NotFound("experiment: no experiment named '" + in.experiment + "'");
@@ -223,6 +224,7 @@ Status MakePlan(const PredictInput& in, std::shared_ptr<const Generation> genera
   out->robot_id = in.robot_id;
   out->episode_id = in.episode_id;
   out->priority = in.priority;
+  out->observe_only = in.observe_only;
   // Cheap checks first: composition, sampler, weights, profile.
   if (Status s = ResolveMode(in.composition, p, &out->mode); !s.ok()) return s;
   if (Status s = MakeSampler(in.sampler, p, limits, &out->sampler, &out->sampler_spec); !s.ok())

@@ -28,6 +28,7 @@ struct Plan {
   std::shared_ptr<Policy> policy;
   std::string robot_id, episode_id;
   int32_t priority = 0;
+  bool observe_only = false;  // frames ahead of a session's request: prepared and encoded, no chunk
   CompositionMode mode = CompositionMode::kConvex;
   std::unique_ptr<Sampler> sampler;  // row 0's; bid candidates get their own from sampler_spec
   SamplerSpec sampler_spec;

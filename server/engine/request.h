@@ -88,7 +88,10 @@ struct PredictInput {
   CompositionRequest composition = CompositionRequest::kPolicy;
   int32_t priority = 0;
   RealTimeInput real_time;
-  bool warmup = false;     // a warm-up request (service/warmup.h): joins no experiment
+  bool warmup = false;  // a warm-up request (service/warmup.h): joins no experiment
+  // A session's frames ahead of its next request (PredictRequest.observe_only): prepared, and
+  // encoded by the experts that encode per frame, then answered with no chunk.
+  bool observe_only = false;
   int64_t size_bytes = 0;  // the wire size of the request
   // A StreamPredict session's prepared frames and frame features (observations carry frame ids),
   // or null.

@@ -172,6 +172,7 @@ void ToPredictInput(const v1::PredictRequest& r, PredictInput* out) {
   if (r.has_seed()) out->seed = r.seed();
   out->composition = ToComposition(r.composition());
   out->priority = r.priority();
+  out->observe_only = r.observe_only();
   out->size_bytes = int64_t(r.ByteSizeLong());
 }
 

@@ -143,15 +143,19 @@ class StreamSession final
     for (const auto& h : history_) add(h);
     in.session = frames_;
     in.resolved = std::move(policy);
-    if (Status s = SessionPrefix(&in.real_time); !s.ok()) return End(s);
+    const bool observe_only = in.observe_only;
+    if (!observe_only)
+      if (Status s = SessionPrefix(&in.real_time); !s.ok()) return End(s);
     response_.Clear();
     batcher_->SubmitOn(
         std::move(gen), std::move(in), SteadyDeadline(ctx_), [this] { return cancelled_.load(); },
-        [this](const Status& s, PredictResult&& r) {
+        [this, observe_only](const Status& s, PredictResult&& r) {
           if (!s.ok()) return Finish(ToGrpc(s));
-          RecordArmLatency(*experiments_, r);
-          last_chunk_ = r.actions;
-          last_action_dim_ = r.action_dim;
+          if (!observe_only) {  // the chunk the session form of real time continues from
+            RecordArmLatency(*experiments_, r);
+            last_chunk_ = r.actions;
+            last_action_dim_ = r.action_dim;
+          }
           StageTimer timer(service_->metrics(), r.policy, "respond");
           ToPredictResponse(r, &response_);
           StartWrite(&response_);
@@ -206,6 +210,12 @@ grpc::ServerUnaryReactor* PolicyService::Predict(grpc::CallbackServerContext* ct
   auto* reactor = ctx->DefaultReactor();
   if (Status a = Authorize(ctx, Scope::kPredict, request->robot_id()); !a.ok()) {
     reactor->Finish(ToGrpc(a));
+    return reactor;
+  }
+  if (request->observe_only()) {
+    reactor->Finish(ToGrpc(InvalidArgument(
+        "observe_only: only a StreamPredict session keeps observations for a later request; a "
+        "unary Predict carries its whole history")));
     return reactor;
   }
   PredictInput in;

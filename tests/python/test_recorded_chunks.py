@@ -65,3 +65,45 @@ def test_a_session_decodes_each_view_of_each_frame_once(server, client):
     before = server.metric("omnid_preprocess_total", op="decoded")
     client.predict("lift_gated", obs[:2], seed=1)
     assert server.metric("omnid_preprocess_total", op="decoded") - before == 2 * 3 * 2
+
+
+def test_frames_observed_ahead_are_encoded_then_and_give_the_same_chunks(server, client):
+    """lift_dit_cm_gated (two experts that encode per frame): a session that sends each chunk's
+    older frame ahead (observe_only, with the seed of the request that reads it) gets the chunks
+    of one that sends both frames with the request, and each request then finds its older frame
+    encoded already (a frame-cache hit per expert); an observe-only call gets no chunk, and on a
+    unary Predict it is refused naming the field."""
+    import grpc
+
+    obs = [dict(proprio=o["proprio"], views={c: {k: v for k, v in view.items() if k != "mask"}
+                                              for c, view in o["views"].items()})
+           for o in (observation(FRAMES, i) for i in range(4))]
+    policy = "lift_dit_cm_gated"
+
+    def hits():
+        return server.metric("omnid_frame_cache_total", result="hit")
+
+    before = hits()
+    with client.session(policy, robot_id="ahead-plain", episode_id="e") as s:
+        plain = [s.predict([obs[k], obs[k + 1]], seed=k).actions for k in (0, 2)]
+    assert hits() - before == 0  # every frame is new to the request that carries it
+    before = hits()
+    with client.session(policy, robot_id="ahead", episode_id="e") as s:
+        ahead = []
+        for k in (0, 2):
+            s.observe(obs[k], seed=k)
+            ahead.append(s.predict(obs[k + 1], seed=k).actions)
+    # each request finds its older frame encoded (two requests x two per-frame experts), and the
+    # second observe-only call the frame before its own (its history is frames 1 and 2)
+    assert hits() - before == 2 * 2 + 2
+    for p, a in zip(plain, ahead):
+        np.testing.assert_allclose(a, p, rtol=0, atol=TOLERANCE)
+    from omnid_client.client import _request
+    first, second = _request(policy, obs[0], episode_id="raw", seed=0), _request(policy, obs[1], episode_id="raw", seed=0)
+    first.observe_only = True
+    answers = list(client.stub.StreamPredict(iter([first, second]), timeout=30))
+    assert [(a.horizon, len(a.actions)) for a in answers] == [(0, 0), (16, 16 * 4)]
+    np.testing.assert_allclose(answers[1].actions, np.ravel(plain[0]), rtol=0, atol=TOLERANCE)
+    with pytest.raises(grpc.RpcError) as e:
+        client.predict_request(first)
+    assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT and "observe_only" in e.value.details()

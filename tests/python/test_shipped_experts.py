@@ -232,3 +232,23 @@ def test_the_dual_resolution_policy_asks_for_168_views_and_runs_in_closed_loop(s
         assert (cams[cam]["width"], cams[cam]["height"]) == (168, 168), cams
     r = rollout(server, tmp_path, "lift", "lift_dual", episodes=1)
     assert r["errors"] == 0 and r["mean_applied_weights"] == {"lift_rgb_dual": pytest.approx(1.0)}, r
+
+
+def test_observing_ahead_runs_the_same_episodes_and_finds_each_older_frame_encoded(server, tmp_path):
+    """omnid-sim --observe-ahead sends each chunk's older frame as it is rendered (observe-only):
+    the episodes are those of the plain rollout (same seeds, same lengths and weights), and every
+    request finds its older frame in the session's cache, per expert that encodes per frame."""
+    policy = "lift_dit_cm_gated"
+    hits = lambda: server.metric("omnid_frame_cache_total", result="hit")  # noqa: E731
+    before = hits()
+    plain = rollout(server, tmp_path, "lift", policy)
+    plain_hits, before = hits() - before, hits()
+    ahead = rollout(server, tmp_path, "lift", policy, "--observe-ahead")
+    key = lambda r: [(e["seed"], e["success"], e["length"]) for e in r["per_episode"]]  # noqa: E731
+    assert key(ahead) == key(plain)
+    for name, w in plain["mean_applied_weights"].items():
+        assert ahead["mean_applied_weights"][name] == pytest.approx(w, abs=1e-5)
+    assert ahead["requests"] == plain["requests"]
+    # plain: a request's two frames are both new; ahead: the older one is a hit for both experts
+    # on every request after an episode's first (and for the observe-only call before it)
+    assert hits() - before >= plain_hits + 2 * (plain["requests"] - 2)

@@ -215,9 +215,9 @@ class Session:
         self._requests: "queue.Queue[Optional[pb.PredictRequest]]" = queue.Queue()
         self._call = self._client.stub.StreamPredict(iter(self._requests.get, None), timeout=self._timeout,
                                                      metadata=self._client._metadata(self._robot_id))
+        self._unanswered = 0  # observe() calls whose answers are still to be read
 
-    def predict(self, observation: Any, **kwargs) -> PredictResult:
-        """Sends the newest observation (or a list) and waits for its chunk."""
+    def _session_request(self, observation: Any, kwargs) -> pb.PredictRequest:
         args = dict(self._defaults)
         args.update(kwargs)
         episode_id = args.pop("episode_id", self.episode_id)
@@ -225,12 +225,31 @@ class Session:
             self._history = []
         self.episode_id = episode_id
         req = _request(self._policy, observation, robot_id=self._robot_id, episode_id=episode_id, **args)
+        self._history = (self._history + list(req.observations))[-self._history_len:]
+        return req
+
+    def observe(self, observation: Any, **kwargs) -> None:
+        """Sends an observation ahead of the next predict() (observe_only) and returns at once:
+        the server prepares and encodes it meanwhile, so the next predict() carries only its
+        newest frame and waits for that frame's encoding alone. The weights (and profile) should
+        be those of the predict() that follows, which decide the experts that encode it."""
         with self._lock:
-            self._history = (self._history + list(req.observations))[-self._history_len:]
+            req = self._session_request(observation, kwargs)
+            req.observe_only = True
+            self._requests.put(req)
+            self._unanswered += 1
+
+    def predict(self, observation: Any, **kwargs) -> PredictResult:
+        """Sends the newest observation (or a list) and waits for its chunk."""
+        with self._lock:
+            req = self._session_request(observation, kwargs)
             give_up = time.monotonic() + self.reconnect_s
             while True:
                 self._requests.put(req)
                 try:
+                    for _ in range(self._unanswered):  # the answers to observe(), in order
+                        next(self._call)
+                        self._unanswered -= 1
                     return PredictResult.from_proto(next(self._call))
                 except grpc.RpcError as e:
                     if e.code() not in (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.CANCELLED) or \

@@ -185,6 +185,9 @@ void AddServerFlags(CLI::App* app, ServerFlags* f) {
   app->add_option("--episodes", f->episodes, "episodes (per point / variant)")
       ->check(Integer(1))
       ->capture_default_str();
+  app->add_flag("--observe-ahead", f->observe_ahead,
+                "send each frame a request will read as it is rendered (observe-only, into the "
+                "session), so the request carries only its newest frame");
   AddConnectionFlags(app, &f->connection);
 }
 
@@ -194,6 +197,7 @@ ServerSourceOptions ToServerSource(const ServerFlags& f) {
   s.policy = f.policy;
   s.sampler = f.sampler;
   s.image_encoding = f.image_encoding;
+  s.observe_ahead = f.observe_ahead;
   s.connection = ToConnection(f.connection);
   v1::Sampler sampler;
   std::string error;

@@ -52,6 +52,7 @@ struct ServerFlags {
   int n_action_steps = 0;
   int parallel = 1;
   int episodes = 10;
+  bool observe_ahead = false;
   ConnectionFlags connection;
 };
 void AddServerFlags(CLI::App* app, ServerFlags* f);

@@ -198,6 +198,9 @@ EpisodeResult RunEpisode(TabletopEnv& env, ActionSource& source, const RolloutOp
       const bool read = !lazy_images || planner.left() < n_obs;
       history.push_back(env.Observe(images && read, cameras));
       if (images && !read) env.SkipImages(cameras);
+      // A frame the next request reads, but not as its newest: the source may send it ahead.
+      if (lazy_images && read && planner.left() > 0)
+        source.observe_ahead(history.back(), history.back().step + planner.left());
     }
     result.success = success;
     result.subgoal = subgoal;

@@ -205,6 +205,22 @@ class ServerSource final : public ActionSource {
     }
   }
 
+  // With observe_ahead, a frame the next request will read goes to the session at once (an
+  // observe-only request, not waited for): the server prepares and encodes it while the robot
+  // steps and renders the next one, and the request carries only its newest frame.
+  // It carries the seed of the request that will read it, as the frame's point clouds are drawn
+  // from the seed of the call that first prepares them: the chunks are those of a rollout
+  // without observe_ahead.
+  void observe_ahead(const ObservationFrame& frame, int request_step) override {
+    if (!options_.observe_ahead || !session_ || frame.step <= last_sent_step_) return;
+    v1::PredictRequest req;
+    Header(&req);
+    AddFrame(frame, &req);
+    req.set_seed(RequestSeed(request_step));
+    session_->Observe(std::move(req));
+    last_sent_step_ = frame.step;  // a failure reopens the session, which re-sends the history
+  }
+
   int reconnects() const { return reconnects_; }
 
  private:
@@ -224,15 +240,39 @@ class ServerSource final : public ActionSource {
     }
   }
 
+  // Seeded from the episode and step, so a rollout is reproducible.
+  uint64_t RequestSeed(int newest_step) const {
+    return episode_.seed * 1000003ull + uint64_t(newest_step);
+  }
+
+  // What every request of this source names: policy, robot, episode, weights.
+  void Header(v1::PredictRequest* req) const {
+    req->set_policy(options_.policy);
+    req->set_robot_id(robot_id_);
+    req->set_episode_id(episode_id_);
+    req->set_profile(options_.profile);
+    req->set_experiment(options_.experiment);
+    for (const auto& [name, w] : options_.weights) (*req->mutable_weights())[name] = float(w);
+  }
+
+  void AddFrame(const ObservationFrame& f, v1::PredictRequest* req) const {
+    auto* o = req->add_observations();
+    const auto p = f.Proprio();
+    for (float x : p) o->add_proprio(x);
+    o->set_timestamp(f.time);
+    for (size_t c = 0; c < facts_.cameras.size(); ++c) {
+      const CameraView* v = f.View(facts_.cameras[c]);
+      if (v != nullptr)
+        FillObservationView(*v, options_.image_encoding == "png", facts_.camera_rgb[c],
+                            facts_.camera_depth[c], facts_.camera_mask[c],
+                            &(*o->mutable_views())[facts_.cameras[c]]);
+    }
+  }
+
   grpc::Status Send(std::span<const ObservationFrame> history, const RealTimeRequest& rt,
                     v1::PredictResponse* resp, int* newest_out) {
     v1::PredictRequest req;
-    req.set_policy(options_.policy);
-    req.set_robot_id(robot_id_);
-    req.set_episode_id(episode_id_);
-    req.set_profile(options_.profile);
-    req.set_experiment(options_.experiment);
-    for (const auto& [name, w] : options_.weights) (*req.mutable_weights())[name] = float(w);
+    Header(&req);
     if (!options_.sampler.empty()) {
       std::string error;
       if (!ParseSampler(options_.sampler, req.mutable_sampler(), &error))
@@ -243,22 +283,11 @@ class ServerSource final : public ActionSource {
     for (const ObservationFrame& f : history) {
       if (f.step <= last_sent_step_ || f.step == newest) continue;
       newest = f.step;
-      auto* o = req.add_observations();
-      const auto p = f.Proprio();
-      for (float x : p) o->add_proprio(x);
-      o->set_timestamp(f.time);
-      for (size_t c = 0; c < facts_.cameras.size(); ++c) {
-        const CameraView* v = f.View(facts_.cameras[c]);
-        if (v != nullptr)
-          FillObservationView(*v, options_.image_encoding == "png", facts_.camera_rgb[c],
-                              facts_.camera_depth[c], facts_.camera_mask[c],
-                              &(*o->mutable_views())[facts_.cameras[c]]);
-      }
+      AddFrame(f, &req);
     }
     if (req.observations_size() == 0)
       throw ActionSourceError("server source: no new observation to send");
-    // Seeded from the episode and step, so a rollout is reproducible.
-    req.set_seed(episode_.seed * 1000003ull + uint64_t(newest));
+    req.set_seed(RequestSeed(newest));
     AddRealTime(rt, &req);
     *newest_out = newest;
     return session_->Predict(req, resp);

@@ -82,6 +82,13 @@ class ActionSource {
     (void)real_time;
     return next(history);
   }
+  /// A frame the next next() will read, not as its newest, given as soon as it is observed
+  /// (one chunk at a time), with the step of that next() call's newest frame; the server source
+  /// may send it ahead. The default ignores it.
+  virtual void observe_ahead(const ObservationFrame& frame, int request_step) {
+    (void)frame;
+    (void)request_step;
+  }
 };
 
 struct ActionSourceError : std::runtime_error {

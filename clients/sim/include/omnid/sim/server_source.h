@@ -52,6 +52,9 @@ struct ServerSourceOptions {
   /// A failed session (a replica gone) is reopened and the history re-sent, for this long.
   double reconnect_s = 5;
   std::shared_ptr<EpisodeArmLog> arm_log;  ///< when set, each episode's robot and arm go here
+  /// Send each frame a request will read as it is rendered (observe-only, not waited for), so
+  /// the request carries only its newest frame (stop-the-world rollouts; docs/sim.md).
+  bool observe_ahead = false;
 };
 
 /// What the server says about the policy, for the rollout loop.
