@@ -15,7 +15,7 @@ mkdir -p "$M"
 port=${OMNID_BENCH_PORT:-50820}
 echo "== load"
 uptime
-build/bin/omnid-server --config config/server.yaml --listen 127.0.0.1:$port --metrics-listen "" > "$M/server.log" 2>&1 &
+build/bin/omnid-server --config "${OMNID_BENCH_CONFIG:-config/server.yaml}" --listen 127.0.0.1:$port --metrics-listen "" > "$M/server.log" 2>&1 &
 spid=$!
 trap 'kill $spid 2> /dev/null' EXIT
 build/bin/omnid-cli --server 127.0.0.1:$port health --wait 300 > /dev/null || { echo "server did not start"; exit 1; }
