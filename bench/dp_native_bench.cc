@@ -9,7 +9,7 @@
 // Prints one JSON object. FLOPs are counted from expert.yaml for dp_native experts (the GEMMs of
 // every convolution and linear layer, as docs/training.md defines the network); for an expert of
 // another plugin (a torchscript export, bench/torchscript_bench.py) from the dp_native folder it
-// was exported from (--flops-from).
+// was exported from (--flops-from; `none` counts nothing, for a network dp_native does not have).
 #include <dlfcn.h>
 
 #include <algorithm>
@@ -266,8 +266,11 @@ int main(int argc, char** argv) {
   // The FLOP counts come from a dp_native expert.yaml: the expert's own, or (--flops-from) the
   // folder another plugin's expert was exported from.
   if (flops_dir.empty()) flops_dir = dir;
-  const ExpertConfig cfg =
-      ExpertConfig::Load((std::filesystem::path(flops_dir) / "expert.yaml").string(), flops_dir);
+  // --flops-from none: no dp_native folder to count from (an imported network): FLOPs 0.
+  const bool count = flops_dir != "none";
+  ExpertConfig cfg;
+  if (count)
+    cfg = ExpertConfig::Load((std::filesystem::path(flops_dir) / "expert.yaml").string(), flops_dir);
   // The plugin's version names the ISA build the server got ("1.0.0+x86-64-v3").
   const std::string version = lib->table().version ? lib->table().version : "";
   const std::string isa =
@@ -277,13 +280,14 @@ int main(int argc, char** argv) {
   // dp_native's condition carries the FiLM terms it precomputes; another plugin's is the
   // observation features alone.
   const int obs_dim = flops_dir == dir ? spec.cond_dim - film_dim(cfg) : spec.cond_dim;
-  const double step_flops = step_flops_of(cfg), enc_flops = encode_flops(cfg, obs_dim);
+  const double step_flops = count ? step_flops_of(cfg) : 0,
+               enc_flops = count ? encode_flops(cfg, obs_dim) : 0;
   const char* env_threads = std::getenv("OMNID_DP_NATIVE_THREADS");
   const int threads = env_threads ? std::atoi(env_threads)
                                   : int(std::clamp(std::thread::hardware_concurrency(), 1u, 2u));
 
   // GEMM peak: a square product and one shaped like the U-Net's widest convolution at batch 64.
-  const int wide = cfg.unet.down_dims.back();
+  const int wide = cfg.unet.down_dims.empty() ? 512 : cfg.unet.down_dims.back();
   // Measured before and after the expert's timings; the best of them is the peak (the machine
   // may be shared, so a single measurement can come out low).
   double peak1 = 0, peakn = 0;

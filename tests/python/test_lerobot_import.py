@@ -61,6 +61,29 @@ def test_the_imported_expert_equals_the_reference_forward(tmp_path, layout, styl
     assert meta["source"]["statistics"] == layout
     # MIN_MAX actions: the server's min / max are LeRobot's.
     assert meta["normalization"]["action"]["min"] == pytest.approx(ck.stats["action"]["min"].tolist())
+    # The U-Net's 1-D convolutions are matrix products (they batch); the reference's are nn.Conv1d.
+    assert meta["source"]["unet_convolutions"].endswith("as matrix products")
+
+
+def test_the_unets_convolutions_as_matrix_products_equal_libtorchs():
+    from torch import nn
+
+    from omnid_train.export_torchscript import GemmConv1d, gemm_convolutions
+
+    torch.manual_seed(0)
+    for cin, cout, k, stride, pad, bias in [(6, 10, 5, 1, 2, True), (8, 8, 3, 2, 1, True), (7, 3, 1, 1, 0, False)]:
+        conv = nn.Conv1d(cin, cout, k, stride=stride, padding=pad, bias=bias)
+        gemm = GemmConv1d(conv)
+        for batch, length in [(1, 16), (3, 8), (2, 5)]:
+            x = torch.randn(batch, cin, length)
+            with torch.no_grad():
+                torch.testing.assert_close(gemm(x), conv(x), rtol=0, atol=1e-5)
+    # only what it computes is replaced: grouped and dilated convolutions stay
+    net = nn.Sequential(nn.Conv1d(4, 4, 3, padding=1), nn.Conv1d(4, 4, 3, padding=1, groups=2),
+                        nn.Sequential(nn.Conv1d(4, 4, 3, padding=2, dilation=2), nn.Conv1d(4, 2, 1)))
+    assert gemm_convolutions(net) == 2
+    assert [type(m).__name__ for m in (net[0], net[1], net[2][0], net[2][1])] == \
+        ["GemmConv1d", "Conv1d", "Conv1d", "GemmConv1d"]
 
 
 def test_mean_std_actions_become_the_equivalent_min_max(tmp_path):

@@ -21,6 +21,7 @@ import warnings
 from typing import Dict, Optional
 
 import torch
+import torch.nn.functional as F
 import yaml
 from torch import nn
 
@@ -61,6 +62,44 @@ class ExportedExpert(nn.Module):
         if self.family == "ddpm":
             return self.model.predict(x, t, cond)
         return self.model.predict_level(x, t, cond)
+
+
+class GemmConv1d(nn.Module):
+    """nn.Conv1d (one group, no dilation, zero padding) as one matrix product over the unfolded
+    input, [B * L_out, k * C_in] x [k * C_in, C_out]. libtorch 1.13's oneDNN convolution runs
+    LeRobot's default U-Net (512 / 1024 / 2048 channels over 16, 8 and 4 steps) 3.5x slower at
+    every batch above 1 than at batch 1, so that batching robots cost more than serving them one
+    by one; as a product the step costs the same at batch 1 and little more up to batch 8
+    (docs/lerobot.md, "Batching a LeRobot-size policy")."""
+
+    def __init__(self, conv: nn.Conv1d):
+        super().__init__()
+        self.k, self.stride, self.pad = int(conv.kernel_size[0]), int(conv.stride[0]), int(conv.padding[0])
+        w = conv.weight.detach()  # [out, in, k] -> [k * in, out], rows ordered (tap, channel)
+        self.weight = nn.Parameter(w.permute(0, 2, 1).reshape(w.shape[0], -1).t().contiguous())
+        bias = conv.bias.detach() if conv.bias is not None else torch.zeros(w.shape[0])
+        self.bias = nn.Parameter(bias.clone())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # [B, C_in, L] -> [B, C_out, L_out]
+        b, c = x.shape[0], x.shape[1]
+        cols = F.pad(x, (self.pad, self.pad)).unfold(2, self.k, self.stride)  # [B, C_in, L_out, k]
+        lo = cols.shape[2]
+        y = torch.addmm(self.bias, cols.permute(0, 2, 3, 1).reshape(b * lo, self.k * c), self.weight)
+        return y.reshape(b, lo, -1).permute(0, 2, 1)
+
+
+def gemm_convolutions(module: nn.Module) -> int:
+    """Replaces every nn.Conv1d of `module` that GemmConv1d can compute (one group, no dilation,
+    zero padding) by one, in place; returns how many."""
+    n = 0
+    for name, child in module.named_children():
+        if (type(child) is nn.Conv1d and child.groups == 1 and child.dilation[0] == 1
+                and child.padding_mode == "zeros" and isinstance(child.padding, tuple)):
+            setattr(module, name, GemmConv1d(child))
+            n += 1
+        else:
+            n += gemm_convolutions(child)
+    return n
 
 
 def example_levels(family: str, batch: int, num_train_timesteps: int, g: torch.Generator) -> torch.Tensor:

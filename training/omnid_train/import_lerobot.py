@@ -1,7 +1,7 @@
 """Imports a LeRobot DiffusionPolicy checkpoint as an omnid `torchscript` expert folder.
 
     python3 -m omnid_train.import_lerobot CHECKPOINT_DIR OUT_DIR [--camera LEROBOT=OMNID ...]
-        [--proprio-keys eef_pos,gripper] [--device cpu] [--threads N]
+        [--proprio-keys eef_pos,gripper] [--device cpu] [--threads N] [--native-convolutions]
 
 CHECKPOINT_DIR is what LeRobot's save_pretrained writes: config.json and model.safetensors, with
 the normalization statistics either inside model.safetensors (buffers normalize_inputs.* /
@@ -37,7 +37,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .export_torchscript import torchscript_yaml, trace, write_folder
+from .export_torchscript import gemm_convolutions, torchscript_yaml, trace, write_folder
 from .safetensors_format import load_file_with_metadata
 from .unet import ConditionalUnet1D
 
@@ -372,7 +372,8 @@ def load_weights(model: LeRobotDiffusion, tensors: Dict[str, torch.Tensor]) -> N
 # ---- the import --------------------------------------------------------------------------------
 
 def import_checkpoint(ckpt: str, out_dir: str, camera_map: Optional[Dict[str, str]] = None,
-                      proprio_keys: Optional[List[str]] = None, device: str = "cpu", threads: int = 0) -> dict:
+                      proprio_keys: Optional[List[str]] = None, device: str = "cpu", threads: int = 0,
+                      gemm_convs: bool = True) -> dict:
     with open(os.path.join(ckpt, "config.json")) as f:
         cfg = json.load(f)
     feats = Features(cfg)
@@ -424,6 +425,9 @@ def import_checkpoint(ckpt: str, out_dir: str, camera_map: Optional[Dict[str, st
     else:
         action = action_min_max(amode, norm_of("action", out=True), f"{layout} statistics of action")
     model.eval()
+    # The U-Net's 1-D convolutions as matrix products (export_torchscript.GemmConv1d): libtorch's
+    # own make a batch of two cost 3.5x one row at LeRobot's default widths.
+    convs = gemm_convolutions(model.unet) if gemm_convs else 0
 
     n_obs = model.n_obs_steps
     _, h, w = feats.features[feats.images[0]]["shape"] if feats.images else (3, 0, 0)
@@ -462,7 +466,8 @@ def import_checkpoint(ckpt: str, out_dir: str, camera_map: Optional[Dict[str, st
     meta = torchscript_yaml(d, device, threads, {
         "imported_from": "lerobot DiffusionPolicy", "checkpoint": os.path.basename(os.path.normpath(ckpt)),
         "statistics": layout, "num_inference_steps": cfg.get("num_inference_steps"),
-        "noise_scheduler_type": cfg.get("noise_scheduler_type", "DDPM"), "by": "omnid_train.import_lerobot"})
+        "noise_scheduler_type": cfg.get("noise_scheduler_type", "DDPM"), "by": "omnid_train.import_lerobot",
+        "unet_convolutions": f"{convs} as matrix products" if convs else "libtorch's"})
     meta["observation_mapping"] = mapping
     write_folder(traced, meta, out_dir,
                  "# omnid torchscript expert (docs/torchscript.md), imported from a LeRobot DiffusionPolicy.\n")
@@ -478,6 +483,8 @@ def main(argv=None) -> int:
     ap.add_argument("--proprio-keys", default="", help="the omnid proprio fields observation.state holds, in order")
     ap.add_argument("--device", default="cpu", help="cpu or cuda:N (written into expert.yaml)")
     ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument("--native-convolutions", action="store_true",
+                    help="keep libtorch's 1-D convolutions in the U-Net (default: matrix products, which batch)")
     a = ap.parse_args(argv)
     cams = {}
     for item in a.camera:
@@ -489,7 +496,8 @@ def main(argv=None) -> int:
     torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
     try:
         meta = import_checkpoint(a.checkpoint_dir, a.out_dir, cams,
-                                 [k for k in a.proprio_keys.split(",") if k], a.device, a.threads)
+                                 [k for k in a.proprio_keys.split(",") if k], a.device, a.threads,
+                                 gemm_convs=not a.native_convolutions)
     except (ImportError_, OSError, KeyError, json.JSONDecodeError) as e:
         print(f"import_lerobot: {e}", file=sys.stderr)
         return 1
