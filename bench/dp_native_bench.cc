@@ -270,7 +270,8 @@ int main(int argc, char** argv) {
   const bool count = flops_dir != "none";
   ExpertConfig cfg;
   if (count)
-    cfg = ExpertConfig::Load((std::filesystem::path(flops_dir) / "expert.yaml").string(), flops_dir);
+    cfg =
+        ExpertConfig::Load((std::filesystem::path(flops_dir) / "expert.yaml").string(), flops_dir);
   // The plugin's version names the ISA build the server got ("1.0.0+x86-64-v3").
   const std::string version = lib->table().version ? lib->table().version : "";
   const std::string isa =
