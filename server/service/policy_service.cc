@@ -144,8 +144,10 @@ class StreamSession final
     in.session = frames_;
     in.resolved = std::move(policy);
     const bool observe_only = in.observe_only;
-    if (!observe_only)
-      if (Status s = SessionPrefix(&in.real_time); !s.ok()) return End(s);
+    if (observe_only)
+      in.real_time = {};  // frames only: the request that reads them says what runs before it
+    else if (Status s = SessionPrefix(&in.real_time); !s.ok())
+      return End(s);
     response_.Clear();
     batcher_->SubmitOn(
         std::move(gen), std::move(in), SteadyDeadline(ctx_), [this] { return cancelled_.load(); },
