@@ -6,7 +6,9 @@
 // A network runs one job per layer, so the hand-offs are frequent: a worker that finishes a job
 // polls for the next for kSpin before it sleeps, and the caller polls for the workers to finish
 // before it sleeps, as OpenMP runtimes do (their block time). Waking a sleeping thread costs tens
-// of microseconds here, a few times a layer's work at batch 1.
+// to hundreds of microseconds on this machine's virtual CPUs, more than a layer's work at batch 1,
+// so the caller never waits for a worker to wake: it runs the indices itself, and a worker that
+// wakes after the last one was taken stays out of the job.
 #pragma once
 
 #include <atomic>
@@ -40,7 +42,9 @@ class ThreadPool {
   int size() const { return int(workers_.size()) + 1; }
 
   // Runs fn(i) for every i in [0, n) and returns when all have finished; rethrows the first
-  // exception any of them threw.
+  // exception any of them threw. The caller waits only for the workers that joined the job: one
+  // still asleep when the caller has run every index stays out, so a cold worker never delays a
+  // small job by the time it takes to wake.
   void run(int n, const std::function<void(int)>& fn) {
     if (n <= 0) return;
     std::unique_lock<std::mutex> owner(run_mu_, std::try_to_lock);
@@ -53,16 +57,18 @@ class ThreadPool {
       job_ = &fn;
       n_ = n;
       next_.store(0);
-      active_.store(int(workers_.size()));
       error_ = nullptr;
       generation_.fetch_add(1, std::memory_order_release);
     }
     wake_.notify_all();
     drain(fn, n);
-    poll([this] { return active_.load(std::memory_order_acquire) == 0; });
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      job_ = nullptr;  // every index is taken: a worker that has not joined yet stays out
+    }
+    poll([this] { return running_.load(std::memory_order_acquire) == 0; });
     std::unique_lock<std::mutex> lock(mu_);
-    done_.wait(lock, [this] { return active_.load() == 0; });
-    job_ = nullptr;
+    done_.wait(lock, [this] { return running_.load() == 0; });
     if (error_) std::rethrow_exception(error_);
   }
 
@@ -108,21 +114,23 @@ class ThreadPool {
         if (stop_.load()) return;
         seen = generation_.load();
         job = job_;
+        if (job == nullptr) continue;  // woke after the caller had run every index
         n = n_;
+        running_.fetch_add(1);
       }
       drain(*job, n);
       std::lock_guard<std::mutex> lock(mu_);
-      if (active_.fetch_sub(1) == 1) done_.notify_one();
+      if (running_.fetch_sub(1) == 1) done_.notify_one();
     }
   }
 
   std::vector<std::thread> workers_;
   std::mutex run_mu_;  // held by the caller whose job the workers run
-  std::mutex mu_;
+  std::mutex mu_;      // job_, n_, error_, and the waits
   std::condition_variable wake_, done_;
   const std::function<void(int)>* job_ = nullptr;
   int n_ = 0;
-  std::atomic<int> active_{0}, next_{0};
+  std::atomic<int> running_{0}, next_{0};  // workers inside the current job; its next index
   std::atomic<uint64_t> generation_{0};
   std::atomic<bool> stop_{false};
   std::exception_ptr error_;
