@@ -176,7 +176,8 @@ experts:
   # stack_mask_rand lost nominal (36 -> 15 of 50) for its 16 / 16 on background / object_color: the
   # same start on the nominal and the randomized demos together (600 episodes), and a twin that
   # also blanks the colours of 30 % of the frames in training (--rgb-dropout) so that it learns to
-  # place the cubes from their masks alone where the colours mislead.
+  # place the cubes from their masks alone where the colours mislead; its shifted cells still rose
+  # at 3000 steps (docs/results.md, "stack_mask_mixed"), so it goes on to 5000.
   stack_mask_mixed:
     data: [stack, stack_rand]
     init_from: stack_mask_pad
@@ -186,7 +187,7 @@ experts:
     data: [stack, stack_rand]
     init_from: stack_mask_pad
     args: [--pad-after, 15, --color-jitter, "0.3,0.3,0.3,0.03", --rgb-dropout, 0.3, --export-every, 1000]
-    stages: [{steps: 3000}]
+    stages: [{steps: 3000}, {steps: 5000}]
 
   # The arm (issue 35): the gripper's experts trained on the arm's demonstrations.
   arm_lift_rgb_dit_edm: {data: arm_lift, objective: edm, init_from: lift_rgb_dit_edm, stages: [{steps: 600}]}
