@@ -174,11 +174,13 @@ def test_a_rows_own_arguments_reach_every_run(env):
 
 def test_an_expert_on_several_demo_sets_reads_them_all(env):
     e, runs, models, log = env
-    run(e, "stack_mask_mixed_drop")   # data: [stack, stack_rand]
+    run(e, "stack_mask_mixed_drop")   # data: [stack, stack_rand]; {steps: 3000}, {steps: 5000}
     c = calls(log)
-    assert len(c) == 1
-    assert flag(c[0], "--data") == f"{runs / 'data' / 'stack.hdf5'},{runs / 'data' / 'stack_rand.hdf5'}"
-    assert flag(c[0], "--rgb-dropout") == "0.3" and flag(c[0], "--init-from") == str(models / "stack_mask_pad")
+    assert [flag(x, "--steps") for x in c] == ["3000", "5000"]
+    for x in c:  # every stage reads both sets
+        assert flag(x, "--data") == f"{runs / 'data' / 'stack.hdf5'},{runs / 'data' / 'stack_rand.hdf5'}"
+        assert flag(x, "--rgb-dropout") == "0.3"
+    assert flag(c[0], "--init-from") == str(models / "stack_mask_pad")
 
 
 def test_stack_bev_warm_starts_from_lift_bev_with_its_ranges_refit(env):
