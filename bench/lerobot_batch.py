@@ -96,11 +96,9 @@ def main() -> int:
                                a.min_time)
             print(f"== {name}: done", flush=True)
     print(f"LeRobot-default DiffusionPolicy: {params / 1e6:.0f} M parameters; {a.steps} denoising steps a chunk")
-    if flops:
-        print(f"denoising step: {flops / 1e9:.2f} GFLOP a row; floor at batch B = B x that / {a.peak_gflops:g} GFLOP/s")
-    print("| U-Net convolutions | batch | encode ms | step ms | step ms / row | chunks/s | x one robot's |"
-          + (" step / floor |" if flops else ""))
-    print("|---|---|---|---|---|---|---|" + ("---|" if flops else ""))
+    print(f"denoising step: {flops / 1e9:.2f} GFLOP a row; floor at batch B = B x that / {a.peak_gflops:g} GFLOP/s")
+    print("| U-Net convolutions | batch | encode ms | step ms | step ms / row | chunks/s | x one robot's | step / floor |")
+    print("|---|---|---|---|---|---|---|---|")
     report = {}
     for name, by_batch in rows.items():
         one = None
@@ -109,9 +107,9 @@ def main() -> int:
             enc, step = r["encode_ms"]["median"], r["step_ms"]["median"]
             cps = b / ((enc + a.steps * step) / 1e3)
             one = one or cps
-            floor = b * flops / (a.peak_gflops * 1e9) * 1e3 if flops else None
-            print(f"| {name} | {b} | {enc:.1f} | {step:.1f} | {step / b:.1f} | {cps:.2f} | {cps / one:.1f}x |"
-                  + (f" {step / floor:.1f}x |" if floor else ""))
+            floor = b * flops / (a.peak_gflops * 1e9) * 1e3
+            print(f"| {name} | {b} | {enc:.1f} | {step:.1f} | {step / b:.1f} | {cps:.2f} | {cps / one:.1f}x | "
+                  f"{step / floor:.1f}x |")
             report.setdefault(name, []).append({"batch": b, "encode_ms": enc, "step_ms": step, "chunks_per_s": cps})
     if a.json:
         with open(a.json, "w") as f:
