@@ -62,12 +62,21 @@ int thread_count() {
   return int(std::clamp(hw, 1u, 2u));
 }
 
+// One pool for every expert of the process, as one intra-op pool serves a PyTorch process. With a
+// pool per expert a loaded server ran more pool threads than cores (each expert's worker beside
+// the server's encode and engine threads) and its latency tail grew; a call that finds the shared
+// pool busy runs alone on its own thread.
+ThreadPool& shared_pool() {
+  static ThreadPool pool(thread_count());
+  return pool;
+}
+
 class DpNativeExpert final : public omnid::sdk::Expert {
  public:
   explicit DpNativeExpert(const omnid_create_args& args)
       : cfg_(ExpertConfig::Load(args.config_path ? args.config_path : "",
                                 args.model_dir ? args.model_dir : "")),
-        pool_(thread_count()) {
+        pool_(shared_pool()) {
     const auto weights_path = (std::filesystem::path(cfg_.dir) / cfg_.weights).string();
     const SafetensorsFile file = SafetensorsFile::Read(weights_path);
     const bool bf16 = cfg_.precision == "bf16";
@@ -507,7 +516,7 @@ class DpNativeExpert final : public omnid::sdk::Expert {
   }
 
   ExpertConfig cfg_;
-  mutable ThreadPool pool_;
+  ThreadPool& pool_;
   std::vector<RgbEncoder> rgb_;
   std::unique_ptr<BevEncoder> bev_;
   std::unique_ptr<PointNetEncoder> points_;

@@ -13,6 +13,7 @@
 #include <limits>
 #include <memory>
 #include <string>
+#include <thread>
 #include <tuple>
 #include <vector>
 
@@ -241,6 +242,69 @@ INSTANTIATE_TEST_SUITE_P(
       std::string v = isa == "front" ? "served" : isa == "x86-64-v3" ? "x86_64_v3" : "x86_64_v4";
       return std::get<0>(p.param) + "_" + v;
     });
+
+// Every expert of the process shares one thread pool; the server calls two experts at once (one
+// batch encoding on the encode thread while another denoises on the engine thread), and the call
+// that finds the pool busy runs alone on its thread. Either way each gives what it gives alone.
+TEST(SharedPool, TwoExpertsCalledAtOnceGiveWhatEachGivesAlone) {
+  const std::vector<std::string> names = {"rgb", "pointcloud"};
+  for (const auto& n : names)
+    if (!HaveFixture(n)) GTEST_SKIP() << "no fixture " << FixtureDir(n);
+  auto lib = OpenPlugin();
+  ASSERT_TRUE(lib);
+  struct Case {
+    std::unique_ptr<Expert> expert;
+    Inputs in;
+    int64_t rows = 0;
+    std::vector<float> x_t;
+    std::vector<int64_t> t;
+    std::vector<float> cond, eps;  // alone
+  };
+  std::vector<Case> cases(names.size());
+  for (size_t i = 0; i < names.size(); ++i) {
+    Case& c = cases[i];
+    ASSERT_TRUE(
+        Expert::Create(names[i], lib, (FixtureDir(names[i]) / "expert.yaml").string(), &c.expert)
+            .ok());
+    ASSERT_EQ(c.expert->spec().family, OMNID_FAMILY_DDPM);
+    const SafetensorsFile ref =
+        SafetensorsFile::Read((FixtureDir(names[i]) / "parity.safetensors").string());
+    c.rows = ref.entry("cond").shape[0];
+    c.x_t = ref.floats("x_t");
+    c.t = ref.ints("t");
+    MakeInputs(ref, c.expert->spec(), c.rows, &c.in);
+    c.cond.resize(size_t(c.rows * c.expert->spec().cond_dim));
+    c.eps.resize(c.x_t.size());
+    ASSERT_TRUE(c.expert->Encode(c.in.batch, c.cond.data()).ok());
+    ASSERT_TRUE(
+        c.expert->Predict(c.rows, c.x_t.data(), c.t.data(), c.cond.data(), c.eps.data()).ok());
+  }
+  std::vector<double> worst(names.size(), 0.0);
+  std::vector<std::string> errors(names.size());
+  std::vector<std::thread> threads;
+  for (size_t i = 0; i < names.size(); ++i) {
+    threads.emplace_back([&, i] {
+      Case& c = cases[i];
+      std::vector<float> cond(c.cond.size()), eps(c.eps.size());
+      for (int k = 0; k < 30; ++k) {
+        Status s = c.expert->Encode(c.in.batch, cond.data());
+        if (s.ok())
+          s = c.expert->Predict(c.rows, c.x_t.data(), c.t.data(), cond.data(), eps.data());
+        if (!s.ok()) {
+          errors[i] = s.message();
+          return;
+        }
+        worst[i] = std::max({worst[i], MaxAbsDiff(cond.data(), c.cond, cond.size()),
+                             MaxAbsDiff(eps.data(), c.eps, eps.size())});
+      }
+    });
+  }
+  for (auto& t : threads) t.join();
+  for (size_t i = 0; i < names.size(); ++i) {
+    EXPECT_EQ(errors[i], "") << names[i];
+    EXPECT_EQ(worst[i], 0.0) << names[i];
+  }
+}
 
 // Without OMNID_DP_NATIVE_ISA the library the server loads hands out the x86-64-v3 build's table
 // on a CPU that runs it (CTest runs this once without the variable).
