@@ -12,6 +12,6 @@ add_test(NAME dp_native_parity.IsaDispatch.CappedAtV3
          COMMAND omnid_dp_native_parity_tests --gtest_filter=IsaDispatch.*)
 set_tests_properties(dp_native_parity.IsaDispatch.CappedAtV3 PROPERTIES ENVIRONMENT OMNID_DP_NATIVE_ISA=x86-64-v3)
 # The BEV projection and sampling tests call the encoder's functions directly.
-target_sources(omnid_dp_native_parity_tests PRIVATE ../bev_encoder.cc ../obs_encoder.cc ../layers.cc ../bf16_gemm.cc
+target_sources(omnid_dp_native_parity_tests PRIVATE dp_native_runtime_test.cc ../bev_encoder.cc ../obs_encoder.cc ../layers.cc ../bf16_gemm.cc
                                                     ../weight_loader.cc ../expert_config.cc)
 target_link_libraries(omnid_dp_native_parity_tests PRIVATE Eigen3::Eigen)
