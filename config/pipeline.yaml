@@ -187,7 +187,7 @@ experts:
     data: [stack, stack_rand]
     init_from: stack_mask_pad
     args: [--pad-after, 15, --color-jitter, "0.3,0.3,0.3,0.03", --rgb-dropout, 0.3, --export-every, 1000]
-    stages: [{steps: 3000}, {steps: 5000}]
+    stages: [{steps: 3000}, {steps: 5000}, {steps: 9000}, {steps: 12000}]
 
   # The arm (issue 35): the gripper's experts trained on the arm's demonstrations.
   arm_lift_rgb_dit_edm: {data: arm_lift, objective: edm, init_from: lift_rgb_dit_edm, stages: [{steps: 600}]}
@@ -260,3 +260,6 @@ gates:
     {task: lift, robot: arm, experts: [arm_lift_pc_flow, arm_lift_rgb_flow], policy: arm_lift_flow, demos: 10, steps: 300}
   stack_bev_gate:
     {task: stack, experts: [stack_mask_pad, stack_bev], policy: stack_bev, demos: 10, steps: 200}
+  # The nominal stack expert and the shift-robust one (issue 35), gated (policy stack_shift_gated).
+  stack_shift_gate:
+    {task: stack, experts: [stack_mask_pad, stack_mask_mixed_drop], policy: stack_shift, demos: 10, steps: 500}
