@@ -177,7 +177,9 @@ experts:
   # same start on the nominal and the randomized demos together (600 episodes), and a twin that
   # also blanks the colours of 30 % of the frames in training (--rgb-dropout) so that it learns to
   # place the cubes from their masks alone where the colours mislead; its shifted cells still rose
-  # at 3000 steps (docs/results.md, "stack_mask_mixed"), so it goes on to 5000.
+  # at 3000 steps (docs/results.md, "stack_mask_mixed"), so it went on to 5000, 9000 and 12000
+  # (shipped: 36 / 27 / 33 of 50 on nominal / background / object_color; "stack_mask_mixed_drop to
+  # 12000 steps").
   stack_mask_mixed:
     data: [stack, stack_rand]
     init_from: stack_mask_pad
