@@ -174,9 +174,9 @@ def test_a_rows_own_arguments_reach_every_run(env):
 
 def test_an_expert_on_several_demo_sets_reads_them_all(env):
     e, runs, models, log = env
-    run(e, "stack_mask_mixed_drop")   # data: [stack, stack_rand]; stages to 3000, 5000, 9000 steps
+    run(e, "stack_mask_mixed_drop")   # data: [stack, stack_rand]; stages to 3000, 5000, 9000, 12000
     c = calls(log)
-    assert [flag(x, "--steps") for x in c] == ["3000", "5000", "9000"]
+    assert [flag(x, "--steps") for x in c] == ["3000", "5000", "9000", "12000"]
     for x in c:  # every stage reads both sets
         assert flag(x, "--data") == f"{runs / 'data' / 'stack.hdf5'},{runs / 'data' / 'stack_rand.hdf5'}"
         assert flag(x, "--rgb-dropout") == "0.3"
